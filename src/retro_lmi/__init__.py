@@ -1,0 +1,78 @@
+"""retro_lmi: disconnection-aware attack detection for networked control systems.
+
+Implements Sasahara, Ishizaki, Imura, Sandberg, *Disconnection-aware Attack Detection
+in Networked Control Systems*: the interconnected-system model, the Assumption 1
+(resilience to disconnection) checker, and observer designs compared under every
+disconnection pattern.
+"""
+
+from __future__ import annotations
+
+from .exceptions import (
+    DimensionError as DimensionError,
+)
+from .exceptions import (
+    FormatError as FormatError,
+)
+from .exceptions import (
+    IllPosedError as IllPosedError,
+)
+from .exceptions import (
+    InaccurateSolutionWarning as InaccurateSolutionWarning,
+)
+from .exceptions import (
+    InfeasibleError as InfeasibleError,
+)
+from .exceptions import (
+    NotDetectableError as NotDetectableError,
+)
+from .exceptions import (
+    SolverError as SolverError,
+)
+from .exceptions import (
+    VerificationError as VerificationError,
+)
+from .io import (
+    load_example as load_example,
+)
+from .io import (
+    read_gains as read_gains,
+)
+from .io import (
+    read_system as read_system,
+)
+from .io import (
+    write_gains as write_gains,
+)
+from .io import (
+    write_system as write_system,
+)
+from .resilience import (
+    Assumption1Report as Assumption1Report,
+)
+from .resilience import (
+    check_assumption1 as check_assumption1,
+)
+from .resilience import (
+    check_brute_force as check_brute_force,
+)
+from .resilience import (
+    check_exact as check_exact,
+)
+from .resilience import (
+    lyapunov_certificate as lyapunov_certificate,
+)
+from .subsets import (
+    strongly_connected_subsets as strongly_connected_subsets,
+)
+from .system import (
+    Network as Network,
+)
+from .system import (
+    SubNetwork as SubNetwork,
+)
+from .system import (
+    Subsystem as Subsystem,
+)
+
+__version__ = "0.1.0"

@@ -1,0 +1,199 @@
+"""LMI building blocks over cvxpy, and a solver wrapper that never passes silently.
+
+Conventions
+-----------
+* Every matrix inequality is written on an explicitly symmetric expression
+  (``X + X.T``), so that cvxpy's PSD constraint (which covers the symmetric part
+  only) means what it says.
+* Strict inequalities ``X < 0`` are written ``X <= -eps I`` with a named margin
+  ``eps``; homogeneous problems are normalised (``P >= I``) so that ``eps`` is not
+  meaningless.
+* :func:`solve` tries CLARABEL (chordal clique merging ``parent_child``, which avoids
+  a known panic of the default ``clique_graph`` merge), then CLARABEL without chordal
+  decomposition, then SCS. A Rust panic from clarabel (``pyo3_runtime.PanicException``,
+  a ``BaseException``) is caught and the next attempt is made. An infeasible status
+  raises :class:`~retro_lmi.exceptions.InfeasibleError`; an inaccurate status warns
+  with :class:`~retro_lmi.exceptions.InaccurateSolutionWarning`. Callers re-verify
+  every answer in numpy before returning it.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+import warnings
+from dataclasses import dataclass, field
+from typing import Any
+
+import cvxpy as cp
+import numpy as np
+from numpy.typing import NDArray
+
+from .exceptions import InaccurateSolutionWarning, InfeasibleError, SolverError
+
+__all__ = [
+    "DEFAULT_SOLVER",
+    "FALLBACK_SOLVER",
+    "SolveInfo",
+    "solve",
+    "sym",
+]
+
+logger = logging.getLogger(__name__)
+logger.addHandler(logging.NullHandler())
+
+DEFAULT_SOLVER = "CLARABEL"
+FALLBACK_SOLVER = "SCS"
+
+FloatArray = NDArray[np.float64]
+
+_ATTEMPTS: dict[str, list[tuple[str, dict[str, Any]]]] = {
+    "CLARABEL": [
+        ("CLARABEL", {"chordal_decomposition_merge_method": "parent_child"}),
+        ("CLARABEL", {"chordal_decomposition_enable": False}),
+        ("SCS", {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iters": 200_000}),
+    ],
+    "SCS": [
+        ("SCS", {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iters": 200_000}),
+        ("CLARABEL", {"chordal_decomposition_merge_method": "parent_child"}),
+    ],
+}
+
+
+@dataclass
+class SolveInfo:
+    """What a call to :func:`solve` did.
+
+    Attributes
+    ----------
+    solver : str
+        The solver whose answer was kept.
+    status : str
+        cvxpy status of that answer (``optimal`` or ``optimal_inaccurate``).
+    seconds : float
+        Wall time of all attempts.
+    attempts : list of str
+        One line per attempt (solver, options, outcome).
+    """
+
+    solver: str
+    status: str
+    seconds: float
+    attempts: list[str] = field(default_factory=list)
+
+
+def sym(x: Any) -> Any:
+    """Symmetric part ``(X + X^T) / 2`` of a cvxpy expression or array.
+
+    Examples
+    --------
+    >>> sym(np.array([[0.0, 2.0], [0.0, 0.0]])).tolist()
+    [[0.0, 1.0], [1.0, 0.0]]
+    """
+    return (x + x.T) / 2
+
+
+def _is_panic(exc: BaseException) -> bool:
+    return type(exc).__name__ == "PanicException"
+
+
+def solve(
+    problem: cp.Problem,
+    *,
+    context: str,
+    solver: str | None = None,
+    verbose: bool = False,
+) -> SolveInfo:
+    """Solve a cvxpy problem with fallbacks; raise or warn on a bad status.
+
+    Parameters
+    ----------
+    problem : cvxpy.Problem
+    context : str
+        Named in every error and warning, e.g. ``"retrofit design, subsystem 's3'"``.
+    solver : {"CLARABEL", "SCS"}, optional
+        First solver to try (default CLARABEL).
+    verbose : bool
+        Passed to the solver.
+
+    Returns
+    -------
+    SolveInfo
+
+    Raises
+    ------
+    InfeasibleError
+        The problem was reported infeasible (or unbounded).
+    SolverError
+        Every attempt failed.
+
+    Examples
+    --------
+    >>> x = cp.Variable()
+    >>> info = solve(cp.Problem(cp.Minimize(x), [x >= 1]), context="example")
+    >>> round(float(x.value), 6), info.status
+    (1.0, 'optimal')
+    """
+    first = (solver or DEFAULT_SOLVER).upper()
+    if first not in _ATTEMPTS:
+        raise ValueError(f"unknown solver {solver!r}; use CLARABEL or SCS")
+    attempts: list[str] = []
+    t0 = time.perf_counter()
+    infeasible_seen: str | None = None
+    for name, opts in _ATTEMPTS[first]:
+        label = f"{name} {opts}" if opts else name
+        try:
+            problem.solve(solver=name, verbose=verbose, **opts)
+        except (KeyboardInterrupt, SystemExit):
+            raise
+        except BaseException as exc:  # clarabel panics are BaseExceptions
+            kind = "panic" if _is_panic(exc) else type(exc).__name__
+            attempts.append(f"{label}: {kind}: {str(exc).splitlines()[0] if str(exc) else ''}")
+            logger.info("%s: %s", context, attempts[-1])
+            continue
+        status = str(problem.status)
+        attempts.append(f"{label}: {status}")
+        if status == cp.OPTIMAL:
+            return SolveInfo(name, status, time.perf_counter() - t0, attempts)
+        if status == cp.OPTIMAL_INACCURATE:
+            warnings.warn(
+                f"{context}: solver {name} returned an inaccurate solution "
+                "(it was re-verified in numpy before use)",
+                InaccurateSolutionWarning,
+                stacklevel=2,
+            )
+            return SolveInfo(name, status, time.perf_counter() - t0, attempts)
+        if status in (cp.INFEASIBLE, cp.UNBOUNDED):
+            raise InfeasibleError(f"{context}: the LMI is {status} (solver {name})")
+        if status in (cp.INFEASIBLE_INACCURATE, cp.UNBOUNDED_INACCURATE):
+            infeasible_seen = status  # try the next solver before concluding
+    seconds = time.perf_counter() - t0
+    if infeasible_seen is not None:
+        raise InfeasibleError(
+            f"{context}: the LMI is {infeasible_seen} with every solver tried "
+            f"({'; '.join(attempts)})"
+        )
+    raise SolverError(
+        f"{context}: every solver failed after {seconds:.2f} s ({'; '.join(attempts)}). "
+        "Try another solver or rescale the problem."
+    )
+
+
+def max_eig_sym(x: FloatArray) -> float:
+    """Largest eigenvalue of the symmetric part of ``x`` (``-inf`` when empty).
+
+    Examples
+    --------
+    >>> max_eig_sym(np.array([[-1.0, 4.0], [0.0, -1.0]]))
+    1.0
+    """
+    if x.size == 0:
+        return -np.inf
+    return float(np.linalg.eigvalsh((x + x.T) / 2)[-1])
+
+
+def min_eig_sym(x: FloatArray) -> float:
+    """Smallest eigenvalue of the symmetric part of ``x`` (``inf`` when empty)."""
+    if x.size == 0:
+        return np.inf
+    return float(np.linalg.eigvalsh((x + x.T) / 2)[0])

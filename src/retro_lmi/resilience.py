@@ -1,0 +1,640 @@
+"""Assumption 1 (resilience to disconnection): exact check, brute force, certificate.
+
+Assumption 1 asks that every sub-network ``Sigma_I`` (``I`` nonempty, the others
+disconnected) is well-posed and internally stable.
+
+Exact check
+    Order the strongly connected components of the induced coupling graph ``G[I]``
+    topologically: ``I - Z_I M_II`` and ``A_cl(I)`` are then block triangular and their
+    diagonal blocks are those of the components. So ``Sigma_I`` is well-posed and
+    stable iff each strongly connected component of ``G[I]`` is, and it suffices to
+    check the strongly connected induced subgraphs (connected ones for symmetric
+    coupling): ``N(N+1)/2`` of them on a radial feeder instead of ``2^N - 1``. The
+    worst spectral abscissa over all subsets is attained on one of them, and so is
+    every smallest unstable subset (a smallest unstable subset cannot have a smaller
+    unstable component, so it is strongly connected).
+Brute force
+    The literal enumeration of all ``2^N - 1`` subsets, in chunks of bitmasks.
+Certificate
+    Without algebraic loops (every ``Z_i = 0``), ``A_cl(I)`` is the principal block
+    submatrix of ``A_cl`` of the full network. A block-diagonal ``P = blkdiag(P_i) > 0``
+    with ``A_cl^T P + P A_cl < 0`` certifies every subset at once, because
+    ``(A_cl^T P + P A_cl)_II = A_cl(I)^T P_I + P_I A_cl(I)`` for block-diagonal ``P``
+    and a principal submatrix of a negative definite matrix is negative definite. A
+    certificate that fails proves nothing; then the exact check decides.
+
+Numerical conventions
+    ``Sigma_I`` counts as stable when its spectral abscissa is ``< -margin``
+    (default ``margin = 1e-9``: a marginal eigenvalue is not certified stable), and as
+    well-posed when the reciprocal condition number of ``I - Z_I M_II`` exceeds
+    :data:`~retro_lmi.system.WELL_POSED_RTOL`.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from . import subsets as _subsets
+from .kernels import ClosedLoopBatch, closed_loop_batches, spectral_abscissa_batch
+from .lmi import max_eig_sym, min_eig_sym, solve
+from .system import WELL_POSED_RTOL, Network
+
+__all__ = [
+    "DEFAULT_MARGIN",
+    "Assumption1Report",
+    "LyapunovCertificate",
+    "check_assumption1",
+    "check_brute_force",
+    "check_exact",
+    "lyapunov_certificate",
+]
+
+logger = logging.getLogger(__name__)
+logger.addHandler(logging.NullHandler())
+
+#: A sub-network counts as stable when its spectral abscissa is below ``-DEFAULT_MARGIN``.
+DEFAULT_MARGIN = 1e-9
+#: At most this many ill-posed subsets are listed in a report (all are counted).
+MAX_LISTED = 1000
+#: ``auto`` tries the certificate first above this many subsystems.
+AUTO_CERTIFICATE_ABOVE = 40
+#: Subsets per chunk in the exact check.
+EXACT_CHUNK = 4096
+#: Bitmasks per chunk in the brute-force check.
+BRUTE_CHUNK = 1 << 16
+
+Subset = tuple[int, ...]
+Method = Literal["auto", "exact", "brute", "certificate"]
+
+
+# --------------------------------------------------------------------------- summaries
+def _worst_tol(value: float) -> float:
+    return 1e-9 * max(1.0, abs(value))
+
+
+@dataclass
+class _Summary:
+    """Order-independent summary of a set of checked subsets (mergeable)."""
+
+    checked: int = 0
+    worst_value: float = -math.inf
+    worst_candidates: list[tuple[Subset, float]] = field(default_factory=list)
+    n_unstable: int = 0
+    smallest_unstable: tuple[Subset, float] | None = None
+    n_ill_posed: int = 0
+    ill_posed: list[Subset] = field(default_factory=list)
+
+    def _prune(self) -> None:
+        cut = self.worst_value - _worst_tol(self.worst_value)
+        cands = {s: v for s, v in self.worst_candidates if v >= cut}
+        best = sorted(cands.items(), key=lambda sv: (len(sv[0]), sv[0]))[:8]
+        self.worst_candidates = best
+
+    def merge(self, other: _Summary) -> _Summary:
+        self.checked += other.checked
+        self.worst_value = max(self.worst_value, other.worst_value)
+        self.worst_candidates = self.worst_candidates + other.worst_candidates
+        self._prune()
+        self.n_unstable += other.n_unstable
+        for cand in (other.smallest_unstable,):
+            if cand is not None and (
+                self.smallest_unstable is None or _unstable_key(cand) < _unstable_key(
+                    self.smallest_unstable)
+            ):
+                self.smallest_unstable = cand
+        self.n_ill_posed += other.n_ill_posed
+        self.ill_posed = sorted(set(self.ill_posed) | set(other.ill_posed),
+                                key=lambda s: (len(s), s))[:MAX_LISTED]
+        return self
+
+    @property
+    def worst_subset(self) -> Subset | None:
+        if not self.worst_candidates:
+            return None
+        return min(self.worst_candidates, key=lambda sv: (len(sv[0]), sv[0]))[0]
+
+
+def _unstable_key(c: tuple[Subset, float]) -> tuple[int, float, Subset]:
+    return (len(c[0]), -c[1], c[0])
+
+
+def _summarise(batch: ClosedLoopBatch, margin: float) -> _Summary:
+    out = _Summary(checked=int(batch.rows.shape[0]))
+    ok = batch.well_posed
+    bad = np.nonzero(~ok)[0]
+    if bad.size:
+        out.n_ill_posed = int(bad.size)
+        out.ill_posed = [tuple(int(x) for x in batch.rows[i]) for i in bad[:MAX_LISTED]]
+    if not np.any(ok):
+        return out
+    rows = batch.rows[ok]
+    alpha = spectral_abscissa_batch(batch.A_cl[ok])
+    top = float(alpha.max())
+    out.worst_value = top
+    near = np.nonzero(alpha >= top - _worst_tol(top))[0]
+    out.worst_candidates = [(tuple(int(x) for x in rows[i]), float(alpha[i])) for i in near[:64]]
+    out._prune()
+    unstable = np.nonzero(alpha >= -margin)[0]
+    out.n_unstable = int(unstable.size)
+    if unstable.size:
+        # all rows of a batch have the same size: pick the largest abscissa, then lexicographic
+        best = min(unstable, key=lambda i: (-alpha[i], tuple(rows[i])))
+        out.smallest_unstable = (tuple(int(x) for x in rows[best]), float(alpha[best]))
+    return out
+
+
+def _summarise_subsets(network: Network, subsets: Sequence[Subset], margin: float,
+                       rtol: float) -> _Summary:
+    total = _Summary()
+    for batch in closed_loop_batches(network, subsets, rtol=rtol):
+        total.merge(_summarise(batch, margin))
+    return total
+
+
+def _summarise_masks(network: Network, start: int, stop: int, margin: float,
+                     rtol: float) -> _Summary:
+    groups = _subsets.subset_masks_by_size(network.N, start, stop)
+    total = _Summary()
+    for batch in closed_loop_batches(network, groups, rtol=rtol):
+        total.merge(_summarise(batch, margin))
+    return total
+
+
+# ---------------------------------------------------------------- parallel execution
+_WORKER_NETWORK: Network | None = None
+
+
+def _init_worker(network: Network) -> None:
+    global _WORKER_NETWORK
+    _WORKER_NETWORK = network
+
+
+def _worker_subsets(subsets: Sequence[Subset], margin: float, rtol: float) -> _Summary:
+    assert _WORKER_NETWORK is not None
+    return _summarise_subsets(_WORKER_NETWORK, subsets, margin, rtol)
+
+
+def _worker_masks(start: int, stop: int, margin: float, rtol: float) -> _Summary:
+    assert _WORKER_NETWORK is not None
+    return _summarise_masks(_WORKER_NETWORK, start, stop, margin, rtol)
+
+
+def _run(
+    network: Network,
+    tasks: Iterable[tuple[Any, ...]],
+    serial: Callable[..., _Summary],
+    parallel: Callable[..., _Summary],
+    jobs: int,
+    progress: Callable[[int], None] | None,
+) -> _Summary:
+    """Run tasks serially or on a process pool; merge the summaries."""
+    total = _Summary()
+    if jobs <= 1:
+        for args in tasks:
+            part = serial(network, *args)
+            total.merge(part)
+            if progress is not None:
+                progress(part.checked)
+        return total
+    with ProcessPoolExecutor(max_workers=jobs, initializer=_init_worker,
+                             initargs=(network,)) as pool:
+        pending: set[Future[_Summary]] = set()
+        it = iter(tasks)
+        exhausted = False
+        while True:
+            while not exhausted and len(pending) < 2 * jobs:
+                try:
+                    args = next(it)
+                except StopIteration:
+                    exhausted = True
+                    break
+                pending.add(pool.submit(parallel, *args))
+            if not pending:
+                break
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in done:
+                part = fut.result()
+                total.merge(part)
+                if progress is not None:
+                    progress(part.checked)
+    return total
+
+
+# ------------------------------------------------------------------------- reports
+@dataclass
+class Assumption1Report:
+    """Outcome of an Assumption 1 check.
+
+    Attributes
+    ----------
+    holds : bool
+        Every sub-network is well-posed and stable.
+    well_posed : bool
+        Every sub-network is well-posed.
+    worst_abscissa : float
+        Largest spectral abscissa over the well-posed sub-networks checked (for the
+        certificate route: a certified upper bound, see ``worst_is_bound``).
+    worst_subset : list of str
+        Fewest-member sub-network attaining ``worst_abscissa`` (empty when the
+        certificate decided: no subset is identified).
+    smallest_unstable : list of str or None
+        An unstable sub-network with the fewest members (ties: the largest abscissa,
+        then lexicographic), or None.
+    ill_posed_subsets : list of list of str
+        Ill-posed sub-networks found (at most :data:`MAX_LISTED`; all are counted in
+        ``n_ill_posed``). The exact method lists the strongly connected ones: every
+        ill-posed subset has one of them as a strongly connected component.
+    n_ill_posed, n_unstable : int
+        Counts over the subsets checked.
+    subsets_checked, subsets_total : int
+        Sub-networks evaluated versus ``2^N - 1``.
+    method : str
+        ``exact``, ``brute`` or ``certificate`` (the route that decided).
+    seconds : float
+        Wall time.
+    worst_is_bound : bool
+        ``worst_abscissa`` is an upper bound, not attained.
+    notes : list of str
+        Human-readable remarks (e.g. why the certificate did not decide).
+    """
+
+    holds: bool
+    well_posed: bool
+    worst_abscissa: float
+    worst_subset: list[str]
+    smallest_unstable: list[str] | None
+    ill_posed_subsets: list[list[str]]
+    n_ill_posed: int
+    n_unstable: int
+    subsets_checked: int
+    subsets_total: int
+    method: str
+    seconds: float
+    worst_is_bound: bool = False
+    notes: list[str] = field(default_factory=list)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dict with the keys of the ``retro-lmi check --json`` contract."""
+        return {
+            "assumption1": self.holds,
+            "well_posed": self.well_posed,
+            "worst_abscissa": _finite_or_none(self.worst_abscissa),
+            "worst_subset": list(self.worst_subset),
+            "smallest_unstable": self.smallest_unstable,
+            "ill_posed_subsets": [list(s) for s in self.ill_posed_subsets],
+            "n_ill_posed": self.n_ill_posed,
+            "n_unstable": self.n_unstable,
+            "subsets_checked": self.subsets_checked,
+            "subsets_total": self.subsets_total,
+            "method": self.method,
+            "seconds": self.seconds,
+            "worst_is_bound": self.worst_is_bound,
+            "notes": list(self.notes),
+        }
+
+
+def _finite_or_none(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
+
+
+def _report_from(network: Network, s: _Summary, method: str, seconds: float,
+                 notes: list[str] | None = None) -> Assumption1Report:
+    ids = network.ids
+
+    def names(sub: Subset) -> list[str]:
+        return [ids[k] for k in sub]
+
+    worst = s.worst_subset
+    return Assumption1Report(
+        holds=s.n_ill_posed == 0 and s.n_unstable == 0 and s.checked > 0,
+        well_posed=s.n_ill_posed == 0,
+        worst_abscissa=s.worst_value,
+        worst_subset=names(worst) if worst is not None else [],
+        smallest_unstable=names(s.smallest_unstable[0]) if s.smallest_unstable else None,
+        ill_posed_subsets=[names(x) for x in s.ill_posed],
+        n_ill_posed=s.n_ill_posed,
+        n_unstable=s.n_unstable,
+        subsets_checked=s.checked,
+        subsets_total=_subsets.total_subsets(network.N),
+        method=method,
+        seconds=seconds,
+        notes=list(notes or []),
+    )
+
+
+# ------------------------------------------------------------------------- checks
+def _check_options(margin: float, jobs: int) -> None:
+    if not (isinstance(margin, int | float) and math.isfinite(margin) and margin >= 0):
+        raise ValueError(f"margin == {margin!r}, must be a finite number >= 0")
+    if not isinstance(jobs, int) or jobs < 1:
+        raise ValueError(f"jobs == {jobs!r}, must be an integer >= 1")
+
+
+def check_exact(
+    network: Network,
+    *,
+    margin: float = DEFAULT_MARGIN,
+    rtol: float = WELL_POSED_RTOL,
+    jobs: int = 1,
+    progress: Callable[[int], None] | None = None,
+) -> Assumption1Report:
+    """Exact Assumption 1 check over the strongly connected induced sub-networks.
+
+    Parameters
+    ----------
+    network : Network
+    margin : float
+        Stable means spectral abscissa ``< -margin``.
+    rtol : float
+        Well-posedness threshold (reciprocal condition number of ``I - Z_I M_II``).
+    jobs : int
+        Worker processes (1: in this process).
+    progress : callable, optional
+        Called with the number of subsets finished after each chunk.
+
+    Returns
+    -------
+    Assumption1Report
+
+    Examples
+    --------
+    >>> from retro_lmi.system import Subsystem
+    >>> s = [Subsystem(k, [[-1.0]], [[1.0]], [[1.0]], [[1.0]]) for k in "abc"]
+    >>> net = Network(s, {("a", "b"): [[0.5]], ("b", "a"): [[0.5]],
+    ...                   ("b", "c"): [[0.5]], ("c", "b"): [[0.5]]})
+    >>> r = check_exact(net)
+    >>> r.holds, r.subsets_checked, r.subsets_total
+    (True, 6, 7)
+    """
+    _check_options(margin, jobs)
+    t0 = time.perf_counter()
+    chunks = ((chunk,) for chunk in _subsets.chunked(
+        _subsets.strongly_connected_subsets(network.graph), EXACT_CHUNK))
+
+    def serial(net: Network, chunk: Sequence[Subset]) -> _Summary:
+        return _summarise_subsets(net, chunk, margin, rtol)
+
+    def tasks() -> Iterator[tuple[Any, ...]]:
+        for (chunk,) in chunks:
+            yield (chunk, margin, rtol) if jobs > 1 else (chunk,)
+
+    s = _run(network, tasks(), serial, _worker_subsets, jobs, progress)
+    return _report_from(network, s, "exact", time.perf_counter() - t0)
+
+
+def check_brute_force(
+    network: Network,
+    *,
+    margin: float = DEFAULT_MARGIN,
+    rtol: float = WELL_POSED_RTOL,
+    jobs: int = 1,
+    max_subsystems: int = 30,
+    progress: Callable[[int], None] | None = None,
+) -> Assumption1Report:
+    """Assumption 1 by the literal enumeration of all ``2^N - 1`` sub-networks.
+
+    Parameters
+    ----------
+    network : Network
+    margin, rtol, jobs, progress
+        As for :func:`check_exact`.
+    max_subsystems : int
+        Refuse networks larger than this (``2^N`` grows fast); default 30.
+
+    Returns
+    -------
+    Assumption1Report
+
+    Raises
+    ------
+    ValueError
+        ``N > max_subsystems``.
+
+    Examples
+    --------
+    >>> from retro_lmi.system import Subsystem
+    >>> s = [Subsystem(k, [[-1.0]], [[1.0]], [[1.0]], [[1.0]]) for k in "ab"]
+    >>> net = Network(s, {("a", "b"): [[2.0]], ("b", "a"): [[2.0]]})
+    >>> r = check_brute_force(net)
+    >>> r.holds, r.smallest_unstable, r.subsets_checked
+    (False, ['a', 'b'], 3)
+    """
+    _check_options(margin, jobs)
+    n = network.N
+    if n > max_subsystems:
+        raise ValueError(
+            f"brute force over 2^{n} - 1 = {_subsets.total_subsets(n):,} subsets refused "
+            f"(N = {n} > max_subsystems = {max_subsystems}); use the exact method"
+        )
+    t0 = time.perf_counter()
+    stop = 1 << n
+
+    def serial(net: Network, start: int, end: int) -> _Summary:
+        return _summarise_masks(net, start, end, margin, rtol)
+
+    def tasks() -> Iterator[tuple[Any, ...]]:
+        for start in range(1, stop, BRUTE_CHUNK):
+            end = min(stop, start + BRUTE_CHUNK)
+            yield (start, end, margin, rtol) if jobs > 1 else (start, end)
+
+    s = _run(network, tasks(), serial, _worker_masks, jobs, progress)
+    return _report_from(network, s, "brute", time.perf_counter() - t0)
+
+
+# --------------------------------------------------------------------- certificate
+@dataclass
+class LyapunovCertificate:
+    """Block-diagonal Lyapunov certificate of Assumption 1 (``Z = 0`` only).
+
+    Attributes
+    ----------
+    holds : bool
+        A verified certificate was found: Assumption 1 holds.
+    applicable : bool
+        The network has no algebraic loops (every ``Z_i = 0``).
+    P : list of ndarray
+        The blocks ``P_i`` (empty when no certificate was found).
+    lyapunov_max_eig : float
+        Largest eigenvalue of ``A_cl^T P + P A_cl`` (numpy re-check; ``< 0``).
+    p_min_eig, p_max_eig : float
+        Extreme eigenvalues of ``P``.
+    decay_bound : float
+        ``lyapunov_max_eig / (2 p_max_eig)``: an upper bound on the spectral abscissa
+        of every sub-network.
+    status, solver : str
+        Solver outcome.
+    seconds : float
+    reason : str
+        Why the certificate does not decide, when it does not.
+    """
+
+    holds: bool
+    applicable: bool
+    P: list[NDArray[np.float64]]
+    lyapunov_max_eig: float
+    p_min_eig: float
+    p_max_eig: float
+    decay_bound: float
+    status: str
+    solver: str
+    seconds: float
+    reason: str = ""
+
+
+def lyapunov_certificate(
+    network: Network,
+    *,
+    solver: str | None = None,
+    eps: float = 1.0,
+) -> LyapunovCertificate:
+    """Search for ``P = blkdiag(P_i)`` with ``P >= I`` and ``A_cl^T P + P A_cl <= -eps I``.
+
+    The problem is homogeneous in ``P``, so the normalisation loses nothing: a
+    certificate exists iff this LMI is feasible. The answer is re-verified with
+    ``numpy.linalg.eigvalsh`` (``P > 0`` and ``A_cl^T P + P A_cl < 0`` with at least
+    half the requested margins) before it is reported as holding.
+
+    Parameters
+    ----------
+    network : Network
+    solver : {"CLARABEL", "SCS"}, optional
+    eps : float
+        Margin of the Lyapunov inequality (``> 0``).
+
+    Returns
+    -------
+    LyapunovCertificate
+        ``holds`` is False (with a ``reason``) when not applicable, infeasible,
+        failed or not verified; never a false ``holds``.
+
+    Examples
+    --------
+    >>> from retro_lmi.system import Subsystem
+    >>> s = [Subsystem(k, [[-1.0]], [[1.0]], [[1.0]], [[1.0]]) for k in "ab"]
+    >>> net = Network(s, {("a", "b"): [[0.5]], ("b", "a"): [[0.5]]})
+    >>> lyapunov_certificate(net).holds
+    True
+    """
+    import cvxpy as cp
+    import scipy.sparse as sp
+
+    from .exceptions import SolverError
+
+    t0 = time.perf_counter()
+    if not eps > 0:
+        raise ValueError(f"eps == {eps!r}, must be > 0")
+    if network.has_algebraic_loops:
+        return LyapunovCertificate(False, False, [], math.nan, math.nan, math.nan, math.nan,
+                                   "not_applicable", "", time.perf_counter() - t0,
+                                   "algebraic loops (Z != 0): A_cl(I) is not a principal "
+                                   "submatrix of A_cl; use the exact check")
+    st = network.stacked
+    acl = st["A"] + st["L"] @ st["M"] @ st["W"]
+    blocks = [cp.Variable((s.n, s.n), symmetric=True) for s in network.subsystems]
+    P = cp.bmat([[blocks[i] if i == j else np.zeros((network[i].n, network[j].n))
+                  for j in range(network.N)] for i in range(network.N)]) \
+        if network.N > 1 else blocks[0]
+    Acl = sp.csr_matrix(acl)
+    PA = P @ Acl
+    lyap = PA + PA.T
+    ntot = acl.shape[0]
+    cons = [b >> np.eye(b.shape[0]) for b in blocks]
+    cons.append(lyap << -eps * np.eye(ntot))
+    prob = cp.Problem(cp.Minimize(sum(cp.trace(b) for b in blocks)), cons)
+    try:
+        info = solve(prob, context="Lyapunov certificate of Assumption 1", solver=solver)
+    except SolverError as exc:
+        return LyapunovCertificate(False, True, [], math.nan, math.nan, math.nan, math.nan,
+                                   "infeasible_or_failed", "", time.perf_counter() - t0,
+                                   f"no block-diagonal Lyapunov certificate: {exc}")
+    Pv = [np.asarray((b.value + b.value.T) / 2) for b in blocks]
+    Pfull = np.zeros((ntot, ntot))
+    off = network.offsets["n"]
+    for k, b in enumerate(Pv):
+        Pfull[off[k]:off[k + 1], off[k]:off[k + 1]] = b
+    lmax = max_eig_sym(acl.T @ Pfull + Pfull @ acl)
+    pmin = min(min_eig_sym(b) for b in Pv)
+    pmax = max(float(np.linalg.eigvalsh(b)[-1]) for b in Pv)
+    ok = bool(pmin > 0.5 and lmax < -0.5 * eps)
+    reason = "" if ok else (
+        f"solver answer failed the numpy re-check (min eig P = {pmin:.3g}, "
+        f"max eig of A^T P + P A = {lmax:.3g})")
+    return LyapunovCertificate(ok, True, Pv if ok else [], lmax, pmin, pmax,
+                               lmax / (2 * pmax), info.status, info.solver,
+                               time.perf_counter() - t0, reason)
+
+
+def check_assumption1(
+    network: Network,
+    *,
+    method: Method = "auto",
+    margin: float = DEFAULT_MARGIN,
+    rtol: float = WELL_POSED_RTOL,
+    jobs: int = 1,
+    solver: str | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> Assumption1Report:
+    """Decide Assumption 1 with the requested method.
+
+    Parameters
+    ----------
+    network : Network
+    method : {"auto", "exact", "brute", "certificate"}
+        ``exact``: strongly connected sub-networks only (decides). ``brute``: all
+        ``2^N - 1`` subsets. ``certificate``: the block-diagonal Lyapunov LMI, falling
+        back to ``exact`` when it does not apply or fails (the report's ``method``
+        and ``notes`` say which route decided). ``auto``: ``exact`` for
+        ``N <= 40`` or with algebraic loops, else ``certificate``.
+    margin, rtol, jobs, progress
+        As for :func:`check_exact`.
+    solver : str, optional
+        Solver for the certificate.
+
+    Returns
+    -------
+    Assumption1Report
+
+    Examples
+    --------
+    >>> from retro_lmi.system import Subsystem
+    >>> s = [Subsystem(k, [[-1.0]], [[1.0]], [[1.0]], [[1.0]]) for k in "ab"]
+    >>> net = Network(s, {("a", "b"): [[0.5]], ("b", "a"): [[0.5]]})
+    >>> check_assumption1(net, method="certificate").method
+    'certificate'
+    """
+    if method not in ("auto", "exact", "brute", "certificate"):
+        raise ValueError(f"method == {method!r}, must be auto, exact, brute or certificate")
+    if method == "exact":
+        return check_exact(network, margin=margin, rtol=rtol, jobs=jobs, progress=progress)
+    if method == "brute":
+        return check_brute_force(network, margin=margin, rtol=rtol, jobs=jobs,
+                                 progress=progress)
+    if method == "auto" and (network.N <= AUTO_CERTIFICATE_ABOVE
+                             or network.has_algebraic_loops):
+        return check_exact(network, margin=margin, rtol=rtol, jobs=jobs, progress=progress)
+    t0 = time.perf_counter()
+    cert = lyapunov_certificate(network, solver=solver)
+    if cert.holds:
+        return Assumption1Report(
+            holds=True, well_posed=True, worst_abscissa=cert.decay_bound, worst_subset=[],
+            smallest_unstable=None, ill_posed_subsets=[], n_ill_posed=0, n_unstable=0,
+            subsets_checked=0, subsets_total=_subsets.total_subsets(network.N),
+            method="certificate", seconds=time.perf_counter() - t0, worst_is_bound=True,
+            notes=[f"decided by a block-diagonal Lyapunov certificate ({cert.solver}, "
+                   f"{cert.status}); worst_abscissa is the certified upper bound "
+                   f"max eig(A^T P + P A) / (2 max eig P)"],
+        )
+    report = check_exact(network, margin=margin, rtol=rtol, jobs=jobs, progress=progress)
+    report.notes.insert(0, f"certificate did not decide ({cert.reason}); "
+                           "the exact check decided")
+    report.seconds = time.perf_counter() - t0
+    return report
