@@ -45,7 +45,7 @@ from numpy.typing import NDArray
 
 from . import subsets as _subsets
 from .kernels import ClosedLoopBatch, closed_loop_batches, spectral_abscissa_batch
-from .lmi import max_eig_sym, min_eig_sym, solve
+from .lmi import max_eig_sym, min_eig_sym, solve, sym
 from .system import WELL_POSED_RTOL, Network
 
 __all__ = [
@@ -556,7 +556,7 @@ def lyapunov_certificate(
         return LyapunovCertificate(False, True, [], math.nan, math.nan, math.nan, math.nan,
                                    "infeasible_or_failed", "", time.perf_counter() - t0,
                                    f"no block-diagonal Lyapunov certificate: {exc}")
-    Pv = [np.asarray((b.value + b.value.T) / 2) for b in blocks]
+    Pv = [np.asarray(sym(np.asarray(b.value, dtype=float))) for b in blocks]
     Pfull = np.zeros((ntot, ntot))
     off = network.offsets["n"]
     for k, b in enumerate(Pv):

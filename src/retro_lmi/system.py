@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cached_property
 from typing import Any
 
@@ -111,7 +111,7 @@ def block_diag(blocks: Sequence[FloatArray], rows: int | None = None) -> FloatAr
     return out
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, init=False)
 class Subsystem:
     """One subsystem ``Sigma_i`` of eq. 1.
 
@@ -151,18 +151,35 @@ class Subsystem:
     L: FloatArray
     W: FloatArray
     C: FloatArray
-    B: FloatArray | None = None
-    Z: FloatArray | None = None
-    U: FloatArray | None = None
-    E: FloatArray | None = None
-    D: FloatArray | None = None
-    m: int | None = None
+    B: FloatArray
+    Z: FloatArray
+    U: FloatArray
+    E: FloatArray
+    D: FloatArray
+    m: int
 
-    def __post_init__(self) -> None:
-        if not isinstance(self.id, str) or not self.id:
-            raise ValueError(f"subsystem id must be a non-empty string, got {self.id!r}")
-        owner = f"subsystem {self.id!r}"
-        mats = {k: _as_matrix(getattr(self, k), owner, k) for k in _REQUIRED}
+    def __init__(
+        self,
+        id: str,  # noqa: A002 - the paper's and the file format's name
+        A: ArrayLike,
+        L: ArrayLike,
+        W: ArrayLike,
+        C: ArrayLike,
+        *,
+        B: ArrayLike | None = None,
+        Z: ArrayLike | None = None,
+        U: ArrayLike | None = None,
+        E: ArrayLike | None = None,
+        D: ArrayLike | None = None,
+        m: int | None = None,
+    ) -> None:
+        if not isinstance(id, str) or not id:
+            raise ValueError(f"subsystem id must be a non-empty string, got {id!r}")
+        object.__setattr__(self, "id", id)
+        raw: dict[str, Any] = {"A": A, "L": L, "W": W, "C": C, "B": B, "Z": Z, "U": U,
+                               "E": E, "D": D}
+        owner = f"subsystem {id!r}"
+        mats = {k: _as_matrix(raw[k], owner, k) for k in _REQUIRED}
         A = mats["A"]
         if A.shape[0] != A.shape[1]:
             raise DimensionError(f"{owner}, matrix A: expected a square matrix, found {A.shape}")
@@ -175,9 +192,7 @@ class Subsystem:
         p = mats["L"].shape[1]
         q = mats["W"].shape[0]
         l_ = mats["C"].shape[0]
-        given = {k: _as_matrix(getattr(self, k), owner, k) for k in _OPTIONAL
-                 if getattr(self, k) is not None}
-        m = self.m
+        given = {k: _as_matrix(raw[k], owner, k) for k in _OPTIONAL if raw[k] is not None}
         for k in ("B", "U", "D"):
             if k in given:
                 m_k = given[k].shape[1]
@@ -227,7 +242,6 @@ class Subsystem:
     @property
     def has_feedthrough(self) -> bool:
         """Whether ``Z_i`` or ``E_i`` is nonzero (algebraic paths through ``v_i``)."""
-        assert self.Z is not None and self.E is not None
         return bool(np.any(self.Z) or np.any(self.E))
 
     def matrices(self) -> dict[str, FloatArray]:
@@ -264,7 +278,7 @@ def _normalise_couplings(
     return out
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, init=False)
 class Network:
     """N subsystems and their couplings ``v_i = sum_j M_ij w_j``.
 
@@ -296,11 +310,18 @@ class Network:
     """
 
     subsystems: tuple[Subsystem, ...]
-    couplings: Mapping[tuple[str, str], FloatArray] = field(default_factory=dict)
-    name: str = ""
+    couplings: Mapping[tuple[str, str], FloatArray]
+    name: str
 
-    def __post_init__(self) -> None:
-        subs = tuple(self.subsystems)
+    def __init__(
+        self,
+        subsystems: Iterable[Subsystem],
+        couplings: Mapping[tuple[str, str], ArrayLike]
+        | Iterable[tuple[str, str, ArrayLike]] = (),
+        name: str = "",
+    ) -> None:
+        object.__setattr__(self, "name", str(name))
+        subs = tuple(subsystems)
         if not subs:
             raise ValueError("a network needs at least one subsystem")
         for s in subs:
@@ -313,7 +334,7 @@ class Network:
                 raise ValueError(f"duplicate subsystem id {i!r}")
             seen.add(i)
         by_id = {s.id: s for s in subs}
-        raw = _normalise_couplings(self.couplings)
+        raw = _normalise_couplings(couplings)
         cpl: dict[tuple[str, str], FloatArray] = {}
         for (to, frm), M in raw.items():
             for role, sid in (("to", to), ("from", frm)):
@@ -641,7 +662,7 @@ class SubNetwork:
             )
         if rhs.shape[0] == 0:
             return rhs.copy()
-        return np.linalg.solve(self.phi, rhs)
+        return np.asarray(np.linalg.solve(self.phi, rhs), dtype=float)
 
     @cached_property
     def w_map(self) -> tuple[FloatArray, FloatArray]:
