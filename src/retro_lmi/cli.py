@@ -7,6 +7,7 @@ Exit status: 0 success (for ``check``: Assumption 1 holds), 1 a negative verdict
 from __future__ import annotations
 
 import json
+import math
 import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -143,6 +144,174 @@ def check(
         for note in report.notes:
             typer.echo(f"  note: {note}")
     raise typer.Exit(EXIT_OK if report.holds else EXIT_NEGATIVE)
+
+
+def _parse_weight(text: str | None, name: str) -> Any:
+    """An LQR weight from the command line: a number (times I) or a JSON matrix."""
+    if text is None:
+        return None
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError:
+        _fail(f"{name} {text!r}: give a number or a JSON matrix such as [[1, 0], [0, 2]]")
+    if isinstance(value, bool) or not isinstance(value, int | float | list):
+        _fail(f"{name} {text!r}: give a number or a JSON matrix")
+    return value
+
+
+def _parse_region(text: str | None, decay: float | None) -> Any:
+    """``--region decay=1,disk=-3:2.5,sector=0.6`` (sector in radians, or ``45deg``)."""
+    from .observers.local import Region
+
+    if text is None:
+        return None if decay is None else Region(decay=decay)
+    parts: dict[str, Any] = {}
+    for item in text.split(","):
+        key, sep, val = item.strip().partition("=")
+        if not sep:
+            _fail(f"--region item {item!r}: expected key=value with key decay, disk or sector")
+        try:
+            if key == "decay":
+                parts["decay"] = float(val)
+            elif key == "disk":
+                c, _, r = val.partition(":")
+                parts["disk"] = (float(c), float(r))
+            elif key == "sector":
+                parts["sector"] = (math.radians(float(val[:-3])) if val.endswith("deg")
+                                   else float(val))
+            else:
+                _fail(f"--region key {key!r}: use decay, disk (center:radius) or sector")
+        except ValueError:
+            _fail(f"--region item {item!r}: not a number")
+    if decay is not None:
+        if "decay" in parts:
+            _fail("give the decay rate either in --decay or in --region, not both")
+        parts["decay"] = decay
+    with _bad_input():
+        return Region(**parts)
+
+
+@app.command()
+def design(
+    system: SystemArg = None,
+    example: ExampleOpt = None,
+    method: Annotated[str, typer.Option(help="retrofit | naive | conventional | zero")
+                      ] = "retrofit",
+    decay: Annotated[float | None, typer.Option(help="Required decay rate: error "
+                                                "eigenvalues with Re < -DECAY.")] = None,
+    region: Annotated[str | None, typer.Option(help="LMI region, e.g. "
+                                               "'decay=1,disk=-3:2.5,sector=45deg'.")] = None,
+    lqr_q: Annotated[str | None, typer.Option("--lqr-q", help="Riccati state weight Q "
+                                              "(number or JSON matrix).")] = None,
+    lqr_r: Annotated[str | None, typer.Option("--lqr-r", help="Riccati output weight R "
+                                              "(number or JSON matrix).")] = None,
+    max_gain: Annotated[float | None, typer.Option(help="Bound on ||H_i|| (LMI designs)."
+                                                   )] = None,
+    max_decay: Annotated[bool, typer.Option("--max-decay", help="Retrofit: maximise each "
+                                            "local decay rate with ||H_i|| <= max-gain.")
+                         ] = False,
+    form: Annotated[str, typer.Option(help="Conventional: structured (one full-network "
+                                      "LMI) or local (local LQR gains in eq. 2).")
+                    ] = "structured",
+    subsets: Annotated[str, typer.Option(help="Naive: all | strongly_connected | full.")
+                       ] = "all",
+    max_subsystems: Annotated[int, typer.Option(help="Naive: refuse larger N.")] = 12,
+    output: Annotated[Path | None, typer.Option("-o", "--output", help="Write the gains "
+                                                "(retro-lmi/gains@1).")] = None,
+    json_out: JsonOpt = False,
+) -> None:
+    """Design observer gains (written as retro-lmi/gains@1 with -o)."""
+    from .observers.designs import (
+        conventional_design,
+        naive_design,
+        retrofit_design,
+        zero_design,
+    )
+
+    net = _load_system(system, example)
+    Q = _parse_weight(lqr_q, "--lqr-q")
+    R = _parse_weight(lqr_r, "--lqr-r")
+    reg = _parse_region(region, decay)
+    with _bad_input():
+        if method == "zero":
+            d = zero_design(net)
+        elif method == "retrofit":
+            if reg is not None and (Q is not None or R is not None):
+                _fail("--lqr-q/--lqr-r (Riccati) and --decay/--region (LMI) exclude each other")
+            if max_decay:
+                d = retrofit_design(net, method="max-decay", max_gain=max_gain)
+            elif reg is not None:
+                d = retrofit_design(net, method="lmi", region=reg, max_gain=max_gain)
+            else:
+                d = retrofit_design(net, method="riccati", Q=Q, R=R)
+        elif method == "conventional":
+            if form not in ("structured", "local"):
+                _fail(f"--form {form!r}: use structured or local")
+            d = conventional_design(net, method=form,  # type: ignore[arg-type]
+                                    decay=decay, max_gain=max_gain, Q=Q, R=R)
+        elif method == "naive":
+            if subsets not in ("all", "strongly_connected", "full"):
+                _fail(f"--subsets {subsets!r}: use all, strongly_connected or full")
+            d = naive_design(net, decay=decay, subsets=subsets,  # type: ignore[arg-type]
+                             max_subsystems=max_subsystems, max_gain=max_gain)
+        else:
+            _fail(f"--method {method!r}: use retrofit, naive, conventional or zero")
+    if output is not None:
+        with _bad_input():
+            rio.write_gains(output, d.gains, design=d.name, meta=d.summary())
+    if json_out:
+        out = d.summary()
+        out["gains"] = {k: v.tolist() for k, v in d.gains.items()}
+        if output is not None:
+            out["output"] = str(output)
+        _print_json(out)
+    else:
+        typer.echo(f"{d.name} design for {net.name or 'system'} (N = {net.N}): {d.status}, "
+                   f"{d.seconds:.3g} s, {d.n_lmis} LMIs, {d.n_riccati} Riccati equations")
+        for note in d.notes:
+            typer.echo(f"  note: {note}")
+        if d.local:
+            worst = max(d.local.values(), key=lambda g: g.abscissa)
+            typer.echo(f"  slowest local error pole: {worst.abscissa:.6g}")
+        if output is not None:
+            typer.echo(f"  gains written to {output}")
+        elif not json_out:
+            typer.echo("  (no -o given: gains not written)")
+
+
+@app.command()
+def verify(
+    system: Annotated[Path, typer.Argument(help="System file (retro-lmi/system@1).")],
+    gains: Annotated[Path, typer.Argument(help="Gains file (retro-lmi/gains@1).")],
+    method: Annotated[str, typer.Option(help="auto | exact | brute")] = "auto",
+    json_out: JsonOpt = False,
+) -> None:
+    """Verify the same gains as zero, eq. 2 (conventional) and eq. 6 (retrofit) on
+    every sub-network. Exit 0 when the retrofit observer is stable on all of them."""
+    from .verify import verify_gains
+
+    net = _load_system(system, None)
+    if method not in ("auto", "exact", "brute"):
+        _fail(f"--method {method!r}: use auto, exact or brute")
+    with _bad_input():
+        H = rio.read_gains(gains, net)
+        rep = verify_gains(net, H, method=method)  # type: ignore[arg-type]
+    ok = rep["retrofit"].stable_everywhere and (rep["retrofit"].theorem_max_error or 0) < 1e-6
+    if json_out:
+        _print_json(rep.to_dict())
+    else:
+        typer.echo(f"verification of {gains} on {net.name or 'system'} (N = {net.N}), "
+                   f"method {rep.method}, {rep.seconds:.3g} s")
+        for name, r in rep.results.items():
+            typer.echo(f"  {name:12s} worst abscissa {r.worst_abscissa:+.6g} at "
+                       f"{_fmt_subset(r.worst_subset)}; unstable {r.n_unstable:,} of "
+                       f"{r.subsets_checked:,}; full network {r.full_abscissa:+.6g}")
+        rr = rep["retrofit"]
+        typer.echo(f"  retrofit theorem max error {rr.theorem_max_error:.2e}, retrofit "
+                   f"condition max {rr.retrofit_condition_max:.2e}")
+        for note in rep.notes:
+            typer.echo(f"  note: {note}")
+    raise typer.Exit(EXIT_OK if ok else EXIT_NEGATIVE)
 
 
 @app.command("examples")

@@ -12,7 +12,7 @@ A *subset* is a sorted tuple of subsystem positions ``0..N-1``; a *row batch* is
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -126,56 +126,72 @@ class ClosedLoopBatch:
         ``rcond > rtol``.
     A_cl : ndarray (b, n_I, n_I)
         ``A_cl(I)``; rows that are ill-posed hold NaN.
+    C_cl : ndarray (b, l_I, n_I) or None
+        ``C_cl(I)`` when asked for (``with_output=True``).
+    x_index, y_index : ndarray (b, n_I), (b, l_I) or None
+        Indices of the members' states and measurements in the network's stacks.
     """
 
     rows: IntArray
     rcond: FloatArray
     well_posed: NDArray[np.bool_]
     A_cl: FloatArray
+    C_cl: FloatArray | None = None
+    x_index: IntArray | None = None
+    y_index: IntArray | None = None
 
 
-def _closed_loop_part(network: Network, rows: IntArray, rtol: float) -> ClosedLoopBatch:
+def _closed_loop_part(network: Network, rows: IntArray, rtol: float,
+                      with_output: bool = False) -> ClosedLoopBatch:
     st = network.stacked
     ix = _gather(network, rows, "n")
-    b, nI = ix.shape
+    iy = _gather(network, rows, "l") if with_output else None
+    b = ix.shape[0]
     if not network.has_algebraic_loops:
-        full = _full_closed_loop(network)
-        acl = full[ix[:, :, None], ix[:, None, :]]
-        ones = np.ones(b)
-        return ClosedLoopBatch(rows, ones, np.ones(b, dtype=bool), acl)
+        full_a, full_c = _full_closed_loop(network)
+        acl = full_a[ix[:, :, None], ix[:, None, :]]
+        ccl = full_c[iy[:, :, None], ix[:, None, :]] if iy is not None else None
+        return ClosedLoopBatch(rows, np.ones(b), np.ones(b, dtype=bool), acl, ccl, ix, iy)
     iv = _gather(network, rows, "p")
     iw = _gather(network, rows, "q")
     A = st["A"][ix[:, :, None], ix[:, None, :]]
+    C = st["C"][iy[:, :, None], ix[:, None, :]] if iy is not None else None
+    q = iw.shape[1]
+    if q == 0 or iv.shape[1] == 0:
+        return ClosedLoopBatch(rows, np.ones(b), np.ones(b, dtype=bool), A, C, ix, iy)
     L = st["L"][ix[:, :, None], iv[:, None, :]]
     W = st["W"][iw[:, :, None], ix[:, None, :]]
     Z = st["Z"][iw[:, :, None], iv[:, None, :]]
     M = st["M"][iv[:, :, None], iw[:, None, :]]
-    q = iw.shape[1]
-    if q == 0 or iv.shape[1] == 0:
-        return ClosedLoopBatch(rows, np.ones(b), np.ones(b, dtype=bool), A)
     phi = np.eye(q)[None, :, :] - Z @ M
     sv = np.linalg.svd(phi, compute_uv=False)
     with np.errstate(divide="ignore", invalid="ignore"):
         rcond = np.where(sv[:, 0] > 0, sv[:, -1] / sv[:, 0], 0.0)
     ok = rcond > rtol
     acl = np.full_like(A, np.nan)
+    ccl = None if C is None else np.full_like(C, np.nan)
     if np.any(ok):
-        x = np.linalg.solve(phi[ok], W[ok])
-        acl[ok] = A[ok] + L[ok] @ M[ok] @ x
-    return ClosedLoopBatch(rows, rcond, ok, acl)
+        x = M[ok] @ np.linalg.solve(phi[ok], W[ok])
+        acl[ok] = A[ok] + L[ok] @ x
+        if ccl is not None and C is not None and iy is not None:
+            E = st["E"][iy[ok][:, :, None], iv[ok][:, None, :]]
+            ccl[ok] = C[ok] + E @ x
+    return ClosedLoopBatch(rows, rcond, ok, acl, ccl, ix, iy)
 
 
 _FULL_CACHE_ATTR = "_retro_lmi_full_closed_loop"
 
 
-def _full_closed_loop(network: Network) -> FloatArray:
-    """``A + L M W`` of the full network (valid for principal blocks when ``Z = 0``)."""
+def _full_closed_loop(network: Network) -> tuple[FloatArray, FloatArray]:
+    """``A + L M W`` and ``C + E M W`` of the full network (principal blocks give
+    ``A_cl(I)``, ``C_cl(I)`` when ``Z = 0``)."""
     cached = network.__dict__.get(_FULL_CACHE_ATTR)
     if cached is None:
         st = network.stacked
-        cached = st["A"] + st["L"] @ st["M"] @ st["W"]
+        mw = st["M"] @ st["W"]
+        cached = (st["A"] + st["L"] @ mw, st["C"] + st["E"] @ mw)
         network.__dict__[_FULL_CACHE_ATTR] = cached
-    return np.asarray(cached)
+    return cached[0], cached[1]
 
 
 def closed_loop_batches(
@@ -183,6 +199,7 @@ def closed_loop_batches(
     subsets: Iterable[Sequence[int]] | dict[int, IntArray],
     *,
     rtol: float = WELL_POSED_RTOL,
+    with_output: bool = False,
 ) -> Iterator[ClosedLoopBatch]:
     """Closed-loop matrices ``A_cl(I)`` of many sub-networks, batched by shape.
 
@@ -192,6 +209,8 @@ def closed_loop_batches(
     subsets : iterable of sorted position tuples, or ``{k: (b, k) array}``
     rtol : float
         Well-posedness threshold on the reciprocal condition number.
+    with_output : bool
+        Also compute ``C_cl(I)`` (and the measurement indices).
 
     Yields
     ------
@@ -220,16 +239,4 @@ def closed_loop_batches(
         if rows.shape[0] == 0:
             continue
         for part in _split_by_totals(network, rows):
-            yield _closed_loop_part(network, part, rtol)
-
-
-def map_batches(
-    network: Network,
-    subsets: Iterable[Sequence[int]] | dict[int, IntArray],
-    func: Callable[[ClosedLoopBatch], None],
-    *,
-    rtol: float = WELL_POSED_RTOL,
-) -> None:
-    """Call ``func`` on every :class:`ClosedLoopBatch` of ``subsets``."""
-    for batch in closed_loop_batches(network, subsets, rtol=rtol):
-        func(batch)
+            yield _closed_loop_part(network, part, rtol, with_output)

@@ -127,17 +127,19 @@ def _unstable_key(c: tuple[Subset, float]) -> tuple[int, float, Subset]:
     return (len(c[0]), -c[1], c[0])
 
 
-def _summarise(batch: ClosedLoopBatch, margin: float) -> _Summary:
-    out = _Summary(checked=int(batch.rows.shape[0]))
-    ok = batch.well_posed
-    bad = np.nonzero(~ok)[0]
+def summarise_values(rows: NDArray[np.int64], alpha: NDArray[np.float64],
+                     well_posed: NDArray[np.bool_], margin: float) -> _Summary:
+    """Summary of one batch of equally sized subsets with abscissas ``alpha``
+    (entries of ill-posed rows are ignored)."""
+    out = _Summary(checked=int(rows.shape[0]))
+    bad = np.nonzero(~well_posed)[0]
     if bad.size:
         out.n_ill_posed = int(bad.size)
-        out.ill_posed = [tuple(int(x) for x in batch.rows[i]) for i in bad[:MAX_LISTED]]
-    if not np.any(ok):
+        out.ill_posed = [tuple(int(x) for x in rows[i]) for i in bad[:MAX_LISTED]]
+    if not np.any(well_posed):
         return out
-    rows = batch.rows[ok]
-    alpha = spectral_abscissa_batch(batch.A_cl[ok])
+    rows = rows[well_posed]
+    alpha = alpha[well_posed]
     top = float(alpha.max())
     out.worst_value = top
     near = np.nonzero(alpha >= top - _worst_tol(top))[0]
@@ -150,6 +152,14 @@ def _summarise(batch: ClosedLoopBatch, margin: float) -> _Summary:
         best = min(unstable, key=lambda i: (-alpha[i], tuple(rows[i])))
         out.smallest_unstable = (tuple(int(x) for x in rows[best]), float(alpha[best]))
     return out
+
+
+def _summarise(batch: ClosedLoopBatch, margin: float) -> _Summary:
+    alpha = np.full(batch.rows.shape[0], np.nan)
+    ok = batch.well_posed
+    if np.any(ok):
+        alpha[ok] = spectral_abscissa_batch(batch.A_cl[ok])
+    return summarise_values(batch.rows, alpha, ok, margin)
 
 
 def _summarise_subsets(network: Network, subsets: Sequence[Subset], margin: float,

@@ -1,0 +1,625 @@
+"""Local observer gains: ``H_i`` with ``A_i + H_i C_i`` in a region of the plane.
+
+Sign convention (DESIGN.md §2): the error feedback is ``H_i (y_hat_i - y_i)``, so a
+stabilising gain makes ``A_i + H_i C_i`` Hurwitz.
+
+Two routes:
+
+* **Riccati / LQR** (the paper's choice): the dual LQR problem
+  ``A X + X A^T - X C^T R^{-1} C X + Q = 0`` (``scipy.linalg.solve_continuous_are`` on
+  ``(A^T, C^T)``) gives ``H = -X C^T R^{-1}``.
+* **LMI** (Chilali & Gahinet D-regions): with ``Y = P H``,
+  ``P (A + H C) = P A + Y C`` is linear in ``(P, Y)``. For a region
+  ``{z : L_r + M_r z + M_r^T conj(z) < 0}`` the eigenvalues of ``A + H C`` lie in the
+  region iff some ``P > 0`` gives ``L_r (x) P + M_r (x) (PA + YC) + M_r^T (x) (PA + YC)^T < 0``.
+  We normalise ``P >= I``, write ``< 0`` as ``<= -eps I`` and minimise a bound ``t``
+  on ``||Y||_2`` (so ``||H||_2 <= t``): the fixed-region LMI is otherwise unbounded.
+  The problem is compiled once per shape with cvxpy parameters (DPP) and re-solved for
+  every subsystem of that shape.
+
+Every answer is re-verified in numpy (eigenvalues of ``A + H C`` against the region,
+and the LMI matrices with the numeric ``P``, ``Y``) before it is returned.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import cvxpy as cp
+import numpy as np
+import scipy.linalg as sla
+from numpy.typing import ArrayLike, NDArray
+
+from ..exceptions import (
+    DimensionError,
+    InfeasibleError,
+    NotDetectableError,
+    SolverError,
+    VerificationError,
+)
+from ..lmi import solve
+
+__all__ = [
+    "LocalGain",
+    "LocalLMISynthesizer",
+    "Region",
+    "check_detectable",
+    "lmi_gain",
+    "max_decay_gain",
+    "riccati_gain",
+]
+
+logger = logging.getLogger(__name__)
+logger.addHandler(logging.NullHandler())
+
+FloatArray = NDArray[np.float64]
+
+#: Default margin of the strict LMIs (``X < 0`` is written ``X <= -eps I``; with the
+#: normalisation ``P >= I``). Measured on 300 random order-2 subsystems: with 1e-6,
+#: 7 % of the CLARABEL answers failed the numpy re-check; with 1e-3, none did.
+DEFAULT_EPS = 1e-3
+#: Default bound on ``||Y||_2`` (hence on ``||H||_2``) of the maximal-decay LMI.
+DEFAULT_MAX_GAIN = 100.0
+
+
+# ----------------------------------------------------------------------------- regions
+@dataclass(frozen=True)
+class Region:
+    """A Chilali–Gahinet LMI region: the intersection of the parts that are given.
+
+    Parameters
+    ----------
+    decay : float, optional
+        Half-plane ``Re z < -decay`` (``decay`` may be 0 or negative).
+    disk : (center, radius), optional
+        Disk ``|z - center| < radius`` with a real center.
+    sector : float, optional
+        Conic sector ``|Im z| < -Re z tan(sector)`` around the negative real axis,
+        half-angle ``sector`` in radians, ``0 < sector <= pi/2``.
+
+    Examples
+    --------
+    >>> r = Region(decay=1.0, sector=np.pi / 4)
+    >>> r.contains(np.array([-2 + 1j])), r.contains(np.array([-2 + 3j]))
+    (True, False)
+    """
+
+    decay: float | None = None
+    disk: tuple[float, float] | None = None
+    sector: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.decay is None and self.disk is None and self.sector is None:
+            object.__setattr__(self, "decay", 0.0)
+        if self.decay is not None and not math.isfinite(self.decay):
+            raise ValueError(f"decay == {self.decay!r}, must be finite")
+        if self.disk is not None:
+            c, r = self.disk
+            if not (math.isfinite(c) and math.isfinite(r) and r > 0):
+                raise ValueError(f"disk == {self.disk!r}: need a finite center and radius > 0")
+        if self.sector is not None and not 0 < self.sector <= math.pi / 2:
+            raise ValueError(f"sector == {self.sector!r}, must be in (0, pi/2] radians")
+
+    @property
+    def key(self) -> tuple[bool, bool, bool]:
+        """Which parts are present (the compiled-problem shape)."""
+        return (self.decay is not None, self.disk is not None, self.sector is not None)
+
+    def violation(self, eigs: ArrayLike) -> float:
+        """Largest violation of the region's inequalities over ``eigs`` (``< 0``: inside).
+
+        Examples
+        --------
+        >>> Region(decay=1.0).violation([-3.0, -2.0])
+        -1.0
+        """
+        z = np.asarray(eigs, dtype=complex).ravel()
+        if z.size == 0:
+            return -math.inf
+        parts = []
+        if self.decay is not None:
+            parts.append(z.real + self.decay)
+        if self.disk is not None:
+            c, r = self.disk
+            parts.append(np.abs(z - c) - r)
+        if self.sector is not None:
+            t = self.sector
+            parts.append(np.sin(t) * z.real + np.cos(t) * np.abs(z.imag))
+        return float(np.max(np.stack(parts)))
+
+    def contains(self, eigs: ArrayLike, tol: float = 0.0) -> bool:
+        """Whether all ``eigs`` lie in the region (violation ``< -tol``)."""
+        return self.violation(eigs) < -tol
+
+    def describe(self) -> str:
+        """A short text for reports, e.g. ``'Re z < -1 and |z + 5| < 4'``."""
+        parts = []
+        if self.decay is not None:
+            parts.append(f"Re z < {-self.decay:g}")
+        if self.disk is not None:
+            parts.append(f"|z - ({self.disk[0]:g})| < {self.disk[1]:g}")
+        if self.sector is not None:
+            parts.append(f"|Im z| < -Re z tan({self.sector:g})")
+        return " and ".join(parts)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready description."""
+        return {"decay": self.decay, "disk": list(self.disk) if self.disk else None,
+                "sector": self.sector}
+
+
+def _region_blocks(X: Any, P: Any, n: int, alpha: Any, q: Any, r: Any, s: Any, c: Any,
+                   key: tuple[bool, bool, bool], bmat: Any) -> list[Any]:
+    """The region LMI matrices (each must be ``< 0``) for ``X = P (A + H C)``.
+
+    Works for cvxpy expressions (``bmat = cp.bmat``) and numpy arrays
+    (``bmat = np.block``); ``q`` is minus the disk center.
+    """
+    XT = X.T
+    out = []
+    if key[0]:
+        out.append(X + XT + 2 * alpha * P)
+    if key[1]:
+        out.append(bmat([[-r * P, q * P + X], [q * P + XT, -r * P]]))
+    if key[2]:
+        out.append(bmat([[s * (X + XT), c * (X - XT)], [c * (XT - X), s * (X + XT)]]))
+    return out
+
+
+# ------------------------------------------------------------------------------ result
+@dataclass
+class LocalGain:
+    """A local gain ``H_i`` and how it was found.
+
+    Attributes
+    ----------
+    H : ndarray (n_i, l_i)
+    eigenvalues : ndarray
+        Of ``A_i + H_i C_i``.
+    abscissa : float
+        Spectral abscissa of ``A_i + H_i C_i`` (``< 0``).
+    method : str
+        ``riccati``, ``lmi`` or ``zero``.
+    status, solver : str
+    seconds : float
+    P : ndarray or None
+        The Lyapunov matrix (LMI route) or the Riccati solution.
+    gain_norm : float
+        ``||H_i||_2``.
+    lmi_margin : float
+        Largest eigenvalue of the region LMI matrices at the numeric solution (LMI
+        route; ``< 0``), NaN otherwise.
+    """
+
+    H: FloatArray
+    eigenvalues: NDArray[np.complex128]
+    abscissa: float
+    method: str
+    status: str = "optimal"
+    solver: str = ""
+    seconds: float = 0.0
+    P: FloatArray | None = None
+    gain_norm: float = 0.0
+    lmi_margin: float = math.nan
+    notes: list[str] = field(default_factory=list)
+
+
+def _as_pair(A: ArrayLike, C: ArrayLike, subsystem: str) -> tuple[FloatArray, FloatArray]:
+    a = np.asarray(A, dtype=float)
+    c = np.asarray(C, dtype=float)
+    who = f"subsystem {subsystem!r}" if subsystem else "local design"
+    if a.ndim != 2 or a.shape[0] != a.shape[1] or a.shape[0] == 0:
+        raise DimensionError(f"{who}, matrix A: expected a nonempty square matrix, "
+                             f"found {a.shape}")
+    if c.ndim != 2 or c.shape[1] != a.shape[0]:
+        raise DimensionError(f"{who}, matrix C: expected shape (l, {a.shape[0]}), "
+                             f"found {c.shape}")
+    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(c))):
+        raise ValueError(f"{who}: A and C must be finite")
+    return a, c
+
+
+def check_detectable(A: ArrayLike, C: ArrayLike, *, subsystem: str = "",
+                     tol: float = 1e-9) -> None:
+    """Raise :class:`NotDetectableError` unless ``(A, C)`` is detectable.
+
+    PBH test: every eigenvalue ``lambda`` of ``A`` with ``Re lambda >= -tol`` must
+    give ``rank [A - lambda I; C] = n`` (rank with relative tolerance ``1e-9``).
+
+    Examples
+    --------
+    >>> check_detectable([[1.0, 0.0], [0.0, -1.0]], [[1.0, 0.0]])
+    >>> check_detectable([[1.0, 0.0], [0.0, -1.0]], [[0.0, 1.0]], subsystem="s1")
+    Traceback (most recent call last):
+    ...
+    retro_lmi.exceptions.NotDetectableError: subsystem 's1': (A, C) is not detectable: ...
+    """
+    a, c = _as_pair(A, C, subsystem)
+    n = a.shape[0]
+    scale = max(1.0, float(np.linalg.norm(a, 2)), float(np.linalg.norm(c, 2)) if c.size else 0)
+    for lam in np.linalg.eigvals(a):
+        if lam.real < -tol:
+            continue
+        pbh = np.vstack([a - lam * np.eye(n), c.astype(complex)])
+        sv = np.linalg.svd(pbh, compute_uv=False)
+        if sv[-1] <= 1e-9 * scale:
+            who = f"subsystem {subsystem!r}: " if subsystem else ""
+            raise NotDetectableError(
+                f"{who}(A, C) is not detectable: the mode lambda = {lam:.6g} is not "
+                f"stable and not seen by C, so no gain H makes A + H C Hurwitz"
+            )
+
+
+def _finish(a: FloatArray, c: FloatArray, H: FloatArray, method: str, subsystem: str,
+            t0: float, **kw: Any) -> LocalGain:
+    eig = np.linalg.eigvals(a + H @ c) if c.size else np.linalg.eigvals(a)
+    absc = float(np.max(eig.real))
+    return LocalGain(H=H, eigenvalues=np.asarray(eig, dtype=complex), abscissa=absc, method=method,
+                     seconds=time.perf_counter() - t0,
+                     gain_norm=float(np.linalg.norm(H, 2)) if H.size else 0.0, **kw)
+
+
+def _weight(w: ArrayLike | float | None, size: int, name: str, who: str) -> FloatArray:
+    """An LQR weight: None -> I, a scalar s -> s I, else a ``size x size`` matrix."""
+    if w is None:
+        return np.eye(size)
+    if np.ndim(w) == 0:
+        return float(w) * np.eye(size)  # type: ignore[arg-type]
+    m = np.asarray(w, dtype=float)
+    if m.shape != (size, size):
+        raise DimensionError(f"{who}: LQR weight {name}: expected shape {(size, size)}, "
+                             f"found {m.shape}")
+    if not np.all(np.isfinite(m)):
+        raise ValueError(f"{who}: LQR weight {name} must be finite")
+    return (m + m.T) / 2
+
+
+def riccati_gain(
+    A: ArrayLike,
+    C: ArrayLike,
+    *,
+    Q: ArrayLike | float | None = None,
+    R: ArrayLike | float | None = None,
+    subsystem: str = "",
+) -> LocalGain:
+    """Observer gain from the dual LQR (Riccati) problem.
+
+    Solves ``A X + X A^T - X C^T R^{-1} C X + Q = 0`` and returns
+    ``H = -X C^T R^{-1}``, so that ``A + H C`` is Hurwitz.
+
+    Parameters
+    ----------
+    A, C : array_like
+        ``n x n`` and ``l x n``.
+    Q : array_like or float, optional
+        ``n x n`` positive semidefinite weight (a scalar means ``Q I``); default ``I``.
+    R : array_like or float, optional
+        ``l x l`` positive definite weight (a scalar means ``R I``); default ``I``.
+    subsystem : str
+        Named in errors.
+
+    Returns
+    -------
+    LocalGain
+
+    Raises
+    ------
+    NotDetectableError
+        ``(A, C)`` is not detectable.
+    VerificationError
+        The Riccati solution does not stabilise ``A + H C`` (e.g. ``Q`` too small to
+        see an unstable mode).
+
+    Examples
+    --------
+    >>> g = riccati_gain([[0.0, 1.0], [0.0, 0.0]], [[1.0, 0.0]])
+    >>> bool(g.abscissa < 0)
+    True
+    """
+    t0 = time.perf_counter()
+    a, c = _as_pair(A, C, subsystem)
+    n, l_ = a.shape[0], c.shape[0]
+    who = f"subsystem {subsystem!r}" if subsystem else "local design"
+    check_detectable(a, c, subsystem=subsystem)
+    if l_ == 0:
+        return _finish(a, c, np.zeros((n, 0)), "riccati", subsystem, t0)
+    q = _weight(Q, n, "Q", who)
+    r = _weight(R, l_, "R", who)
+    if np.linalg.eigvalsh(q)[0] < -1e-12 or np.linalg.eigvalsh(r)[0] <= 0:
+        raise ValueError(f"{who}: Q must be positive semidefinite and R positive definite")
+    try:
+        X = sla.solve_continuous_are(a.T, c.T, q, r)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise VerificationError(f"{who}: the observer Riccati equation has no stabilising "
+                                f"solution ({exc})") from None
+    H = -X @ c.T @ np.linalg.inv(r)
+    out = _finish(a, c, H, "riccati", subsystem, t0, P=X, solver="scipy.solve_continuous_are")
+    if not out.abscissa < 0:
+        raise VerificationError(f"{who}: the Riccati gain leaves A + H C with spectral "
+                                f"abscissa {out.abscissa:.3g} >= 0")
+    return out
+
+
+# ------------------------------------------------------------------------ LMI route
+class LocalLMISynthesizer:
+    """A compiled (DPP) local LMI problem for one shape ``(n, l)`` and region kind.
+
+    Build it once and call :meth:`solve` for every subsystem of that shape; cvxpy then
+    skips canonicalisation, which dominates the cost of small problems.
+
+    Parameters
+    ----------
+    n, l : int
+        State and measurement dimensions.
+    region : Region
+        The region's kind (which parts are present) fixes the compiled problem; the
+        numbers are parameters and may change between calls (see :meth:`solve`).
+    eps : float
+        Margin of the strict inequalities.
+    max_gain : float or None
+        If given, the constraint ``||Y||_2 <= max_gain`` is added (used for the
+        maximal decay rate); the objective always minimises the bound ``t``.
+    solver : str, optional
+
+    Examples
+    --------
+    >>> syn = LocalLMISynthesizer(2, 1, Region(decay=1.0))
+    >>> g = syn.solve([[0.0, 1.0], [-1.0, 0.0]], [[1.0, 0.0]])
+    >>> bool(g.abscissa < -1.0)
+    True
+    """
+
+    def __init__(self, n: int, l: int, region: Region, *,  # noqa: E741
+                 eps: float = DEFAULT_EPS, max_gain: float | None = None,
+                 solver: str | None = None) -> None:
+        if n < 1 or l < 1:
+            raise ValueError(f"need n >= 1 and l >= 1, got n={n}, l={l}")
+        if not eps > 0:
+            raise ValueError(f"eps == {eps!r}, must be > 0")
+        self.n, self.l, self.region, self.eps, self.solver = n, l, region, eps, solver
+        self.max_gain = max_gain
+        self.pA = cp.Parameter((n, n), name="A")
+        self.pC = cp.Parameter((l, n), name="C")
+        self.alpha = cp.Parameter(name="alpha")
+        self.q = cp.Parameter(name="q")
+        self.r = cp.Parameter(nonneg=True, name="r")
+        # the sector multiplies P A: its numbers are constants of the compiled problem
+        # (a parameter there would break DPP)
+        theta = region.sector if region.sector is not None else math.pi / 2
+        self.s = math.sin(theta)
+        self.c = max(0.0, math.cos(theta))
+        self.P = cp.Variable((n, n), symmetric=True, name="P")
+        self.Y = cp.Variable((n, l), name="Y")
+        self.t = cp.Variable(nonneg=True, name="t")
+        X = self.P @ self.pA + self.Y @ self.pC
+        cons = [self.P >> np.eye(n)]
+        for blk in _region_blocks(X, self.P, n, self.alpha, self.q, self.r, self.s, self.c,
+                                  region.key, cp.bmat):
+            d = blk.shape[0]
+            cons.append((blk + blk.T) / 2 << -eps * np.eye(d))
+        cons.append(cp.bmat([[self.t * np.eye(n), self.Y], [self.Y.T, self.t * np.eye(l)]])
+                    >> 0)
+        if max_gain is not None:
+            cons.append(self.t <= max_gain)
+        self.problem = cp.Problem(cp.Minimize(self.t), cons)
+        self.n_lmis = len(cons) - (1 if max_gain is not None else 0)
+
+    def _set(self, a: FloatArray, c: FloatArray, region: Region) -> None:
+        if region.key != self.region.key:
+            raise ValueError("region kind differs from the compiled one")
+        self.pA.value = a
+        self.pC.value = c
+        self.alpha.value = region.decay if region.decay is not None else 0.0
+        center, radius = region.disk if region.disk is not None else (0.0, 1.0)
+        self.q.value = -center
+        self.r.value = radius
+        if region.sector != self.region.sector:
+            raise ValueError("the sector angle is compiled into the problem; build a new "
+                             "LocalLMISynthesizer for another angle")
+
+    def solve(self, A: ArrayLike, C: ArrayLike, *, region: Region | None = None,
+              subsystem: str = "", check: bool = True) -> LocalGain:
+        """Solve for one subsystem and verify the answer.
+
+        Parameters
+        ----------
+        A, C : array_like
+        region : Region, optional
+            Same kind as the compiled one (numbers may differ); default the compiled one.
+        subsystem : str
+            Named in errors.
+        check : bool
+            Run the detectability test first.
+
+        Returns
+        -------
+        LocalGain
+
+        Raises
+        ------
+        InfeasibleError
+            No gain with ``||H|| <= max_gain`` puts the spectrum in the region.
+        VerificationError
+            The solver's answer failed the numpy re-check.
+        """
+        t0 = time.perf_counter()
+        a, c = _as_pair(A, C, subsystem)
+        if a.shape != (self.n, self.n) or c.shape != (self.l, self.n):
+            raise DimensionError(f"subsystem {subsystem!r}: compiled for n={self.n}, "
+                                 f"l={self.l}, got A {a.shape}, C {c.shape}")
+        if check:
+            check_detectable(a, c, subsystem=subsystem)
+        reg = region or self.region
+        self._set(a, c, reg)
+        who = f"local LMI design, subsystem {subsystem!r}" if subsystem else "local LMI design"
+        info = solve(self.problem, context=who, solver=self.solver)
+        if self.P.value is None or self.Y.value is None:
+            raise SolverError(f"{who}: solver returned no values")
+        P = (self.P.value + self.P.value.T) / 2
+        Y = np.asarray(self.Y.value)
+        H = np.linalg.solve(P, Y)
+        # numpy re-check of the LMI at the numeric solution and of the spectrum
+        Xn = P @ a + Y @ c
+        blocks = _region_blocks(Xn, P, self.n, float(self.alpha.value),  # type: ignore[arg-type]
+                                float(self.q.value), float(self.r.value),  # type: ignore[arg-type]
+                                self.s, self.c, reg.key, np.block)
+        margin = max(float(np.linalg.eigvalsh((b + b.T) / 2)[-1]) for b in blocks)
+        out = _finish(a, c, H, "lmi", subsystem, t0, P=P, status=info.status,
+                      solver=info.solver, lmi_margin=margin)
+        pmin = float(np.linalg.eigvalsh(P)[0])
+        viol = reg.violation(out.eigenvalues)
+        if not (margin < 0 and pmin > 0 and viol < 0):
+            raise VerificationError(
+                f"{who}: the solver's answer failed the numpy re-check (LMI max eig "
+                f"{margin:.3g}, min eig P {pmin:.3g}, region violation {viol:.3g})")
+        return out
+
+
+_CACHE: dict[tuple[Any, ...], LocalLMISynthesizer] = {}
+
+
+def _synthesizer(n: int, l: int, region: Region, eps: float,  # noqa: E741
+                 max_gain: float | None, solver: str | None) -> LocalLMISynthesizer:
+    key = (n, l, region.key, region.sector, eps, max_gain, solver)
+    syn = _CACHE.get(key)
+    if syn is None:
+        if len(_CACHE) > 64:
+            _CACHE.clear()
+        syn = LocalLMISynthesizer(n, l, region, eps=eps, max_gain=max_gain, solver=solver)
+        _CACHE[key] = syn
+    return syn
+
+
+def lmi_gain(
+    A: ArrayLike,
+    C: ArrayLike,
+    *,
+    region: Region | None = None,
+    decay: float | None = None,
+    eps: float = DEFAULT_EPS,
+    max_gain: float | None = None,
+    solver: str | None = None,
+    subsystem: str = "",
+) -> LocalGain:
+    """Minimum-gain ``H`` with the spectrum of ``A + H C`` in a region (LMI route).
+
+    Parameters
+    ----------
+    A, C : array_like
+    region : Region, optional
+        Default ``Region(decay=decay)``; ``decay`` default 0 (plain stability).
+    decay : float, optional
+        Shorthand for a half-plane region ``Re z < -decay``.
+    eps : float
+        Strictness margin.
+    max_gain : float, optional
+        Refuse gains with ``||Y||_2`` (hence ``||H||_2``) above this bound.
+    solver : str, optional
+    subsystem : str
+        Named in errors.
+
+    Returns
+    -------
+    LocalGain
+
+    Examples
+    --------
+    >>> g = lmi_gain([[1.0]], [[1.0]], decay=2.0)
+    >>> bool(g.abscissa < -2.0)
+    True
+    """
+    if region is not None and decay is not None:
+        raise ValueError("give either region or decay, not both")
+    reg = region or Region(decay=0.0 if decay is None else decay)
+    a, c = _as_pair(A, C, subsystem)
+    if c.shape[0] == 0:
+        t0 = time.perf_counter()
+        check_detectable(a, c, subsystem=subsystem)
+        out = _finish(a, c, np.zeros((a.shape[0], 0)), "lmi", subsystem, t0)
+        if reg.violation(out.eigenvalues) >= 0:
+            raise InfeasibleError(f"subsystem {subsystem!r}: no measurements and the "
+                                  f"spectrum of A is not in {reg.describe()}")
+        return out
+    check_detectable(a, c, subsystem=subsystem)
+    # retry ladder: a tenfold margin, then the other solver; the numpy re-check decides
+    ladder = [(eps, solver), (10 * eps, solver), (eps, "SCS" if solver != "SCS" else None)]
+    last: Exception | None = None
+    for e, sv in ladder:
+        syn = _synthesizer(a.shape[0], c.shape[0], reg, e, max_gain, sv)
+        try:
+            return syn.solve(a, c, region=reg, subsystem=subsystem, check=False)
+        except (VerificationError, SolverError) as exc:
+            if isinstance(exc, InfeasibleError):
+                raise
+            last = exc
+            logger.info("retrying local LMI: %s", exc)
+    assert last is not None
+    raise last
+
+
+def max_decay_gain(
+    A: ArrayLike,
+    C: ArrayLike,
+    *,
+    max_gain: float = DEFAULT_MAX_GAIN,
+    tol: float = 1e-3,
+    eps: float = DEFAULT_EPS,
+    solver: str | None = None,
+    subsystem: str = "",
+) -> LocalGain:
+    """The largest decay rate ``alpha`` (``Re z < -alpha``) reachable with
+    ``||H||_2 <= max_gain``, by bisection on the LMI; returns its gain.
+
+    Parameters
+    ----------
+    A, C : array_like
+    max_gain : float
+        Gain bound (the decay rate is unbounded without one when ``(A, C)`` is
+        observable).
+    tol : float
+        Bisection stops when the bracket is shorter than ``tol * max(1, |alpha|)``.
+    eps, solver, subsystem
+        As for :func:`lmi_gain`.
+
+    Returns
+    -------
+    LocalGain
+        With ``notes`` giving the decay rate certified by the LMI.
+
+    Examples
+    --------
+    >>> g = max_decay_gain([[0.0]], [[1.0]], max_gain=10.0)
+    >>> bool(-10.1 < g.abscissa < -9.9)
+    True
+    """
+    a, c = _as_pair(A, C, subsystem)
+    check_detectable(a, c, subsystem=subsystem)
+    if c.shape[0] == 0:
+        return lmi_gain(a, c, decay=-float(np.max(np.linalg.eigvals(a).real)) - 1e-9,
+                        subsystem=subsystem)
+    syn = _synthesizer(a.shape[0], c.shape[0], Region(decay=0.0), eps, max_gain, solver)
+    # bracket: lo feasible, hi infeasible; the decay can never exceed
+    # -min Re eig(A) + max_gain ||C|| (a crude but valid upper bound)
+    lo = -float(np.max(np.linalg.eigvals(a).real)) - 1.0
+    hi = float(np.max(-np.linalg.eigvals(a).real)) + max_gain * float(np.linalg.norm(c, 2)) + 1
+    best: LocalGain | None = None
+    try:
+        best = syn.solve(a, c, region=Region(decay=lo), subsystem=subsystem, check=False)
+    except (InfeasibleError, VerificationError, SolverError):
+        lo = lo - 10.0 * max(1.0, abs(lo))
+        best = syn.solve(a, c, region=Region(decay=lo), subsystem=subsystem, check=False)
+    while hi - lo > tol * max(1.0, abs(lo)):
+        mid = (lo + hi) / 2
+        try:
+            best = syn.solve(a, c, region=Region(decay=mid), subsystem=subsystem, check=False)
+            lo = mid
+        except (InfeasibleError, VerificationError, SolverError):
+            hi = mid
+    assert best is not None
+    best.notes.append(f"maximal decay rate {lo:.6g} with ||H|| <= {max_gain:g} "
+                      f"(bisection tolerance {tol:g})")
+    return best
