@@ -229,8 +229,8 @@ def verify_gains(
     Hmats = {k: np.asarray(gains[k], dtype=float) for k in network.ids}
     Hfull = block_diag([Hmats[k] for k in network.ids])
     st = network.stacked
-    local_eigs = {s.id: np.linalg.eigvals(s.A + Hmats[s.id] @ s.C) if s.l
-                  else np.linalg.eigvals(s.A) for s in network.subsystems}
+    local_eigs = {s.id: np.asarray(np.linalg.eigvals(s.A + Hmats[s.id] @ s.C), dtype=complex)
+                  for s in network.subsystems}
     summaries = {d: _Summary() for d in wanted}
     theorem_err = 0.0
     n_ill = 0

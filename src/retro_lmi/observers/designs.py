@@ -54,7 +54,7 @@ from .. import subsets as _subsets
 from ..exceptions import IllPosedError, InfeasibleError, SolverError, VerificationError
 from ..io import gains_to_dict
 from ..kernels import closed_loop_batches
-from ..lmi import solve
+from ..lmi import solve, sym
 from ..system import Network
 from .local import DEFAULT_EPS, LocalGain, Region, lmi_gain, max_decay_gain, riccati_gain
 
@@ -396,7 +396,7 @@ def _block_lmis(
     else:
         info, decay, n_solves = _bisect_decay(prob, alpha, network, family, context, solver,
                                               tol)
-    Pv = [np.asarray((p.value + p.value.T) / 2) for p in P]
+    Pv = [sym(np.asarray(p.value, dtype=float)) for p in P]
     gains = {s.id: (np.linalg.solve(Pv[k], np.asarray(Y[k].value)) if s.l
                     else np.zeros((s.n, 0))) for k, s in enumerate(subs)}
     # numpy re-check: spectra and LMI matrices on every subset of the family
