@@ -206,9 +206,9 @@ MALFORMED = {
                 r"coupling to 's1' from 's2', matrix M: expected shape \(1, 1\)"),
     "unknown-coupling-id": (_bad(couplings__0__from="s7"), r"unknown subsystem 's7'"),
     "duplicate-id": (_bad(subsystems__1__id="s1"), r"duplicate subsystem id 's1'"),
-    "nan-literal": (json.dumps(_good_doc()).replace("-2.0", "NaN"), r"non-finite.*NaN"),
+    "nan-literal": (json.dumps(_good_doc()).replace("-2.0", "NaN"), r"subsystem 's\d', key 'A'.*nan is not finite"),
     "infinity-literal": (json.dumps(_good_doc()).replace("-2.0", "-Infinity"),
-                         r"non-finite.*Infinity"),
+                         r"subsystem 's\d', key 'A'.*inf is not finite"),
     "ill-posed-structure": (_bad(subsystems__0__Z=[[1.0, 2.0]]),
                             r"subsystem 's1', matrix Z"),
 }
@@ -387,8 +387,6 @@ def test_malformed_system_file(tmp_path, key):
     assert re.search(match, line), line
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: these files make read_system raise OverflowError "
-                   "/ TypeError, which the CLI does not treat as bad input")
 @pytest.mark.parametrize("key", sorted(MALFORMED_BUGS))
 def test_malformed_system_file_escaping(tmp_path, key):
     p = tmp_path / "bad.json"
@@ -413,9 +411,6 @@ def test_directory_argument(tmp_path):
     assert "directory" in line
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: option range errors (--jobs 0, --margin -1) "
-                   "are printed by typer/click as a multi-line usage box, not as one "
-                   "'retro-lmi: error:' line")
 @pytest.mark.parametrize("args", [["--jobs", "0"], ["--jobs", "-3"], ["--margin", "-1"]])
 def test_out_of_range_options(args):
     assert_bad_input(*invoke("check", "--example", "path6", *args))

@@ -104,8 +104,6 @@ def test_round_trip_references_with_zero_B(tmp_path):
     assert_networks_identical(net, back)
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: a subsystem with q_i = 0 is written with "
-                   "W = [] and read back as a 0x0 matrix -> DimensionError")
 def test_round_trip_no_interconnection_outputs(tmp_path):
     s = Subsystem("a", [[-1.0]], [[1.0]], np.zeros((0, 1)), [[1.0]])
     net = Network((s,))
@@ -113,8 +111,6 @@ def test_round_trip_no_interconnection_outputs(tmp_path):
     assert_networks_identical(net, rio.read_system(tmp_path / "n.json"))
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: a subsystem with l_i = 0 is written with "
-                   "C = [] and read back as a 0x0 matrix -> DimensionError")
 def test_round_trip_no_measurements(tmp_path):
     s = Subsystem("a", [[-1.0]], [[1.0]], [[1.0]], np.zeros((0, 1)))
     net = Network((s,))
@@ -314,13 +310,11 @@ def test_non_finite_literal_in_file_rejected(tmp_path, literal):
     p = tmp_path / "nan.json"
     p.write_text(_nan_text(literal), encoding="utf-8")
     assert literal in p.read_text(encoding="utf-8")
-    with pytest.raises(FormatError, match=rf"{_re(p)}.*{literal}.*not allowed"):
+    want = {"NaN": "nan", "Infinity": "inf", "-Infinity": "-inf"}[literal]
+    with pytest.raises(FormatError, match=rf"{_re(p)}.*= {want} is not finite"):
         rio.read_system(p)
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: a NaN/Infinity literal in a file is rejected "
-                   "while parsing, with a message that names neither the subsystem nor the "
-                   "key (DESIGN.md section 4 asks for both)")
 @pytest.mark.parametrize("literal", ["NaN", "Infinity"])
 def test_non_finite_literal_in_file_names_subsystem_and_key(tmp_path, literal):
     p = tmp_path / "nan.json"
@@ -338,9 +332,6 @@ def test_overflowing_float_literal_in_file_rejected(tmp_path):
         rio.read_system(p)
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: an integer literal too large for a float "
-                   "(e.g. 400 digits) escapes as OverflowError from math.isfinite instead "
-                   "of FormatError")
 def test_huge_integer_literal_in_file_rejected(tmp_path):
     p = tmp_path / "big.json"
     p.write_text(_nan_text("1" * 400), encoding="utf-8")
@@ -348,8 +339,6 @@ def test_huge_integer_literal_in_file_rejected(tmp_path):
         rio.read_system(p)
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: a coupling whose 'to' or 'from' is a JSON list "
-                   "raises TypeError (unhashable type) instead of FormatError")
 @pytest.mark.parametrize("role", ["to", "from"])
 def test_coupling_id_not_a_string_rejected(role):
     doc = _mutated(("couplings", 0, role), ["s1"])
@@ -436,7 +425,7 @@ def test_gains_file_rejections(tmp_path):
     p = tmp_path / "g.json"
     p.write_text('{"format": "retro-lmi/gains@1", "gains": {"s2": [[NaN]]}}',
                  encoding="utf-8")
-    with pytest.raises(FormatError, match="NaN"):
+    with pytest.raises(FormatError, match=r"subsystem .s2., key .gains.*nan is not finite"):
         rio.read_gains(p)
     p.write_text(json.dumps({**_gains_doc(), "gains": {"s1": [[1.0]], "s2": [[1.0]]}}),
                  encoding="utf-8")

@@ -103,9 +103,9 @@ def check(
     system: SystemArg = None,
     example: ExampleOpt = None,
     method: Annotated[str, typer.Option(help="auto | exact | brute | certificate")] = "auto",
-    jobs: Annotated[int, typer.Option(min=1, help="Worker processes.")] = 1,
-    margin: Annotated[float, typer.Option(min=0.0, help="Stable means spectral abscissa "
-                                          "< -margin.")] = 1e-9,
+    jobs: Annotated[int, typer.Option(help="Worker processes (>= 1).")] = 1,
+    margin: Annotated[float, typer.Option(help="Stable means spectral abscissa "
+                                          "< -margin (>= 0).")] = 1e-9,
     json_out: JsonOpt = False,
     quiet: QuietOpt = False,
 ) -> None:
@@ -113,6 +113,10 @@ def check(
     from .resilience import check_assumption1
 
     net = _load_system(system, example)
+    if jobs < 1:
+        _fail(f"--jobs {jobs}: must be >= 1")
+    if not (margin >= 0 and math.isfinite(margin)):
+        _fail(f"--margin {margin}: must be a finite number >= 0")
     if method not in ("auto", "exact", "brute", "certificate"):
         _fail(f"--method {method!r}: use auto, exact, brute or certificate")
     with _bad_input(), _progress(not quiet and not json_out and sys.stderr.isatty(),

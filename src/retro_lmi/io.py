@@ -90,8 +90,14 @@ def _matrix(value: Any, where: str) -> NDArray[np.float64]:
         for c, x in enumerate(row):
             if isinstance(x, bool) or not isinstance(x, int | float):
                 raise FormatError(f"{where}: entry [{r}][{c}] = {x!r} is not a number")
-            if not math.isfinite(x):
-                raise FormatError(f"{where}: entry [{r}][{c}] = {x!r} is not finite")
+            try:
+                ok = math.isfinite(float(x))
+            except OverflowError:
+                ok = False
+            if not ok:
+                shown = x if isinstance(x, float) else f"an integer with {len(str(x))} digits"
+                raise FormatError(f"{where}: entry [{r}][{c}] = {shown} is not finite "
+                                  "(as a float)")
     widths = {len(row) for row in rows}
     if len(widths) > 1:
         raise DimensionError(f"{where}: rows have different lengths {sorted(widths)}")
@@ -165,9 +171,14 @@ def system_from_dict(data: Mapping[str, Any], *, source: str = "system") -> Netw
             if key in item and item[key] is not None:
                 mats[key] = _matrix(item[key], f"{source}: " + _where(sid, key))
         n = mats["A"].shape[0]
-        for key in ("L",):  # an empty L of a subsystem without inputs: [] -> n x 0
-            if mats[key].shape == (0, 0) and n > 0:
-                mats[key] = np.zeros((n, 0))
+        # an empty matrix [] stands for an n x 0 (L, B) or 0 x n (W, C) block; empty
+        # optional blocks between empty signals are the default zeros
+        for key, shape in (("L", (n, 0)), ("B", (n, 0)), ("W", (0, n)), ("C", (0, n))):
+            if key in mats and mats[key].shape == (0, 0) and n > 0:
+                mats[key] = np.zeros(shape)
+        for key in ("Z", "U", "E", "D"):
+            if key in mats and mats[key].size == 0:
+                del mats[key]
         try:
             subs.append(Subsystem(sid, **mats))
         except ValueError as exc:
@@ -184,6 +195,9 @@ def system_from_dict(data: Mapping[str, Any], *, source: str = "system") -> Netw
                 raise FormatError(f"{source}: couplings[{k}] is missing required key {key!r}")
         to, frm = c["to"], c["from"]
         for role, sid in (("to", to), ("from", frm)):
+            if not isinstance(sid, str):
+                raise FormatError(f"{source}: couplings[{k}], key {role!r}: expected a "
+                                  f"subsystem id (string), found {sid!r}")
             if sid not in seen:
                 raise FormatError(
                     f"{source}: couplings[{k}] ({role!r}) names unknown subsystem {sid!r}; "
@@ -192,7 +206,7 @@ def system_from_dict(data: Mapping[str, Any], *, source: str = "system") -> Netw
         if (to, frm) in cpl:
             raise FormatError(f"{source}: coupling to {to!r} from {frm!r} is given twice")
         cpl[(to, frm)] = _matrix(c["M"], f"{source}: coupling to {to!r} from {frm!r}, key 'M'")
-    name = data.get("name", "")
+    name = data.get("name") or ""
     try:
         return Network(tuple(subs), cpl, name=str(name))
     except ValueError as exc:
@@ -239,11 +253,22 @@ def write_json_atomic(path: str | os.PathLike[str], data: Any) -> Path:
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             fh.write(text + "\n")
+        os.chmod(tmp, _file_mode(target))
         os.replace(tmp, target)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
     return target
+
+
+def _file_mode(target: Path) -> int:
+    """Mode of the existing target, else 0o666 less the umask (mkstemp makes 0o600)."""
+    try:
+        return target.stat().st_mode & 0o777
+    except FileNotFoundError:
+        umask = os.umask(0)
+        os.umask(umask)
+        return 0o666 & ~umask
 
 
 def _read_json(path: str | os.PathLike[str]) -> Any:
@@ -255,11 +280,10 @@ def _read_json(path: str | os.PathLike[str]) -> Any:
     except IsADirectoryError:
         raise FormatError(f"{p}: is a directory, not a JSON file") from None
 
-    def no_constants(token: str) -> float:
-        raise FormatError(f"{p}: non-finite number {token!r} is not allowed")
-
+    # NaN / Infinity literals are parsed as floats so that the matrix readers reject
+    # them with the subsystem and key in the message
     try:
-        return json.loads(text, parse_constant=no_constants)
+        return json.loads(text, parse_constant=float)
     except json.JSONDecodeError as exc:
         raise FormatError(f"{p}: not valid JSON ({exc.msg} at line {exc.lineno}, "
                           f"column {exc.colno})") from None

@@ -57,7 +57,16 @@ MATRIX_NAMES = _REQUIRED + _OPTIONAL
 def _as_matrix(value: ArrayLike, owner: str, name: str) -> FloatArray:
     """Convert ``value`` to a finite 2-D float array or raise a clear error."""
     try:
-        arr = np.array(value, dtype=float)
+        raw = np.asarray(value) if not isinstance(value, np.ndarray) else value
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{owner}, matrix {name}: entries must be numbers in a "
+                         f"rectangular matrix ({exc})") from None
+    if raw.dtype.kind in "USb" or (raw.dtype.kind == "O" and any(
+            isinstance(x, str | bool) for x in raw.ravel())):
+        raise ValueError(f"{owner}, matrix {name}: entries must be numbers (found "
+                         f"{raw.dtype.kind == 'b' and 'booleans' or 'text'})")
+    try:
+        arr = np.array(raw, dtype=float)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{owner}, matrix {name}: entries must be numbers ({exc})") from None
     if arr.ndim == 0:
