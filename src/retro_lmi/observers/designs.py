@@ -56,7 +56,16 @@ from ..io import gains_to_dict
 from ..kernels import closed_loop_batches
 from ..lmi import solve, sym
 from ..system import Network
-from .local import DEFAULT_EPS, LocalGain, Region, lmi_gain, max_decay_gain, riccati_gain
+from .local import (
+    DEFAULT_EPS,
+    LocalGain,
+    Region,
+    check_detectable,
+    lmi_gain,
+    max_decay_gain,
+    riccati_gain,
+    riccati_gains_batch,
+)
 
 __all__ = [
     "DESIGNS",
@@ -226,6 +235,8 @@ def local_gains(
         raise ValueError("a region or decay needs method='lmi' (Riccati takes Q and R)")
     kw = {"Q": Q, "R": R, "region": region, "max_gain": max_gain, "eps": eps,
           "solver": solver}
+    if method == "riccati":
+        return _riccati_batched(network, Q, R)
     tasks = [(s.id, s.A, s.C, method, kw) for s in network.subsystems]
     if jobs <= 1 or len(tasks) < 2 * chunk_size:
         results = [_local_one(t) for t in tasks]
@@ -234,6 +245,24 @@ def local_gains(
         with ProcessPoolExecutor(max_workers=jobs) as pool:
             results = [g for part in pool.map(_local_chunk, chunks) for g in part]
     return {t[0]: g for t, g in zip(tasks, results, strict=True)}
+
+
+def _riccati_batched(network: Network, Q: Any, R: Any) -> dict[str, LocalGain]:
+    """Riccati gains for all subsystems, batched by shape (detectability checked)."""
+    groups: dict[tuple[int, int], list[int]] = {}
+    for k, s in enumerate(network.subsystems):
+        check_detectable(s.A, s.C, subsystem=s.id)
+        groups.setdefault((s.n, s.l), []).append(k)
+    out: dict[str, LocalGain] = {}
+    for ks in groups.values():
+        subs = [network.subsystems[k] for k in ks]
+        for start in range(0, len(subs), 4096):
+            part = subs[start:start + 4096]
+            gains = riccati_gains_batch(np.stack([s.A for s in part]),
+                                        np.stack([s.C for s in part]), Q=Q, R=R,
+                                        subsystems=[s.id for s in part])
+            out.update({s.id: g for s, g in zip(part, gains, strict=True)})
+    return {s.id: out[s.id] for s in network.subsystems}
 
 
 def retrofit_design(

@@ -51,6 +51,7 @@ __all__ = [
     "lmi_gain",
     "max_decay_gain",
     "riccati_gain",
+    "riccati_gains_batch",
 ]
 
 logger = logging.getLogger(__name__)
@@ -341,6 +342,104 @@ def riccati_gain(
     if not out.abscissa < 0:
         raise VerificationError(f"{who}: the Riccati gain leaves A + H C with spectral "
                                 f"abscissa {out.abscissa:.3g} >= 0")
+    return out
+
+
+def riccati_gains_batch(
+    A: FloatArray,
+    C: FloatArray,
+    *,
+    Q: ArrayLike | float | None = None,
+    R: ArrayLike | float | None = None,
+    subsystems: list[str] | None = None,
+) -> list[LocalGain]:
+    """:func:`riccati_gain` for a stack of equally shaped pairs, vectorised.
+
+    The stabilising solution of ``A X + X A^T - X C^T R^{-1} C X + Q = 0`` is
+    ``X = U_2 U_1^{-1}`` where ``[U_1; U_2]`` spans the stable invariant subspace of
+    the Hamiltonian ``[[A^T, -C^T R^{-1} C], [-Q, -A]]``; all eigen-decompositions
+    are one batched numpy call. Each answer is verified (relative ARE residual
+    ``< 1e-8``, ``X`` symmetric positive semidefinite, ``A + H C`` Hurwitz); a pair
+    that fails is re-solved with :func:`riccati_gain` (scipy), so the result is the
+    same as calling :func:`riccati_gain` one by one.
+
+    Parameters
+    ----------
+    A : ndarray (b, n, n)
+    C : ndarray (b, l, n)
+    Q, R : optional
+        Weights shared by all pairs (as in :func:`riccati_gain`).
+    subsystems : list of str, optional
+        Names for error messages.
+
+    Returns
+    -------
+    list of LocalGain
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> gs = riccati_gains_batch(rng.standard_normal((5, 2, 2)), rng.standard_normal((5, 1, 2)))
+    >>> all(g.abscissa < 0 for g in gs)
+    True
+    """
+    t0 = time.perf_counter()
+    a = np.asarray(A, dtype=float)
+    c = np.asarray(C, dtype=float)
+    b, n, _ = a.shape
+    l_ = c.shape[1]
+    names = subsystems or [""] * b
+    if b == 0:
+        return []
+    if l_ == 0:
+        return [riccati_gain(a[k], c[k], Q=Q, R=R, subsystem=names[k]) for k in range(b)]
+    q = _weight(Q, n, "Q", "batched Riccati")
+    r = _weight(R, l_, "R", "batched Riccati")
+    rinv = np.linalg.inv(r)
+    at = np.swapaxes(a, 1, 2)
+    ct = np.swapaxes(c, 1, 2)
+    S = ct @ rinv @ c
+    Ham = np.concatenate([np.concatenate([at, -S], axis=2),
+                          np.concatenate([np.broadcast_to(-q, (b, n, n)), -a], axis=2)],
+                         axis=1)
+    ok = np.zeros(b, dtype=bool)
+    X = np.zeros((b, n, n))
+    with np.errstate(all="ignore"):
+        w, V = np.linalg.eig(Ham)
+        order = np.argsort(w.real, axis=1)[:, :n]
+        stable_ok = np.take_along_axis(w.real, order, axis=1).max(axis=1) < 0
+        U = np.take_along_axis(V, order[:, None, :], axis=2)
+        U1, U2 = U[:, :n, :], U[:, n:, :]
+        cond_ok = np.abs(np.linalg.det(U1)) > 1e-12
+        idx = np.nonzero(stable_ok & cond_ok)[0]
+        if idx.size:
+            Xc = np.swapaxes(np.linalg.solve(np.swapaxes(U1[idx], 1, 2),
+                                             np.swapaxes(U2[idx], 1, 2)), 1, 2)
+            Xr = Xc.real
+            Xr = (Xr + np.swapaxes(Xr, 1, 2)) / 2
+            ai, si = a[idx], S[idx]
+            res = ai @ Xr + Xr @ np.swapaxes(ai, 1, 2) - Xr @ si @ Xr + q
+            scale = (np.linalg.norm(ai, axis=(1, 2)) * np.linalg.norm(Xr, axis=(1, 2))
+                     + np.linalg.norm(q) + 1.0)
+            good = (np.linalg.norm(res, axis=(1, 2)) < 1e-8 * scale) & \
+                (np.abs(Xc.imag).max(axis=(1, 2)) < 1e-8 * (1 + np.abs(Xr).max(axis=(1, 2))))
+            psd = np.linalg.eigvalsh(Xr)[:, 0] > -1e-10 * (1 + np.abs(Xr).max(axis=(1, 2)))
+            good &= psd
+            X[idx[good]] = Xr[good]
+            ok[idx[good]] = True
+    H = -X @ ct @ rinv
+    eig = np.linalg.eigvals(a + H @ c)
+    ok &= eig.real.max(axis=1) < 0
+    per = (time.perf_counter() - t0) / b
+    out: list[LocalGain] = []
+    for k in range(b):
+        if not ok[k]:
+            out.append(riccati_gain(a[k], c[k], Q=Q, R=R, subsystem=names[k]))
+            continue
+        out.append(LocalGain(H=H[k], eigenvalues=eig[k].astype(complex),
+                             abscissa=float(eig[k].real.max()), method="riccati",
+                             solver="numpy Hamiltonian (batched)", seconds=per, P=X[k],
+                             gain_norm=float(np.linalg.norm(H[k], 2))))
     return out
 
 
