@@ -318,6 +318,259 @@ def verify(
     raise typer.Exit(EXIT_OK if ok else EXIT_NEGATIVE)
 
 
+def _parse_timed_ids(text: str, flag: str, net: Network) -> tuple[list[str], float]:
+    ids_part, sep, t_part = text.rpartition("@")
+    if not sep or not ids_part:
+        _fail(f"{flag} {text!r}: expected IDS@TIME, e.g. s3,s4,s5@5")
+    try:
+        t = float(t_part)
+    except ValueError:
+        _fail(f"{flag} {text!r}: time {t_part!r} is not a number")
+    ids = [x.strip() for x in ids_part.split(",") if x.strip()]
+    for sid in ids:
+        if sid not in net.index:
+            _fail(f"{flag} {text!r}: unknown subsystem id {sid!r}; known ids: "
+                  f"{', '.join(net.ids)}")
+    return ids, t
+
+
+def _parse_noise(text: str | None) -> dict[str, float]:
+    if not text:
+        return {}
+    out: dict[str, float] = {}
+    for item in text.split(","):
+        key, sep, val = item.strip().partition("=")
+        if not sep or key not in ("y", "x"):
+            _fail(f"--noise item {item!r}: expected y=SIGMA and/or x=SIGMA")
+        try:
+            out[key] = float(val)
+        except ValueError:
+            _fail(f"--noise item {item!r}: {val!r} is not a number")
+        if not (math.isfinite(out[key]) and out[key] >= 0):
+            _fail(f"--noise item {item!r}: sigma must be a finite number >= 0")
+    return out
+
+
+def _json_float(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
+
+
+@app.command()
+def simulate(
+    system: Annotated[Path, typer.Argument(help="System file (retro-lmi/system@1).")],
+    gains: Annotated[Path | None, typer.Argument(help="Gains file (retro-lmi/gains@1); "
+                                                 "not needed for --design zero.")] = None,
+    design: Annotated[list[str] | None, typer.Option(help="retrofit | conventional | naive "
+                                                     "| zero (repeat or comma-separate to "
+                                                     "compare).")] = None,
+    attack: Annotated[list[str] | None, typer.Option(help="ID:CHANNEL[INDEX]:KIND:PARAMS"
+                                                     "@START, e.g. s4:r[0]:step:1.0@1.0 "
+                                                     "(repeatable).")] = None,
+    disconnect: Annotated[list[str] | None, typer.Option(help="IDS@TIME, e.g. s3,s4@5 "
+                                                         "(repeatable).")] = None,
+    reconnect: Annotated[list[str] | None, typer.Option(help="IDS@TIME (repeatable).")
+                         ] = None,
+    auto_disconnect: Annotated[bool, typer.Option("--auto-disconnect", help="Disconnect "
+                                                  "Sigma_i when its local test fires.")
+                               ] = False,
+    threshold: Annotated[float, typer.Option(help="Threshold of the normalised residual "
+                                             "test.")] = 0.95,
+    restore_after: Annotated[float | None, typer.Option(help="With --auto-disconnect: "
+                                                        "reconnect this many seconds after "
+                                                        "the alarm.")] = None,
+    noise: Annotated[str | None, typer.Option(help="Noise standard deviations, e.g. "
+                                              "'y=0.01,x=0.001'.")] = None,
+    seed: Annotated[int, typer.Option(help="Seed of the noise generator.")] = 0,
+    far: Annotated[float | None, typer.Option(help="With --noise: also report the "
+                                              "detection delay of each test at this "
+                                              "false-alarm rate per hour (Monte Carlo).")
+                   ] = None,
+    runs: Annotated[int, typer.Option(help="Monte Carlo runs for --far.")] = 10,
+    t_end: Annotated[float, typer.Option("--t-end", help="Horizon (s).")] = 10.0,
+    dt: Annotated[float, typer.Option(help="Step (s).")] = 0.01,
+    output: Annotated[Path | None, typer.Option("-o", "--output", help="Write the "
+                                                "trajectories (.npz or .csv; one file per "
+                                                "design when several).")] = None,
+    plot: Annotated[Path | None, typer.Option(help="Write a figure (.png, .pdf, .svg).")
+                    ] = None,
+    json_out: JsonOpt = False,
+    quiet: QuietOpt = False,
+) -> None:
+    """Simulate plant and observer(s) under attacks and disconnections."""
+    from .attacks import parse_attack, validate_attacks
+    from .detect import (
+        NormalizedThreshold,
+        delay_at_false_alarm_rate,
+        detection_times,
+        peak_deviation,
+        residual_dc_gain,
+        residual_slices,
+    )
+    from .simulate import Simulator
+    from .simulate import disconnect as ev_disconnect
+    from .simulate import reconnect as ev_reconnect
+
+    net = _load_system(system, None)
+    designs = [d.strip() for item in (design or ["retrofit"]) for d in item.split(",")
+               if d.strip()]
+    for d in designs:
+        if d not in ("retrofit", "conventional", "naive", "zero", "eq2"):
+            _fail(f"--design {d!r}: use retrofit, conventional, naive or zero")
+    H = None
+    if gains is not None:
+        with _bad_input():
+            H = rio.read_gains(gains, net)
+    elif any(d != "zero" for d in designs):
+        _fail("GAINS.json is needed unless --design zero")
+    if not (math.isfinite(t_end) and t_end > 0):
+        _fail(f"--t-end {t_end}: must be a finite number > 0")
+    if not (math.isfinite(dt) and 0 < dt <= t_end):
+        _fail(f"--dt {dt}: must be > 0 and <= --t-end")
+    if not (math.isfinite(threshold) and threshold > 0):
+        _fail(f"--threshold {threshold}: must be > 0")
+    if runs < 1:
+        _fail(f"--runs {runs}: must be >= 1")
+    with _bad_input():
+        attacks = validate_attacks(net, [parse_attack(a) for a in (attack or [])], t_end)
+    events = []
+    for text in disconnect or []:
+        ids, t = _parse_timed_ids(text, "--disconnect", net)
+        events.append((t, "d", ids))
+    for text in reconnect or []:
+        ids, t = _parse_timed_ids(text, "--reconnect", net)
+        events.append((t, "r", ids))
+    with _bad_input():
+        evs = [ev_disconnect(ids, t) if k == "d" else ev_reconnect(ids, t)
+               for t, k, ids in sorted(events, key=lambda e: e[0])]
+    noise_d = _parse_noise(noise)
+    if far is not None and not noise_d:
+        _fail("--far needs --noise (false alarms need noise)")
+    if auto_disconnect and not attacks:
+        _fail("--auto-disconnect needs an --attack (its size normalises the test)")
+    if output is not None and output.suffix not in (".npz", ".csv"):
+        _fail(f"-o {output}: use a .npz or .csv file name")
+    if plot is not None and plot.suffix not in (".png", ".pdf", ".svg"):
+        _fail(f"--plot {plot}: use a .png, .pdf or .svg file name")
+
+    results: dict[str, Any] = {}
+    report: dict[str, Any] = {"system": net.name, "t_end": t_end, "dt": dt,
+                              "attacks": [a.label for a in attacks], "designs": {}}
+    slices = residual_slices(net)
+    first = attacks[0] if attacks else None
+    with _bad_input():
+        for d in designs:
+            sim = Simulator(net, H, design=d, dt=dt)
+            gamma = {}
+            if first is not None:
+                gamma = residual_dc_gain(sim, first)
+                # each local test is normalised by the DC gain of an attack of the same
+                # kind on its own subsystem (what O_i can know at design time)
+                own = {sid: residual_dc_gain(sim, _same_kind(first, sid, net))[sid]
+                       if _same_kind(first, sid, net) is not None else gamma[sid]
+                       for sid in net.ids}
+            else:
+                own = {}
+            on_step = None
+            if auto_disconnect and first is not None:
+                scale = 1.0 / abs(first.amplitude) if first.amplitude else 1.0
+                on_step = NormalizedThreshold(slices, own, threshold, scale).online(dt)
+            res = sim.run(t_end, attacks=attacks, events=evs, noise=noise_d, seed=seed,
+                          on_step=on_step, restore_after=restore_after)
+            nominal = sim.run(t_end, events=evs, noise=noise_d, seed=seed)
+            entry: dict[str, Any] = {"topology": [[t, list(c)] for t, c in res.topology],
+                                     "alarms": res.alarms}
+            if first is not None:
+                scale = 1.0 / abs(first.amplitude) if first.amplitude else 1.0
+                det = NormalizedThreshold(slices, own, threshold, scale)
+                times = detection_times(res, det, after=first.start)
+                entry["detection_times"] = {k: _json_float(v) for k, v in times.items()}
+                entry["gamma"] = {k: v.tolist() for k, v in own.items()}
+                t_att = times.get(first.subsystem, math.nan)
+                entry["detection_delay"] = _json_float(t_att - first.start)
+                healthy = [sid for sid in net.ids if sid not in {a.subsystem for a in attacks}]
+                entry["peak_deviation_healthy"] = {
+                    k: v for k, v in peak_deviation(res, nominal, healthy).items()}
+                entry["residual_final"] = {sid: res.residual_of(sid)[-1].tolist()
+                                           for sid in net.ids}
+                if far is not None:
+                    entry["delay_at_far"] = {}
+                    with _progress(not quiet, f"Monte Carlo {d}") as prog:
+                        for test in ("normalized", "chi2", "cusum"):
+                            r = delay_at_false_alarm_rate(
+                                sim, first, test=test, noise=noise_d, target_per_hour=far,
+                                t_end=t_end, runs=runs, seed=seed)
+                            entry["delay_at_far"][test] = {
+                                "threshold": r.threshold,
+                                "false_alarms_per_hour": r.achieved_per_hour,
+                                "median_delay": _json_float(r.median_delay),
+                                "detected_fraction": r.detected_fraction}
+                            if prog is not None:
+                                prog(1)
+            results[d] = (res, own)
+            report["designs"][d] = entry
+    if output is not None:
+        with _bad_input():
+            for d, (res, _) in results.items():
+                target = output if len(results) == 1 else output.with_name(
+                    f"{output.stem}_{d}{output.suffix}")
+                (res.to_npz if output.suffix == ".npz" else res.to_csv)(target)
+                report["designs"][d]["output"] = str(target)
+    if plot is not None:
+        from matplotlib.figure import Figure
+
+        from .plotting import plot_residuals, save_figure
+
+        fig = Figure(figsize=(7.5, 3.2 * len(results)), layout="constrained")
+        axes = fig.subplots(len(results), 1, squeeze=False)[:, 0]
+        for ax, (d, (res, own)) in zip(axes, results.items(), strict=True):
+            scale = 1.0 / abs(first.amplitude) if first is not None and first.amplitude else 1.0
+            plot_residuals(res, gamma=own or None, scale=scale,
+                           threshold=threshold if own else None,
+                           detections={k: v for k, v in report["designs"][d].get(
+                               "detection_times", {}).items() if v is not None},
+                           ax=ax, title=f"{d} observer")
+        with _bad_input():
+            save_figure(fig, plot)
+        report["plot"] = str(plot)
+    if json_out:
+        _print_json(report)
+    else:
+        typer.echo(f"simulated {net.name or 'system'} for {t_end:g} s (dt {dt:g}), "
+                   f"attacks: {', '.join(report['attacks']) or 'none'}")
+        for d, entry in report["designs"].items():
+            line = f"  {d:12s}"
+            if "detection_delay" in entry:
+                dd = entry["detection_delay"]
+                line += (f" detection delay at {first.subsystem if first else ''}: "
+                         f"{'none' if dd is None else f'{dd:.3g} s'}")
+                peak = max(entry["peak_deviation_healthy"].values(), default=0.0)
+                line += f"; peak healthy deviation {peak:.3g}"
+            if entry["alarms"]:
+                line += "; alarms " + ", ".join(f"{k}@{v:.3g}" for k, v in
+                                                entry["alarms"].items())
+            typer.echo(line)
+            for test, r in entry.get("delay_at_far", {}).items():
+                md = r["median_delay"]
+                typer.echo(f"      {test:10s} at {far:g} false alarms/h: median delay "
+                           f"{'none' if md is None else f'{md:.3g} s'} "
+                           f"(detected {r['detected_fraction']:.0%})")
+        if output is not None:
+            typer.echo(f"  trajectories written to {output}")
+        if plot is not None:
+            typer.echo(f"  figure written to {plot}")
+
+
+def _same_kind(a: Any, sid: str, net: Network) -> Any:
+    """The attack ``a`` moved to subsystem ``sid`` (None if that channel is too small)."""
+    from .attacks import Attack
+
+    size = {"x": "n", "w": "q", "y": "l", "r": "m"}[a.channel]
+    if a.index >= getattr(net[sid], size):
+        return None
+    return Attack(sid, a.channel, a.index, a.kind, a.amplitude, a.start, a.freq,
+                  a.duration, a.times, a.values, a.hold_last)
+
+
 @app.command("examples")
 def examples_cmd() -> None:
     """List the bundled example systems."""
