@@ -66,6 +66,10 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
+#: Entries of the discretised matrices below this fraction of the largest are dropped.
+DROP_TOL = 1e-17
+#: exp(F h) is stepped as a sparse matrix when its density is below this.
+SPARSE_DENSITY = 0.3
 OBSERVER_KIND = {"retrofit": "retrofit", "zero": "eq2", "conventional": "eq2",
                  "naive": "eq2", "eq2": "eq2"}
 
@@ -238,6 +242,15 @@ def _topology_network(network: Network, connected: frozenset[str]) -> Network:
     return Network(network.subsystems, cpl, name=network.name)
 
 
+def _stepper(Phi: FloatArray) -> Any:
+    """``Phi`` as a CSR matrix when it is sparse enough to step faster that way."""
+    if Phi.shape[0] >= 64 and np.count_nonzero(Phi) < SPARSE_DENSITY * Phi.size:
+        import scipy.sparse as sp
+
+        return sp.csr_matrix(Phi)
+    return Phi
+
+
 def _flush_subnormal(z: FloatArray) -> None:
     """Set entries below 1e-280 in magnitude to zero (subnormals are slow)."""
     z[np.abs(z) < 1e-280] = 0.0
@@ -366,12 +379,19 @@ class Simulator:
         aug = np.zeros((nz + nu, nz + nu))
         aug[:nz, :nz] = topo.F * h
         aug[:nz, nz:] = G * h
-        E = sla.expm(aug)
-        # entries below 1e-200 of the largest are set to zero: harmless numerically, and
-        # it keeps subnormal numbers (far ends of long feeders) out of the matrix-vector
-        # products, which they slow down by an order of magnitude
+        if aug.shape[0] >= 200 and np.count_nonzero(aug) < 0.05 * aug.size:
+            import scipy.sparse as sp
+            import scipy.sparse.linalg as spla
+
+            E = spla.expm(sp.csc_matrix(aug)).toarray()
+        else:
+            E = sla.expm(aug)
+        # entries below DROP_TOL of the largest are set to zero: below double precision
+        # relative to the O(1) diagonal of exp(F h), so harmless, and it keeps subnormal
+        # numbers out of the products (they are an order of magnitude slower) and makes
+        # exp(F h) of a sparse network banded, so that it is stepped as a sparse matrix
         scale = float(np.abs(E).max())
-        E[np.abs(E) < 1e-200 * scale] = 0.0
+        E[np.abs(E) < DROP_TOL * scale] = 0.0
         out = (np.ascontiguousarray(E[:nz, :nz]), np.ascontiguousarray(E[:nz, nz:]))
         if len(self._disc) > 256:
             self._disc.clear()
@@ -578,6 +598,7 @@ class Simulator:
                     j += 1
                 Phi, Gam = self._discrete(topos[topo_idx[k]], float(h_all[k]), cols)
                 Gu = U[k:j + 1] @ Gam.T
+                Phi = _stepper(Phi)
                 for i in range(k, j + 1):
                     z = Phi @ z
                     z += Gu[i - k]
