@@ -571,6 +571,91 @@ def _same_kind(a: Any, sid: str, net: Network) -> Any:
                   a.duration, a.times, a.values, a.hold_last)
 
 
+@app.command()
+def grid(
+    source: Annotated[str, typer.Argument(help="'cigre-lv' (the paper's five-customer "
+                                          "feeder) or a pandapower net saved as JSON.")],
+    dg_buses: Annotated[str | None, typer.Option("--dg-buses", help="Comma-separated DG "
+                                                 "bus names or indices (pandapower net).")
+                        ] = None,
+    root: Annotated[str | None, typer.Option(help="Substation bus (default: the "
+                                             "ext_grid bus).")] = None,
+    connections: Annotated[str | None, typer.Option(help="Comma-separated connection "
+                                                    "buses, one per DG.")] = None,
+    tau: Annotated[float, typer.Option(help="Inverter time constant (s).")] = 1.0,
+    output: Annotated[Path | None, typer.Option("-o", "--output", help="Write the system "
+                                                "(retro-lmi/system@1).")] = None,
+    json_out: JsonOpt = False,
+) -> None:
+    """Build the paper's inverter network from a radial pandapower feeder."""
+    try:
+        from .grids import cigre_lv_five, feeder_from_pandapower, validate_against_runpp
+    except ImportError:
+        _fail("the grid command needs pandapower (pip install 'retro_lmi[grids]')")
+
+    def _key(x: str) -> str | int:
+        return int(x) if x.strip().lstrip("-").isdigit() else x.strip()
+
+    with _bad_input():
+        if source == "cigre-lv":
+            if dg_buses or connections or root:
+                _fail("cigre-lv fixes its DG buses; --dg-buses/--root/--connections are for "
+                      "pandapower nets")
+            import pandapower.networks as pn
+
+            pnet = pn.create_cigre_network_lv()
+            model = cigre_lv_five(tau_s=tau)
+        else:
+            import pandapower as pp
+
+            path = Path(source)
+            if not path.is_file():
+                _fail(f"{source}: no such file (give 'cigre-lv' or a pandapower JSON net)")
+            if not dg_buses:
+                _fail("--dg-buses is needed for a pandapower net")
+            try:
+                pnet = pp.from_json(str(path))
+            except Exception as exc:  # noqa: BLE001 - pandapower raises many kinds
+                _fail(f"{source}: not a pandapower JSON net ({type(exc).__name__}: {exc})")
+            model = feeder_from_pandapower(
+                pnet, [_key(b) for b in dg_buses.split(",")],
+                root=_key(root) if root else None,
+                connections=[_key(c) for c in connections.split(",")] if connections
+                else None, tau_s=tau, name=path.stem)
+        val = validate_against_runpp(model, pnet)
+        cert = model.structural_certificate()
+    if output is not None:
+        with _bad_input():
+            rio.write_system(output, model.network)
+    summary = {
+        "system": model.network.name, "N": model.network.N,
+        "customers": [{"id": c.id, "bus": c.bus, "connection": c.connection,
+                       "parent": c.parent, "tau_s": c.tau_s,
+                       "kappa_var_per_v2": c.kappa_var_per_v2, "rating_var": c.rating_var,
+                       "p_w": c.p_w, "qc_var": c.qc_var} for c in model.customers],
+        "q_g_nominal_var": model.q_g_nominal.tolist(),
+        "v_nominal_v": model.v_nominal.tolist(),
+        "runpp_max_abs_diff_v": val["max_abs_diff_v"],
+        "structural_certificate": cert, "notes": model.notes,
+        "output": str(output) if output else None,
+    }
+    if json_out:
+        _print_json(summary)
+        return
+    typer.echo(f"{model.network.name}: {model.network.N} customers with DG inverters")
+    for c, v in zip(model.customers, model.v_nominal, strict=True):
+        typer.echo(f"  {c.id}: {c.bus} at {c.connection} (upstream {c.parent or 'substation'})"
+                   f", nominal voltage {v:.2f} V")
+    typer.echo(f"  LinDistFlow vs pandapower runpp: largest difference "
+               f"{val['max_abs_diff_v']:.3f} V")
+    typer.echo(f"  structural certificate (radial feeder): "
+               f"{'Assumption 1 holds' if cert['holds'] else 'does not apply'}")
+    for note in model.notes:
+        typer.echo(f"  note: {note}")
+    if output is not None:
+        typer.echo(f"  system written to {output}; check it with: retro-lmi check {output}")
+
+
 @app.command("examples")
 def examples_cmd() -> None:
     """List the bundled example systems."""

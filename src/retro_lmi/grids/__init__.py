@@ -1,0 +1,12 @@
+"""Power distribution grids: the paper's inverter-based voltage control on radial
+feeders (LinDistFlow), from pandapower nets; the CIGRE LV benchmark as default."""
+
+from __future__ import annotations
+
+from .lindistflow import Customer as Customer
+from .lindistflow import FeederModel as FeederModel
+from .lindistflow import build_feeder_model as build_feeder_model
+from .lindistflow import sweep_voltages as sweep_voltages
+from .pandapower_net import cigre_lv_five as cigre_lv_five
+from .pandapower_net import feeder_from_pandapower as feeder_from_pandapower
+from .pandapower_net import validate_against_runpp as validate_against_runpp

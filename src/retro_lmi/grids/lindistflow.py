@@ -1,0 +1,359 @@
+"""LinDistFlow on radial feeders, and the paper's inverter network as a retro_lmi model.
+
+LinDistFlow (Baran & Wu 1989), per phase, losses neglected: for a line ``e = (i, j)``
+(``i`` upstream) carrying ``P_e + j Q_e`` downstream,
+
+    v_j^2 = v_i^2 - 2 (r_e P_e + x_e Q_e),
+
+and ``P_e + j Q_e`` is the sum of the loads minus the injections downstream of ``e``.
+
+The paper's subsystem ``Sigma_k`` is customer ``k`` with its DG, its branch
+``Z_k = R_k + j X_k`` (connection point ``c_k`` to the customer bus) and its feeder
+segment ``Z'_k = R'_k + j X'_k`` (from the connection point of its upstream customer,
+or the substation, to ``c_k``). Buses without customers between connection points are
+lumped (series impedances add). With ``S_k = P_k + j (q_g,k - q_c,k)`` the net
+injection of customer ``k`` and ``S'_k = P'_k + j Q'_k`` the flow into segment ``k``:
+
+    S'_k   = sum_{children c} S'_c - S_k
+    v'_k^2 = v'_{parent}^2 - 2 (R'_k P'_k + X'_k Q'_k)
+    v_k^2  = v'_k^2 + 2 (R_k P_k + X_k (q_g,k - q_c,k))
+    tau_k q_g,k' = -q_g,k + kappa_k (vbar_k^2 - v_k^2)
+
+All signals of the retro_lmi model are **deviations from the nominal operating point**
+(references at their nominal values, DG powers at their steady state). This is what
+makes the paper's disconnection ``w_j = 0`` physical: a disconnected subsystem's
+neighbours see the nominal voltage and flow at the cut, not a zero voltage. Absolute
+quantities are the operating point plus the deviations (:class:`FeederModel`).
+
+Subsystem ``k``: state ``x = q_g,k`` [var]; ``v = (v'^2_parent, P'_children,
+Q'_children)``; ``w = (v'^2_k, P'_k, Q'_k)``; ``r = (vbar_k^2, P_k, q_c,k)``;
+``y = q_g,k``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Hashable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..system import Network, Subsystem
+
+__all__ = ["Customer", "FeederModel", "build_feeder_model", "sweep_voltages"]
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Customer:
+    """One customer with a DG inverter (all quantities per phase, SI units).
+
+    Attributes
+    ----------
+    id : str
+        Subsystem id.
+    bus : str
+        Customer bus name.
+    connection : str
+        Connection point ``c_k`` on the feeder.
+    parent : str or None
+        Id of the upstream customer (None: the substation).
+    r_seg_ohm, x_seg_ohm : float
+        Feeder segment ``Z'_k`` (parent connection point, or substation, to ``c_k``).
+    r_branch_ohm, x_branch_ohm : float
+        Branch ``Z_k`` (``c_k`` to the customer bus).
+    p_w : float
+        Nominal net active injection ``P_k`` [W] (negative for a net load).
+    qc_var : float
+        Nominal reactive consumption ``q_c,k`` [var].
+    tau_s : float
+        Inverter time constant [s].
+    kappa_var_per_v2 : float
+        Droop gain ``kappa_k`` [var / V^2].
+    rating_var : float
+        DG reactive rating [var] (informational).
+    v_ref_v : float
+        Nominal voltage reference ``vbar_k`` [V].
+    """
+
+    id: str
+    bus: str
+    connection: str
+    parent: str | None
+    r_seg_ohm: float
+    x_seg_ohm: float
+    r_branch_ohm: float
+    x_branch_ohm: float
+    p_w: float
+    qc_var: float
+    tau_s: float
+    kappa_var_per_v2: float
+    rating_var: float
+    v_ref_v: float
+
+    def __post_init__(self) -> None:
+        for name in ("r_seg_ohm", "x_seg_ohm", "r_branch_ohm", "x_branch_ohm", "p_w",
+                     "qc_var", "tau_s", "kappa_var_per_v2", "rating_var", "v_ref_v"):
+            v = getattr(self, name)
+            if not math.isfinite(v):
+                raise ValueError(f"customer {self.id!r}: {name} == {v!r} must be finite")
+        for name in ("r_seg_ohm", "x_seg_ohm", "r_branch_ohm", "x_branch_ohm"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"customer {self.id!r}: {name} must be >= 0")
+        if not (self.tau_s > 0 and self.kappa_var_per_v2 > 0):
+            raise ValueError(f"customer {self.id!r}: tau_s and kappa must be > 0")
+
+
+def _subsystem(c: Customer) -> Subsystem:
+    tau, kap = c.tau_s, c.kappa_var_per_v2
+    Rs, Xs, Rb, Xb = c.r_seg_ohm, c.x_seg_ohm, c.r_branch_ohm, c.x_branch_ohm
+    # q' = -(1 + 2 kappa (X'+X)) / tau q + kappa/tau (-v'^2_parent + 2R' P'_ch + 2X' Q'_ch)
+    #      + kappa/tau (vbar^2 - 2 (R' + R) P + 2 (X' + X) q_c)
+    A = [[-(1.0 + 2.0 * kap * (Xs + Xb)) / tau]]
+    L = [[-kap / tau, 2 * Rs * kap / tau, 2 * Xs * kap / tau]]
+    B = [[kap / tau, -2 * (Rs + Rb) * kap / tau, 2 * (Xs + Xb) * kap / tau]]
+    # w = (v'^2_k, P'_k, Q'_k), P'_k = P'_ch - P, Q'_k = Q'_ch - q_g + q_c,
+    # v'^2_k = v'^2_parent - 2 R' P'_k - 2 X' Q'_k
+    W = [[2 * Xs], [0.0], [-1.0]]
+    Z = [[1.0, -2 * Rs, -2 * Xs], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+    U = [[0.0, 2 * Rs, -2 * Xs], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0]]
+    return Subsystem(c.id, A, L, W, [[1.0]], B=B, Z=Z, U=U)
+
+
+def _couplings(customers: Sequence[Customer]) -> dict[tuple[str, str], list[list[float]]]:
+    cpl: dict[tuple[str, str], list[list[float]]] = {}
+    for c in customers:
+        if c.parent is not None:
+            # the child receives the parent's v'^2; the parent receives the child's S'
+            cpl[(c.id, c.parent)] = [[1.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]
+            cpl[(c.parent, c.id)] = [[0.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+    return cpl
+
+
+@dataclass
+class FeederModel:
+    """A radial feeder with DG inverters as a retro_lmi :class:`Network` (deviations).
+
+    Attributes
+    ----------
+    network : Network
+        Deviation model (see the module docstring).
+    customers : list of Customer
+    v_substation_v : float
+        Substation voltage [V] (fixed).
+    q_g_nominal : ndarray
+        Steady-state DG reactive powers [var] at the nominal references.
+    v_nominal : ndarray
+        Steady-state customer voltages [V].
+    notes : list of str
+        Modelling assumptions.
+    """
+
+    network: Network
+    customers: list[Customer]
+    v_substation_v: float
+    q_g_nominal: FloatArray = field(default_factory=lambda: np.zeros(0))
+    v_nominal: FloatArray = field(default_factory=lambda: np.zeros(0))
+    notes: list[str] = field(default_factory=list)
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def ids(self) -> list[str]:
+        """Customer (subsystem) ids."""
+        return [c.id for c in self.customers]
+
+    @property
+    def reference_nominal(self) -> dict[str, FloatArray]:
+        """Nominal references ``r_k = (vbar_k^2, P_k, q_c,k)`` (absolute)."""
+        return {c.id: np.array([c.v_ref_v**2, c.p_w, c.qc_var]) for c in self.customers}
+
+    def customer_voltages(self, q_g: FloatArray, *, p_w: FloatArray | None = None,
+                          qc_var: FloatArray | None = None,
+                          connected: Sequence[bool] | None = None) -> FloatArray:
+        """Absolute customer voltages [V] for DG powers ``q_g`` (LinDistFlow)."""
+        v2 = self.squared_voltages(q_g, p_w=p_w, qc_var=qc_var)
+        return np.sqrt(np.maximum(v2, 0.0))
+
+    def structural_certificate(self) -> dict[str, Any]:
+        """The radial-feeder argument for Assumption 1, checked on this model.
+
+        For a sub-network ``I`` the disconnected subsystems' signals are held at their
+        nominal values, so ``Sigma_I`` splits into islands that are feeders of their
+        own. On an island LinDistFlow gives ``v_k^2 = 2 sum_j X_kj q_g,j + ...`` with
+        ``X_kj = sum_e x_e [e on path k][e on path j]`` (the shared path reactance,
+        paths from the island's upstream cut), a positive semidefinite matrix, so the
+        island's state matrix is ``-T^{-1} (I + 2 K X) = -T^{-1} K (K^{-1} + 2 X)``:
+        a positive diagonal times a positive definite matrix, whose eigenvalues are
+        real and positive. Hence every ``A_cl(I)`` is Hurwitz. ``I - Z_I M_II`` is
+        unit triangular after ordering (voltages flow downstream, powers upstream, no
+        cycle), so every ``Sigma_I`` is well-posed. Conditions: a tree, ``tau_k > 0``,
+        ``kappa_k > 0``, reactances ``>= 0``.
+
+        Returns
+        -------
+        dict
+            ``holds`` (bool), ``conditions`` (name -> bool), ``argument`` (str).
+        """
+        cond = {
+            "radial (tree of customers)": all(
+                c.parent is None or c.parent in self.ids for c in self.customers),
+            "tau_k > 0": all(c.tau_s > 0 for c in self.customers),
+            "kappa_k > 0": all(c.kappa_var_per_v2 > 0 for c in self.customers),
+            "reactances >= 0": all(c.x_seg_ohm >= 0 and c.x_branch_ohm >= 0
+                                   for c in self.customers),
+        }
+        return {"holds": all(cond.values()), "conditions": cond,
+                "argument": "island state matrix -T^-1 K (K^-1 + 2 X), X = shared path "
+                            "reactance (PSD): real negative spectrum; I - Z M unit "
+                            "triangular (well-posed)"}
+
+    def squared_voltages(self, q_g: FloatArray, *, p_w: FloatArray | None = None,
+                         qc_var: FloatArray | None = None) -> FloatArray:
+        """Absolute squared customer voltages ``v_k^2`` for DG powers ``q_g``."""
+        p = np.array([c.p_w for c in self.customers]) if p_w is None else p_w
+        qc = np.array([c.qc_var for c in self.customers]) if qc_var is None else qc_var
+        return _customer_v2(self.customers, self.v_substation_v, p, np.asarray(q_g) - qc)
+
+    def voltages_from_deviation(self, dv2: FloatArray) -> FloatArray:
+        """Absolute voltages from squared-voltage deviations (``(K, N)`` or ``(N,)``)."""
+        return np.sqrt(np.maximum(np.asarray(self.v_nominal) ** 2 + dv2, 0.0))
+
+
+def _customer_v2(customers: Sequence[Customer], v0: float, p: FloatArray,
+                 qnet: FloatArray) -> FloatArray:
+    """Squared customer voltages from net injections ``p + j qnet`` (tree recursion)."""
+    ids = [c.id for c in customers]
+    idx = {k: i for i, k in enumerate(ids)}
+    children: dict[str | None, list[int]] = {}
+    for i, c in enumerate(customers):
+        children.setdefault(c.parent, []).append(i)
+    # downstream flow into each segment: S'_k = sum children S'_c - S_k
+    P = np.zeros(len(ids))
+    Q = np.zeros(len(ids))
+
+    def flow(i: int) -> tuple[float, float]:
+        ps, qs = -p[i], -qnet[i]
+        for ch in children.get(ids[i], []):
+            a, b = flow(ch)
+            ps += a
+            qs += b
+        P[i], Q[i] = ps, qs
+        return ps, qs
+
+    for root in children.get(None, []):
+        flow(root)
+    vp2 = np.zeros(len(ids))
+    v2 = np.zeros(len(ids))
+    for i, c in enumerate(customers):  # parents come first (ordered)
+        up = v0**2 if c.parent is None else vp2[idx[c.parent]]
+        vp2[i] = up - 2 * (c.r_seg_ohm * P[i] + c.x_seg_ohm * Q[i])
+        v2[i] = vp2[i] + 2 * (c.r_branch_ohm * p[i] + c.x_branch_ohm * qnet[i])
+    return v2
+
+
+def build_feeder_model(customers: Sequence[Customer], *, v_substation_v: float = 230.0,
+                       name: str = "feeder", notes: Sequence[str] = (),
+                       background_v2: Sequence[float] | None = None) -> FeederModel:
+    """Build the retro_lmi network and the nominal operating point of a feeder.
+
+    Parameters
+    ----------
+    customers : sequence of Customer
+        Parents must come before their children.
+    v_substation_v : float
+    name : str
+    notes : sequence of str
+    background_v2 : sequence of float, optional
+        Constant change of each customer's squared voltage caused by loads that are not
+        customers (they shift the operating point, not the deviation dynamics).
+
+    Returns
+    -------
+    FeederModel
+
+    Examples
+    --------
+    >>> c = Customer("dg1", "b1", "b1", None, 0.1, 0.05, 0.0, 0.0, -1e3, 300.0, 1.0,
+    ...              0.05, 1e3, 230.0)
+    >>> m = build_feeder_model([c])
+    >>> m.network.N, round(float(m.v_nominal[0]), 3) < 230.0
+    (1, True)
+    """
+    seen: set[str] = set()
+    for c in customers:
+        if c.parent is not None and c.parent not in seen:
+            raise ValueError(f"customer {c.id!r}: parent {c.parent!r} must come first")
+        if c.id in seen:
+            raise ValueError(f"duplicate customer id {c.id!r}")
+        seen.add(c.id)
+    net = Network(tuple(_subsystem(c) for c in customers), _couplings(customers), name=name)
+    # steady state: q = kappa (vbar^2 - v^2(q)), v^2 affine in q
+    kap = np.array([c.kappa_var_per_v2 for c in customers])
+    vbar2 = np.array([c.v_ref_v**2 for c in customers])
+    p = np.array([c.p_w for c in customers])
+    qc = np.array([c.qc_var for c in customers])
+    n = len(customers)
+    bg = np.zeros(n) if background_v2 is None else np.asarray(background_v2, dtype=float)
+    base = _customer_v2(customers, v_substation_v, p, -qc) + bg
+    Bm = np.column_stack([_customer_v2(customers, v_substation_v, p, np.eye(n)[k] - qc) + bg
+                          - base for k in range(n)])
+    q = np.linalg.solve(np.eye(n) + kap[:, None] * Bm, kap * (vbar2 - base))
+    v2 = base + Bm @ q
+    model = FeederModel(net, list(customers), float(v_substation_v), q, np.sqrt(v2),
+                        list(notes))
+    model.meta["background_v2"] = bg
+    return model
+
+
+def sweep_voltages(buses: Sequence[Hashable],
+                   lines: Sequence[tuple[Hashable, Hashable, float, float]],
+                   root: Hashable, v_root_v: float,
+                   injections: Mapping[Any, complex]) -> dict[Any, float]:
+    """LinDistFlow voltages at every bus of a radial network (backward/forward sweep).
+
+    Parameters
+    ----------
+    buses : sequence of str
+    lines : sequence of (from, to, r_ohm, x_ohm)
+        The tree's edges (any orientation).
+    root : str
+        Substation bus.
+    v_root_v : float
+    injections : mapping
+        ``{bus: P + jQ}`` net injections [W, var] per phase (loads negative).
+
+    Returns
+    -------
+    dict
+        ``{bus: voltage [V]}``.
+
+    Examples
+    --------
+    >>> v = sweep_voltages(["a", "b"], [("a", "b", 0.1, 0.0)], "a", 230.0, {"b": -1000})
+    >>> round(v["b"] ** 2, 6) == round(230.0**2 - 2 * 0.1 * 1000, 6)
+    True
+    """
+    import networkx as nx
+
+    g = nx.Graph()
+    g.add_nodes_from(buses)
+    for a, b, r, x in lines:
+        g.add_edge(a, b, r=r, x=x)
+    if not nx.is_tree(g):
+        raise ValueError("sweep_voltages needs a radial (tree) network")
+    order = list(nx.bfs_tree(g, root))
+    parent = {v: u for u, v in nx.bfs_edges(g, root)}
+    P = {b: -injections.get(b, 0).real for b in buses}
+    Q = {b: -injections.get(b, 0).imag for b in buses}
+    for b in reversed(order):  # accumulate downstream demand
+        if b in parent:
+            P[parent[b]] += P[b]
+            Q[parent[b]] += Q[b]
+    v2 = {root: v_root_v**2}
+    for b in order[1:]:
+        e = g.edges[parent[b], b]
+        v2[b] = v2[parent[b]] - 2 * (e["r"] * P[b] + e["x"] * Q[b])
+    return {b: math.sqrt(max(v, 0.0)) for b, v in v2.items()}

@@ -1,0 +1,507 @@
+"""The four observer designs (``retro_lmi.observers.designs``) against independent
+references.
+
+The error systems are assembled here from the definitions (eq. 1 plant with
+``w_j = 0`` outside ``I``; eq. 2 and eq. 6 observers; algebraic loops solved with
+numpy), never through ``retro_lmi.observers.realize``. LMI solutions are not unique,
+so only properties are checked: spectra, stability on every subset (brute force),
+the retrofit spectrum theorem.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import warnings
+
+import cvxpy as cp
+import networkx as nx
+import numpy as np
+import pytest
+from scipy.optimize import linear_sum_assignment
+
+import retro_lmi.lmi as rlmi
+import retro_lmi.observers.designs as rdesigns
+import retro_lmi.observers.local as rlocal
+from retro_lmi.exceptions import InfeasibleError, SolverError, VerificationError
+from retro_lmi.generators import radial_feeder, random_network
+from retro_lmi.observers.designs import (
+    conventional_design,
+    naive_design,
+    retrofit_design,
+    zero_design,
+)
+from retro_lmi.observers.local import lmi_gain
+from retro_lmi.resilience import check_brute_force
+from retro_lmi.system import Network, Subsystem
+from retro_lmi.verify import verify_gains
+
+
+@pytest.fixture(autouse=True)
+def _quiet_inaccurate():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        yield
+
+
+# ===================================================================== references
+def _blkdiag(blocks):
+    r = sum(b.shape[0] for b in blocks)
+    c = sum(b.shape[1] for b in blocks)
+    out = np.zeros((r, c))
+    i = j = 0
+    for b in blocks:
+        out[i:i + b.shape[0], j:j + b.shape[1]] = b
+        i += b.shape[0]
+        j += b.shape[1]
+    return out
+
+
+def stacks(net: Network, members):
+    """Stacked raw blocks over ``members`` (w_j = 0 outside: couplings inside only)."""
+    subs = [net.subsystems[k] for k in members]
+    st = {k: _blkdiag([np.asarray(getattr(s, k), dtype=float) for s in subs])
+          for k in ("A", "L", "W", "Z", "C", "E")}
+    ps = np.concatenate([[0], np.cumsum([s.L.shape[1] for s in subs])]).astype(int)
+    qs = np.concatenate([[0], np.cumsum([s.W.shape[0] for s in subs])]).astype(int)
+    M = np.zeros((ps[-1], qs[-1]))
+    ids = [s.id for s in subs]
+    for (to, frm), Mij in net.couplings.items():
+        if to in ids and frm in ids:
+            i, j = ids.index(to), ids.index(frm)
+            M[ps[i]:ps[i + 1], qs[j]:qs[j + 1]] = Mij
+    st["M"] = M
+    return st
+
+
+def loop_map(st, rhs):
+    """Solve w = rhs + Z v, v = M w for w (rhs: q x k); returns w."""
+    q, p = st["Z"].shape
+    K = np.block([[np.eye(q), -st["Z"]], [-st["M"], np.eye(p)]])
+    sol = np.linalg.solve(K, np.vstack([rhs, np.zeros((p, rhs.shape[1]))]))
+    return sol[:q]
+
+
+def plant_cl(net, members):
+    st = stacks(net, members)
+    w = loop_map(st, st["W"])  # w = w x
+    Acl = st["A"] + st["L"] @ st["M"] @ w
+    Ccl = st["C"] + st["E"] @ st["M"] @ w
+    return st, Acl, Ccl
+
+
+def gain_block(net, members, gains):
+    return _blkdiag([np.asarray(gains[net.ids[k]], dtype=float) for k in members])
+
+
+def joint_eq6(net, members, gains):
+    """State matrix of plant + eq. 6 observer on Sigma_I, state (x, x_hat, chi)."""
+    st = stacks(net, members)
+    n = st["A"].shape[0]
+    H = gain_block(net, members, gains)
+    Z0 = np.zeros((n, n))
+    I_ = np.eye(n)
+    Sx, Sh, Sc = (np.hstack(b) for b in ([I_, Z0, Z0], [Z0, I_, Z0], [Z0, Z0, I_]))
+    w = loop_map(st, st["W"] @ Sx)                    # plant interconnection
+    w_hat = loop_map(st, st["W"] @ Sh - st["W"] @ Sc)  # nu = -W chi enters w_hat
+    y = st["C"] @ Sx + st["E"] @ st["M"] @ w
+    y_hat = st["C"] @ Sh + st["E"] @ st["M"] @ w_hat
+    mu = H @ (y_hat - y)
+    return np.vstack([st["A"] @ Sx + st["L"] @ st["M"] @ w,
+                      st["A"] @ Sh + st["L"] @ st["M"] @ w_hat + mu,
+                      st["A"] @ Sc + mu])
+
+
+def eq2_error(net, members, gains):
+    """Eq. 2 error matrix, read off the joint plant + observer system in (x, e)."""
+    st = stacks(net, members)
+    n = st["A"].shape[0]
+    H = gain_block(net, members, gains)
+    I_, Z0 = np.eye(n), np.zeros((n, n))
+    Sx, Sh = np.hstack([I_, Z0]), np.hstack([Z0, I_])
+    w = loop_map(st, st["W"] @ Sx)
+    w_hat = loop_map(st, st["W"] @ Sh)
+    y = st["C"] @ Sx + st["E"] @ st["M"] @ w
+    y_hat = st["C"] @ Sh + st["E"] @ st["M"] @ w_hat
+    J = np.vstack([st["A"] @ Sx + st["L"] @ st["M"] @ w,
+                   st["A"] @ Sh + st["L"] @ st["M"] @ w_hat + H @ (y_hat - y)])
+    T = np.block([[I_, Z0], [-I_, I_]])  # (x, e = x_hat - x)
+    Jt = T @ J @ np.linalg.inv(T)
+    assert np.abs(Jt[n:, :n]).max() < 1e-9 * max(1.0, np.abs(J).max())
+    return Jt[n:, n:]
+
+
+def abscissa(m) -> float:
+    return float(np.max(np.linalg.eigvals(m).real)) if m.size else -math.inf
+
+
+def match_error(got, want) -> float:
+    got, want = np.asarray(got, complex), np.asarray(want, complex)
+    assert got.shape == want.shape
+    cost = np.abs(got[:, None] - want[None, :])
+    r, c = linear_sum_assignment(cost)
+    return float(np.max(cost[r, c] / np.maximum(1.0, np.abs(want[c]))))
+
+
+def all_subsets(N):
+    for k in range(1, N + 1):
+        yield from itertools.combinations(range(N), k)
+
+
+def local_abscissas(net, gains):
+    return {s.id: abscissa(s.A + np.asarray(gains[s.id]) @ s.C) for s in net.subsystems}
+
+
+# ====================================================================== networks
+GRAPHS = {"path": nx.path_graph, "cycle": nx.cycle_graph, "complete": nx.complete_graph}
+
+
+def _family():
+    out = []
+    for seed in range(12):
+        N = 3 + seed % 3
+        order = 1 + (seed // 3) % 3
+        alg = 0.3 if seed % 2 else 0.0
+        ft = 0.5 if (seed // 2) % 2 else 0.0
+        gname = list(GRAPHS)[seed % 3]
+        net = random_network(GRAPHS[gname](N), order=order, algebraic=alg, feedthrough=ft,
+                             coupling=0.5, seed=1000 + seed,
+                             name=f"{gname} N={N} order={order} Z={alg} E={ft}")
+        if check_brute_force(net).holds:
+            out.append(net)
+    return out
+
+
+FAMILY = _family()
+
+
+def test_family_is_varied():
+    assert len(FAMILY) >= 10
+    assert any(n.has_algebraic_loops for n in FAMILY)
+    assert any(not n.has_algebraic_loops for n in FAMILY)
+    assert any(n.has_feedthrough and not n.has_algebraic_loops for n in FAMILY)
+    assert {n.N for n in FAMILY} == {3, 4, 5}
+    assert {n.subsystems[0].n for n in FAMILY} == {1, 2, 3}
+
+
+def check_retrofit_theorem(net, gains, tol=1e-8):
+    """Every local loop Hurwitz; eq. 6 joint spectrum = plant u plant u local."""
+    loc = local_abscissas(net, gains)
+    assert max(loc.values()) < 0
+    local_eigs = {s.id: np.linalg.eigvals(s.A + np.asarray(gains[s.id]) @ s.C)
+                  for s in net.subsystems}
+    worst = -math.inf
+    for I in all_subsets(net.N):
+        _, Acl, _ = plant_cl(net, I)
+        J = joint_eq6(net, I, gains)
+        pe = np.linalg.eigvals(Acl)
+        want = np.concatenate([pe, pe] + [local_eigs[net.ids[k]] for k in I])
+        got = np.linalg.eigvals(J)
+        assert match_error(got, want) < tol, (net.name, I)
+        assert got.real.max() < 0
+        worst = max(worst, got.real.max())
+    return worst
+
+
+@pytest.mark.parametrize("net", FAMILY, ids=lambda n: n.name)
+def test_retrofit_riccati_and_lmi(net):
+    d = retrofit_design(net)
+    assert d.name == "retrofit" and d.n_riccati == net.N and d.n_lmis == 0
+    worst = check_retrofit_theorem(net, d.gains)
+    rep = verify_gains(net, d.gains, designs=("retrofit",), method="brute")
+    np.testing.assert_allclose(rep["retrofit"].worst_abscissa, worst, rtol=1e-8)
+    assert rep["retrofit"].theorem_max_error < 1e-8
+    d2 = retrofit_design(net, method="lmi", decay=1.0)
+    assert max(local_abscissas(net, d2.gains).values()) < -1.0
+    assert d2.n_lmis == net.N
+    check_retrofit_theorem(net, d2.gains)
+
+
+MAXDECAY = [n for n in FAMILY if n.subsystems[0].n == 1 or (n.subsystems[0].n == 2
+                                                            and n.N <= 4)][:4]
+
+
+@pytest.mark.parametrize("net", MAXDECAY, ids=lambda n: n.name)
+def test_retrofit_max_decay(net):
+    d = retrofit_design(net, method="max-decay", max_gain=5.0)
+    for s in net.subsystems:
+        assert np.linalg.norm(d.gains[s.id], 2) <= 5.0 * (1 + 1e-6)
+    check_retrofit_theorem(net, d.gains)
+
+
+@pytest.mark.parametrize("net", FAMILY, ids=lambda n: n.name)
+def test_zero_design_equals_plant(net):
+    d = zero_design(net)
+    for s in net.subsystems:
+        assert d.gains[s.id].shape == (s.n, s.l) and not np.any(d.gains[s.id])
+    rep = verify_gains(net, d.gains, method="brute")
+    ref = check_brute_force(net)
+    np.testing.assert_allclose(rep["zero"].worst_abscissa, ref.worst_abscissa,
+                               rtol=1e-9, atol=1e-12)
+    assert rep["zero"].worst_subset == ref.worst_subset
+    own = max(abscissa(plant_cl(net, I)[1]) for I in all_subsets(net.N))
+    np.testing.assert_allclose(own, ref.worst_abscissa, rtol=1e-9, atol=1e-12)
+
+
+NAIVE = [n for n in FAMILY if n.N <= 4]
+NAIVE_DECAY = 0.1
+
+
+def _eq2_worst(net, gains):
+    return max(abscissa(eq2_error(net, I, gains)) for I in all_subsets(net.N))
+
+
+@pytest.mark.parametrize("net", NAIVE, ids=lambda n: n.name)
+def test_naive_all_and_strongly_connected(net):
+    d = naive_design(net, decay=NAIVE_DECAY)
+    assert d.n_lmis == 2**net.N - 1
+    assert _eq2_worst(net, d.gains) < -NAIVE_DECAY
+    d2 = naive_design(net, decay=NAIVE_DECAY, subsets="strongly_connected")
+    n_scc = sum(nx.is_strongly_connected(net.graph.subgraph(I)) for I in all_subsets(net.N))
+    assert d2.n_lmis == n_scc
+    # block-triangular argument: covering the strongly connected subsets is enough
+    assert _eq2_worst(net, d2.gains) < -NAIVE_DECAY
+
+
+def test_naive_full_subsets():
+    with_z = [n for n in NAIVE if n.has_algebraic_loops]
+    without = [n for n in NAIVE if not n.has_algebraic_loops]
+    assert with_z and without
+    for net in with_z:
+        with pytest.raises(ValueError, match="algebraic loops"):
+            naive_design(net, decay=NAIVE_DECAY, subsets="full")
+    for net in without:
+        d = naive_design(net, decay=NAIVE_DECAY, subsets="full")
+        assert d.n_lmis == 1
+        assert _eq2_worst(net, d.gains) < -NAIVE_DECAY
+
+
+@pytest.mark.parametrize("net", FAMILY, ids=lambda n: n.name)
+def test_conventional_structured(net):
+    d = conventional_design(net, decay=0.1)
+    assert d.n_lmis == 1 and d.subsets_covered == 1
+    full = tuple(range(net.N))
+    assert abscissa(eq2_error(net, full, d.gains)) < -0.1
+
+
+def test_naive_guard_n13():
+    net = radial_feeder(13)
+    with pytest.raises(ValueError, match=r"8,191.*max_subsystems|max_subsystems.*8,191"):
+        naive_design(net, decay=0.1)
+
+
+def test_naive_other_subsets_value():
+    with pytest.raises(ValueError, match="subsets"):
+        naive_design(radial_feeder(2), decay=0.1, subsets="some")  # type: ignore[arg-type]
+
+
+@pytest.mark.xfail(strict=True, reason="BUG: conventional_design with the default "
+                   "decay=None (bisection) fails on a network where a verified "
+                   "structured design exists: the bisection accepts unverified "
+                   "solver statuses as feasible, then raises 'bisection lost "
+                   "feasibility' (InfeasibleError) or VerificationError")
+def test_conventional_default_decay_maximisation():
+    net = random_network(nx.path_graph(3), order=2, coupling=0.5, seed=4)
+    assert check_brute_force(net).holds
+    ok = conventional_design(net, decay=1.0, max_gain=10.0)  # a verified design exists
+    assert abscissa(eq2_error(net, (0, 1, 2), ok.gains)) < -1.0
+    d = conventional_design(net)
+    assert d.settings["decay"] >= 1.0
+    assert abscissa(eq2_error(net, (0, 1, 2), d.gains)) < -d.settings["decay"]
+
+
+# ========================================================= the motivating example
+def scalar_example() -> Network:
+    subs = [Subsystem(f"s{k}", [[-3.0]], [[1.0]], [[1.0]], [[1.0]]) for k in (1, 2, 3)]
+    cpl = {("s1", "s2"): [[2.0]], ("s2", "s1"): [[2.0]],
+           ("s2", "s3"): [[-3.0]], ("s3", "s2"): [[3.0]]}
+    return Network(subs, cpl, name="scalar example")
+
+
+def test_full_network_stable_subnetwork_unstable():
+    net = scalar_example()
+    # plant: Assumption 1 by brute force (own assembly)
+    plant = {I: abscissa(plant_cl(net, I)[1]) for I in all_subsets(3)}
+    assert max(plant.values()) < 0
+    np.testing.assert_allclose(max(plant.values()), -1.0, atol=1e-12)
+    assert check_brute_force(net).holds
+    gains = {k: np.array([[2.0]]) for k in net.ids}
+    for s in net.subsystems:
+        assert (s.A + gains[s.id] @ s.C)[0, 0] == -1.0
+    E_full = eq2_error(net, (0, 1, 2), gains)
+    np.testing.assert_allclose(E_full, [[-1, 2, 0], [2, -1, -3], [0, 3, -1]], atol=1e-12)
+    want = np.array([-1.0, -1 + 1j * math.sqrt(5), -1 - 1j * math.sqrt(5)])
+    assert match_error(np.linalg.eigvals(E_full), want) < 1e-12
+    E12 = eq2_error(net, (0, 1), gains)
+    np.testing.assert_allclose(E12, [[-1, 2], [2, -1]], atol=1e-12)
+    np.testing.assert_allclose(sorted(np.linalg.eigvals(E12).real), [-3.0, 1.0], atol=1e-12)
+
+    rep = verify_gains(net, gains)
+    conv = rep["conventional"]
+    assert conv.n_unstable >= 1
+    assert conv.smallest_unstable == ["s1", "s2"]
+    np.testing.assert_allclose(conv.worst_abscissa, 1.0, rtol=1e-12)
+    assert conv.worst_subset == ["s1", "s2"]
+    np.testing.assert_allclose(conv.full_abscissa, -1.0, rtol=1e-12)
+    retro = rep["retrofit"]
+    assert retro.stable_everywhere and retro.n_unstable == 0
+    np.testing.assert_allclose(retro.worst_abscissa, max(max(plant.values()), -1.0),
+                               rtol=1e-9)
+    # -1 is a defective eigenvalue here (plant mode of {s1, s2} = both local poles, a
+    # Jordan block in the triangular error system): eigenvalues are only computed to
+    # about sqrt(machine eps), so the theorem holds to 1e-6, not 1e-8
+    assert retro.theorem_max_error < 1e-6
+    np.testing.assert_allclose(check_retrofit_theorem(net, gains, tol=1e-6), -1.0,
+                               rtol=1e-6)
+
+
+def test_random_search_conventional_local_breaks_on_subnetwork():
+    found = None
+    for seed in range(200):
+        net = random_network(nx.complete_graph(3), order=1, algebraic=0.8,
+                             feedthrough=1.0, coupling=1.0, seed=seed)
+        if not check_brute_force(net).holds:
+            continue
+        try:
+            d = conventional_design(net, method="local", Q=100.0)
+        except InfeasibleError:
+            continue
+        conv = verify_gains(net, d.gains)["conventional"]
+        if conv.n_unstable > 0 and conv.full_abscissa < 0:
+            found = (seed, net, d, conv)
+            break
+    assert found is not None, "no seed showed the conventional observer breaking"
+    seed, net, d, conv = found
+    assert net.has_algebraic_loops
+    full = tuple(range(net.N))
+    assert abscissa(eq2_error(net, full, d.gains)) < 0  # stable on the full network
+    sub = tuple(net.index[k] for k in conv.smallest_unstable)
+    own = abscissa(eq2_error(net, sub, d.gains))
+    assert own >= 0, (seed, conv.smallest_unstable, own)
+    own_worst = max(abscissa(eq2_error(net, I, d.gains)) for I in all_subsets(net.N))
+    np.testing.assert_allclose(conv.worst_abscissa, own_worst, rtol=1e-9)
+    # the same local gains in eq. 6 stay stable everywhere (retrofit theorem)
+    check_retrofit_theorem(net, d.gains)
+
+
+# ================================================ solver answers are never trusted
+def _corrupt_Y(problem: cp.Problem) -> None:
+    for v in problem.variables():
+        if v.ndim == 2 and not v.attributes.get("symmetric") and v.value is not None:
+            v.value = -10.0 * np.asarray(v.value)
+
+
+def _corrupting_solve(calls: list, always: bool = True):
+    real = rlmi.solve
+
+    def fake(problem, **kw):
+        info = real(problem, **kw)
+        calls.append(1)
+        if always or len(calls) == 1:
+            _corrupt_Y(problem)
+        return info
+
+    return fake
+
+
+def test_lmi_gain_rejects_corrupted_answer(monkeypatch):
+    calls: list = []
+    monkeypatch.setattr(rlocal, "solve", _corrupting_solve(calls))
+    with pytest.raises(VerificationError, match="numpy re-check"):
+        lmi_gain([[1.0]], [[1.0]], decay=2.0, subsystem="bad")
+    assert len(calls) == 3  # the whole retry ladder was tried
+
+
+def test_lmi_gain_ladder_recovers_from_one_corrupted_answer(monkeypatch):
+    calls: list = []
+    monkeypatch.setattr(rlocal, "solve", _corrupting_solve(calls, always=False))
+    g = lmi_gain([[1.0, 0.3], [0.0, 0.5]], [[1.0, 1.0]], decay=2.0, subsystem="ok")
+    assert len(calls) == 2
+    A, C = np.array([[1.0, 0.3], [0.0, 0.5]]), np.array([[1.0, 1.0]])
+    assert abscissa(A + g.H @ C) < -2.0
+
+
+def test_designs_reject_corrupted_answers(monkeypatch):
+    net = scalar_example()
+    calls: list = []
+    monkeypatch.setattr(rdesigns, "solve", _corrupting_solve(calls))
+    with pytest.raises(VerificationError, match="numpy re-check"):
+        naive_design(net, decay=2.0)
+    with pytest.raises(VerificationError, match="numpy re-check"):
+        conventional_design(net, decay=2.0)
+    monkeypatch.setattr(rlocal, "solve", _corrupting_solve(calls))
+    with pytest.raises(VerificationError):
+        retrofit_design(net, method="lmi", decay=4.0)
+    # without the corruption the same designs are fine
+    monkeypatch.undo()
+    d = naive_design(net, decay=2.0)
+    assert _eq2_worst(net, d.gains) < -2.0
+
+
+def test_verify_reports_wrong_gains():
+    net = scalar_example()
+    bad = {k: np.array([[4.0]]) for k in net.ids}  # A + H C = +1: positive feedback
+    rep = verify_gains(net, bad)
+    r = rep["retrofit"]
+    assert not r.stable_everywhere and r.n_unstable == 7
+    np.testing.assert_allclose(r.local_abscissa["s1"], 1.0)
+    assert r.worst_abscissa >= 1.0 - 1e-12
+    assert r.theorem_max_error < 1e-8
+
+
+# ========================================================= clarabel panic handling
+class PanicException(BaseException):  # the name pyo3 gives Rust panics
+    pass
+
+
+def _tiny():
+    x = cp.Variable()
+    return x, cp.Problem(cp.Minimize(x), [x >= 1])
+
+
+def test_panic_is_retried(monkeypatch):
+    real = cp.Problem.solve
+    calls = []
+
+    def fake(self, *a, **kw):
+        calls.append(kw.get("solver"))
+        if len(calls) == 1:
+            raise PanicException("index out of bounds: merge_cliques")
+        return real(self, *a, **kw)
+
+    monkeypatch.setattr(cp.Problem, "solve", fake)
+    x, prob = _tiny()
+    info = rlmi.solve(prob, context="panic test")
+    assert len(calls) == 2
+    assert "panic" in info.attempts[0]
+    assert info.status == "optimal"
+    np.testing.assert_allclose(x.value, 1.0, atol=1e-6)
+    # and through a design: the first solver call panics, the gain is still verified
+    calls.clear()
+    g = lmi_gain([[1.0]], [[1.0]], decay=1.5)
+    assert g.eigenvalues.real.max() < -1.5
+
+
+def test_panic_everywhere_is_a_solver_error(monkeypatch):
+    def fake(self, *a, **kw):
+        raise PanicException("always")
+
+    monkeypatch.setattr(cp.Problem, "solve", fake)
+    _, prob = _tiny()
+    with pytest.raises(SolverError, match="every solver failed.*panic"):
+        rlmi.solve(prob, context="panic test")
+
+
+@pytest.mark.parametrize("exc", [KeyboardInterrupt, SystemExit])
+def test_interrupt_propagates(monkeypatch, exc):
+    calls = []
+
+    def fake(self, *a, **kw):
+        calls.append(1)
+        raise exc()
+
+    monkeypatch.setattr(cp.Problem, "solve", fake)
+    _, prob = _tiny()
+    with pytest.raises(exc):
+        rlmi.solve(prob, context="interrupt")
+    assert len(calls) == 1
