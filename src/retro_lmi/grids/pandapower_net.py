@@ -325,7 +325,7 @@ def validate_against_runpp(model: FeederModel, net: Any, *,
     for c, q in zip(model.customers, qg, strict=True):
         pp.create_sgen(sub, int(model.meta["dg_bus_index"][c.id]), p_mw=0.0,
                        q_mvar=3 * q / 1e6)
-    pp.runpp(sub, calculate_voltage_angles=False)
+    pp.runpp(sub, calculate_voltage_angles=False, numba=False)
     ours = model.squared_voltages(qg) + model.meta.get("background_v2", 0.0)
     out = {}
     worst = 0.0
