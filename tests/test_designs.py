@@ -191,13 +191,13 @@ def check_retrofit_theorem(net, gains, tol=1e-8):
     local_eigs = {s.id: np.linalg.eigvals(s.A + np.asarray(gains[s.id]) @ s.C)
                   for s in net.subsystems}
     worst = -math.inf
-    for I in all_subsets(net.N):
-        _, Acl, _ = plant_cl(net, I)
-        J = joint_eq6(net, I, gains)
+    for sub in all_subsets(net.N):
+        _, Acl, _ = plant_cl(net, sub)
+        J = joint_eq6(net, sub, gains)
         pe = np.linalg.eigvals(Acl)
-        want = np.concatenate([pe, pe] + [local_eigs[net.ids[k]] for k in I])
+        want = np.concatenate([pe, pe] + [local_eigs[net.ids[k]] for k in sub])
         got = np.linalg.eigvals(J)
-        assert match_error(got, want) < tol, (net.name, I)
+        assert match_error(got, want) < tol, (net.name, sub)
         assert got.real.max() < 0
         worst = max(worst, got.real.max())
     return worst
@@ -229,6 +229,24 @@ def test_retrofit_max_decay(net):
     check_retrofit_theorem(net, d.gains)
 
 
+@pytest.mark.xfail(strict=True, reason="BUG: retrofit_design(method='max-decay', "
+                   "max_gain=0.0) designs with max_gain=100 (designs._local_one uses "
+                   "`max_gain or 100.0`), returning large gains instead of H = 0")
+def test_retrofit_max_decay_zero_bound():
+    net = radial_feeder(2)
+    d = retrofit_design(net, method="max-decay", max_gain=0.0)
+    for H in d.gains.values():
+        assert np.linalg.norm(H, 2) <= 1e-9
+
+
+@pytest.mark.xfail(strict=True, reason="BUG: retrofit_design's batched Riccati route "
+                   "accepts R = -1 (not positive definite) and returns gains; "
+                   "riccati_gain rejects it with ValueError")
+def test_retrofit_riccati_rejects_bad_weight():
+    with pytest.raises(ValueError, match="positive definite"):
+        retrofit_design(radial_feeder(3), R=-1.0)
+
+
 @pytest.mark.parametrize("net", FAMILY, ids=lambda n: n.name)
 def test_zero_design_equals_plant(net):
     d = zero_design(net)
@@ -239,7 +257,7 @@ def test_zero_design_equals_plant(net):
     np.testing.assert_allclose(rep["zero"].worst_abscissa, ref.worst_abscissa,
                                rtol=1e-9, atol=1e-12)
     assert rep["zero"].worst_subset == ref.worst_subset
-    own = max(abscissa(plant_cl(net, I)[1]) for I in all_subsets(net.N))
+    own = max(abscissa(plant_cl(net, sub)[1]) for sub in all_subsets(net.N))
     np.testing.assert_allclose(own, ref.worst_abscissa, rtol=1e-9, atol=1e-12)
 
 
@@ -248,7 +266,7 @@ NAIVE_DECAY = 0.1
 
 
 def _eq2_worst(net, gains):
-    return max(abscissa(eq2_error(net, I, gains)) for I in all_subsets(net.N))
+    return max(abscissa(eq2_error(net, sub, gains)) for sub in all_subsets(net.N))
 
 
 @pytest.mark.parametrize("net", NAIVE, ids=lambda n: n.name)
@@ -257,7 +275,7 @@ def test_naive_all_and_strongly_connected(net):
     assert d.n_lmis == 2**net.N - 1
     assert _eq2_worst(net, d.gains) < -NAIVE_DECAY
     d2 = naive_design(net, decay=NAIVE_DECAY, subsets="strongly_connected")
-    n_scc = sum(nx.is_strongly_connected(net.graph.subgraph(I)) for I in all_subsets(net.N))
+    n_scc = sum(nx.is_strongly_connected(net.graph.subgraph(sub)) for sub in all_subsets(net.N))
     assert d2.n_lmis == n_scc
     # block-triangular argument: covering the strongly connected subsets is enough
     assert _eq2_worst(net, d2.gains) < -NAIVE_DECAY
@@ -310,6 +328,21 @@ def test_conventional_default_decay_maximisation():
     assert abscissa(eq2_error(net, (0, 1, 2), d.gains)) < -d.settings["decay"]
 
 
+@pytest.mark.xfail(strict=True, reason="BUG: the subset LMIs batch sub-networks by their "
+                   "n, p, q totals only (kernels._split_by_totals); with different "
+                   "measurement counts l_i naive/conventional designs fail with "
+                   "ValueError 'cannot reshape array of size 3 into shape (2,1)'")
+def test_subset_lmis_with_mixed_measurements():
+    s1 = Subsystem("a", [[-1.0]], [[1.0]], [[0.5]], [[1.0]])
+    s2 = Subsystem("b", [[-2.0]], [[1.0]], [[0.5]], [[1.0], [2.0]])
+    net = Network([s1, s2], {("a", "b"): [[0.5]], ("b", "a"): [[0.5]]})
+    assert max(abscissa(plant_cl(net, sub)[1]) for sub in all_subsets(2)) < 0
+    d = naive_design(net, decay=0.5)
+    assert _eq2_worst(net, d.gains) < -0.5
+    c = conventional_design(net, decay=0.5)
+    assert abscissa(eq2_error(net, (0, 1), c.gains)) < -0.5
+
+
 # ========================================================= the motivating example
 def scalar_example() -> Network:
     subs = [Subsystem(f"s{k}", [[-3.0]], [[1.0]], [[1.0]], [[1.0]]) for k in (1, 2, 3)]
@@ -321,7 +354,7 @@ def scalar_example() -> Network:
 def test_full_network_stable_subnetwork_unstable():
     net = scalar_example()
     # plant: Assumption 1 by brute force (own assembly)
-    plant = {I: abscissa(plant_cl(net, I)[1]) for I in all_subsets(3)}
+    plant = {sub: abscissa(plant_cl(net, sub)[1]) for sub in all_subsets(3)}
     assert max(plant.values()) < 0
     np.testing.assert_allclose(max(plant.values()), -1.0, atol=1e-12)
     assert check_brute_force(net).holds
@@ -378,7 +411,7 @@ def test_random_search_conventional_local_breaks_on_subnetwork():
     sub = tuple(net.index[k] for k in conv.smallest_unstable)
     own = abscissa(eq2_error(net, sub, d.gains))
     assert own >= 0, (seed, conv.smallest_unstable, own)
-    own_worst = max(abscissa(eq2_error(net, I, d.gains)) for I in all_subsets(net.N))
+    own_worst = max(abscissa(eq2_error(net, sub, d.gains)) for sub in all_subsets(net.N))
     np.testing.assert_allclose(conv.worst_abscissa, own_worst, rtol=1e-9)
     # the same local gains in eq. 6 stay stable everywhere (retrofit theorem)
     check_retrofit_theorem(net, d.gains)

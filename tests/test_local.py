@@ -23,6 +23,7 @@ from retro_lmi.observers.local import (
     lmi_gain,
     max_decay_gain,
     riccati_gain,
+    riccati_gains_batch,
 )
 
 
@@ -56,8 +57,8 @@ def in_region(z: np.ndarray, *, decay=None, disk=None, sector=None) -> bool:
 
 def observability_margin(A: np.ndarray, C: np.ndarray) -> float:
     n = A.shape[0]
-    O = np.vstack([C @ np.linalg.matrix_power(A, k) for k in range(n)])
-    return float(np.linalg.svd(O, compute_uv=False)[-1])
+    obs = np.vstack([C @ np.linalg.matrix_power(A, k) for k in range(n)])
+    return float(np.linalg.svd(obs, compute_uv=False)[-1])
 
 
 def random_pairs(rng: np.random.Generator, count: int, *, n_range=(1, 4), l_range=(1, 2),
@@ -140,6 +141,57 @@ def test_riccati_bad_weights():
         riccati_gain(A, C, R=-1.0)
     with pytest.raises(ValueError, match="finite"):
         riccati_gain(A, C, Q=[[np.nan, 0.0], [0.0, 1.0]])
+
+
+def test_riccati_batch_matches_scipy_and_are():
+    rng = np.random.default_rng(111)
+    for n, l_ in [(1, 1), (3, 2), (4, 1)]:
+        A = rng.standard_normal((25, n, n))
+        C = rng.standard_normal((25, l_, n))
+        gs = riccati_gains_batch(A, C, Q=2.0, R=0.5, subsystems=[f"b{k}" for k in range(25)])
+        assert len(gs) == 25
+        for k, g in enumerate(gs):
+            X = g.P
+            res = A[k] @ X + X @ A[k].T - X @ C[k].T @ C[k] @ X / 0.5 + 2.0 * np.eye(n)
+            assert np.linalg.norm(res, 2) < 1e-7 * max(1.0, np.linalg.norm(X, 2) ** 2)
+            assert abscissa(A[k] + g.H @ C[k]) < 0
+            np.testing.assert_allclose(g.abscissa, abscissa(A[k] + g.H @ C[k]), rtol=1e-9)
+            # a second method: scipy's solver through riccati_gain
+            ref = riccati_gain(A[k], C[k], Q=2.0, R=0.5)
+            np.testing.assert_allclose(g.H, ref.H, rtol=1e-7, atol=1e-9)
+
+
+def test_riccati_batch_scalar_closed_form():
+    a = np.array([2.0, -1.0, 0.0, 4.0])
+    c = np.array([3.0, 1.0, -2.0, 0.5])
+    q, r = 5.0, 0.5
+    gs = riccati_gains_batch(a[:, None, None], c[:, None, None], Q=q, R=r)
+    for k, g in enumerate(gs):
+        x = (a[k] * r + math.sqrt(a[k] ** 2 * r * r + q * c[k] ** 2 * r)) / c[k] ** 2
+        np.testing.assert_allclose(g.H[0, 0], -x * c[k] / r, rtol=1e-9)
+        np.testing.assert_allclose(g.abscissa, -math.sqrt(a[k] ** 2 + q * c[k] ** 2 / r),
+                                   rtol=1e-9)
+
+
+def test_riccati_batch_undetectable_and_shapes():
+    A = np.stack([np.diag([1.0, -1.0]), np.diag([-2.0, -1.0])])
+    C = np.array([[[0.0, 1.0]], [[1.0, 0.0]]])
+    with pytest.raises(NotDetectableError, match="'u1'"):
+        riccati_gains_batch(A, C, subsystems=["u1", "u2"])
+    with pytest.raises(DimensionError, match=r"LQR weight Q"):
+        riccati_gains_batch(A[1:], C[1:], Q=np.eye(3))
+
+
+@pytest.mark.xfail(strict=True, reason="BUG: riccati_gains_batch (used by retrofit_design's "
+                   "Riccati route) does not check the weights: R = -1 returns gains "
+                   "where riccati_gain raises ValueError('... R positive definite')")
+def test_riccati_batch_rejects_indefinite_R():
+    A = np.stack([np.array([[-1.0, 0.5], [-0.5, -1.0]])] * 2)
+    C = np.stack([np.array([[1.0, 0.0]])] * 2)
+    with pytest.raises(ValueError, match="R positive definite"):
+        riccati_gain(A[0], C[0], R=-1.0)
+    with pytest.raises(ValueError, match="R positive definite"):
+        riccati_gains_batch(A, C, R=-1.0)
 
 
 # --------------------------------------------------------------------------- LMI

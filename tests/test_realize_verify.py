@@ -91,11 +91,11 @@ def own_worst(net, gains):
     """Brute force (value, fewest-member subset) per design: zero, conventional,
     retrofit."""
     vals = {"zero": {}, "conventional": {}, "retrofit": {}}
-    for I in all_subsets(net.N):
-        Acl, E2, E6 = ref_matrices(net, I, gains)
-        vals["zero"][I] = abscissa(Acl)
-        vals["conventional"][I] = abscissa(E2)
-        vals["retrofit"][I] = abscissa(E6)
+    for sub in all_subsets(net.N):
+        Acl, E2, E6 = ref_matrices(net, sub, gains)
+        vals["zero"][sub] = abscissa(Acl)
+        vals["conventional"][sub] = abscissa(E2)
+        vals["retrofit"][sub] = abscissa(E6)
     out = {}
     for d, v in vals.items():
         w = max(v.values())
@@ -169,10 +169,10 @@ def test_zero_initial_error_gives_zero_residual(kind):
     rng = np.random.default_rng(3)
     for net in NETS:
         gains = retrofit_design(net).gains
-        for I in [tuple(range(net.N)), (0,), (0, 1)]:
-            obs = observer(net, gains, subset=I, kind=kind)
-            F, R, Y = closed_loop(net, I, obs)
-            n = net.subnetwork(I).A_cl.shape[0]
+        for sub in [tuple(range(net.N)), (0,), (0, 1)]:
+            obs = observer(net, gains, subset=sub, kind=kind)
+            F, R, Y = closed_loop(net, sub, obs)
+            n = net.subnetwork(sub).A_cl.shape[0]
             x0 = rng.standard_normal(n)
             r0 = rng.standard_normal(F.shape[0] - obs.A.shape[0] - n)
             z0 = x0 if kind == "eq2" else np.concatenate([x0, np.zeros(n)])
@@ -180,7 +180,7 @@ def test_zero_initial_error_gives_zero_residual(kind):
             traj = simulate(F, s0, 0.1, 80)
             eps = traj @ R.T
             y = traj @ Y.T
-            assert np.abs(eps).max() <= 1e-9 * (1 + np.abs(y).max()), (net.name, I, kind)
+            assert np.abs(eps).max() <= 1e-9 * (1 + np.abs(y).max()), (net.name, sub, kind)
             assert np.abs(y).max() > 1e-3  # the plant does move
 
 
@@ -188,10 +188,10 @@ def test_nonzero_initial_error_residual_decays_retrofit_every_subset():
     rng = np.random.default_rng(4)
     for net in NETS:
         gains = retrofit_design(net).gains
-        for I in all_subsets(net.N):
-            obs = observer(net, gains, subset=I, kind="retrofit")
-            F, R, _ = closed_loop(net, I, obs)
-            n = net.subnetwork(I).A_cl.shape[0]
+        for sub in all_subsets(net.N):
+            obs = observer(net, gains, subset=sub, kind="retrofit")
+            F, R, _ = closed_loop(net, sub, obs)
+            n = net.subnetwork(sub).A_cl.shape[0]
             m = F.shape[0] - 3 * n
             s0 = np.concatenate([rng.standard_normal(n), rng.standard_normal(2 * n),
                                  rng.standard_normal(m)])
@@ -202,7 +202,7 @@ def test_nonzero_initial_error_residual_decays_retrofit_every_subset():
             e0 = np.abs(R @ s0).max()
             eT = np.abs(R @ (sla.expm(F * T) @ s0)).max()
             assert e0 > 1e-6
-            assert eT < 1e-6 * max(1.0, e0), (net.name, I, e0, eT)
+            assert eT < 1e-6 * max(1.0, e0), (net.name, sub, e0, eT)
 
 
 def test_conventional_residual_diverges_where_retrofit_converges():
@@ -211,12 +211,12 @@ def test_conventional_residual_diverges_where_retrofit_converges():
     net = Network(subs, {("s1", "s2"): [[2.0]], ("s2", "s1"): [[2.0]],
                          ("s2", "s3"): [[-3.0]], ("s3", "s2"): [[3.0]]})
     gains = {k: np.array([[2.0]]) for k in net.ids}
-    I = ("s1", "s2")
-    F2, R2, _ = closed_loop(net, I, observer(net, gains, subset=I, kind="eq2"))
+    sub = ("s1", "s2")
+    F2, R2, _ = closed_loop(net, sub, observer(net, gains, subset=sub, kind="eq2"))
     s0_2 = np.array([1.0, 0.5, 0.0, 0.0, 1.0, -1.0])  # x, x_hat = 0, r
     grow = np.abs(R2 @ sla.expm(F2 * 10.0) @ s0_2).max()
     assert grow > 1e3  # the +1 error mode of [[-1, 2], [2, -1]]
-    F6, R6, _ = closed_loop(net, I, observer(net, gains, subset=I, kind="retrofit"))
+    F6, R6, _ = closed_loop(net, sub, observer(net, gains, subset=sub, kind="retrofit"))
     s0_6 = np.array([1.0, 0.5, 0.0, 0.0, 0.0, 0.0, 1.0, -1.0])  # x, x_hat, chi, r
     assert np.abs(R6 @ s0_6).max() > 0.1
     assert np.abs(R6 @ sla.expm(F6 * 30.0) @ s0_6).max() < 1e-8
@@ -226,9 +226,9 @@ def test_realisation_against_python_control_interconnection():
     # the same closed loop through python-control (series + feedback of y)
     net = NETS[1]
     gains = retrofit_design(net).gains
-    I = (0, 1)
-    obs = observer(net, gains, subset=I, kind="retrofit")
-    plant = net.subnetwork(I).to_statespace()  # r -> y
+    sub = (0, 1)
+    obs = observer(net, gains, subset=sub, kind="retrofit")
+    plant = net.subnetwork(sub).to_statespace()  # r -> y
     l_ = plant.noutputs
     m = plant.ninputs
     # observer inputs [y; r]: augment the plant with r passthrough, then series
@@ -352,7 +352,7 @@ def test_verify_exact_vs_brute_vs_own(net):
         "riccati": retrofit_design(net).gains,
         "lqr-q100": {s.id: riccati_gain(s.A, s.C, Q=100.0).H for s in net.subsystems},
     }
-    n_scc = sum(nx.is_strongly_connected(net.graph.subgraph(I)) for I in all_subsets(net.N))
+    n_scc = sum(nx.is_strongly_connected(net.graph.subgraph(sub)) for sub in all_subsets(net.N))
     for label, gains in gain_sets.items():
         brute = verify_gains(net, gains, method="brute")
         exact = verify_gains(net, gains, method="exact")
@@ -390,6 +390,36 @@ def test_verify_counts_instabilities_somewhere():
     assert broken >= 1
 
 
+def mixed_measurements() -> Network:
+    """Two scalar subsystems with 1 and 2 measurements (n, p, q equal)."""
+    s1 = Subsystem("a", [[-1.0]], [[1.0]], [[0.5]], [[1.0]])
+    s2 = Subsystem("b", [[-2.0]], [[1.0]], [[0.5]], [[1.0], [2.0]])
+    return Network([s1, s2], {("a", "b"): [[0.5]], ("b", "a"): [[0.5]]})
+
+
+def test_observer_with_mixed_measurements():
+    net = mixed_measurements()
+    gains = retrofit_design(net).gains
+    assert gains["a"].shape == (1, 1) and gains["b"].shape == (1, 2)
+    for sub in all_subsets(2):
+        _, E2, E6 = ref_matrices(net, sub, gains)
+        np.testing.assert_allclose(error_matrix(net, gains, sub, kind="eq2"), E2, atol=1e-12)
+        np.testing.assert_allclose(error_matrix(net, gains, sub), E6, atol=1e-12)
+
+
+@pytest.mark.xfail(strict=True, reason="BUG: kernels._split_by_totals groups subsets by "
+                   "their n, p, q totals only, so subsets with different numbers of "
+                   "measurements share a batch and _gather fails ('cannot reshape array "
+                   "of size 3 into shape (2,1)') when subsystems have different l_i")
+def test_verify_with_mixed_measurements():
+    net = mixed_measurements()
+    gains = retrofit_design(net).gains
+    rep = verify_gains(net, gains, method="brute")
+    own = own_worst(net, gains)
+    for d in ("zero", "conventional", "retrofit"):
+        np.testing.assert_allclose(rep[d].worst_abscissa, own[d][0], rtol=1e-9)
+
+
 def test_verify_bad_arguments():
     net = VNETS[0]
     gains = retrofit_design(net).gains
@@ -411,12 +441,12 @@ def test_verify_bad_arguments():
 def test_error_matrix_matches_reference():
     for net in NETS:
         gains = retrofit_design(net).gains
-        for I in all_subsets(net.N):
-            _, E2, E6 = ref_matrices(net, I, gains)
-            np.testing.assert_allclose(error_matrix(net, gains, I, kind="eq2"), E2,
+        for sub in all_subsets(net.N):
+            _, E2, E6 = ref_matrices(net, sub, gains)
+            np.testing.assert_allclose(error_matrix(net, gains, sub, kind="eq2"), E2,
                                        rtol=1e-10, atol=1e-10)
             # the (e, chi) error system of eq. 6: same matrix up to rounding
-            np.testing.assert_allclose(error_matrix(net, gains, I, kind="retrofit"), E6,
+            np.testing.assert_allclose(error_matrix(net, gains, sub, kind="retrofit"), E6,
                                        rtol=1e-10, atol=1e-10)
 
 
@@ -425,12 +455,12 @@ def test_theorem_on_realisation_spectrum():
     for net in NETS:
         gains = {s.id: riccati_gain(s.A, s.C, Q=float(rng.uniform(0.1, 50))).H
                  for s in net.subsystems}
-        for I in all_subsets(net.N):
-            Acl, _, E6 = ref_matrices(net, I, gains)
+        for sub in all_subsets(net.N):
+            Acl, _, E6 = ref_matrices(net, sub, gains)
             want = np.concatenate([np.linalg.eigvals(Acl)] + [
                 np.linalg.eigvals(net.subsystems[k].A + gains[net.ids[k]]
-                                  @ net.subsystems[k].C) for k in I])
-            got = np.linalg.eigvals(observer(net, gains, subset=I).error_A)
+                                  @ net.subsystems[k].C) for k in sub])
+            got = np.linalg.eigvals(observer(net, gains, subset=sub).error_A)
             cost = np.abs(got[:, None] - want[None, :])
             r, c = linear_sum_assignment(cost)
             assert np.max(cost[r, c] / np.maximum(1, np.abs(want[c]))) < 1e-8

@@ -8,6 +8,7 @@ model equations (the algebraic loop is solved with numpy at every call).
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 import os
@@ -511,6 +512,7 @@ def test_step_start_is_exact_for_unrounded_times() -> None:
 
 
 # ====================================== residual decay and instability after events
+@functools.cache
 def _assumption1_networks() -> list[Network]:
     nets = []
     for graph, algebraic in ((nx.path_graph(4), 0.0), (nx.star_graph(3), 0.0),

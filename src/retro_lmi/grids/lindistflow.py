@@ -217,6 +217,20 @@ class FeederModel:
         qc = np.array([c.qc_var for c in self.customers]) if qc_var is None else qc_var
         return _customer_v2(self.customers, self.v_substation_v, p, np.asarray(q_g) - qc)
 
+    def voltages_from_simulation(self, result: Any) -> FloatArray:
+        """Absolute customer voltages ``(K, N)`` [V] along a simulation of the network.
+
+        Uses each subsystem's own signals, ``v_k^2 = v'^2_k + 2 R_k P_k
+        + 2 X_k (q_g,k - q_c,k)``, in deviations: ``dv_k^2 = dw_k[0] + 2 X_k dq_g,k``
+        (references ``P_k``, ``q_c,k`` at nominal), so it is also defined for
+        disconnected (islanded) subsystems.
+        """
+        w = np.asarray(result.w)
+        x = np.asarray(result.x)
+        dv2 = np.column_stack([w[:, 3 * k] + 2 * c.x_branch_ohm * x[:, k]
+                               for k, c in enumerate(self.customers)])
+        return self.voltages_from_deviation(dv2)
+
     def voltages_from_deviation(self, dv2: FloatArray) -> FloatArray:
         """Absolute voltages from squared-voltage deviations (``(K, N)`` or ``(N,)``)."""
         return np.sqrt(np.maximum(np.asarray(self.v_nominal) ** 2 + dv2, 0.0))
