@@ -670,8 +670,12 @@ def max_decay_gain(
     solver: str | None = None,
     subsystem: str = "",
 ) -> LocalGain:
-    """The largest decay rate ``alpha`` (``Re z < -alpha``) reachable with
-    ``||H||_2 <= max_gain``, by bisection on the LMI; returns its gain.
+    """The largest decay rate ``alpha`` (``Re z < -alpha``) certified by the LMI with
+    ``P >= I`` and ``||Y||_2 = ||P H||_2 <= max_gain``, by bisection; returns its gain.
+
+    The constraint implies ``||H||_2 <= max_gain`` but is conservative: a gain with
+    ``||H||_2 <= max_gain`` and a faster decay may exist (bounding ``||H||`` itself is
+    not convex in ``(P, Y)``).
 
     Parameters
     ----------
@@ -719,6 +723,6 @@ def max_decay_gain(
         except (InfeasibleError, VerificationError, SolverError):
             hi = mid
     assert best is not None
-    best.notes.append(f"maximal decay rate {lo:.6g} with ||H|| <= {max_gain:g} "
-                      f"(bisection tolerance {tol:g})")
+    best.notes.append(f"maximal decay rate {lo:.6g} certified with ||P H|| <= {max_gain:g}, "
+                      f"P >= I (bisection tolerance {tol:g})")
     return best
