@@ -66,13 +66,15 @@ def test_array_samples_and_hold_last(hold: bool) -> None:
     times, values = (0.0, 0.4, 1.0), (1.0, -2.0, 3.0)
     a = Attack("s2", "y", 2, "array", start=2.0, times=times, values=values, hold_last=hold)
 
+    tol = 1e-9  # times within 1e-9 of a sample time belong to that sample
+
     def ref(t: float) -> float:
         s = t - 2.0
-        if s < 0:
+        if s < -tol:
             return 0.0
-        if s < 0.4:
+        if s < 0.4 - tol:
             return 1.0
-        if s < 1.0:
+        if s < 1.0 - tol:
             return -2.0
         return 3.0 if hold else 0.0
 

@@ -379,16 +379,10 @@ def test_verify_bad_gains(tmp_path, path6_retrofit):
 
 
 # ============================================================ known CLI bugs
-@pytest.mark.xfail(strict=True, reason="BUG: design --decay nan: Region(decay=nan) is "
-                   "built outside _bad_input, so a ValueError traceback escapes (exit 1) "
-                   "instead of the one-line bad-input error (exit 2)")
 def test_design_decay_nan_is_bad_input():
     assert_bad_input(*invoke("design", "--example", "path6", "--decay", "nan"))
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: an infeasible design (InfeasibleError, a "
-                   "RuntimeError not in BAD_INPUT) escapes the CLI as a Python traceback "
-                   "instead of a one-line 'retro-lmi: error:' message")
 @pytest.mark.parametrize("args", [["--method", "naive", "--decay", "50"],
                                   ["--max-decay", "--max-gain", "-1"]])
 def test_design_infeasible_is_reported_without_traceback(args):
@@ -399,9 +393,6 @@ def test_design_infeasible_is_reported_without_traceback(args):
     assert lines[-1].startswith("retro-lmi: error: ")
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: --max-decay --max-gain 0 is silently replaced "
-                   "by max_gain=100 (designs._local_one uses `max_gain or 100.0`); "
-                   "gains of norm ~13.6 are written instead of H = 0")
 def test_design_max_decay_zero_gain_bound(tmp_path):
     out = tmp_path / "g.json"
     rc, so, se = invoke("design", "--example", "path6", "--max-decay", "--max-gain", "0",
@@ -410,11 +401,9 @@ def test_design_max_decay_zero_gain_bound(tmp_path):
         return
     assert rc == 0, se
     for H in read_gains(out).values():
-        assert np.linalg.norm(H, 2) <= 1e-9
+        assert np.linalg.norm(H, 2) <= 1e-6  # zero up to the solver's tolerance
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: --max-decay silently ignores --lqr-q / "
-                   "--decay (the CLI rejects --lqr-q with --decay, but not these)")
 @pytest.mark.parametrize("extra", [["--lqr-q", "3"], ["--decay", "1"]])
 def test_design_max_decay_conflicting_options(extra):
     assert_bad_input(*invoke("design", "--example", "path6", "--max-decay", *extra))

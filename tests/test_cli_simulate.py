@@ -318,18 +318,12 @@ def test_successful_run_replaces_an_existing_output_file(files: dict[str, Path],
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.npz"]
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: -o under a path whose parent is a regular file "
-                   "raises FileExistsError (not in cli.BAD_INPUT): traceback and exit 1 "
-                   "instead of exit 2 with a one-line error")
 def test_output_under_a_file_is_bad_input(files: dict[str, Path], tmp_path: Path) -> None:
     (tmp_path / "afile").write_text("x", encoding="utf-8")
     assert_bad_input(*invoke("simulate", files["system"], files["gains"], "--t-end", "1",
                              "-o", tmp_path / "afile" / "out.npz"))
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: --plot under a path whose parent is a regular "
-                   "file: FileExistsError escapes (exit 1, traceback), after -o has already "
-                   "written its file")
 def test_failing_plot_is_bad_input_and_writes_nothing(files: dict[str, Path],
                                                       tmp_path: Path) -> None:
     (tmp_path / "afile").write_text("x", encoding="utf-8")

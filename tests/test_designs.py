@@ -229,19 +229,13 @@ def test_retrofit_max_decay(net):
     check_retrofit_theorem(net, d.gains)
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: retrofit_design(method='max-decay', "
-                   "max_gain=0.0) designs with max_gain=100 (designs._local_one uses "
-                   "`max_gain or 100.0`), returning large gains instead of H = 0")
 def test_retrofit_max_decay_zero_bound():
     net = radial_feeder(2)
     d = retrofit_design(net, method="max-decay", max_gain=0.0)
     for H in d.gains.values():
-        assert np.linalg.norm(H, 2) <= 1e-9
+        assert np.linalg.norm(H, 2) <= 1e-6  # zero up to the solver's tolerance
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: retrofit_design's batched Riccati route "
-                   "accepts R = -1 (not positive definite) and returns gains; "
-                   "riccati_gain rejects it with ValueError")
 def test_retrofit_riccati_rejects_bad_weight():
     with pytest.raises(ValueError, match="positive definite"):
         retrofit_design(radial_feeder(3), R=-1.0)
@@ -313,11 +307,6 @@ def test_naive_other_subsets_value():
         naive_design(radial_feeder(2), decay=0.1, subsets="some")  # type: ignore[arg-type]
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: conventional_design with the default "
-                   "decay=None (bisection) fails on a network where a verified "
-                   "structured design exists: the bisection accepts unverified "
-                   "solver statuses as feasible, then raises 'bisection lost "
-                   "feasibility' (InfeasibleError) or VerificationError")
 def test_conventional_default_decay_maximisation():
     net = random_network(nx.path_graph(3), order=2, coupling=0.5, seed=4)
     assert check_brute_force(net).holds
@@ -328,10 +317,6 @@ def test_conventional_default_decay_maximisation():
     assert abscissa(eq2_error(net, (0, 1, 2), d.gains)) < -d.settings["decay"]
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: the subset LMIs batch sub-networks by their "
-                   "n, p, q totals only (kernels._split_by_totals); with different "
-                   "measurement counts l_i naive/conventional designs fail with "
-                   "ValueError 'cannot reshape array of size 3 into shape (2,1)'")
 def test_subset_lmis_with_mixed_measurements():
     s1 = Subsystem("a", [[-1.0]], [[1.0]], [[0.5]], [[1.0]])
     s2 = Subsystem("b", [[-2.0]], [[1.0]], [[0.5]], [[1.0], [2.0]])

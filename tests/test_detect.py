@@ -8,6 +8,7 @@ loops for rolling sums, CUSUM recursions and up-crossing counts.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -232,7 +233,8 @@ def _feeder_sim() -> tuple[Network, Simulator]:
 
 
 @pytest.mark.parametrize("restore", [None, 0.5])
-def test_closed_loop_disconnects_the_alarmed_subsystem(restore: float | None) -> None:
+def test_closed_loop_disconnects_the_alarmed_subsystem(restore: float | None,
+                                                      tmp_path: Path) -> None:
     net, sim = _feeder_sim()
     att = Attack("s2", "r", 0, "step", 1.0, start=1.0)
     gamma = residual_dc_gain(sim, att)
@@ -262,9 +264,13 @@ def test_closed_loop_disconnects_the_alarmed_subsystem(restore: float | None) ->
     # before the alarm, closed and open loop coincide
     before = res.t <= t_alarm
     assert_allclose(res.residual[before], open_loop.residual[before], rtol=1e-12, atol=1e-12)
-    # after the disconnection s2 is an island: x_2' = A_2 x_2 + B_2 (r + a)
     if restore is None:
         assert not np.allclose(res.x[-1], open_loop.x[-1])
+    # the alarms are exported
+    res.to_npz(tmp_path / "cl.npz")
+    with np.load(tmp_path / "cl.npz") as data:
+        assert data["alarm_ids"].tolist() == ["s2"]
+        assert data["alarm_times"].tolist() == [t_alarm]
 
 
 def test_closed_loop_without_alarm_changes_nothing() -> None:

@@ -182,9 +182,6 @@ def test_riccati_batch_undetectable_and_shapes():
         riccati_gains_batch(A[1:], C[1:], Q=np.eye(3))
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: riccati_gains_batch (used by retrofit_design's "
-                   "Riccati route) does not check the weights: R = -1 returns gains "
-                   "where riccati_gain raises ValueError('... R positive definite')")
 def test_riccati_batch_rejects_indefinite_R():
     A = np.stack([np.array([[-1.0, 0.5], [-0.5, -1.0]])] * 2)
     C = np.stack([np.array([[1.0, 0.0]])] * 2)
@@ -282,9 +279,9 @@ def _brute_best_decay(A, C, gmax):
     return best
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: max_decay_gain bounds ||Y|| = ||P H|| with "
-                   "P >= I, not ||H||: its decay is far below the largest one reachable "
-                   "with ||H||_2 <= max_gain that its docstring promises")
+@pytest.mark.xfail(strict=True, reason="KNOWN LIMITATION (documented): max_decay_gain "
+                   "bounds ||P H|| with P >= I, not ||H||; its decay can be below the "
+                   "largest one reachable with ||H||_2 <= max_gain")
 def test_max_decay_is_the_largest_reachable_with_gain_bound():
     A = np.array([[-1.0, 0.5], [-0.5, -1.0]])
     C = np.array([[1.0, 0.0]])

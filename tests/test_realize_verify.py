@@ -407,10 +407,6 @@ def test_observer_with_mixed_measurements():
         np.testing.assert_allclose(error_matrix(net, gains, sub), E6, atol=1e-12)
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: kernels._split_by_totals groups subsets by "
-                   "their n, p, q totals only, so subsets with different numbers of "
-                   "measurements share a batch and _gather fails ('cannot reshape array "
-                   "of size 3 into shape (2,1)') when subsystems have different l_i")
 def test_verify_with_mixed_measurements():
     net = mixed_measurements()
     gains = retrofit_design(net).gains

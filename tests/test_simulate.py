@@ -279,9 +279,36 @@ def test_reference_event_closed_form() -> None:
     assert_allclose(res.y[:, 0], want, rtol=1e-9, atol=1e-9)
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: a later set_reference event resets the "
-                   "references it does not name to the initial ones instead of keeping "
-                   "the values set by earlier events")
+def test_horizon_not_a_multiple_of_dt_closed_form() -> None:
+    a, b, c = 2.0, 3.0, 1.5
+    res = simulate(_scalar(a, b, c), None, 1.234, design="zero", dt=0.1,
+                   attacks=[Attack("s", "r", 0, "step", 1.0, start=0.55)])
+    assert_allclose(res.t, list(np.round(np.arange(13) * 0.1, 12)[:6]) + [0.55] + list(
+        np.round(np.arange(6, 13) * 0.1, 12)) + [1.234], rtol=0, atol=1e-12)
+    want = c * b / a * (1 - np.exp(-a * np.clip(res.t - 0.55, 0, None)))
+    assert_allclose(res.y[:, 0], want, rtol=1e-9, atol=1e-9)
+
+
+def test_measurement_noise_per_subsystem_is_seeded() -> None:
+    s = [Subsystem(k, [[-1.0]], [[1.0]], [[1.0]], [[1.0]], B=[[1.0]]) for k in ("a", "b", "c")]
+    net = Network(s, {("a", "b"): [[0.3]], ("b", "a"): [[0.3]], ("b", "c"): [[0.3]],
+                      ("c", "b"): [[0.3]]})
+    sim = Simulator(net, design="zero", dt=0.01)
+    x0 = np.array([1.0, -1.0, 0.5])
+    r1 = sim.run(50.0, noise={"y": {"b": 0.1}}, seed=5, x0=x0, x_hat0=x0)
+    r2 = sim.run(50.0, noise={"y": {"b": 0.1}}, seed=5, x0=x0, x_hat0=x0)
+    r3 = sim.run(50.0, noise={"y": {"b": 0.1}}, seed=6, x0=x0, x_hat0=x0)
+    assert_allclose(r1.residual, r2.residual, rtol=0, atol=0)
+    assert not np.allclose(r1.residual, r3.residual)
+    # the zero observer ignores y: the residual is the noise on b alone
+    assert_allclose(r1.residual[:, [0, 2]], 0.0, rtol=0, atol=1e-12)
+    assert np.std(r1.residual[:, 1]) == pytest.approx(0.1, rel=0.05)
+    assert abs(np.mean(r1.residual[:, 1])) < 0.01
+    # state noise moves the plant but not the zero observer
+    r4 = sim.run(5.0, noise={"x": 0.2}, seed=1, x0=x0, x_hat0=x0)
+    assert np.abs(r4.x - r4.x_hat).max() > 1e-2
+
+
 def test_reference_events_accumulate() -> None:
     s = [Subsystem(k, [[-1.0]], [[0.0]], [[0.0]], [[1.0]], B=[[1.0]]) for k in ("a", "b")]
     res = simulate(Network(s), None, 10.0, design="zero", dt=0.01,
@@ -496,17 +523,11 @@ def test_pulse_with_representable_end_is_exact() -> None:
         Attack("s", "x", 0, "pulse", 1.0, start=0.75, duration=0.5)) < 1e-12
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: a pulse whose end start + duration is not "
-                   "exactly representable (0.7 + 0.45) stays on for one extra step: "
-                   "Attack.value(1.15) is still on since 1.15 - 0.7 < 0.45 in floating point")
 def test_pulse_end_is_exact_for_decimal_times() -> None:
     assert _scalar_state_attack_error(
         Attack("s", "x", 0, "pulse", 1.0, start=0.7, duration=0.45)) < 1e-9
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: a step starting at a time with more than 12 "
-                   "decimals (1/3) starts one step late: the grid point is rounded to "
-                   "0.333333333333 < start, where Attack.value is still 0")
 def test_step_start_is_exact_for_unrounded_times() -> None:
     assert _scalar_state_attack_error(Attack("s", "x", 0, "step", 1.0, start=1 / 3)) < 1e-9
 
@@ -676,9 +697,6 @@ def test_array_attack_with_nan_is_rejected_before_simulating() -> None:
         Attack("s1", "x", 0, "array", times=(0.0, 1.0), values=(1.0, math.nan))
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: Simulator.run sorts events by .time before "
-                   "its own type check, so a non-Event raises AttributeError, not the "
-                   "intended TypeError")
 def test_run_rejects_non_events(sim3: Simulator) -> None:
     with pytest.raises(TypeError, match=r"events must be Event objects, got tuple"):
         sim3.run(2.0, events=[(1.0, "disconnect", ("s1",))])

@@ -35,6 +35,8 @@ from .system import Network
 __all__ = ["CHANNELS", "KINDS", "Attack", "parse_attack", "validate_attacks"]
 
 CHANNELS = ("x", "w", "y", "r")
+#: Times closer than this to a breakpoint (start, pulse end, array sample) count as at it.
+TIME_TOL = 1e-9
 KINDS = ("step", "ramp", "sin", "pulse", "array")
 _SIZE = {"x": "n", "w": "q", "y": "l", "r": "m"}
 
@@ -137,22 +139,24 @@ class Attack:
         """
         tt = np.asarray(t, dtype=float)
         s = tt - self.start
-        on = s >= 0
+        # times within TIME_TOL of a breakpoint count as at it (decimal times such as
+        # 0.7 + 0.45 are not exact in floating point)
+        on = s >= -TIME_TOL
         if self.kind == "step":
             out = np.where(on, self.amplitude, 0.0)
         elif self.kind == "ramp":
-            out = np.where(on, self.amplitude * s, 0.0)
+            out = np.where(on, self.amplitude * np.maximum(s, 0.0), 0.0)
         elif self.kind == "sin":
-            out = np.where(on, self.amplitude * np.sin(self.freq * s), 0.0)
+            out = np.where(on, self.amplitude * np.sin(self.freq * np.maximum(s, 0.0)), 0.0)
         elif self.kind == "pulse":
-            out = np.where(on & (s < self.duration), self.amplitude, 0.0)
+            out = np.where(on & (s < self.duration - TIME_TOL), self.amplitude, 0.0)
         else:
             times = np.asarray(self.times)
             vals = np.asarray(self.values)
-            k = np.searchsorted(times, s, side="right") - 1
+            k = np.searchsorted(times, s + TIME_TOL, side="right") - 1
             out = np.where(on, vals[np.clip(k, 0, len(vals) - 1)], 0.0)
             if not self.hold_last:
-                out = np.where(s >= times[-1], 0.0, out)
+                out = np.where(s >= times[-1] - TIME_TOL, 0.0, out)
         return np.asarray(out, dtype=float)
 
     def breakpoints(self) -> list[float]:

@@ -17,7 +17,14 @@ from typing import Annotated, Any, NoReturn
 import typer
 
 from . import io as rio
-from .exceptions import DimensionError, FormatError, IllPosedError, NotDetectableError
+from .exceptions import (
+    DimensionError,
+    FormatError,
+    IllPosedError,
+    NotDetectableError,
+    SolverError,
+    VerificationError,
+)
 from .system import Network
 
 app = typer.Typer(
@@ -29,7 +36,9 @@ app = typer.Typer(
 
 EXIT_OK, EXIT_NEGATIVE, EXIT_BAD_INPUT = 0, 1, 2
 BAD_INPUT = (FormatError, DimensionError, IllPosedError, NotDetectableError, ValueError,
-             FileNotFoundError, PermissionError, IsADirectoryError)
+             OSError)
+#: Failures that are a negative answer rather than bad input (exit status 1).
+FAILED = (SolverError, VerificationError)
 
 
 def _fail(message: str) -> NoReturn:
@@ -47,6 +56,10 @@ def _bad_input() -> Iterator[None]:
     except BAD_INPUT as exc:
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         _fail(msg)
+    except FAILED as exc:
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        typer.echo(f"retro-lmi: error: {msg}", err=True)
+        raise typer.Exit(EXIT_NEGATIVE) from None
 
 
 def _load_system(system: Path | None, example: str | None) -> Network:
@@ -62,19 +75,29 @@ def _load_system(system: Path | None, example: str | None) -> Network:
 
 
 @contextmanager
-def _progress(enabled: bool, description: str) -> Iterator[Callable[[int], None] | None]:
-    """A rich progress counter on stderr (rate and elapsed time); no-op when disabled."""
-    if not enabled:
+def _progress(enabled: bool, description: str, total: int | None = None
+              ) -> Iterator[Callable[[int], None] | None]:
+    """A rich progress bar on stderr (count, rate, elapsed, ETA when the total is
+    known); a no-op when disabled or when stderr is not a terminal."""
+    if not enabled or not sys.stderr.isatty():
         yield None
         return
     from rich.console import Console
-    from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+    from rich.progress import (
+        BarColumn,
+        Progress,
+        SpinnerColumn,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
 
     console = Console(stderr=True)
-    with Progress(SpinnerColumn(), TextColumn("{task.description}"),
-                  TextColumn("{task.completed:,.0f} done"), TimeElapsedColumn(),
+    with Progress(SpinnerColumn(), TextColumn("{task.description}"), BarColumn(),
+                  TextColumn("{task.completed:,.0f}"), TextColumn("{task.speed}/s"),
+                  TimeElapsedColumn(), TimeRemainingColumn(),
                   console=console, transient=True) as prog:
-        task = prog.add_task(description, total=None)
+        task = prog.add_task(description, total=total)
 
         def advance(n: int) -> None:
             prog.advance(task, n)
@@ -106,6 +129,15 @@ def check(
     jobs: Annotated[int, typer.Option(help="Worker processes (>= 1).")] = 1,
     margin: Annotated[float, typer.Option(help="Stable means spectral abscissa "
                                           "< -margin (>= 0).")] = 1e-9,
+    backend: Annotated[str, typer.Option(help="auto | serial | processes | dask "
+                                         "(dask: a LocalCluster of --jobs workers).")
+                       ] = "auto",
+    scheduler: Annotated[str | None, typer.Option(help="Existing Dask scheduler, "
+                                                  "tcp://HOST:PORT.")] = None,
+    checkpoint: Annotated[Path | None, typer.Option(help="Progress file: resume an "
+                                                    "interrupted run from it.")] = None,
+    first_failure: Annotated[bool, typer.Option("--first-failure", help="Stop at the "
+                                                "first counterexample.")] = False,
     json_out: JsonOpt = False,
     quiet: QuietOpt = False,
 ) -> None:
@@ -119,10 +151,14 @@ def check(
         _fail(f"--margin {margin}: must be a finite number >= 0")
     if method not in ("auto", "exact", "brute", "certificate"):
         _fail(f"--method {method!r}: use auto, exact, brute or certificate")
-    with _bad_input(), _progress(not quiet and not json_out and sys.stderr.isatty(),
-                                 "checking sub-networks") as prog:
+    if backend not in ("auto", "serial", "processes", "dask"):
+        _fail(f"--backend {backend!r}: use auto, serial, processes or dask")
+    total = (2**net.N - 1) if method == "brute" and net.N <= 30 else None
+    with _bad_input(), _progress(not quiet, "checking sub-networks", total) as prog:
         report = check_assumption1(net, method=method, jobs=jobs,  # type: ignore[arg-type]
-                                   margin=margin, progress=prog)
+                                   margin=margin, progress=prog, backend=backend,
+                                   scheduler=scheduler, checkpoint=checkpoint,
+                                   first_failure=first_failure)
     if json_out:
         d = report.to_dict()
         d["system"] = net.name
@@ -160,6 +196,8 @@ def _parse_weight(text: str | None, name: str) -> Any:
         _fail(f"{name} {text!r}: give a number or a JSON matrix such as [[1, 0], [0, 2]]")
     if isinstance(value, bool) or not isinstance(value, int | float | list):
         _fail(f"{name} {text!r}: give a number or a JSON matrix")
+    if isinstance(value, int | float) and not math.isfinite(value):
+        _fail(f"{name} {text!r}: must be finite")
     return value
 
 
@@ -233,6 +271,14 @@ def design(
     )
 
     net = _load_system(system, example)
+    if decay is not None and not math.isfinite(decay):
+        _fail(f"--decay {decay}: must be a finite number")
+    if max_gain is not None and not (math.isfinite(max_gain) and max_gain >= 0):
+        _fail(f"--max-gain {max_gain}: must be a finite number >= 0")
+    if max_decay and (decay is not None or region is not None or lqr_q is not None
+                      or lqr_r is not None):
+        _fail("--max-decay maximises the decay rate: it excludes --decay, --region, "
+              "--lqr-q and --lqr-r")
     Q = _parse_weight(lqr_q, "--lqr-q")
     R = _parse_weight(lqr_r, "--lqr-r")
     reg = _parse_region(region, decay)
@@ -494,7 +540,7 @@ def simulate(
                                            for sid in net.ids}
                 if far is not None:
                     entry["delay_at_far"] = {}
-                    with _progress(not quiet, f"Monte Carlo {d}") as prog:
+                    with _progress(not quiet, f"Monte Carlo {d}", 3) as prog:
                         for test in ("normalized", "chi2", "cusum"):
                             r = delay_at_false_alarm_rate(
                                 sim, first, test=test, noise=noise_d, target_per_hour=far,
@@ -508,6 +554,13 @@ def simulate(
                                 prog(1)
             results[d] = (res, own)
             report["designs"][d] = entry
+    with _bad_input():
+        for target in (output, plot):
+            if target is not None:
+                target.parent.mkdir(parents=True, exist_ok=True)
+    if plot is not None:
+        _simulation_figure(results, report, plot, threshold, first)
+        report["plot"] = str(plot)
     if output is not None:
         with _bad_input():
             for d, (res, _) in results.items():
@@ -515,23 +568,6 @@ def simulate(
                     f"{output.stem}_{d}{output.suffix}")
                 (res.to_npz if output.suffix == ".npz" else res.to_csv)(target)
                 report["designs"][d]["output"] = str(target)
-    if plot is not None:
-        from matplotlib.figure import Figure
-
-        from .plotting import plot_residuals, save_figure
-
-        fig = Figure(figsize=(7.5, 3.2 * len(results)), layout="constrained")
-        axes = fig.subplots(len(results), 1, squeeze=False)[:, 0]
-        for ax, (d, (res, own)) in zip(axes, results.items(), strict=True):
-            scale = 1.0 / abs(first.amplitude) if first is not None and first.amplitude else 1.0
-            plot_residuals(res, gamma=own or None, scale=scale,
-                           threshold=threshold if own else None,
-                           detections={k: v for k, v in report["designs"][d].get(
-                               "detection_times", {}).items() if v is not None},
-                           ax=ax, title=f"{d} observer")
-        with _bad_input():
-            save_figure(fig, plot)
-        report["plot"] = str(plot)
     if json_out:
         _print_json(report)
     else:
@@ -558,6 +594,25 @@ def simulate(
             typer.echo(f"  trajectories written to {output}")
         if plot is not None:
             typer.echo(f"  figure written to {plot}")
+
+
+def _simulation_figure(results: dict[str, Any], report: dict[str, Any], plot: Path,
+                       threshold: float, first: Any) -> None:
+    from matplotlib.figure import Figure
+
+    from .plotting import plot_residuals, save_figure
+
+    fig = Figure(figsize=(7.5, 3.2 * len(results)), layout="constrained")
+    axes = fig.subplots(len(results), 1, squeeze=False)[:, 0]
+    for ax, (d, (res, own)) in zip(axes, results.items(), strict=True):
+        scale = 1.0 / abs(first.amplitude) if first is not None and first.amplitude else 1.0
+        plot_residuals(res, gamma=own or None, scale=scale,
+                       threshold=threshold if own else None,
+                       detections={k: v for k, v in report["designs"][d].get(
+                           "detection_times", {}).items() if v is not None},
+                       ax=ax, title=f"{d} observer")
+    with _bad_input():
+        save_figure(fig, plot)
 
 
 def _same_kind(a: Any, sid: str, net: Network) -> Any:
@@ -665,7 +720,17 @@ def examples_cmd() -> None:
 
 
 def main() -> None:
-    """Entry point of the ``retro-lmi`` console script."""
+    """Entry point of the ``retro-lmi`` console script.
+
+    SIGTERM is turned into a normal exit, so that interrupted long runs still write
+    their checkpoint.
+    """
+    import signal
+
+    def _term(signum: int, frame: Any) -> None:
+        raise SystemExit(128 + signum)
+
+    signal.signal(signal.SIGTERM, _term)
     app()
 
 

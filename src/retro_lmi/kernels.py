@@ -101,7 +101,7 @@ def _gather(network: Network, rows: IntArray, signal: str) -> IntArray:
 
 def _split_by_totals(network: Network, rows: IntArray) -> Iterator[IntArray]:
     """Split a row batch so that every part has equal signal totals and bounded size."""
-    tot = np.stack([np.diff(network.offsets[s])[rows].sum(axis=1) for s in "npq"], axis=1)
+    tot = np.stack([np.diff(network.offsets[s])[rows].sum(axis=1) for s in "npql"], axis=1)
     keys, inverse = np.unique(tot, axis=0, return_inverse=True)
     inverse = inverse.reshape(-1)
     for g in range(keys.shape[0]):

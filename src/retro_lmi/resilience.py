@@ -35,8 +35,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from collections.abc import Callable, Iterable, Iterator, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -116,6 +115,35 @@ class _Summary:
                                 key=lambda s: (len(s), s))[:MAX_LISTED]
         return self
 
+    def to_json(self) -> dict[str, Any]:
+        """JSON-ready state (for checkpoints)."""
+        return {
+            "checked": self.checked,
+            "worst_value": self.worst_value if math.isfinite(self.worst_value) else None,
+            "worst_candidates": [[list(sv[0]), sv[1]] for sv in self.worst_candidates],
+            "n_unstable": self.n_unstable,
+            "smallest_unstable": None if self.smallest_unstable is None else
+            [list(self.smallest_unstable[0]), self.smallest_unstable[1]],
+            "n_ill_posed": self.n_ill_posed,
+            "ill_posed": [list(x) for x in self.ill_posed],
+        }
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any]) -> _Summary:
+        """Inverse of :meth:`to_json`."""
+        su = d.get("smallest_unstable")
+        return cls(
+            checked=int(d["checked"]),
+            worst_value=-math.inf if d["worst_value"] is None else float(d["worst_value"]),
+            worst_candidates=[(tuple(int(x) for x in c[0]), float(c[1]))
+                              for c in d["worst_candidates"]],
+            n_unstable=int(d["n_unstable"]),
+            smallest_unstable=None if su is None else (tuple(int(x) for x in su[0]),
+                                                       float(su[1])),
+            n_ill_posed=int(d["n_ill_posed"]),
+            ill_posed=[tuple(int(x) for x in c) for c in d["ill_posed"]],
+        )
+
     @property
     def worst_subset(self) -> Subset | None:
         if not self.worst_candidates:
@@ -179,64 +207,104 @@ def _summarise_masks(network: Network, start: int, stop: int, margin: float,
     return total
 
 
-# ---------------------------------------------------------------- parallel execution
-_WORKER_NETWORK: Network | None = None
+# ---------------------------------------------------------------- chunked execution
+CHECKPOINT_FORMAT = "retro-lmi/checkpoint@1"
 
 
-def _init_worker(network: Network) -> None:
-    global _WORKER_NETWORK
-    _WORKER_NETWORK = network
+def _fingerprint(network: Network, kind: str, margin: float, rtol: float, chunk: int) -> str:
+    import hashlib
+    import json
+
+    from .io import system_to_dict
+
+    blob = json.dumps({"system": system_to_dict(network), "kind": kind, "margin": margin,
+                       "rtol": rtol, "chunk": chunk}, sort_keys=True)
+    return hashlib.sha256(blob.encode()).hexdigest()
 
 
-def _worker_subsets(subsets: Sequence[Subset], margin: float, rtol: float) -> _Summary:
-    assert _WORKER_NETWORK is not None
-    return _summarise_subsets(_WORKER_NETWORK, subsets, margin, rtol)
+def _load_checkpoint(path: Any, fingerprint: str) -> tuple[set[int], _Summary]:
+    import json
+    from pathlib import Path
+
+    p = Path(path)
+    if not p.exists():
+        return set(), _Summary()
+    try:
+        data = json.loads(p.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"checkpoint {p}: unreadable ({exc}); remove it to start over"
+                         ) from None
+    if data.get("format") != CHECKPOINT_FORMAT:
+        raise ValueError(f"checkpoint {p}: not a {CHECKPOINT_FORMAT} file")
+    if data.get("fingerprint") != fingerprint:
+        raise ValueError(f"checkpoint {p} belongs to another system, method or options; "
+                         "remove it or give another --checkpoint file")
+    return {int(x) for x in data["done"]}, _Summary.from_json(data["summary"])
 
 
-def _worker_masks(start: int, stop: int, margin: float, rtol: float) -> _Summary:
-    assert _WORKER_NETWORK is not None
-    return _summarise_masks(_WORKER_NETWORK, start, stop, margin, rtol)
+def _save_checkpoint(path: Any, fingerprint: str, kind: str, done: set[int],
+                     summary: _Summary, complete: bool) -> None:
+    from .io import write_json_atomic
+
+    write_json_atomic(path, {"format": CHECKPOINT_FORMAT, "kind": kind,
+                             "fingerprint": fingerprint, "complete": complete,
+                             "done": sorted(done), "summary": summary.to_json()})
 
 
-def _run(
+def _run_chunks(
     network: Network,
-    tasks: Iterable[tuple[Any, ...]],
-    serial: Callable[..., _Summary],
-    parallel: Callable[..., _Summary],
+    kind: str,
+    tasks: Iterable[tuple[int, tuple[Any, ...]]],
+    func: Callable[..., _Summary],
+    *,
+    margin: float,
+    rtol: float,
+    chunk: int,
     jobs: int,
+    backend: str,
+    scheduler: str | None,
+    checkpoint: Any,
+    first_failure: bool,
     progress: Callable[[int], None] | None,
-) -> _Summary:
-    """Run tasks serially or on a process pool; merge the summaries."""
+) -> tuple[_Summary, bool, int]:
+    """Run the chunk tasks, merging summaries; checkpoint and stop early on request.
+
+    Returns the merged summary, whether the run stopped early, and how many chunks
+    were taken from the checkpoint.
+    """
+    from .parallel import map_chunks
+
+    fp = _fingerprint(network, kind, margin, rtol, chunk)
+    done: set[int] = set()
     total = _Summary()
-    if jobs <= 1:
-        for args in tasks:
-            part = serial(network, *args)
-            total.merge(part)
-            if progress is not None:
-                progress(part.checked)
-        return total
-    with ProcessPoolExecutor(max_workers=jobs, initializer=_init_worker,
-                             initargs=(network,)) as pool:
-        pending: set[Future[_Summary]] = set()
-        it = iter(tasks)
-        exhausted = False
-        while True:
-            while not exhausted and len(pending) < 2 * jobs:
-                try:
-                    args = next(it)
-                except StopIteration:
-                    exhausted = True
-                    break
-                pending.add(pool.submit(parallel, *args))
-            if not pending:
-                break
-            done, pending = wait(pending, return_when=FIRST_COMPLETED)
-            for fut in done:
-                part = fut.result()
+    if checkpoint is not None:
+        done, total = _load_checkpoint(checkpoint, fp)
+    resumed = len(done)
+    if progress is not None and total.checked:
+        progress(total.checked)
+    stopped = first_failure and (total.n_unstable > 0 or total.n_ill_posed > 0)
+    todo = ((tid, args) for tid, args in tasks if tid not in done)
+    last = time.perf_counter()
+    complete = False
+    try:
+        if not stopped:
+            for tid, part in map_chunks(network, func, todo, jobs=jobs, backend=backend,
+                                        scheduler=scheduler):
                 total.merge(part)
+                done.add(int(tid))
                 if progress is not None:
                     progress(part.checked)
-    return total
+                if checkpoint is not None and time.perf_counter() - last > 2.0:
+                    _save_checkpoint(checkpoint, fp, kind, done, total, False)
+                    last = time.perf_counter()
+                if first_failure and (part.n_unstable or part.n_ill_posed):
+                    stopped = True
+                    break
+        complete = not stopped
+    finally:
+        if checkpoint is not None:
+            _save_checkpoint(checkpoint, fp, kind, done, total, complete)
+    return total, stopped, resumed
 
 
 # ------------------------------------------------------------------------- reports
@@ -355,6 +423,11 @@ def check_exact(
     margin: float = DEFAULT_MARGIN,
     rtol: float = WELL_POSED_RTOL,
     jobs: int = 1,
+    backend: str = "auto",
+    scheduler: str | None = None,
+    checkpoint: Any = None,
+    first_failure: bool = False,
+    chunk: int = EXACT_CHUNK,
     progress: Callable[[int], None] | None = None,
 ) -> Assumption1Report:
     """Exact Assumption 1 check over the strongly connected induced sub-networks.
@@ -367,7 +440,19 @@ def check_exact(
     rtol : float
         Well-posedness threshold (reciprocal condition number of ``I - Z_I M_II``).
     jobs : int
-        Worker processes (1: in this process).
+        Workers (1: in this process).
+    backend : {"auto", "serial", "processes", "dask"}
+        See :mod:`retro_lmi.parallel`.
+    scheduler : str, optional
+        Address of an existing Dask scheduler (``tcp://host:port``).
+    checkpoint : path, optional
+        Progress file: finished chunks and the merged findings are saved there (at
+        least every 2 s and on interruption); a rerun with the same file resumes.
+    first_failure : bool
+        Stop at the first chunk with an unstable or ill-posed sub-network (the counts
+        are then partial and ``smallest_unstable`` is the smallest found so far).
+    chunk : int
+        Subsets per chunk.
     progress : callable, optional
         Called with the number of subsets finished after each chunk.
 
@@ -386,19 +471,27 @@ def check_exact(
     (True, 6, 7)
     """
     _check_options(margin, jobs)
+    if chunk < 1:
+        raise ValueError(f"chunk == {chunk}, must be >= 1")
     t0 = time.perf_counter()
-    chunks = ((chunk,) for chunk in _subsets.chunked(
-        _subsets.strongly_connected_subsets(network.graph), EXACT_CHUNK))
+    tasks = ((k, (c, margin, rtol)) for k, c in enumerate(_subsets.chunked(
+        _subsets.strongly_connected_subsets(network.graph), chunk)))
+    s, stopped, resumed = _run_chunks(
+        network, "exact", tasks, _summarise_subsets, margin=margin, rtol=rtol, chunk=chunk,
+        jobs=jobs, backend=backend, scheduler=scheduler, checkpoint=checkpoint,
+        first_failure=first_failure, progress=progress)
+    return _report_from(network, s, "exact", time.perf_counter() - t0,
+                        _run_notes(stopped, resumed))
 
-    def serial(net: Network, chunk: Sequence[Subset]) -> _Summary:
-        return _summarise_subsets(net, chunk, margin, rtol)
 
-    def tasks() -> Iterator[tuple[Any, ...]]:
-        for (chunk,) in chunks:
-            yield (chunk, margin, rtol) if jobs > 1 else (chunk,)
-
-    s = _run(network, tasks(), serial, _worker_subsets, jobs, progress)
-    return _report_from(network, s, "exact", time.perf_counter() - t0)
+def _run_notes(stopped: bool, resumed: int) -> list[str]:
+    notes = []
+    if stopped:
+        notes.append("stopped at the first failure (--first-failure): counts are partial "
+                     "and smallest_unstable is the smallest found so far")
+    if resumed:
+        notes.append(f"resumed from a checkpoint ({resumed} chunks already done)")
+    return notes
 
 
 def check_brute_force(
@@ -407,6 +500,11 @@ def check_brute_force(
     margin: float = DEFAULT_MARGIN,
     rtol: float = WELL_POSED_RTOL,
     jobs: int = 1,
+    backend: str = "auto",
+    scheduler: str | None = None,
+    checkpoint: Any = None,
+    first_failure: bool = False,
+    chunk: int = BRUTE_CHUNK,
     max_subsystems: int = 30,
     progress: Callable[[int], None] | None = None,
 ) -> Assumption1Report:
@@ -415,8 +513,10 @@ def check_brute_force(
     Parameters
     ----------
     network : Network
-    margin, rtol, jobs, progress
+    margin, rtol, jobs, backend, scheduler, checkpoint, first_failure, progress
         As for :func:`check_exact`.
+    chunk : int
+        Bitmasks per chunk.
     max_subsystems : int
         Refuse networks larger than this (``2^N`` grows fast); default 30.
 
@@ -445,19 +545,18 @@ def check_brute_force(
             f"brute force over 2^{n} - 1 = {_subsets.total_subsets(n):,} subsets refused "
             f"(N = {n} > max_subsystems = {max_subsystems}); use the exact method"
         )
+    if chunk < 1:
+        raise ValueError(f"chunk == {chunk}, must be >= 1")
     t0 = time.perf_counter()
     stop = 1 << n
-
-    def serial(net: Network, start: int, end: int) -> _Summary:
-        return _summarise_masks(net, start, end, margin, rtol)
-
-    def tasks() -> Iterator[tuple[Any, ...]]:
-        for start in range(1, stop, BRUTE_CHUNK):
-            end = min(stop, start + BRUTE_CHUNK)
-            yield (start, end, margin, rtol) if jobs > 1 else (start, end)
-
-    s = _run(network, tasks(), serial, _worker_masks, jobs, progress)
-    return _report_from(network, s, "brute", time.perf_counter() - t0)
+    tasks = ((k, (start, min(stop, start + chunk), margin, rtol))
+             for k, start in enumerate(range(1, stop, chunk)))
+    s, stopped, resumed = _run_chunks(
+        network, "brute", tasks, _summarise_masks, margin=margin, rtol=rtol, chunk=chunk,
+        jobs=jobs, backend=backend, scheduler=scheduler, checkpoint=checkpoint,
+        first_failure=first_failure, progress=progress)
+    return _report_from(network, s, "brute", time.perf_counter() - t0,
+                        _run_notes(stopped, resumed))
 
 
 # --------------------------------------------------------------------- certificate
@@ -590,6 +689,10 @@ def check_assumption1(
     margin: float = DEFAULT_MARGIN,
     rtol: float = WELL_POSED_RTOL,
     jobs: int = 1,
+    backend: str = "auto",
+    scheduler: str | None = None,
+    checkpoint: Any = None,
+    first_failure: bool = False,
     solver: str | None = None,
     progress: Callable[[int], None] | None = None,
 ) -> Assumption1Report:
@@ -604,7 +707,7 @@ def check_assumption1(
         back to ``exact`` when it does not apply or fails (the report's ``method``
         and ``notes`` say which route decided). ``auto``: ``exact`` for
         ``N <= 40`` or with algebraic loops, else ``certificate``.
-    margin, rtol, jobs, progress
+    margin, rtol, jobs, backend, scheduler, checkpoint, first_failure, progress
         As for :func:`check_exact`.
     solver : str, optional
         Solver for the certificate.
@@ -623,14 +726,16 @@ def check_assumption1(
     """
     if method not in ("auto", "exact", "brute", "certificate"):
         raise ValueError(f"method == {method!r}, must be auto, exact, brute or certificate")
+    kw: dict[str, Any] = dict(margin=margin, rtol=rtol, jobs=jobs, backend=backend,
+                              scheduler=scheduler, checkpoint=checkpoint,
+                              first_failure=first_failure, progress=progress)
     if method == "exact":
-        return check_exact(network, margin=margin, rtol=rtol, jobs=jobs, progress=progress)
+        return check_exact(network, **kw)
     if method == "brute":
-        return check_brute_force(network, margin=margin, rtol=rtol, jobs=jobs,
-                                 progress=progress)
+        return check_brute_force(network, **kw)
     if method == "auto" and (network.N <= AUTO_CERTIFICATE_ABOVE
                              or network.has_algebraic_loops):
-        return check_exact(network, margin=margin, rtol=rtol, jobs=jobs, progress=progress)
+        return check_exact(network, **kw)
     t0 = time.perf_counter()
     cert = lyapunov_certificate(network, solver=solver)
     if cert.holds:
@@ -643,7 +748,7 @@ def check_assumption1(
                    f"{cert.status}); worst_abscissa is the certified upper bound "
                    f"max eig(A^T P + P A) / (2 max eig P)"],
         )
-    report = check_exact(network, margin=margin, rtol=rtol, jobs=jobs, progress=progress)
+    report = check_exact(network, **kw)
     report.notes.insert(0, f"certificate did not decide ({cert.reason}); "
                            "the exact check decided")
     report.seconds = time.perf_counter() - t0

@@ -242,6 +242,23 @@ def _topology_network(network: Network, connected: frozenset[str]) -> Network:
     return Network(network.subsystems, cpl, name=network.name)
 
 
+def _merge_times(grid: FloatArray, extra: Sequence[float], t_end: float) -> FloatArray:
+    """The grid with the breakpoints inserted; a grid point within 1e-9 of a breakpoint
+    is replaced by the breakpoint's exact value (so that steps start exactly)."""
+    pts = np.concatenate([grid, np.asarray(extra, dtype=float)])
+    prio = np.concatenate([np.ones(grid.size), np.zeros(len(extra))])  # breakpoints first
+    order = np.lexsort((prio, pts))
+    pts = pts[order]
+    keep = [0]
+    for k in range(1, pts.size):
+        if pts[k] - pts[keep[-1]] > 1e-9:
+            keep.append(k)
+        elif prio[order[k]] == 0 and prio[order[keep[-1]]] == 1:
+            keep[-1] = k  # prefer the exact breakpoint value
+    out = pts[keep]
+    return out[out <= t_end + 1e-12]
+
+
 def _stepper(Phi: FloatArray) -> Any:
     """``Phi`` as a CSR matrix when it is sparse enough to step faster that way."""
     if Phi.shape[0] >= 64 and np.count_nonzero(Phi) < SPARSE_DENSITY * Phi.size:
@@ -508,6 +525,9 @@ class Simulator:
         x = self._state(x0, self.n, "x0")
         xh = self._state(x_hat0, self.n, "x_hat0")
         z = np.concatenate([x, xh, np.zeros(self.no - self.n)])
+        for e in events:
+            if not isinstance(e, Event):
+                raise TypeError(f"events must be Event objects, got {type(e).__name__}")
         evs = sorted(events, key=lambda e: e.time)
         self._check_events(evs, t_end)
         if restore_after is not None and not (math.isfinite(restore_after)
@@ -527,8 +547,7 @@ class Simulator:
         if grid[-1] < t_end - 1e-12:
             grid.append(t_end)
         extra = [e.time for e in evs] + [b for a in attacks for b in a.breakpoints()]
-        pts = np.unique(np.round(np.concatenate([grid, [x for x in extra if x < t_end]]), 12))
-        t = pts[pts <= t_end + 1e-12]
+        t = _merge_times(np.asarray(grid), [x for x in extra if x < t_end], t_end)
 
         # input columns actually used
         cols_att = attack_columns(net, attacks)
@@ -551,10 +570,10 @@ class Simulator:
         T = t.size
         U = np.zeros((T, len(cols)))
         U[:, :m] = r0
-        ev_ref = [e for e in evs if e.kind == "reference"]
-        for e in ev_ref:
-            vec = self._reference_vector({**self._ref_dict(r0), **e.reference})
-            U[t >= e.time - 1e-12, :m] = vec
+        current = self._ref_dict(r0)
+        for e in (e for e in evs if e.kind == "reference"):  # in time order, cumulative
+            current = {**current, **e.reference}
+            U[t >= e.time - 1e-12, :m] = self._reference_vector(current)
         for a, c in zip(attacks, [self._attack_col(net, a) for a in attacks], strict=True):
             key = {"r": "ar", "x": "x", "w": "w", "y": "y"}[a.channel]
             U[:, pos[base[key] + c]] += a.value(t)

@@ -179,7 +179,8 @@ def _local_one(args: tuple[str, FloatArray, FloatArray, str, dict[str, Any]]) ->
         return lmi_gain(A, C, region=kw.get("region"), eps=kw.get("eps", DEFAULT_EPS),
                         max_gain=kw.get("max_gain"), solver=kw.get("solver"), subsystem=sid)
     if method == "max-decay":
-        return max_decay_gain(A, C, max_gain=kw.get("max_gain") or 100.0,
+        mg = kw.get("max_gain")
+        return max_decay_gain(A, C, max_gain=100.0 if mg is None else mg,
                               eps=kw.get("eps", DEFAULT_EPS), solver=kw.get("solver"),
                               subsystem=sid)
     raise ValueError(f"local method {method!r}: use riccati, lmi or max-decay")
@@ -418,76 +419,78 @@ def _block_lmis(
             n_subset_lmis += 1
     prob = cp.Problem(cp.Minimize(t), cons)
     build = time.perf_counter() - t0
+    def check(a: float) -> tuple[dict[str, FloatArray], float, float, float]:
+        Pv = [sym(np.asarray(p.value, dtype=float)) for p in P]
+        gains = {s.id: (np.linalg.solve(Pv[k], np.asarray(Y[k].value)) if s.l
+                        else np.zeros((s.n, 0))) for k, s in enumerate(subs)}
+        # numpy re-check: spectra and LMI matrices on every subset of the family
+        worst_eig, worst_lmi = -math.inf, -math.inf
+        for d in data:
+            for r in range(d.rows.shape[0]):
+                members = [int(x) for x in d.rows[r]]
+                H = _blkdiag([gains[network.ids[k]] for k in members])
+                Pb = _blkdiag([Pv[k] for k in members])
+                err = d.A_cl[r] + H @ d.C_cl[r]
+                worst_eig = max(worst_eig, float(np.linalg.eigvals(err).real.max()))
+                S = Pb @ err
+                worst_lmi = max(worst_lmi,
+                                float(np.linalg.eigvalsh(S + S.T + 2 * a * Pb)[-1]))
+        pmin = min(float(np.linalg.eigvalsh(p)[0]) for p in Pv)
+        return gains, worst_eig, worst_lmi, pmin
+
+    def attempt(a: float) -> tuple[Any, dict[str, FloatArray], float, float] | None:
+        """Solve at decay ``a``; the answer counts only if the numpy re-check passes."""
+        alpha.value = a
+        try:
+            info = solve(prob, context=context, solver=solver)
+        except (InfeasibleError, SolverError):
+            return None
+        gains, we, wl, pm = check(a)
+        if not (we < -a and wl < 0 and pm > 0):
+            logger.info("%s: answer at decay %.4g failed the re-check", context, a)
+            return None
+        return info, gains, we, wl
+
     if decay is not None:
         alpha.value = decay
         info = solve(prob, context=context, solver=solver)
         n_solves = 1
+        gains, worst_eig, worst_lmi, pmin = check(decay)
+        if not (worst_eig < -decay and worst_lmi < 0 and pmin > 0):
+            raise VerificationError(
+                f"{context}: the solver's answer failed the numpy re-check (worst error "
+                f"abscissa {worst_eig:.3g} vs required < {-decay:g}, LMI max eig "
+                f"{worst_lmi:.3g}, min eig P {pmin:.3g})")
     else:
-        info, decay, n_solves = _bisect_decay(prob, alpha, network, family, context, solver,
-                                              tol)
-    Pv = [sym(np.asarray(p.value, dtype=float)) for p in P]
-    gains = {s.id: (np.linalg.solve(Pv[k], np.asarray(Y[k].value)) if s.l
-                    else np.zeros((s.n, 0))) for k, s in enumerate(subs)}
-    # numpy re-check: spectra and LMI matrices on every subset of the family
-    worst_eig, worst_lmi = -math.inf, -math.inf
-    for d in data:
-        for r in range(d.rows.shape[0]):
-            members = [int(x) for x in d.rows[r]]
-            H = _blkdiag([gains[network.ids[k]] for k in members])
-            Pb = _blkdiag([Pv[k] for k in members])
-            err = d.A_cl[r] + H @ d.C_cl[r]
-            worst_eig = max(worst_eig, float(np.linalg.eigvals(err).real.max()))
-            S = Pb @ err
-            worst_lmi = max(worst_lmi, float(np.linalg.eigvalsh(S + S.T + 2 * decay * Pb)[-1]))
-    pmin = min(float(np.linalg.eigvalsh(p)[0]) for p in Pv)
-    if not (worst_eig < -decay and worst_lmi < 0 and pmin > 0):
-        raise VerificationError(
-            f"{context}: the solver's answer failed the numpy re-check (worst error "
-            f"abscissa {worst_eig:.3g} vs required < {-decay:g}, LMI max eig "
-            f"{worst_lmi:.3g}, min eig P {pmin:.3g})")
+        worst = max(float(np.linalg.eigvals(d.A_cl[r]).real.max())
+                    for d in data for r in range(d.rows.shape[0]))
+        lo = -worst - 1.0
+        best = attempt(lo)
+        n_solves = 1
+        if best is None:
+            raise InfeasibleError(f"{context}: no verified solution even at decay rate "
+                                  f"{lo:.3g}")
+        hi = lo + 2.0
+        while True:  # grow the bracket
+            got = attempt(hi)
+            n_solves += 1
+            if got is None or hi > 1e6:
+                break
+            best, lo, hi = got, hi, hi + 2 * (hi - lo)
+        while hi - lo > tol * max(1.0, abs(lo)):
+            mid = (lo + hi) / 2
+            got = attempt(mid)
+            n_solves += 1
+            if got is None:
+                hi = mid
+            else:
+                best, lo = got, mid
+        decay = lo
+        info, gains, worst_eig, worst_lmi = best
     return gains, {"status": info.status, "solver": info.solver, "build": build,
                    "solve": info.seconds, "n_lmis": n_subset_lmis, "decay": decay,
                    "n_solves": n_solves, "worst_error_abscissa": worst_eig,
                    "lmi_margin": worst_lmi}
-
-
-def _bisect_decay(prob: cp.Problem, alpha: cp.Parameter, network: Network,
-                  family: Sequence[tuple[int, ...]], context: str, solver: str | None,
-                  tol: float) -> tuple[Any, float, int]:
-    """Largest feasible ``alpha`` by bisection; leaves ``prob`` solved at it."""
-    # a feasible start: minus the worst plant abscissa over the family, less a margin
-    worst = max(float(np.linalg.eigvals(b.A_cl).real.max())
-                for b in _subset_data(network, family) for b in [b])
-    lo = -worst - 1.0
-    hi = lo + 2.0
-    n = 0
-
-    def feasible(a: float) -> Any:
-        nonlocal n
-        n += 1
-        alpha.value = a
-        try:
-            return solve(prob, context=context, solver=solver)
-        except (InfeasibleError, SolverError):
-            return None
-
-    info = feasible(lo)
-    if info is None:
-        raise InfeasibleError(f"{context}: infeasible even at decay rate {lo:.3g}")
-    while feasible(hi) is not None:  # grow the bracket
-        lo, hi = hi, hi + 2 * (hi - lo)
-        if hi > 1e6:
-            break
-    while hi - lo > tol * max(1.0, abs(lo)):
-        mid = (lo + hi) / 2
-        if feasible(mid) is not None:
-            lo = mid
-        else:
-            hi = mid
-    info = feasible(lo)
-    if info is None:  # pragma: no cover - lo was feasible before
-        raise InfeasibleError(f"{context}: bisection lost feasibility at {lo:.3g}")
-    return info, lo, n
 
 
 def _blkdiag(blocks: Sequence[FloatArray]) -> FloatArray:

@@ -395,6 +395,9 @@ def riccati_gains_batch(
         return [riccati_gain(a[k], c[k], Q=Q, R=R, subsystem=names[k]) for k in range(b)]
     q = _weight(Q, n, "Q", "batched Riccati")
     r = _weight(R, l_, "R", "batched Riccati")
+    if np.linalg.eigvalsh(q)[0] < -1e-12 or np.linalg.eigvalsh(r)[0] <= 0:
+        raise ValueError("batched Riccati: Q must be positive semidefinite and R positive "
+                         "definite")
     rinv = np.linalg.inv(r)
     at = np.swapaxes(a, 1, 2)
     ct = np.swapaxes(c, 1, 2)
@@ -700,6 +703,8 @@ def max_decay_gain(
     True
     """
     a, c = _as_pair(A, C, subsystem)
+    if not (math.isfinite(max_gain) and max_gain >= 0):
+        raise ValueError(f"max_gain == {max_gain!r}, must be a finite number >= 0")
     check_detectable(a, c, subsystem=subsystem)
     if c.shape[0] == 0:
         return lmi_gain(a, c, decay=-float(np.max(np.linalg.eigvals(a).real)) - 1e-9,

@@ -1,0 +1,177 @@
+"""Where chunks of work run: in this process, on a process pool, or on Dask.
+
+:func:`map_chunks` runs ``func(network, *args)`` for every task and yields
+``(task_id, result)`` as results arrive (in any order). Callers merge results with an
+order-independent rule, so the verdicts do not depend on the backend.
+
+Backends:
+
+* ``serial`` (``jobs=1``): in this process;
+* ``processes``: a :class:`concurrent.futures.ProcessPoolExecutor` with ``jobs``
+  workers, the network sent once per worker;
+* ``dask``: a ``dask.distributed`` client: an existing cluster (``scheduler=
+  "tcp://host:port"``) or a ``LocalCluster`` with ``jobs`` workers; the network is
+  scattered once to every worker. Needs the optional extra ``retro_lmi[dask]``.
+
+``auto`` picks ``serial`` for ``jobs=1``, ``dask`` when a scheduler is given, and
+``processes`` otherwise.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from typing import Any
+
+from .system import Network
+
+__all__ = ["BACKENDS", "map_chunks"]
+
+logger = logging.getLogger(__name__)
+logger.addHandler(logging.NullHandler())
+
+BACKENDS = ("auto", "serial", "processes", "dask")
+_WORKER_NETWORK: Network | None = None
+
+
+def _init_worker(network: Network) -> None:
+    global _WORKER_NETWORK
+    _WORKER_NETWORK = network
+
+
+def _call(func: Callable[..., Any], args: tuple[Any, ...]) -> Any:
+    assert _WORKER_NETWORK is not None
+    return func(_WORKER_NETWORK, *args)
+
+
+def _call_with(func: Callable[..., Any], network: Network, args: tuple[Any, ...]) -> Any:
+    return func(network, *args)
+
+
+def resolve_backend(backend: str, jobs: int, scheduler: str | None) -> str:
+    """The backend ``auto`` stands for, after checking the options.
+
+    Examples
+    --------
+    >>> resolve_backend("auto", 1, None), resolve_backend("auto", 2, None)
+    ('serial', 'processes')
+    """
+    if backend not in BACKENDS:
+        raise ValueError(f"backend {backend!r}: use {', '.join(BACKENDS)}")
+    if not isinstance(jobs, int) or jobs < 1:
+        raise ValueError(f"jobs == {jobs!r}, must be an integer >= 1")
+    if scheduler is not None and backend not in ("auto", "dask"):
+        raise ValueError("a scheduler address needs the dask backend")
+    if backend == "auto":
+        if scheduler is not None:
+            return "dask"
+        return "serial" if jobs == 1 else "processes"
+    return backend
+
+
+def map_chunks(
+    network: Network,
+    func: Callable[..., Any],
+    tasks: Iterable[tuple[Any, tuple[Any, ...]]],
+    *,
+    jobs: int = 1,
+    backend: str = "auto",
+    scheduler: str | None = None,
+    max_in_flight: int | None = None,
+) -> Iterator[tuple[Any, Any]]:
+    """Run ``func(network, *args)`` for each ``(task_id, args)``; yield
+    ``(task_id, result)`` as they finish.
+
+    ``func`` must be a module-level function (picklable). At most ``max_in_flight``
+    tasks (default ``4 * jobs``) are queued at once, so an enumeration of millions of
+    subsets is never materialised.
+
+    Examples
+    --------
+    >>> from retro_lmi.generators import radial_feeder
+    >>> sorted(map_chunks(radial_feeder(2), _n_states, [(0, ()), (1, ())]))
+    [(0, 4), (1, 4)]
+    """
+    kind = resolve_backend(backend, jobs, scheduler)
+    limit = max_in_flight or 4 * jobs
+    if kind == "serial":
+        for tid, args in tasks:
+            yield tid, func(network, *args)
+        return
+    if kind == "processes":
+        with ProcessPoolExecutor(max_workers=jobs, initializer=_init_worker,
+                                 initargs=(network,)) as pool:
+            yield from _drain(lambda a: pool.submit(_call, func, a), tasks, limit)
+        return
+    yield from _dask_map(network, func, tasks, jobs, scheduler, limit)
+
+
+def _drain(submit: Callable[[tuple[Any, ...]], Future[Any]],
+           tasks: Iterable[tuple[Any, tuple[Any, ...]]], limit: int
+           ) -> Iterator[tuple[Any, Any]]:
+    pending: dict[Future[Any], Any] = {}
+    it = iter(tasks)
+    exhausted = False
+    while True:
+        while not exhausted and len(pending) < limit:
+            try:
+                tid, args = next(it)
+            except StopIteration:
+                exhausted = True
+                break
+            pending[submit(args)] = tid
+        if not pending:
+            return
+        done, _ = wait(list(pending), return_when=FIRST_COMPLETED)
+        for fut in done:
+            tid = pending.pop(fut)
+            yield tid, fut.result()
+
+
+def _dask_map(network: Network, func: Callable[..., Any],
+              tasks: Iterable[tuple[Any, tuple[Any, ...]]], jobs: int,
+              scheduler: str | None, limit: int) -> Iterator[tuple[Any, Any]]:
+    try:
+        from distributed import Client, LocalCluster, as_completed
+    except ImportError:
+        raise ImportError("the dask backend needs dask.distributed: "
+                          "pip install 'retro_lmi[dask]'") from None
+    cluster = None
+    if scheduler is None:
+        cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True,
+                               dashboard_address=None, host="127.0.0.1")
+        client = Client(cluster)
+    else:
+        client = Client(scheduler)
+    try:
+        net_f = client.scatter(network, broadcast=True)
+        it = iter(tasks)
+        ac = as_completed()
+        ids: dict[str, Any] = {}
+        n = 0
+        for tid, args in it:
+            fut = client.submit(_call_with, func, net_f, args, pure=False)
+            ids[fut.key] = tid
+            ac.add(fut)
+            n += 1
+            if n >= limit:
+                break
+        for fut in ac:
+            tid = ids.pop(fut.key)
+            yield tid, fut.result()
+            try:
+                tid2, args2 = next(it)
+            except StopIteration:
+                continue
+            nf = client.submit(_call_with, func, net_f, args2, pure=False)
+            ids[nf.key] = tid2
+            ac.add(nf)
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def _n_states(network: Network) -> int:
+    return network.dims["n"]
