@@ -222,8 +222,8 @@ def test_two_customer_closed_loop_matches_shared_reactance(two):
     """A_cl(full) = -T^-1 (I + 2 K X), X the shared path reactances of C1, C2;
     alone, Sigma_2 sees nominal (zero-deviation) signals at the cut."""
     _, _, model = two
-    (Rs1, Xs1), (Rb1, Xb1) = _z("B0", "B1"), _z("B1", "C1")
-    (Rs2, Xs2), (Rb2, Xb2) = _z("B1", "B2"), _z("B2", "C2")
+    Xs1, Xb1 = _z("B0", "B1")[1], _z("B1", "C1")[1]
+    Xs2, Xb2 = _z("B1", "B2")[1], _z("B2", "C2")[1]
     X = np.array([[Xs1 + Xb1, Xs1], [Xs1, Xs1 + Xs2 + Xb2]])
     T, K = np.diag(TAU_2), np.diag(KAPPA_2)
     expected = -np.linalg.solve(T, np.eye(2) + 2 * K @ X)

@@ -399,8 +399,9 @@ def claims_table(r: dict[str, Any]) -> str:
          "reproduced",
          "with w_i = 0 in deviation variables the cut is held at its nominal state, so the "
          "remaining feeder is unchanged; if the DGs 3-5 trip instead, customers 1-2 settle "
-         "a few volts lower (nominal voltages are 219-227 V: a droop law without integral "
-         "action does not reach 230 V)"),
+         f"{-min(ds['dg_trip_remaining_voltage_change_v']):.2f} V or less below nominal. "
+         "Nominal voltages are " + ", ".join(f"{v:.1f}" for v in r["v_nominal"]) +
+         " V: a droop law without integral action does not reach 230 V"),
         ("The conventional eq. 2 observer's residual diverges after that disconnection",
          f"residual of dg1/dg2 at t0 {_fmt(ds['conventional_residual_at_t0'], 1)} var, "
          f"final {ds['conventional_residual_final']:.2e} var (decays)",
@@ -461,7 +462,7 @@ def claims_table(r: dict[str, Any]) -> str:
                  "under noise",
                  f"median delay at 1 false alarm/h, sigma_y = {nz['sigma_y_var']:g} var, "
                  f"attack {nz['attack_v2']:g} V^2: {noise_line}",
-                 "reproduced" if best == "retrofit" else "not reproduced",
+                 "our finding (not a claim of the paper)",
                  f"fastest: {best}; DC gains gamma (var per V^2): {gam}. The noiseless "
                  "normalised threshold hides the residual amplitude, which sets the "
                  "signal-to-noise ratio under noise"))
@@ -502,7 +503,8 @@ def main(argv: list[str] | None = None) -> int:
     gains = design.gains
     r: dict[str, Any] = {"mode": "quick" if args.quick else "full", "dt": dt,
                          "weights": WEIGHTS, "model_notes": "; ".join(model.notes),
-                         "local_poles": [g.abscissa for g in design.local.values()]}
+                         "local_poles": [g.abscissa for g in design.local.values()],
+                         "v_nominal": model.v_nominal.tolist()}
     ex, bf = check_exact(net), check_brute_force(net)
     r["assumption1"] = {"exact_holds": ex.holds, "exact_checked": ex.subsets_checked,
                         "brute_holds": bf.holds, "worst_abscissa": ex.worst_abscissa,
