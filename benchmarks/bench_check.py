@@ -317,11 +317,17 @@ def measure_row(family: str, n: int, *, jobs: int, budget: float, gate: BruteGat
     return row
 
 
-def measure_jobs(n: int, jobs_list: list[int]) -> dict[str, Any]:
-    """Exact check of ``radial_feeder(n, order=2)`` for several ``jobs`` values."""
+def measure_jobs(n: int, jobs_list: list[int],
+                 on_partial: Callable[[dict[str, Any]], None] | None = None
+                 ) -> dict[str, Any]:
+    """Exact check of ``radial_feeder(n, order=2)`` for several ``jobs`` values.
+
+    ``on_partial`` is called with the (incomplete) row after each ``jobs`` value.
+    """
     net, order = build("radial", n)
     row: dict[str, Any] = {"family": "radial", "N": n, "order": order,
-                           "subsets": connected_subset_count(net), "runs": {}}
+                           "subsets": connected_subset_count(net), "runs": {},
+                           "complete": False}
     row["chunks"] = math.ceil((row["subsets"] or 0) / EXACT_CHUNK)
     reports = {}
     for j in jobs_list:
@@ -330,6 +336,9 @@ def measure_jobs(n: int, jobs_list: list[int]) -> dict[str, Any]:
         row["runs"][str(j)] = {"seconds": t, "holds": rep.holds,
                                "worst_abscissa": _finite(rep.worst_abscissa),
                                "subsets": rep.subsets_checked}
+        if on_partial is not None:
+            on_partial(row)
+    row["complete"] = True
     first = reports[jobs_list[0]]
     row["agree"] = all(r.holds == first.holds and _close(r.worst_abscissa,
                                                          first.worst_abscissa)
@@ -536,11 +545,17 @@ def main(argv: list[str] | None = None) -> int:
             _emit()
         _emit(jobs_header(jobs_list))
         for n in jobs_n:
-            row = measure_jobs(n, jobs_list)
+            partial: list[dict[str, Any]] = data["tables"]["jobs"]
+
+            def keep(r: dict[str, Any], partial: list[dict[str, Any]] = partial) -> None:
+                if not partial or partial[-1] is not r:
+                    partial.append(r)
+                save()
+
+            row = measure_jobs(n, jobs_list, on_partial=keep)
             if not row["agree"]:
                 disagreements += 1
-            data["tables"]["jobs"].append(row)
-            save()
+            keep(row)
             _emit(format_jobs_row(row, jobs_list))
         _emit()
     except KeyboardInterrupt:

@@ -442,31 +442,24 @@ def _junction_without_connection_net():
     return net, bus
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: feeder_from_pandapower gives two customers "
-                   "(parent None) segments that share the substation-K line when a "
-                   "branching bus is no connection point; the shared impedance is "
-                   "counted separately per segment, so voltages and couplings are wrong")
-def test_bug_shared_segment_at_junction_without_connection():
+def test_junction_without_connection_point_is_rejected():
+    """DG paths that branch at a bus that is no customer's connection point cannot be
+    lumped into the paper's chain of segments: the builder refuses them."""
     net, bus = _junction_without_connection_net()
-    kappa = [0.01] * 4
-    model = feeder_from_pandapower(net, ["a1", "b1", "a2", "b2"], tau_s=1.0,
-                                   kappa_var_per_v2=kappa, v_ref_v=V0, v_substation_v=V0)
-    cf = ClosedForm(net, bus["B0"])
-    dg = model_bus_index(model)
-    inj = load_injections(net, cf.buses)
-    q = fixed_point(cf, V0, inj, dg, kappa, [V0**2] * 4)
-    # observed: model.v_nominal ~ 225.9 V at all four, LinDistFlow closed form ~ 224.3 V
-    assert_allclose(model.v_nominal, np.sqrt(cf.v2(V0, with_dgs(inj, dg, q), dg)),
-                    rtol=1e-9, atol=1e-6)
+    with pytest.raises(ValueError, match="branch at a bus that is no customer's connection"):
+        feeder_from_pandapower(net, ["a1", "b1", "a2", "b2"], tau_s=1.0,
+                               kappa_var_per_v2=[0.01] * 4, v_ref_v=V0, v_substation_v=V0)
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: case33bw with DGs at 6,12,17,24,29,32: bus 5 "
-                   "branches but is nobody's connection point, so the segments of dg1 "
-                   "(bus 6) and dg5 (bus 29) both contain lines 2-3-4-5; A_cl(full) "
-                   "misses the dg1-dg5 coupling through the shared reactance")
-def test_bug_case33bw_closed_loop_matrix():
+def test_case33bw_without_dg_at_junction_is_rejected():
+    with pytest.raises(ValueError, match="also carries the power of"):
+        feeder_from_pandapower(pn.case33bw(), [6, 12, 17, 24, 29, 32], tau_s=1.0)
+
+
+def test_case33bw_closed_loop_matrix():
+    """With a DG at the junction bus 5 the lumped model equals -(I + 2 K X)."""
     net = pn.case33bw()
-    model = feeder_from_pandapower(net, [6, 12, 17, 24, 29, 32], tau_s=1.0)
+    model = feeder_from_pandapower(net, [5, 12, 17, 24, 29, 32], tau_s=1.0)
     cf = ClosedForm(net, 0)
     k = np.array([c.kappa_var_per_v2 for c in model.customers])
     X = cf.X(model_bus_index(model))
@@ -474,10 +467,6 @@ def test_bug_case33bw_closed_loop_matrix():
     assert_allclose(model.network.subnetwork().A_cl, expected, rtol=1e-9, atol=1e-12)
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: an explicit connection whose branch contains "
-                   "a downstream customer's connection point (chain B0-B1-B2-B3, DG B2 at "
-                   "B1, DG B3 at B2) is accepted silently; the branch B1-B2 is modelled "
-                   "as carrying only its own customer's power")
 def test_bug_branch_overlapping_downstream_connection():
     net = pp.create_empty_network()
     bus = {nm: pp.create_bus(net, 0.4, name=nm) for nm in ("B0", "B1", "B2", "B3")}
@@ -592,9 +581,9 @@ def test_cigre_tau_sequence():
 # ============================================================ case33bw
 def test_case33bw_builds_and_holds():
     net = pn.case33bw()
-    model = feeder_from_pandapower(net, [6, 12, 17, 24, 29, 32])
+    model = feeder_from_pandapower(net, [5, 12, 17, 24, 29, 32])
     assert model.network.N == 6
-    assert sorted(model.meta["dg_bus_index"].values()) == [6, 12, 17, 24, 29, 32]
+    assert sorted(model.meta["dg_bus_index"].values()) == [5, 12, 17, 24, 29, 32]
     # the default rating is the load apparent power per phase, kappa at a 5 % deviation
     vn = 12.66e3 / math.sqrt(3)
     for c in model.customers:

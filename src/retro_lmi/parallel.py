@@ -148,7 +148,7 @@ def _dask_map(network: Network, func: Callable[..., Any],
         net_f = client.scatter(network, broadcast=True)
         it = iter(tasks)
         ac = as_completed()
-        ids: dict[str, Any] = {}
+        ids: dict[Any, Any] = {}
         n = 0
         for tid, args in it:
             fut = client.submit(_call_with, func, net_f, args, pure=False)

@@ -144,7 +144,16 @@ def feeder_from_pandapower(
     ------
     ValueError
         Unknown buses, a net that is not radial, a DG bus that is not on the feeder,
-        a connection point that is not on the customer's path.
+        a connection point that is not on the customer's path, or a layout the paper's
+        lumped model cannot represent: every line must belong to one customer's
+        segment (carrying that customer and those below it) or branch (carrying that
+        customer only), so the DG paths may branch only at connection points.
+
+    Notes
+    -----
+    The subsystems are ordered from the substation outwards (parents before
+    children), which can differ from the order of ``dg_buses``; ``ids`` are assigned in
+    the order of ``dg_buses`` and ``model.meta["dg_bus_index"]`` maps ids to buses.
     """
     if not dg_buses:
         raise ValueError("at least one DG bus is needed")
@@ -199,6 +208,8 @@ def feeder_from_pandapower(
         kap = [rt / dv2 for rt in rating]
     customers: list[Customer] = []
     placed: list[int] = []
+    parents: dict[int, int | None] = {}
+    lines_of: dict[int, tuple[list[int], list[int]]] = {}
     for k in order:
         cpath = nx.shortest_path(tree, r, conn[k])
         parent = None
@@ -220,6 +231,9 @@ def feeder_from_pandapower(
                                   -ld.real, ld.imag, float(vec[k]), float(kap[k]),
                                   float(rating[k]), float(v_ref_v)))
         placed.append(k)
+        parents[k] = parent
+        lines_of[k] = (seg, br)
+    _check_lumping(net, tree, r, dgs, parents, lines_of)
     # loads that are not customers: a constant offset of each customer's v^2
     other: dict[Any, complex] = {b: -s for b, s in loads.items()
                                  if b in tree and b not in dgs and b != r}
@@ -244,6 +258,47 @@ def feeder_from_pandapower(
                        "background_loads": {_bus_name(net, b): [-s.real, -s.imag]
                                             for b, s in other.items()}})
     return model
+
+
+def _check_lumping(net: Any, tree: nx.Graph, root: int, dgs: Sequence[int],
+                   parents: dict[int, int | None],
+                   lines_of: dict[int, tuple[list[int], list[int]]]) -> None:
+    """Every line must carry exactly what the paper's model says it carries.
+
+    A line on customer ``k``'s segment carries the injections of ``k`` and of every
+    customer below ``k`` in the customer tree; a line on ``k``'s branch carries ``k``'s
+    injection only. Otherwise (the DG paths branch at a bus that is no customer's
+    connection point, or a branch passes another connection point) the lumped model
+    would be wrong, so the layout is rejected.
+    """
+    below: dict[int, set[int]] = {k: {k} for k in parents}
+    for k in reversed(list(parents)):  # children were placed after their parents
+        p = parents[k]
+        if p is not None:
+            below[p] |= below[k]
+    # DGs downstream of every bus
+    down: dict[int, set[int]] = {}
+    bfs_parent = dict(nx.bfs_predecessors(tree, root))
+    for k, b in enumerate(dgs):
+        v = b
+        while True:
+            down.setdefault(v, set()).add(k)
+            if v == root:
+                break
+            v = bfs_parent[v]
+    for k, (seg, br) in lines_of.items():
+        for path, want, what in ((seg, below[k], "segment"), (br, {k}, "branch")):
+            for u, v in zip(path[:-1], path[1:], strict=True):
+                child = v if bfs_parent.get(v) == u else u
+                got = down.get(child, set())
+                if got != want:
+                    others = sorted(_bus_name(net, dgs[j]) for j in got - want)
+                    raise ValueError(
+                        f"the line {_bus_name(net, u)} - {_bus_name(net, v)} on the {what} "
+                        f"of the customer at {_bus_name(net, dgs[k])} also carries the power "
+                        f"of {', '.join(others) or 'no other customer'}: the DG paths branch "
+                        "at a bus that is no customer's connection point; put a DG there or "
+                        "give connection points at the branching buses")
 
 
 def _per_customer(value: float | Sequence[float] | None, n: int, name: str) -> list[float]:
