@@ -218,13 +218,17 @@ def test_certificate_never_claims_false(seed):
     assert claims > 0
 
 
-def test_certificate_not_applicable_with_algebraic_loops():
+def test_lyapunov_not_applicable_with_algebraic_loops():
     net = random_network(nx.path_graph(3), algebraic=0.5, seed=1)
     cert = lyapunov_certificate(net)
     assert not cert.applicable and not cert.holds
     r = check_assumption1(net, method="certificate")
-    assert r.method == "exact"
-    assert "certificate did not decide" in r.notes[0]
+    # the dissipativity certificate covers algebraic loops; otherwise exact decides
+    assert r.method in ("certificate", "exact")
+    if r.method == "certificate":
+        assert "dissipativity" in r.notes[0] and check_brute_force(net).holds
+    else:
+        assert "certificates did not decide" in r.notes[0]
 
 
 def test_certificate_fails_falls_back_to_exact():

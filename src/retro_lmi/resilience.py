@@ -50,10 +50,12 @@ from .system import WELL_POSED_RTOL, Network
 __all__ = [
     "DEFAULT_MARGIN",
     "Assumption1Report",
+    "DissipativityCertificate",
     "LyapunovCertificate",
     "check_assumption1",
     "check_brute_force",
     "check_exact",
+    "dissipativity_certificate",
     "lyapunov_certificate",
 ]
 
@@ -682,6 +684,185 @@ def lyapunov_certificate(
                                time.perf_counter() - t0, reason)
 
 
+@dataclass
+class DissipativityCertificate:
+    """Dissipativity certificate of Assumption 1 (algebraic loops allowed).
+
+    Attributes
+    ----------
+    holds : bool
+        Verified: every sub-network is well-posed and stable.
+    P, Q, S, R : list of ndarray
+        Storage ``x_i^T P_i x_i`` and supply rates
+        ``[v; w]^T [[Q_i, S_i], [S_i^T, R_i]] [v; w]`` (empty when not found).
+    local_max_eig, coupling_max_eig, q_min_eig : float
+        Numpy re-check of the local LMIs (``< 0``), of the coupling LMI (``< 0``) and of
+        the v-v blocks (``>= 0`` up to a margin the coupling absorbs).
+    status, solver, reason : str
+    seconds : float
+    """
+
+    holds: bool
+    P: list[NDArray[np.float64]]
+    Q: list[NDArray[np.float64]]
+    S: list[NDArray[np.float64]]
+    R: list[NDArray[np.float64]]
+    local_max_eig: float
+    coupling_max_eig: float
+    q_min_eig: float
+    status: str
+    solver: str
+    seconds: float
+    reason: str = ""
+
+
+def dissipativity_certificate(network: Network, *, solver: str | None = None,
+                              eps: float = 1e-3) -> DissipativityCertificate:
+    """Local storage functions and supply rates with one coupling inequality.
+
+    Find ``P_i >= I`` and supply rates ``s_i(v, w) = [v; w]^T Pi_i [v; w]`` with
+    ``Pi_i = [[Q_i, S_i], [S_i^T, R_i]]``, ``Q_i >= 0`` (the v-v block), such that
+
+    * locally, ``x^T (A_i^T P_i + P_i A_i) x + 2 x^T P_i L_i v - s_i(v, W_i x + Z_i v)
+      <= -eps |(x, v)|^2`` (strict dissipativity of ``Sigma_i``), and
+    * on the full network, ``[M; I]^T Pi [M; I] <= -eps I`` with ``Pi`` the
+      block-diagonal arrangement of the ``Pi_i`` (the supplies sum to a negative
+      number whenever ``v = M w``).
+
+    **Every sub-network then satisfies Assumption 1.** Proof: for ``Sigma_I`` the
+    disconnected subsystems have ``w_j = 0``; take ``w`` equal to ``w_I`` on ``I`` and 0
+    elsewhere. The full coupling inequality gives
+    ``sum_{i in I} s_i(v_i, w_i) + sum_{j not in I} v_j^T Q_j v_j <= -eps |w_I|^2``
+    with ``v = M w``, and ``v_i = (M_II w_I)_i`` for ``i`` in ``I``. Since ``Q_j >= 0``,
+    ``sum_{i in I} s_i <= -eps |w_I|^2``: the coupling inequality holds on ``Sigma_I``.
+    Stability: ``V_I = sum_{i in I} x_i^T P_i x_i`` has
+    ``dV_I/dt < sum_{i in I} s_i <= 0`` for ``x_I != 0``. Well-posedness: if
+    ``(I - Z_I M_II) w_I = 0`` with ``w_I != 0``, then ``v_I = M_II w_I != 0`` and
+    ``w_I = Z_I v_I``; the local LMIs at ``x = 0`` give ``sum s_i(v_i, Z_i v_i) > 0``,
+    contradicting the coupling inequality. (A slightly negative ``Q_j``, within the
+    solver's accuracy, is absorbed by the margin: the re-check requires
+    ``-min eig(Q) ||M||^2 < eps``.)
+
+    The answer is re-verified with numpy eigenvalues before ``holds`` is reported.
+
+    Parameters
+    ----------
+    network : Network
+    solver : {"CLARABEL", "SCS"}, optional
+    eps : float
+        Margin of the strict inequalities (``P_i >= I`` fixes the scale).
+
+    Returns
+    -------
+    DissipativityCertificate
+
+    Examples
+    --------
+    >>> from retro_lmi.generators import radial_feeder
+    >>> dissipativity_certificate(radial_feeder(3)).holds
+    True
+    """
+    import cvxpy as cp
+
+    from .exceptions import SolverError
+
+    t0 = time.perf_counter()
+    if not eps > 0:
+        raise ValueError(f"eps == {eps!r}, must be > 0")
+    subs = network.subsystems
+    P: list[Any] = [cp.Variable((s.n, s.n), symmetric=True) for s in subs]
+    Q: list[Any] = [cp.Variable((s.p, s.p), symmetric=True) if s.p else None for s in subs]
+    S: list[Any] = [cp.Variable((s.p, s.q)) if s.p and s.q else None for s in subs]
+    R: list[Any] = [cp.Variable((s.q, s.q), symmetric=True) if s.q else None for s in subs]
+    cons: list[Any] = []
+
+    def pi_block(k: int) -> Any:
+        s = subs[k]
+        rows = []
+        if s.p:
+            rows.append([Q[k]] + ([S[k]] if s.q else []))
+        if s.q:
+            rows.append(([S[k].T] if s.p else []) + [R[k]])
+        return cp.bmat(rows)
+
+    for k, s in enumerate(subs):
+        cons.append(P[k] >> np.eye(s.n))
+        if s.p:
+            cons.append(Q[k] >> 0)
+        F = np.block([[np.zeros((s.p, s.n)), np.eye(s.p)], [s.W, s.Z]])
+        top = cp.bmat([[s.A.T @ P[k] + P[k] @ s.A, P[k] @ s.L],
+                       [s.L.T @ P[k], np.zeros((s.p, s.p))]]) if s.p else \
+            s.A.T @ P[k] + P[k] @ s.A
+        if s.p or s.q:
+            top = top - F.T @ pi_block(k) @ F
+        d = s.n + s.p
+        cons.append((top + top.T) / 2 << -eps * np.eye(d))
+    st = network.stacked
+    M = st["M"]
+    pt, qt = network.dims["p"], network.dims["q"]
+    if qt:
+        def blk(items: list[Any], shapes: list[tuple[int, int]]) -> Any:
+            rows = []
+            for i, it in enumerate(items):
+                row = []
+                for j in range(len(items)):
+                    if i == j and it is not None:
+                        row.append(it)
+                    else:
+                        row.append(np.zeros((shapes[i][0], shapes[j][1])))
+                rows.append(row)
+            return cp.bmat(rows)
+
+        Rb = blk(R, [(s.q, s.q) for s in subs])
+        coup = Rb
+        if pt:
+            Qb = blk(Q, [(s.p, s.p) for s in subs])
+            Sb = blk(S, [(s.p, s.q) for s in subs])
+            coup = coup + M.T @ Qb @ M + M.T @ Sb + Sb.T @ M
+        cons.append((coup + coup.T) / 2 << -eps * np.eye(qt))
+    prob = cp.Problem(cp.Minimize(0), cons)
+    try:
+        info = solve(prob, context="dissipativity certificate of Assumption 1",
+                     solver=solver)
+    except SolverError as exc:
+        return DissipativityCertificate(False, [], [], [], [], math.nan, math.nan, math.nan,
+                                        "infeasible_or_failed", "",
+                                        time.perf_counter() - t0,
+                                        f"no dissipativity certificate: {exc}")
+
+    def val(v: Any, shape: tuple[int, int]) -> NDArray[np.float64]:
+        return np.zeros(shape) if v is None else np.asarray(v.value, dtype=float)
+
+    Pv = [sym(val(P[k], (s.n, s.n))) for k, s in enumerate(subs)]
+    Qv = [sym(val(Q[k], (s.p, s.p))) for k, s in enumerate(subs)]
+    Sv = [val(S[k], (s.p, s.q)) for k, s in enumerate(subs)]
+    Rv = [sym(val(R[k], (s.q, s.q))) for k, s in enumerate(subs)]
+    local = -math.inf
+    for k, s in enumerate(subs):
+        F = np.block([[np.zeros((s.p, s.n)), np.eye(s.p)], [s.W, s.Z]])
+        Pi = np.block([[Qv[k], Sv[k]], [Sv[k].T, Rv[k]]])
+        top = np.block([[s.A.T @ Pv[k] + Pv[k] @ s.A, Pv[k] @ s.L],
+                        [s.L.T @ Pv[k], np.zeros((s.p, s.p))]])
+        local = max(local, max_eig_sym(top - F.T @ Pi @ F))
+    from .system import block_diag
+
+    Qb_v, Sb_v, Rb_v = block_diag(Qv), block_diag(Sv), block_diag(Rv)
+    coupling = max_eig_sym(Rb_v + M.T @ Qb_v @ M + M.T @ Sb_v + Sb_v.T @ M) if qt else \
+        -math.inf
+    qmin = min((min_eig_sym(q) for q in Qv if q.size), default=math.inf)
+    pmin = min(min_eig_sym(p_) for p_ in Pv)
+    mnorm2 = float(np.linalg.norm(M, 2)) ** 2 if M.size else 0.0
+    q_ok = qmin >= 0 or (-qmin) * mnorm2 < -coupling
+    ok = bool(local < 0 and coupling < 0 and pmin > 0 and q_ok)
+    reason = "" if ok else (
+        f"solver answer failed the numpy re-check (local max eig {local:.3g}, coupling max "
+        f"eig {coupling:.3g}, min eig Q {qmin:.3g}, min eig P {pmin:.3g})")
+    return DissipativityCertificate(ok, Pv if ok else [], Qv if ok else [],
+                                    Sv if ok else [], Rv if ok else [], local, coupling,
+                                    qmin, info.status, info.solver,
+                                    time.perf_counter() - t0, reason)
+
+
 def check_assumption1(
     network: Network,
     *,
@@ -703,10 +884,10 @@ def check_assumption1(
     network : Network
     method : {"auto", "exact", "brute", "certificate"}
         ``exact``: strongly connected sub-networks only (decides). ``brute``: all
-        ``2^N - 1`` subsets. ``certificate``: the block-diagonal Lyapunov LMI, falling
-        back to ``exact`` when it does not apply or fails (the report's ``method``
-        and ``notes`` say which route decided). ``auto``: ``exact`` for
-        ``N <= 40`` or with algebraic loops, else ``certificate``.
+        ``2^N - 1`` subsets. ``certificate``: the block-diagonal Lyapunov LMI (when
+        ``Z = 0``), then the dissipativity certificate, falling back to ``exact`` when
+        neither decides (the report's ``method`` and ``notes`` say which route
+        decided). ``auto``: ``exact`` for ``N <= 40``, else ``certificate``.
     margin, rtol, jobs, backend, scheduler, checkpoint, first_failure, progress
         As for :func:`check_exact`.
     solver : str, optional
@@ -733,23 +914,38 @@ def check_assumption1(
         return check_exact(network, **kw)
     if method == "brute":
         return check_brute_force(network, **kw)
-    if method == "auto" and (network.N <= AUTO_CERTIFICATE_ABOVE
-                             or network.has_algebraic_loops):
+    if method == "auto" and network.N <= AUTO_CERTIFICATE_ABOVE:
         return check_exact(network, **kw)
     t0 = time.perf_counter()
-    cert = lyapunov_certificate(network, solver=solver)
-    if cert.holds:
+    reasons = []
+    if not network.has_algebraic_loops:
+        cert = lyapunov_certificate(network, solver=solver)
+        if cert.holds:
+            return Assumption1Report(
+                holds=True, well_posed=True, worst_abscissa=cert.decay_bound,
+                worst_subset=[], smallest_unstable=None, ill_posed_subsets=[],
+                n_ill_posed=0, n_unstable=0, subsets_checked=0,
+                subsets_total=_subsets.total_subsets(network.N), method="certificate",
+                seconds=time.perf_counter() - t0, worst_is_bound=True,
+                notes=[f"decided by a block-diagonal Lyapunov certificate ({cert.solver}, "
+                       f"{cert.status}); worst_abscissa is the certified upper bound "
+                       f"max eig(A^T P + P A) / (2 max eig P)"],
+            )
+        reasons.append(f"Lyapunov: {cert.reason}")
+    dcert = dissipativity_certificate(network, solver=solver)
+    if dcert.holds:
         return Assumption1Report(
-            holds=True, well_posed=True, worst_abscissa=cert.decay_bound, worst_subset=[],
+            holds=True, well_posed=True, worst_abscissa=0.0, worst_subset=[],
             smallest_unstable=None, ill_posed_subsets=[], n_ill_posed=0, n_unstable=0,
             subsets_checked=0, subsets_total=_subsets.total_subsets(network.N),
             method="certificate", seconds=time.perf_counter() - t0, worst_is_bound=True,
-            notes=[f"decided by a block-diagonal Lyapunov certificate ({cert.solver}, "
-                   f"{cert.status}); worst_abscissa is the certified upper bound "
-                   f"max eig(A^T P + P A) / (2 max eig P)"],
-        )
+            notes=[f"decided by a dissipativity certificate ({dcert.solver}, "
+                   f"{dcert.status}); it proves stability and well-posedness of every "
+                   "sub-network but gives no decay rate (worst_abscissa 0 is only the "
+                   "stability bound)"])
+    reasons.append(f"dissipativity: {dcert.reason}")
     report = check_exact(network, **kw)
-    report.notes.insert(0, f"certificate did not decide ({cert.reason}); "
+    report.notes.insert(0, f"certificates did not decide ({'; '.join(reasons)}); "
                            "the exact check decided")
     report.seconds = time.perf_counter() - t0
     return report
