@@ -35,7 +35,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -476,14 +476,38 @@ def check_exact(
     if chunk < 1:
         raise ValueError(f"chunk == {chunk}, must be >= 1")
     t0 = time.perf_counter()
-    tasks = ((k, (c, margin, rtol)) for k, c in enumerate(_subsets.chunked(
-        _subsets.strongly_connected_subsets(network.graph), chunk)))
+    tasks = ((k, (c, margin, rtol)) for k, c in enumerate(_cost_chunks(
+        network, _subsets.strongly_connected_subsets(network.graph), chunk)))
     s, stopped, resumed = _run_chunks(
         network, "exact", tasks, _summarise_subsets, margin=margin, rtol=rtol, chunk=chunk,
         jobs=jobs, backend=backend, scheduler=scheduler, checkpoint=checkpoint,
         first_failure=first_failure, progress=progress)
     return _report_from(network, s, "exact", time.perf_counter() - t0,
                         _run_notes(stopped, resumed))
+
+
+#: Largest work per exact-check chunk, in units of (states of a sub-network)^3.
+CHUNK_COST = 2e8
+
+
+def _cost_chunks(network: Network, subsets: Iterable[Subset], max_count: int
+                 ) -> Iterator[list[Subset]]:
+    """Chunks of at most ``max_count`` subsets and about :data:`CHUNK_COST` work
+    (an eigenvalue problem of size d costs ~d^3), so that parallel workers get
+    balanced shares even when the largest sub-networks come first."""
+    sizes = np.diff(network.offsets["n"])
+    uniform = bool(np.all(sizes == sizes[0]))
+    chunk: list[Subset] = []
+    cost = 0.0
+    for sub in subsets:
+        d = len(sub) * int(sizes[0]) if uniform else int(sizes[list(sub)].sum())
+        chunk.append(sub)
+        cost += float(d) ** 3
+        if len(chunk) >= max_count or cost >= CHUNK_COST:
+            yield chunk
+            chunk, cost = [], 0.0
+    if chunk:
+        yield chunk
 
 
 def _run_notes(stopped: bool, resumed: int) -> list[str]:
@@ -650,29 +674,51 @@ def lyapunov_certificate(
                                    "submatrix of A_cl; use the exact check")
     st = network.stacked
     acl = st["A"] + st["L"] @ st["M"] @ st["W"]
-    blocks = [cp.Variable((s.n, s.n), symmetric=True) for s in network.subsystems]
-    P = cp.bmat([[blocks[i] if i == j else np.zeros((network[i].n, network[j].n))
-                  for j in range(network.N)] for i in range(network.N)]) \
-        if network.N > 1 else blocks[0]
     Acl = sp.csr_matrix(acl)
-    PA = P @ Acl
-    lyap = PA + PA.T
-    ntot = acl.shape[0]
-    cons = [b >> np.eye(b.shape[0]) for b in blocks]
-    cons.append(lyap << -eps * np.eye(ntot))
-    prob = cp.Problem(cp.Minimize(sum(cp.trace(b) for b in blocks)), cons)
-    try:
-        info = solve(prob, context="Lyapunov certificate of Assumption 1", solver=solver)
-    except SolverError as exc:
-        return LyapunovCertificate(False, True, [], math.nan, math.nan, math.nan, math.nan,
-                                   "infeasible_or_failed", "", time.perf_counter() - t0,
-                                   f"no block-diagonal Lyapunov certificate: {exc}")
-    Pv = [np.asarray(sym(np.asarray(b.value, dtype=float))) for b in blocks]
-    Pfull = np.zeros((ntot, ntot))
-    off = network.offsets["n"]
-    for k, b in enumerate(Pv):
-        Pfull[off[k]:off[k + 1], off[k]:off[k + 1]] = b
-    lmax = max_eig_sym(acl.T @ Pfull + Pfull @ acl)
+    sizes = [s.n for s in network.subsystems]
+    Pv: list[NDArray[np.float64]] | None = None
+    status, used = "", ""
+    if solver is None or solver.upper() == "CLARABEL":
+        try:
+            Pv, status = _lyapunov_clarabel(Acl, sizes, eps)
+            used = "CLARABEL (direct)"
+            if status == "optimal_inaccurate":
+                import warnings
+
+                from .exceptions import InaccurateSolutionWarning
+
+                warnings.warn("Lyapunov certificate: CLARABEL returned an inaccurate "
+                              "solution (re-verified in numpy)", InaccurateSolutionWarning,
+                              stacklevel=2)
+        except (KeyboardInterrupt, SystemExit):
+            raise
+        except BaseException as exc:  # noqa: BLE001 - includes clarabel panics
+            logger.info("direct CLARABEL Lyapunov LMI failed (%s); trying cvxpy", exc)
+            Pv = None
+    if Pv is None:
+        blocks = [cp.Variable((n, n), symmetric=True) for n in sizes]
+        # P A_cl block row by block row (P is block diagonal): the expression has the
+        # sparsity of the coupling graph, which CLARABEL's chordal decomposition exploits
+        off_n = network.offsets["n"]
+        rows = [blocks[k] @ Acl[off_n[k]:off_n[k + 1], :] for k in range(network.N)]
+        PA = cp.vstack(rows) if network.N > 1 else rows[0]
+        lyap = PA + PA.T
+        ntot = acl.shape[0]
+        cons = [b >> np.eye(b.shape[0]) for b in blocks]
+        cons.append(lyap << -eps * np.eye(ntot))
+        prob = cp.Problem(cp.Minimize(sum(cp.trace(b) for b in blocks)), cons)
+        try:
+            info = solve(prob, context="Lyapunov certificate of Assumption 1",
+                         solver=solver)
+        except SolverError as exc:
+            return LyapunovCertificate(False, True, [], math.nan, math.nan, math.nan,
+                                       math.nan, "infeasible_or_failed", "",
+                                       time.perf_counter() - t0,
+                                       f"no block-diagonal Lyapunov certificate: {exc}")
+        Pv = [np.asarray(sym(np.asarray(b.value, dtype=float))) for b in blocks]
+        status, used = info.status, info.solver
+    Pfull = sp.block_diag(Pv, format="csr")
+    lmax = _verified_max_eig(Acl.T @ Pfull + Pfull @ Acl)
     pmin = min(min_eig_sym(b) for b in Pv)
     pmax = max(float(np.linalg.eigvalsh(b)[-1]) for b in Pv)
     ok = bool(pmin > 0.5 and lmax < -0.5 * eps)
@@ -680,8 +726,138 @@ def lyapunov_certificate(
         f"solver answer failed the numpy re-check (min eig P = {pmin:.3g}, "
         f"max eig of A^T P + P A = {lmax:.3g})")
     return LyapunovCertificate(ok, True, Pv if ok else [], lmax, pmin, pmax,
-                               lmax / (2 * pmax), info.status, info.solver,
+                               lmax / (2 * pmax), status, used,
                                time.perf_counter() - t0, reason)
+
+
+def _svec_index(i: NDArray[np.int64], j: NDArray[np.int64]) -> NDArray[np.int64]:
+    """Index of entry ``(i, j)``, ``i <= j``, in the column-major upper-triangle svec."""
+    return (j * (j + 1)) // 2 + i
+
+
+def _lyapunov_clarabel(acl: Any, sizes: Sequence[int], eps: float
+                       ) -> tuple[list[NDArray[np.float64]], str]:
+    """Solve ``P_i >= I``, ``A^T P + P A <= -eps I``, min trace P, straight in CLARABEL.
+
+    Bypasses cvxpy (whose compilation dominates for thousands of blocks): the PSD
+    constraints are written in CLARABEL's scaled upper-triangle format from sparse
+    matrices, so the large cone keeps the coupling graph's sparsity for the chordal
+    decomposition. Returns the blocks ``P_i`` and the solver status.
+    """
+    import clarabel
+    import scipy.sparse as sp
+
+    acl = sp.csr_matrix(acl)
+    n = acl.shape[0]
+    offs = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+    var_rows, var_cols = [], []          # (a, b) of each variable, global indices
+    for k, nk in enumerate(sizes):
+        o = int(offs[k])
+        for b in range(nk):
+            for a in range(b + 1):
+                var_rows.append(o + a)
+                var_cols.append(o + b)
+    nv = len(var_rows)
+    r2 = math.sqrt(2.0)
+    # big cone: s = svec(-(A^T P + P A) - eps I) = b - A x with A x = svec(S(x))
+    rows, cols, vals = [], [], []
+    acl_csc = acl.tocsc()
+    for v in range(nv):
+        a, b = var_rows[v], var_cols[v]
+        # B = E_ab + E_ba (or E_aa); S_v = B Acl + Acl^T B
+        parts = [(a, acl.getrow(b))] if a == b else [(a, acl.getrow(b)), (b, acl.getrow(a))]
+        Sv = None
+        for r, row in parts:
+            m = sp.csr_matrix((row.data, (np.full(row.nnz, r), row.indices)), shape=(n, n))
+            Sv = m if Sv is None else Sv + m
+        assert Sv is not None
+        Sv = (Sv + Sv.T).tocoo()
+        keep = Sv.row <= Sv.col
+        i, j, x = Sv.row[keep], Sv.col[keep], Sv.data[keep]
+        x = np.where(i == j, x, r2 * x)
+        rows.append(_svec_index(i, j))
+        cols.append(np.full(i.size, v))
+        vals.append(x)
+    del acl_csc
+    big = n * (n + 1) // 2
+    A_big = sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                          shape=(big, nv))
+    b_big = np.zeros(big)
+    diag = _svec_index(np.arange(n), np.arange(n))
+    b_big[diag] = -eps
+    # small cones: s = svec(P_i - I) = b - A x with A = -svec map, b = -svec(I)
+    As, bs, cones = [A_big], [b_big], [clarabel.PSDTriangleConeT(n)]
+    v0 = 0
+    for k, nk in enumerate(sizes):
+        dim = nk * (nk + 1) // 2
+        Ak = sp.lil_matrix((dim, nv))
+        bk = np.zeros(dim)
+        for t in range(dim):
+            a, b = var_rows[v0 + t] - int(offs[k]), var_cols[v0 + t] - int(offs[k])
+            idx = _svec_index(np.array([a]), np.array([b]))[0]
+            Ak[idx, v0 + t] = -1.0 if a == b else -r2
+            if a == b:
+                bk[idx] = -1.0
+        As.append(Ak.tocsc())
+        bs.append(bk)
+        cones.append(clarabel.PSDTriangleConeT(nk))
+        v0 += dim
+    A = sp.vstack(As, format="csc")
+    bvec = np.concatenate(bs)
+    q = np.array([1.0 if var_rows[v] == var_cols[v] else 0.0 for v in range(nv)])
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    settings.chordal_decomposition_merge_method = "parent_child"
+    solver = clarabel.DefaultSolver(sp.csc_matrix((nv, nv)), q, A, bvec, cones, settings)
+    sol = solver.solve()
+    status = str(sol.status)
+    if "Solved" not in status:
+        raise RuntimeError(f"CLARABEL status {status}")
+    x = np.asarray(sol.x)
+    blocks = []
+    v0 = 0
+    for k, nk in enumerate(sizes):
+        Pk = np.zeros((nk, nk))
+        for t in range(nk * (nk + 1) // 2):
+            a, b = var_rows[v0 + t] - int(offs[k]), var_cols[v0 + t] - int(offs[k])
+            Pk[a, b] = Pk[b, a] = x[v0 + t]
+        blocks.append(Pk)
+        v0 += nk * (nk + 1) // 2
+    return blocks, "optimal" if status.endswith("Solved") and "Almost" not in status \
+        else "optimal_inaccurate"
+
+
+def _verified_max_eig(S: Any) -> float:
+    """An upper bound on the largest eigenvalue of the symmetric matrix ``S``.
+
+    Small matrices: ``eigvalsh``. Large sparse ones: an ARPACK estimate ``lam`` of the
+    largest eigenvalue, then a Cholesky factorisation of ``(lam + delta) I - S`` (which
+    succeeds only if every eigenvalue is below ``lam + delta``) makes the bound rigorous
+    up to rounding; ``delta = 1e-6 (1 + |lam|)``. Returns ``+inf`` when the
+    factorisation fails twice.
+    """
+    import scipy.linalg as sla
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    n = S.shape[0]
+    if n <= 600:
+        dense = S.toarray() if sp.issparse(S) else np.asarray(S)
+        return max_eig_sym(dense)
+    S = sp.csr_matrix((S + S.T) / 2)
+    try:
+        lam = float(spla.eigsh(S, k=1, which="LA", return_eigenvectors=False,
+                               tol=1e-10, maxiter=20 * n)[0])
+    except (spla.ArpackNoConvergence, ValueError):
+        return max_eig_sym(S.toarray())
+    dense = S.toarray()
+    for delta in (1e-6 * (1 + abs(lam)), 1e-3 * (1 + abs(lam))):
+        try:
+            sla.cholesky((lam + delta) * np.eye(n) - dense, lower=True, check_finite=False)
+            return lam + delta
+        except np.linalg.LinAlgError:
+            continue
+    return math.inf
 
 
 @dataclass
