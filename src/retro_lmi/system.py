@@ -530,7 +530,7 @@ class Network:
         >>> s1 = Subsystem("s1", [[-1.0]], [[1.0]], [[1.0]], [[1.0]])
         >>> s2 = Subsystem("s2", [[-1.0]], [[1.0]], [[1.0]], [[1.0]])
         >>> net = Network([s1, s2], {("s1", "s2"): [[2.0]], ("s2", "s1"): [[2.0]]})
-        >>> float(net.subnetwork(["s1", "s2"]).spectral_abscissa())
+        >>> round(net.subnetwork(["s1", "s2"]).spectral_abscissa(), 12)
         1.0
         >>> float(net.subnetwork(["s1"]).spectral_abscissa())
         -1.0

@@ -132,7 +132,7 @@ def observer(
     >>> net = radial_feeder(3)
     >>> obs = observer(net, retrofit_design(net).gains, subset=["s1", "s2"])
     >>> obs.A.shape, obs.B.shape, obs.C.shape
-    ((8, 8), (8, 4), (6, 4))
+    ((8, 8), (8, 4), (6, 8))
     """
     if kind not in ("eq2", "retrofit"):
         raise ValueError(f"kind == {kind!r}, must be 'eq2' or 'retrofit'")
