@@ -260,6 +260,10 @@ def design(
     max_subsystems: Annotated[int, typer.Option(help="Naive: refuse larger N.")] = 12,
     output: Annotated[Path | None, typer.Option("-o", "--output", help="Write the gains "
                                                 "(retro-lmi/gains@1).")] = None,
+    jobs: Annotated[int, typer.Option(help="Workers for the retrofit synthesis.")] = 1,
+    backend: Annotated[str, typer.Option(help="auto | serial | processes | dask")] = "auto",
+    scheduler: Annotated[str | None, typer.Option(help="Existing Dask scheduler "
+                                                  "tcp://HOST:PORT.")] = None,
     json_out: JsonOpt = False,
 ) -> None:
     """Design observer gains (written as retro-lmi/gains@1 with -o)."""
@@ -279,6 +283,11 @@ def design(
                       or lqr_r is not None):
         _fail("--max-decay maximises the decay rate: it excludes --decay, --region, "
               "--lqr-q and --lqr-r")
+    if jobs < 1:
+        _fail(f"--jobs {jobs}: must be >= 1")
+    if backend not in ("auto", "serial", "processes", "dask"):
+        _fail(f"--backend {backend!r}: use auto, serial, processes or dask")
+    par = {"jobs": jobs, "backend": backend, "scheduler": scheduler}
     Q = _parse_weight(lqr_q, "--lqr-q")
     R = _parse_weight(lqr_r, "--lqr-r")
     reg = _parse_region(region, decay)
@@ -289,11 +298,11 @@ def design(
             if reg is not None and (Q is not None or R is not None):
                 _fail("--lqr-q/--lqr-r (Riccati) and --decay/--region (LMI) exclude each other")
             if max_decay:
-                d = retrofit_design(net, method="max-decay", max_gain=max_gain)
+                d = retrofit_design(net, method="max-decay", max_gain=max_gain, **par)
             elif reg is not None:
-                d = retrofit_design(net, method="lmi", region=reg, max_gain=max_gain)
+                d = retrofit_design(net, method="lmi", region=reg, max_gain=max_gain, **par)
             else:
-                d = retrofit_design(net, method="riccati", Q=Q, R=R)
+                d = retrofit_design(net, method="riccati", Q=Q, R=R, **par)
         elif method == "conventional":
             if form not in ("structured", "local"):
                 _fail(f"--form {form!r}: use structured or local")
@@ -334,6 +343,10 @@ def verify(
     system: Annotated[Path, typer.Argument(help="System file (retro-lmi/system@1).")],
     gains: Annotated[Path, typer.Argument(help="Gains file (retro-lmi/gains@1).")],
     method: Annotated[str, typer.Option(help="auto | exact | brute")] = "auto",
+    jobs: Annotated[int, typer.Option(help="Workers.")] = 1,
+    backend: Annotated[str, typer.Option(help="auto | serial | processes | dask")] = "auto",
+    scheduler: Annotated[str | None, typer.Option(help="Existing Dask scheduler "
+                                                  "tcp://HOST:PORT.")] = None,
     json_out: JsonOpt = False,
 ) -> None:
     """Verify the same gains as zero, eq. 2 (conventional) and eq. 6 (retrofit) on
@@ -344,8 +357,11 @@ def verify(
     if method not in ("auto", "exact", "brute"):
         _fail(f"--method {method!r}: use auto, exact or brute")
     with _bad_input():
+        if jobs < 1:
+            _fail(f"--jobs {jobs}: must be >= 1")
         H = rio.read_gains(gains, net)
-        rep = verify_gains(net, H, method=method)  # type: ignore[arg-type]
+        rep = verify_gains(net, H, method=method, jobs=jobs,  # type: ignore[arg-type]
+                           backend=backend, scheduler=scheduler)
     ok = rep["retrofit"].stable_everywhere and (rep["retrofit"].theorem_max_error or 0) < 1e-6
     if json_out:
         _print_json(rep.to_dict())

@@ -76,6 +76,10 @@ def report(
     """Write a report: Assumption 1, the four designs, spectra, residuals, provenance."""
     from .report import build_report, write_report
 
+    try:
+        import jinja2  # noqa: F401
+    except ImportError:
+        _fail("the report command needs jinja2 (pip install 'retro_lmi[report]')")
     if (example is not None or grid is not None) and system is not None and gains is None:
         system, gains = None, system
     sources = [x for x in (system, example, grid) if x is not None]

@@ -143,7 +143,7 @@ def solve(
     for name, opts in _ATTEMPTS[first]:
         label = f"{name} {opts}" if opts else name
         try:
-            problem.solve(solver=name, verbose=verbose, **opts)
+            problem.solve(solver=name, verbose=verbose, warm_start=False, **opts)
         except (KeyboardInterrupt, SystemExit):
             raise
         except BaseException as exc:  # clarabel panics are BaseExceptions

@@ -796,7 +796,10 @@ def _md_cell(x: Any) -> str:
 
 
 def _environment(fmt: Format) -> Any:
-    import jinja2
+    try:
+        import jinja2
+    except ImportError:
+        raise ImportError("reports need jinja2 (pip install 'retro_lmi[report]')") from None
 
     def load(name: str) -> str:
         return (resources.files("retro_lmi") / "templates" / name).read_text(encoding="utf-8")

@@ -33,6 +33,7 @@ from . import subsets as _subsets
 from .io import check_gains
 from .kernels import ClosedLoopBatch, closed_loop_batches, spectral_abscissa_batch
 from .observers.realize import retrofit_condition_markov
+from .parallel import map_chunks
 from .resilience import DEFAULT_MARGIN, _Summary, summarise_values
 from .system import WELL_POSED_RTOL, Network, block_diag
 
@@ -172,6 +173,9 @@ def verify_gains(
     margin: float = DEFAULT_MARGIN,
     rtol: float = WELL_POSED_RTOL,
     max_brute: int = 22,
+    jobs: int = 1,
+    backend: str = "auto",
+    scheduler: str | None = None,
 ) -> VerificationReport:
     """Spectral abscissa of each observer's error dynamics on every sub-network.
 
@@ -190,6 +194,9 @@ def verify_gains(
         Well-posedness threshold.
     max_brute : int
         ``brute`` refuses larger N.
+    jobs, backend, scheduler
+        Where the chunks run (see :mod:`retro_lmi.parallel`); results do not depend
+        on it.
 
     Returns
     -------
@@ -214,33 +221,32 @@ def verify_gains(
             raise ValueError(f"design {d!r}: verify zero, conventional or retrofit")
     if method == "auto":
         method = "brute" if network.N <= AUTO_BRUTE_UP_TO else "exact"
+    Hblob = {k: np.asarray(gains[k], dtype=float) for k in network.ids}
     if method == "brute":
         if network.N > max_brute:
             raise ValueError(f"brute-force verification over 2^{network.N} - 1 subsets "
                              f"refused (N > max_brute = {max_brute}); use method='exact'")
-        chunks: Iterable[Any] = (
-            _subsets.subset_masks_by_size(network.N, s, s + (1 << 16))
-            for s in range(1, 1 << network.N, 1 << 16))
+        tasks: Iterable[Any] = (
+            (k, (("masks", start, start + (1 << 16)), Hblob, wanted, margin, rtol))
+            for k, start in enumerate(range(1, 1 << network.N, 1 << 16)))
     elif method == "exact":
-        chunks = _subsets.chunked(_subsets.strongly_connected_subsets(network.graph), 4096)
+        tasks = ((k, (("subsets", c), Hblob, wanted, margin, rtol)) for k, c in
+                 enumerate(_subsets.chunked(
+                     _subsets.strongly_connected_subsets(network.graph), 4096)))
     else:
         raise ValueError(f"method == {method!r}, must be auto, exact or brute")
 
-    Hmats = {k: np.asarray(gains[k], dtype=float) for k in network.ids}
-    Hfull = block_diag([Hmats[k] for k in network.ids])
-    st = network.stacked
-    local_eigs = {s.id: np.asarray(np.linalg.eigvals(s.A + Hmats[s.id] @ s.C), dtype=complex)
-                  for s in network.subsystems}
     summaries = {d: _Summary() for d in wanted}
     theorem_err = 0.0
     n_ill = 0
-    for chunk in chunks:
-        for b in closed_loop_batches(network, chunk, rtol=rtol, with_output=True):
-            n_ill += int(np.count_nonzero(~b.well_posed))
-            alphas = _batch_abscissas(b, wanted, Hfull, st, local_eigs, network)
-            theorem_err = max(theorem_err, alphas.pop("_theorem", 0.0))
-            for d in wanted:
-                summaries[d].merge(summarise_values(b.rows, alphas[d], b.well_posed, margin))
+    for _, part in map_chunks(network, _verify_chunk, tasks, jobs=jobs, backend=backend,
+                              scheduler=scheduler):
+        sums, err, ill = part
+        theorem_err = max(theorem_err, err)
+        n_ill += ill
+        for d in wanted:
+            summaries[d].merge(sums[d])
+    Hmats, Hfull, st, local_eigs = _prepare(network, Hblob)
 
     full = tuple(range(network.N))
     (fb,) = list(closed_loop_batches(network, [full], rtol=rtol, with_output=True))
@@ -271,6 +277,34 @@ def verify_gains(
         notes.append(f"{n_ill} ill-posed sub-networks skipped")
     return VerificationReport(results, method, _subsets.total_subsets(network.N), n_ill,
                               time.perf_counter() - t0, notes)
+
+
+def _prepare(network: Network, Hmats: Mapping[str, FloatArray]) -> tuple[Any, ...]:
+    Hfull = block_diag([Hmats[k] for k in network.ids])
+    local_eigs = {s.id: np.asarray(np.linalg.eigvals(s.A + Hmats[s.id] @ s.C), dtype=complex)
+                  for s in network.subsystems}
+    return Hmats, Hfull, network.stacked, local_eigs
+
+
+def _verify_chunk(network: Network, spec: tuple[Any, ...], Hmats: Mapping[str, FloatArray],
+                  wanted: Sequence[str], margin: float, rtol: float
+                  ) -> tuple[dict[str, _Summary], float, int]:
+    """Summaries of one chunk (subsets or a bitmask range) for every design."""
+    _, Hfull, st, local_eigs = _prepare(network, Hmats)
+    if spec[0] == "masks":
+        chunk: Any = _subsets.subset_masks_by_size(network.N, spec[1], spec[2])
+    else:
+        chunk = spec[1]
+    sums = {d: _Summary() for d in wanted}
+    err = 0.0
+    ill = 0
+    for b in closed_loop_batches(network, chunk, rtol=rtol, with_output=True):
+        ill += int(np.count_nonzero(~b.well_posed))
+        alphas = _batch_abscissas(b, wanted, Hfull, st, local_eigs, network)
+        err = max(err, alphas.pop("_theorem", 0.0))
+        for d in wanted:
+            sums[d].merge(summarise_values(b.rows, alphas[d], b.well_posed, margin))
+    return sums, err, ill
 
 
 def _batch_abscissas(

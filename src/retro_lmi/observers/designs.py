@@ -42,7 +42,6 @@ import logging
 import math
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -186,11 +185,6 @@ def _local_one(args: tuple[str, FloatArray, FloatArray, str, dict[str, Any]]) ->
     raise ValueError(f"local method {method!r}: use riccati, lmi or max-decay")
 
 
-def _local_chunk(chunk: list[tuple[str, FloatArray, FloatArray, str, dict[str, Any]]]
-                 ) -> list[LocalGain]:
-    return [_local_one(a) for a in chunk]
-
-
 def local_gains(
     network: Network,
     *,
@@ -204,6 +198,8 @@ def local_gains(
     solver: str | None = None,
     jobs: int = 1,
     chunk_size: int = 2000,
+    backend: str = "auto",
+    scheduler: str | None = None,
 ) -> dict[str, LocalGain]:
     """Local gains for every subsystem, each from its own ``(A_i, C_i)`` only.
 
@@ -220,8 +216,11 @@ def local_gains(
     max_gain, eps, solver
         LMI options.
     jobs : int
-        Worker processes (chunks of ``chunk_size`` subsystems).
+        Workers (chunks of ``chunk_size`` subsystems).
     chunk_size : int
+    backend, scheduler
+        Where the chunks run (see :mod:`retro_lmi.parallel`): ``processes`` or
+        ``dask`` (a LocalCluster of ``jobs`` workers, or the scheduler given).
 
     Returns
     -------
@@ -236,16 +235,33 @@ def local_gains(
         raise ValueError("a region or decay needs method='lmi' (Riccati takes Q and R)")
     kw = {"Q": Q, "R": R, "region": region, "max_gain": max_gain, "eps": eps,
           "solver": solver}
-    if method == "riccati":
+    N = network.N
+    if method == "riccati" and jobs <= 1 and scheduler is None:
         return _riccati_batched(network, Q, R)
-    tasks = [(s.id, s.A, s.C, method, kw) for s in network.subsystems]
-    if jobs <= 1 or len(tasks) < 2 * chunk_size:
-        results = [_local_one(t) for t in tasks]
-    else:
-        chunks = [tasks[i:i + chunk_size] for i in range(0, len(tasks), chunk_size)]
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
-            results = [g for part in pool.map(_local_chunk, chunks) for g in part]
-    return {t[0]: g for t, g in zip(tasks, results, strict=True)}
+    if (jobs <= 1 and scheduler is None) or N < 2 * chunk_size:
+        if method == "riccati":
+            return _riccati_batched(network, Q, R)
+        return {s.id: _local_one((s.id, s.A, s.C, method, kw)) for s in network.subsystems}
+    from ..parallel import map_chunks
+
+    tasks = ((k, (start, min(N, start + chunk_size), method, kw))
+             for k, start in enumerate(range(0, N, chunk_size)))
+    parts = dict(map_chunks(network, _local_range, tasks, jobs=jobs, backend=backend,
+                            scheduler=scheduler))
+    out: dict[str, LocalGain] = {}
+    for k in sorted(parts):
+        out.update(parts[k])
+    return {s.id: out[s.id] for s in network.subsystems}
+
+
+def _local_range(network: Network, start: int, stop: int, method: str,
+                 kw: dict[str, Any]) -> dict[str, LocalGain]:
+    """Local gains of subsystems ``start:stop`` (a chunk for a worker)."""
+    if method == "riccati":
+        sub = Network(network.subsystems[start:stop])
+        return _riccati_batched(sub, kw.get("Q"), kw.get("R"))
+    return {s.id: _local_one((s.id, s.A, s.C, method, kw))
+            for s in network.subsystems[start:stop]}
 
 
 def _riccati_batched(network: Network, Q: Any, R: Any) -> dict[str, LocalGain]:
@@ -278,6 +294,8 @@ def retrofit_design(
     eps: float = DEFAULT_EPS,
     solver: str | None = None,
     jobs: int = 1,
+    backend: str = "auto",
+    scheduler: str | None = None,
 ) -> Design:
     """The paper's retrofit design: local gains with ``A_i + H_i C_i`` Hurwitz.
 
@@ -288,7 +306,7 @@ def retrofit_design(
     Parameters
     ----------
     network : Network
-    method, region, decay, Q, R, max_gain, eps, solver, jobs
+    method, region, decay, Q, R, max_gain, eps, solver, jobs, backend, scheduler
         See :func:`local_gains`.
 
     Returns
@@ -304,7 +322,8 @@ def retrofit_design(
     """
     t0 = time.perf_counter()
     loc = local_gains(network, method=method, region=region, decay=decay, Q=Q, R=R,
-                      max_gain=max_gain, eps=eps, solver=solver, jobs=jobs)
+                      max_gain=max_gain, eps=eps, solver=solver, jobs=jobs, backend=backend,
+                      scheduler=scheduler)
     bad = [k for k, g in loc.items() if not g.abscissa < 0]
     if bad:
         raise VerificationError(f"retrofit design: A_i + H_i C_i is not Hurwitz for "

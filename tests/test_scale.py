@@ -1,0 +1,601 @@
+"""Scale and parallelism: backends, resumable runs, first failure, parallel synthesis.
+
+* The ``serial``, ``processes`` and ``dask`` backends give bit-for-bit identical
+  Assumption 1 reports. Small ``chunk=`` values make many chunks run on several
+  workers (a module-scoped 2-worker ``distributed.LocalCluster``).
+* Interrupted checks resume from their checkpoint: ``retro-lmi check`` killed with
+  SIGTERM, and the Python API interrupted by a ``KeyboardInterrupt`` raised from the
+  progress callback. Counterexamples found before the interruption are kept.
+* ``first_failure`` stops early with a sub-network that numpy confirms unstable.
+* Local gain synthesis in parallel, and the batched Riccati route at N = 20,000.
+* The CLI's ``--backend`` and ``--scheduler`` options.
+
+Everything is sized for a 2-core machine (the whole module runs in well under a
+minute). The networks are built here from seeded generators; the reference for
+"unstable" is a spectral abscissa computed with numpy from the raw stacked matrices.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import warnings
+from pathlib import Path
+from typing import Any
+
+import networkx as nx
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from retro_lmi.cli import app
+from retro_lmi.generators import (
+    fragile_triangle,
+    ill_posed_triangle,
+    radial_feeder,
+    random_network,
+)
+from retro_lmi.io import write_system
+from retro_lmi.observers.designs import local_gains, retrofit_design
+from retro_lmi.observers.local import LocalLMISynthesizer, Region
+from retro_lmi.resilience import (
+    BRUTE_CHUNK,
+    CHECKPOINT_FORMAT,
+    Assumption1Report,
+    check_brute_force,
+    check_exact,
+)
+from retro_lmi.subsets import count_strongly_connected_subsets
+from retro_lmi.system import Network, Subsystem
+
+distributed = pytest.importorskip("distributed")
+
+SRC = Path(__file__).resolve().parents[1] / "src"
+RESUMED = "resumed from a checkpoint"
+STOPPED = "stopped at the first failure"
+
+
+# ------------------------------------------------------------------------- helpers
+def _key(r: Assumption1Report) -> dict[str, Any]:
+    """Everything a backend must reproduce exactly (not the wall time or notes)."""
+    return {"holds": r.holds, "well_posed": r.well_posed,
+            "worst_abscissa": r.worst_abscissa, "worst_subset": r.worst_subset,
+            "smallest_unstable": r.smallest_unstable, "n_unstable": r.n_unstable,
+            "n_ill_posed": r.n_ill_posed, "ill_posed_subsets": r.ill_posed_subsets,
+            "subsets_checked": r.subsets_checked, "subsets_total": r.subsets_total,
+            "method": r.method}
+
+
+def _numpy_abscissa(net: Network, ids: list[str]) -> float:
+    """Spectral abscissa of A_cl(I), assembled here from the raw stacked matrices."""
+    st = net.stacked
+    pos = sorted(net.index[i] for i in ids)
+    ix = net.signal_indices(pos, "n")
+    iv = net.signal_indices(pos, "p")
+    iw = net.signal_indices(pos, "q")
+    A = st["A"][np.ix_(ix, ix)]
+    L = st["L"][np.ix_(ix, iv)]
+    W = st["W"][np.ix_(iw, ix)]
+    Z = st["Z"][np.ix_(iw, iv)]
+    M = st["M"][np.ix_(iv, iw)]
+    phi = np.eye(len(iw)) - Z @ M
+    acl = A + L @ M @ np.linalg.solve(phi, W)
+    return float(np.linalg.eigvals(acl).real.max())
+
+
+def _counter() -> tuple[list[int], Any]:
+    calls: list[int] = []
+    return calls, calls.append
+
+
+def _with_unstable_pair(net: Network, a: str, b: str, gain: float = 3.0) -> Network:
+    """``net`` with the scalar coupling between ``a`` and ``b`` made strong enough that
+    ``{a, b}`` is unstable (checked with numpy)."""
+    for sign in (1.0, -1.0):
+        la, wa = net[a].L[0, 0], net[a].W[0, 0]
+        lb, wb = net[b].L[0, 0], net[b].W[0, 0]
+        cpl = dict(net.couplings)
+        cpl[(a, b)] = [[gain / (la * wb)]]
+        cpl[(b, a)] = [[sign * gain / (lb * wa)]]
+        out = Network(net.subsystems, cpl, name=net.name + " (unstable pair)")
+        if _numpy_abscissa(out, [a, b]) > 0.5:
+            return out
+    raise AssertionError("could not make the pair unstable")
+
+
+def _dense(n: int, seed: int, *, unstable_pair: bool = False) -> Network:
+    net = random_network(nx.complete_graph(n), order=1, coupling=0.05, seed=seed,
+                         name=f"dense N={n} seed={seed}")
+    return _with_unstable_pair(net, "s1", "s2") if unstable_pair else net
+
+
+def _ill_posed_random(n: int, seed: int) -> Network:
+    """Scalar subsystems with ``Z_i = 1`` on a random graph: every edge with
+    ``M_ij = M_ji = 1`` makes ``{i, j}`` ill-posed (``I - Z M`` singular)."""
+    rng = np.random.default_rng(seed)
+    g = nx.gnp_random_graph(n, 0.6, seed=seed)
+    subs = [Subsystem(f"s{k + 1}", [[-float(rng.uniform(0.5, 1.5))]],
+                      [[float(rng.uniform(0.05, 0.3))]], [[1.0]], [[1.0]], Z=[[1.0]])
+            for k in range(n)]
+    cpl: dict[tuple[str, str], Any] = {}
+    for i, j in g.edges():
+        m = 1.0 if rng.random() < 0.4 else float(rng.uniform(-0.6, 0.6))
+        cpl[(f"s{i + 1}", f"s{j + 1}")] = [[m]]
+        cpl[(f"s{j + 1}", f"s{i + 1}")] = [[m]]
+    return Network(tuple(subs), cpl, name=f"random ill-posed N={n}")
+
+
+def _networks() -> dict[str, Network]:
+    directed = nx.gnp_random_graph(9, 0.35, seed=4, directed=True)
+    return {
+        "dense7-holds": _dense(7, 7),
+        "dense8-algebraic": random_network(nx.complete_graph(8), order=1, coupling=0.8,
+                                           algebraic=1.0, seed=2),
+        "dense8-unstable-pair": _dense(8, 8, unstable_pair=True),
+        "tree10": random_network(nx.random_labeled_tree(10, seed=3), order=2,
+                                 coupling=0.6, seed=3),
+        "directed9": random_network(directed, order=[1, 2] * 4 + [1], coupling=0.8,
+                                    algebraic=0.7, feedthrough=0.3, seed=4),
+        "radial10": radial_feeder(10),
+        "fragile3": fragile_triangle(),
+        "illposed3": ill_posed_triangle(),
+        "illposed-random8": _ill_posed_random(8, 11),
+    }
+
+
+NETS = _networks()
+
+
+def _chunk(net: Network, method: str) -> int:
+    """Small chunks: about 20-60 per run (at least 3 for the triangles)."""
+    if method == "brute":
+        return max(2, ((1 << net.N) - 1) // 40)
+    return max(2, count_strongly_connected_subsets(net.graph) // 20)
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cl = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                      host="127.0.0.1", dashboard_address=None)
+    try:
+        yield cl
+    finally:
+        cl.close()
+
+
+# ------------------------------------------------------------ backends agree exactly
+def test_network_pool_covers_every_outcome():
+    reps = {name: check_exact(net) for name, net in NETS.items()}
+    assert any(r.holds for r in reps.values())
+    assert any(r.n_unstable and r.well_posed for r in reps.values())
+    assert reps["illposed-random8"].n_ill_posed > 0
+    assert reps["dense8-algebraic"].n_unstable > 0
+    assert not reps["directed9"].holds and NETS["directed9"].graph.is_directed()
+
+
+@pytest.mark.parametrize("method", ["exact", "brute"])
+@pytest.mark.parametrize("name", list(NETS))
+def test_backends_bit_for_bit(name, method, cluster):
+    net = NETS[name]
+    func = check_exact if method == "exact" else check_brute_force
+    chunk = _chunk(net, method)
+    runs = {}
+    for label, kw in {"serial": {"backend": "serial"},
+                      "processes": {"backend": "processes", "jobs": 2},
+                      "dask": {"backend": "dask", "scheduler": cluster.scheduler_address},
+                      }.items():
+        calls, prog = _counter()
+        runs[label] = func(net, chunk=chunk, progress=prog, **kw)
+        assert len(calls) >= 3, (label, len(calls))  # several chunks really ran
+        assert sum(calls) == runs[label].subsets_checked
+    ref = _key(runs["serial"])
+    for label in ("processes", "dask"):
+        assert _key(runs[label]) == ref, label
+    if method == "brute":
+        assert runs["serial"].subsets_checked == 2**net.N - 1
+
+
+def test_dask_tasks_run_on_both_workers(cluster):
+    net = NETS["tree10"]
+    with distributed.Client(cluster.scheduler_address) as client:
+        before = client.run(lambda dask_worker: dask_worker.state.executed_count)
+        r = check_brute_force(net, chunk=8, backend="dask",
+                              scheduler=cluster.scheduler_address)
+        after = client.run(lambda dask_worker: dask_worker.state.executed_count)
+    assert len(after) == 2
+    ran = {w: after[w] - before.get(w, 0) for w in after}
+    assert all(v > 0 for v in ran.values()), ran
+    assert sum(ran.values()) >= (2**net.N - 1) // 8
+    assert _key(r) == _key(check_brute_force(net, chunk=8))
+
+
+def test_dask_own_local_cluster():
+    """backend="dask" without a scheduler starts (and closes) its own LocalCluster."""
+    net = NETS["dense8-algebraic"]
+    ref = check_brute_force(net, chunk=16)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = check_brute_force(net, chunk=16, backend="dask", jobs=2)
+    assert _key(r) == _key(ref)
+    assert not r.holds
+
+
+def test_results_do_not_depend_on_chunk_size():
+    """Not only the backend: the chunking itself does not change the report."""
+    for name in ("dense8-algebraic", "illposed-random8", "tree10"):
+        net = NETS[name]
+        for func in (check_exact, check_brute_force):
+            reps = [_key(func(net, chunk=c)) for c in (1, 7, 1 << 16)]
+            assert reps[0] == reps[1] == reps[2], (name, func.__name__)
+
+
+# ----------------------------------------------------------------- resumable runs
+def _cli(*args: str) -> list[str]:
+    return [sys.executable, "-m", "retro_lmi.cli", *args]
+
+
+def _env() -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(SRC) + os.pathsep + env.get("PYTHONPATH", "")
+    env.setdefault("OPENBLAS_NUM_THREADS", "1")
+    return env
+
+
+def _read_checkpoint(path: Path) -> dict[str, Any] | None:
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+
+
+def _kill_midway(proc: subprocess.Popen, ck: Path, n_chunks: int, deadline: float
+                 ) -> dict[str, Any]:
+    """SIGTERM ``proc`` once its checkpoint reports some but not all chunks done."""
+    while time.monotonic() < deadline:
+        data = _read_checkpoint(ck)
+        if data and not data["complete"] and 0 < len(data["done"]) < n_chunks:
+            proc.send_signal(signal.SIGTERM)
+            return data
+        if proc.poll() is not None:
+            pytest.fail(f"run finished (rc {proc.returncode}) before it could be "
+                        f"interrupted: {proc.stderr.read() if proc.stderr else ''}")
+        time.sleep(0.02)
+    proc.kill()
+    pytest.fail("no partial checkpoint appeared in time")
+
+
+def test_cli_sigterm_then_resume(tmp_path):
+    """``retro-lmi check --method brute --checkpoint``: SIGTERM midway, rerun, compare
+    with an uninterrupted run (N = 18, 4 default-size chunks, about 5 s per run)."""
+    n = 18
+    n_chunks = -(-((1 << n) - 1) // BRUTE_CHUNK)
+    assert n_chunks >= 4
+    nets = {"holds": _dense(n, 18), "fails": _dense(n, 19, unstable_pair=True)}
+    files = {}
+    for label, net in nets.items():
+        files[label] = tmp_path / f"{label}.json"
+        write_system(files[label], net)
+    common = ("--method", "brute", "--quiet", "--json")
+    env = _env()
+    pipes = {"stdout": subprocess.PIPE, "stderr": subprocess.PIPE, "text": True}
+    fresh = {k: subprocess.Popen(_cli("check", str(f), *common), env=env, **pipes)
+             for k, f in files.items()}
+    cks = {k: tmp_path / f"{k}.ck.json" for k in files}
+    first = {k: subprocess.Popen(_cli("check", str(f), *common, "--checkpoint",
+                                      str(cks[k])), env=env, **pipes)
+             for k, f in files.items()}
+    deadline = time.monotonic() + 120
+    for k, proc in first.items():
+        _kill_midway(proc, cks[k], n_chunks, deadline)
+    for k, proc in first.items():
+        proc.communicate(timeout=60)
+        assert proc.returncode == 128 + signal.SIGTERM, (k, proc.returncode)
+        data = json.loads(cks[k].read_text(encoding="utf-8"))  # valid JSON
+        assert data["format"] == CHECKPOINT_FORMAT and data["kind"] == "brute"
+        assert data["complete"] is False
+        assert 0 < len(data["done"]) < n_chunks
+        assert data["summary"]["checked"] == sum(
+            min(1 << n, (c + 1) * BRUTE_CHUNK) - max(1, c * BRUTE_CHUNK)
+            for c in data["done"])
+    if_fail = json.loads(cks["fails"].read_text(encoding="utf-8"))
+    # the counterexample {s1, s2} (mask 3) is in chunk 0, which is done
+    assert 0 in if_fail["done"] and if_fail["summary"]["smallest_unstable"][0] == [0, 1]
+    again = {k: subprocess.Popen(_cli("check", str(f), *common, "--checkpoint",
+                                      str(cks[k])), env=env, **pipes)
+             for k, f in files.items()}
+    outs = {}
+    for label, group in (("fresh", fresh), ("again", again)):
+        for k, proc in group.items():
+            out, err = proc.communicate(timeout=120)
+            assert proc.returncode == (0 if k == "holds" else 1), (label, k, err)
+            outs[label, k] = json.loads(out)
+    for k in files:
+        a, b = outs["fresh", k], outs["again", k]
+        for field in ("assumption1", "well_posed", "worst_abscissa", "worst_subset",
+                      "subsets_checked", "smallest_unstable", "n_unstable",
+                      "n_ill_posed", "ill_posed_subsets"):
+            assert a[field] == b[field], (k, field)
+        assert b["subsets_checked"] == (1 << n) - 1
+        assert any(RESUMED in note for note in b["notes"]), b["notes"]
+        assert not any(RESUMED in note for note in a["notes"])
+        assert json.loads(cks[k].read_text(encoding="utf-8"))["complete"] is True
+    assert outs["again", "holds"]["assumption1"] is True
+    assert outs["again", "fails"]["smallest_unstable"] == ["s1", "s2"]
+
+
+class _Stop:
+    """Progress callback raising KeyboardInterrupt after ``k`` chunks."""
+
+    def __init__(self, k: int) -> None:
+        self.k, self.calls = k, 0
+
+    def __call__(self, n: int) -> None:
+        self.calls += 1
+        if self.calls >= self.k:
+            raise KeyboardInterrupt
+
+
+@pytest.mark.parametrize("backend", ["serial", "processes"])
+def test_api_keyboard_interrupt_then_resume(tmp_path, backend):
+    net = _dense(10, 3, unstable_pair=True)
+    chunk = 32
+    n_chunks = -(-((1 << net.N) - 1) // chunk)
+    ref = check_brute_force(net, chunk=chunk)
+    assert ref.smallest_unstable == ["s1", "s2"]
+    ck = tmp_path / "ck.json"
+    kw = {"backend": backend, "jobs": 2} if backend == "processes" else {}
+    with pytest.raises(KeyboardInterrupt):
+        check_brute_force(net, chunk=chunk, checkpoint=ck, progress=_Stop(5), **kw)
+    data = json.loads(ck.read_text(encoding="utf-8"))
+    assert data["complete"] is False
+    assert len(data["done"]) == 5 < n_chunks
+    if backend == "serial":
+        assert sorted(data["done"]) == [0, 1, 2, 3, 4]
+        assert data["summary"]["checked"] == 5 * chunk - 1
+        assert data["summary"]["smallest_unstable"][0] == [0, 1]
+    # resume (in another backend: the checkpoint does not depend on it)
+    calls, prog = _counter()
+    r = check_brute_force(net, chunk=chunk, checkpoint=ck, progress=prog)
+    assert _key(r) == _key(ref)
+    assert f"{RESUMED} (5 chunks already done)" in " ".join(r.notes)
+    assert calls[0] == data["summary"]["checked"]  # progress starts at the resumed count
+    assert sum(calls) == 2**net.N - 1
+    assert len(calls) == 1 + n_chunks - 5
+    assert json.loads(ck.read_text(encoding="utf-8"))["complete"] is True
+    # a completed checkpoint answers again without recomputing anything
+    calls, prog = _counter()
+    r2 = check_brute_force(net, chunk=chunk, checkpoint=ck, progress=prog)
+    assert _key(r2) == _key(ref) and calls == [2**net.N - 1]
+
+
+def test_api_exact_interrupt_then_resume_on_dask(tmp_path, cluster):
+    net = NETS["tree10"]
+    chunk = 6
+    ref = check_exact(net, chunk=chunk)
+    ck = tmp_path / "exact.json"
+    with pytest.raises(KeyboardInterrupt):
+        check_exact(net, chunk=chunk, checkpoint=ck, progress=_Stop(4))
+    assert len(json.loads(ck.read_text(encoding="utf-8"))["done"]) == 4
+    r = check_exact(net, chunk=chunk, checkpoint=ck, backend="dask",
+                    scheduler=cluster.scheduler_address)
+    assert _key(r) == _key(ref)
+    assert any(RESUMED in note for note in r.notes)
+
+
+def test_first_failure_checkpoint_then_full_resume(tmp_path):
+    """A run stopped by first_failure resumes to the full answer without the flag."""
+    net = NETS["dense8-algebraic"]
+    ref = check_brute_force(net, chunk=8)
+    ck = tmp_path / "ff.json"
+    part = check_brute_force(net, chunk=8, checkpoint=ck, first_failure=True)
+    assert not part.holds and part.subsets_checked < ref.subsets_checked
+    assert json.loads(ck.read_text(encoding="utf-8"))["complete"] is False
+    full = check_brute_force(net, chunk=8, checkpoint=ck)
+    assert _key(full) == _key(ref)
+
+
+def test_checkpoint_of_another_run_is_rejected(tmp_path):
+    net = NETS["dense8-algebraic"]
+    ck = tmp_path / "ck.json"
+    check_brute_force(net, chunk=16, checkpoint=ck)
+    other = NETS["dense7-holds"]
+    for call in (lambda: check_brute_force(other, chunk=16, checkpoint=ck),
+                 lambda: check_brute_force(net, chunk=32, checkpoint=ck),
+                 lambda: check_brute_force(net, chunk=16, margin=1e-6, checkpoint=ck),
+                 lambda: check_exact(net, chunk=16, checkpoint=ck)):
+        with pytest.raises(ValueError, match="belongs to another"):
+            call()
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json", encoding="utf-8")
+    with pytest.raises(ValueError, match="unreadable"):
+        check_exact(net, checkpoint=bad)
+
+
+def test_cli_rejects_foreign_checkpoint(tmp_path):
+    ck = tmp_path / "ck.json"
+    runner = CliRunner()
+    r1 = runner.invoke(app, ["check", "--example", "fragile3", "--checkpoint", str(ck),
+                             "--quiet", "--json"])
+    assert r1.exit_code == 1 and ck.exists()
+    r2 = runner.invoke(app, ["check", "--example", "path6", "--checkpoint", str(ck),
+                             "--quiet", "--json"])
+    assert r2.exit_code == 2
+    assert "belongs to another" in r2.output
+
+
+# ------------------------------------------------------------------ first failure
+def _fragile_tree(n: int, seed: int) -> Network:
+    """A random tree (Assumption 1 far out of reach of an exhaustive check: about
+    1e10+ subtrees) made fragile by one strongly coupled edge at ``s1``."""
+    tree = nx.random_labeled_tree(n, seed=seed)
+    net = random_network(tree, order=1, coupling=0.1, seed=seed, name="fragile tree")
+    nbr = min(tree[0])
+    return _with_unstable_pair(net, "s1", f"s{nbr + 1}")
+
+
+@pytest.mark.parametrize("backend", ["serial", "processes"])
+def test_first_failure_stops_quickly(backend):
+    net = _fragile_tree(60, 5)
+    kw = {"backend": backend, "jobs": 2} if backend == "processes" else {}
+    t0 = time.perf_counter()
+    r = check_exact(net, first_failure=True, chunk=256, **kw)
+    seconds = time.perf_counter() - t0
+    assert not r.holds
+    assert seconds < 20, seconds
+    assert r.subsets_checked < 1e5 < count_strongly_connected_subsets(net.graph)
+    assert any(STOPPED in note for note in r.notes)
+    assert r.smallest_unstable is not None
+    assert _numpy_abscissa(net, r.smallest_unstable) >= -1e-9
+
+
+def test_first_failure_on_small_fragile_networks():
+    for net in (fragile_triangle(), NETS["dense8-unstable-pair"], NETS["tree10"],
+                NETS["directed9"]):
+        full = check_exact(net)
+        r = check_exact(net, first_failure=True, chunk=2)
+        assert not r.holds and not full.holds
+        assert any(STOPPED in note for note in r.notes)
+        assert r.subsets_checked <= full.subsets_checked
+        if r.smallest_unstable is not None:
+            assert _numpy_abscissa(net, r.smallest_unstable) >= -1e-9
+        assert check_brute_force(net, first_failure=True, chunk=2).holds is False
+    r = check_exact(fragile_triangle(), first_failure=True)
+    assert r.smallest_unstable == ["s1", "s2"]
+    assert np.isclose(_numpy_abscissa(fragile_triangle(), ["s1", "s2"]), 1.0)
+
+
+def test_first_failure_on_ill_posed_network():
+    r = check_exact(ill_posed_triangle(), first_failure=True, chunk=1)
+    assert not r.holds and not r.well_posed and r.n_ill_posed >= 1
+    assert any(STOPPED in note for note in r.notes)
+
+
+@pytest.mark.parametrize("name", ["dense7-holds", "radial10"])
+def test_first_failure_on_network_that_holds(name):
+    net = NETS[name]
+    ref = check_exact(net, chunk=4)
+    r = check_exact(net, chunk=4, first_failure=True)
+    assert r.holds and _key(r) == _key(ref)
+    assert r.notes == ref.notes == []
+    rb = check_brute_force(net, chunk=64, first_failure=True)
+    assert _key(rb) == _key(check_brute_force(net, chunk=64))
+
+
+# ------------------------------------------------------------- retrofit synthesis
+LMI_EPS = 1.0009765625e-3  # a value no other test uses: its compiled problem starts cold
+
+
+@pytest.fixture(scope="module")
+def lmi_runs():
+    net = random_network(nx.path_graph(200), order=2, coupling=0.2, seed=5)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        serial = local_gains(net, method="lmi", decay=0.5, eps=LMI_EPS)
+        par = local_gains(net, method="lmi", decay=0.5, eps=LMI_EPS, jobs=2,
+                          chunk_size=50)
+    return net, serial, par
+
+
+def test_parallel_lmi_gains_are_valid(lmi_runs):
+    net, serial, par = lmi_runs
+    assert list(par) == list(serial) == list(net.ids)
+    for sid, g in par.items():
+        s = net[sid]
+        assert np.linalg.eigvals(s.A + g.H @ s.C).real.max() < -0.5
+        assert g.method == "lmi" and g.lmi_margin < 0
+    # where they differ, it is only at the first subsystem of a chunk (see the xfail
+    # below); the other gains agree to 1e-12
+    differ = [sid for sid in net.ids
+              if not np.allclose(par[sid].H, serial[sid].H, rtol=0, atol=1e-12)]
+    assert set(differ) <= {net.ids[k] for k in range(0, net.N, 50)}, differ
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "BUG: local LMI gains depend on the process's cache state: the first solve of a "
+    "freshly compiled LocalLMISynthesizer differs (up to ~5e-4) from later solves of "
+    "the same problem, so local_gains(jobs=2) != serial (and two serial calls in one "
+    "process differ)"))
+def test_parallel_lmi_gains_equal_serial(lmi_runs):
+    net, serial, par = lmi_runs
+    for sid in net.ids:
+        np.testing.assert_allclose(par[sid].H, serial[sid].H, rtol=0, atol=1e-12)
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "BUG: LocalLMISynthesizer.solve returns a different gain on its first call than on "
+    "later calls with identical data (cvxpy's first, compiling solve vs the cached DPP "
+    "path; the minimum-gain LMI has no unique optimum)"))
+def test_lmi_synthesizer_first_solve_equals_later_solves():
+    net = random_network(nx.path_graph(3), order=2, coupling=0.2, seed=5)
+    s = net["s1"]
+    syn = LocalLMISynthesizer(2, 1, Region(decay=0.5), eps=LMI_EPS * 1.5)
+    first = syn.solve(s.A, s.C)
+    second = syn.solve(s.A, s.C)
+    third = syn.solve(s.A, s.C)
+    np.testing.assert_array_equal(second.H, third.H)  # later solves are reproducible
+    np.testing.assert_allclose(first.H, second.H, rtol=0, atol=1e-12)
+
+
+def test_riccati_route_20000_subsystems():
+    n = 20_000
+    net = random_network(nx.path_graph(n), order=2, coupling=0.2, seed=20)
+    t0 = time.perf_counter()
+    d = retrofit_design(net, method="riccati")
+    seconds = time.perf_counter() - t0
+    assert d.n_riccati == n and d.n_lmis == 0 and len(d.gains) == n
+    A = np.stack([s.A for s in net.subsystems])
+    C = np.stack([s.C for s in net.subsystems])
+    H = np.stack([d.gains[s.id] for s in net.subsystems])
+    absc = np.linalg.eigvals(A + H @ C).real.max(axis=1)
+    assert absc.shape == (n,) and bool(np.all(absc < 0)), absc.max()
+    np.testing.assert_allclose(absc, [d.local[s.id].abscissa for s in net.subsystems],
+                               rtol=1e-9, atol=1e-12)
+    assert seconds < 40, seconds
+
+
+# ------------------------------------------------------------------------------ CLI
+VERDICT = ("assumption1", "well_posed", "worst_abscissa", "worst_subset",
+           "smallest_unstable", "ill_posed_subsets", "n_ill_posed", "n_unstable",
+           "subsets_checked", "subsets_total", "method")
+
+
+def test_cli_dask_backends_match_serial(tmp_path, cluster):
+    # 16,383 strongly connected subsets: 4 chunks of the default exact chunk size
+    sysfile = tmp_path / "dense14.json"
+    write_system(sysfile, _dense(14, 14, unstable_pair=True))
+    base = ("check", str(sysfile), "--method", "exact", "--quiet", "--json")
+    runs = {
+        "serial": _cli(*base),
+        "dask-local": _cli(*base, "--backend", "dask", "--jobs", "2"),
+        "scheduler": _cli(*base, "--scheduler", cluster.scheduler_address),
+        "dask-scheduler": _cli(*base, "--backend", "dask", "--scheduler",
+                               cluster.scheduler_address),
+    }
+    procs = {k: subprocess.Popen(v, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                 text=True, env=_env()) for k, v in runs.items()}
+    outs = {}
+    for k, p in procs.items():
+        out, err = p.communicate(timeout=120)
+        assert p.returncode == 1, (k, err)
+        outs[k] = json.loads(out)
+    ref = {f: outs["serial"][f] for f in VERDICT}
+    assert ref["assumption1"] is False and ref["smallest_unstable"] == ["s1", "s2"]
+    for k, d in outs.items():
+        assert {f: d[f] for f in VERDICT} == ref, k
+
+
+@pytest.mark.parametrize(("args", "needle"), [
+    (["--backend", "bogus"], "--backend"),
+    (["--backend", "processes", "--scheduler", "tcp://127.0.0.1:1"], "scheduler"),
+    (["--jobs", "0"], "--jobs"),
+])
+def test_cli_bad_backend_options_exit_2(args, needle):
+    r = CliRunner().invoke(app, ["check", "--example", "fragile3", "--quiet", *args])
+    assert r.exit_code == 2, r.output
+    assert needle in r.output
