@@ -400,3 +400,13 @@ def test_cli_report_bad_input(args, match, tmp_path):
     line = assert_bad_input(*invoke("report", *[a.format(tmp=tmp_path) for a in args]))
     assert re.search(match, line), line
     assert sorted(p.name for p in tmp_path.iterdir()) == before  # nothing written
+
+
+def test_cli_report_without_jinja2(tmp_path, monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "jinja2", None)  # makes "import jinja2" fail
+    line = assert_bad_input(*invoke("report", "--example", "fragile3", "-o",
+                                    tmp_path / "r.html"))
+    assert "jinja2" in line and "retro_lmi[report]" in line
+    assert not list(tmp_path.iterdir())

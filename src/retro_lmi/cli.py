@@ -287,7 +287,7 @@ def design(
         _fail(f"--jobs {jobs}: must be >= 1")
     if backend not in ("auto", "serial", "processes", "dask"):
         _fail(f"--backend {backend!r}: use auto, serial, processes or dask")
-    par = {"jobs": jobs, "backend": backend, "scheduler": scheduler}
+    par: dict[str, Any] = {"jobs": jobs, "backend": backend, "scheduler": scheduler}
     Q = _parse_weight(lqr_q, "--lqr-q")
     R = _parse_weight(lqr_r, "--lqr-r")
     reg = _parse_region(region, decay)
