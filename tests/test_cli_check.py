@@ -350,13 +350,28 @@ def test_path6_methods_hold(method):
         np.testing.assert_allclose(d["worst_abscissa"], ref["worst"], rtol=1e-9, atol=1e-12)
 
 
-def test_certificate_falls_back_to_exact_on_algebraic_loops():
+def test_certificate_route_with_algebraic_loops():
+    """Z != 0: no Lyapunov certificate; the dissipativity certificate or the exact
+    check decides, and the notes say which."""
     rc, out, err = invoke("check", "--example", "algebraic_ring3", "--json",
                           "--method", "certificate")
     assert rc == 0, err
     d = json.loads(out)
-    assert d["method"] == "exact"
-    assert any("certificate did not decide" in n for n in d["notes"])
+    assert d["assumption1"] is True
+    if d["method"] == "certificate":
+        assert any("dissipativity certificate" in n for n in d["notes"])
+    else:
+        assert d["method"] == "exact"
+        assert any("certificates did not decide" in n for n in d["notes"])
+
+
+def test_certificate_falls_back_to_exact_when_it_cannot_decide():
+    rc, out, err = invoke("check", "--example", "fragile3", "--json", "--method",
+                          "certificate")
+    assert rc == 1, err
+    d = json.loads(out)
+    assert d["method"] == "exact" and d["smallest_unstable"] == ["s1", "s2"]
+    assert any("certificates did not decide" in n for n in d["notes"])
 
 
 def test_text_output_fragile3():

@@ -203,11 +203,16 @@ def test_backends_bit_for_bit(name, method, cluster):
 
 def test_dask_tasks_run_on_both_workers(cluster):
     net = NETS["tree10"]
-    with distributed.Client(cluster.scheduler_address) as client:
+    # an observer client that is not made the default or current one (see the xfail
+    # test below for what happens inside a ``with Client(...)`` block)
+    client = distributed.Client(cluster.scheduler_address, set_as_default=False)
+    try:
         before = client.run(lambda dask_worker: dask_worker.state.executed_count)
         r = check_brute_force(net, chunk=8, backend="dask",
                               scheduler=cluster.scheduler_address)
         after = client.run(lambda dask_worker: dask_worker.state.executed_count)
+    finally:
+        client.close()
     assert len(after) == 2
     ran = {w: after[w] - before.get(w, 0) for w in after}
     assert all(v > 0 for v in ran.values()), ran
@@ -215,15 +220,38 @@ def test_dask_tasks_run_on_both_workers(cluster):
     assert _key(r) == _key(check_brute_force(net, chunk=8))
 
 
-def test_dask_own_local_cluster():
-    """backend="dask" without a scheduler starts (and closes) its own LocalCluster."""
+@pytest.mark.xfail(strict=True, reason=(
+    "BUG: parallel._dask_map creates as_completed() without loop=client.loop; inside a "
+    "user's `with Client(...)` block it then tracks its own client's futures on the "
+    "other client's event loop and falls back to 0.1 s polling: every chunk costs "
+    ">= 0.1 s (128 chunks of tree10: 0.8 s normally, 70 s inside the block)"))
+def test_dask_backend_inside_a_current_client_block(cluster, monkeypatch):
+    created: list[Any] = []
+    trackers: list[Any] = []
+
+    class RecordingClient(distributed.Client):
+        def __init__(self, *args: Any, **kwargs: Any) -> None:
+            super().__init__(*args, **kwargs)
+            created.append(self)
+
+    def recording_as_completed(*args: Any, **kwargs: Any) -> Any:
+        ac = real_as_completed(*args, **kwargs)
+        trackers.append(ac)
+        return ac
+
+    real_as_completed = distributed.as_completed
     net = NETS["dense8-algebraic"]
-    ref = check_brute_force(net, chunk=16)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        r = check_brute_force(net, chunk=16, backend="dask", jobs=2)
-    assert _key(r) == _key(ref)
-    assert not r.holds
+    ref = check_brute_force(net, chunk=128)
+    with distributed.Client(cluster.scheduler_address):
+        monkeypatch.setattr(distributed, "Client", RecordingClient)
+        monkeypatch.setattr(distributed, "as_completed", recording_as_completed)
+        r = check_brute_force(net, chunk=128, backend="dask",
+                              scheduler=cluster.scheduler_address)
+        monkeypatch.undo()
+    assert _key(r) == _key(ref)  # the answer is right, it is only slow
+    assert len(created) == 1 and len(trackers) == 1
+    # the completion tracker must run on the loop of the client that owns the futures
+    assert trackers[0].loop is created[0].loop
 
 
 def test_results_do_not_depend_on_chunk_size():
@@ -233,6 +261,33 @@ def test_results_do_not_depend_on_chunk_size():
         for func in (check_exact, check_brute_force):
             reps = [_key(func(net, chunk=c)) for c in (1, 7, 1 << 16)]
             assert reps[0] == reps[1] == reps[2], (name, func.__name__)
+
+
+def _near_tie_network() -> Network:
+    """Ten decoupled scalar subsystems (so ``A_cl(I)`` is diagonal and the abscissa of
+    ``I`` is the largest member's ``a_i``): s1..s8 at ``-1 - 1.5e-9`` (outside the
+    1e-9 tie tolerance of the worst value ``-1``), s9 at ``-1 - 0.6e-9`` (inside it)
+    and s10 at ``-1``. The fewest-member, then lexicographically first, sub-network
+    attaining the worst abscissa (within the tolerance) is ``{s9}``."""
+    vals = [-1.0 - 1.5e-9] * 8 + [-1.0 - 0.6e-9, -1.0]
+    return Network([Subsystem(f"s{k + 1}", [[v]], [[1.0]], [[1.0]], [[1.0]])
+                    for k, v in enumerate(vals)], {}, name="near ties")
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "BUG: resilience._Summary._prune keeps only the 8 smallest candidates within the "
+    "tie tolerance of the *current* maximum; when the maximum later rises, a dropped "
+    "candidate that is still within tolerance of the final worst value is lost, so "
+    "worst_subset depends on the chunk size and (processes/dask) on the order in which "
+    "chunks finish: chunk=1 gives ['s10'], chunk=2 or 4096 gives ['s9']"))
+def test_worst_subset_with_near_ties_does_not_depend_on_chunking():
+    net = _near_tie_network()
+    for chunk in (1, 2, 3, 4096):
+        r = check_exact(net, chunk=chunk)
+        assert r.worst_abscissa == -1.0
+        assert r.worst_subset == ["s9"], chunk
+    for chunk in (1, 64, 1 << 16):
+        assert check_brute_force(net, chunk=chunk).worst_subset == ["s9"], chunk
 
 
 # ----------------------------------------------------------------- resumable runs
@@ -271,62 +326,50 @@ def _kill_midway(proc: subprocess.Popen, ck: Path, n_chunks: int, deadline: floa
 
 
 def test_cli_sigterm_then_resume(tmp_path):
-    """``retro-lmi check --method brute --checkpoint``: SIGTERM midway, rerun, compare
-    with an uninterrupted run (N = 18, 4 default-size chunks, about 5 s per run)."""
+    """``retro-lmi check --method brute --checkpoint``: SIGTERM midway, rerun, and compare
+    with an uninterrupted run started at the same time (N = 18: 4 default-size chunks,
+    about 5 s per run). Assumption 1 fails, and its smallest counterexample ``{s1, s2}``
+    (mask 3) is found in chunk 0: the resumed run does not recompute chunk 0, so it only
+    reports ``{s1, s2}`` if the checkpoint kept it."""
     n = 18
     n_chunks = -(-((1 << n) - 1) // BRUTE_CHUNK)
     assert n_chunks >= 4
-    nets = {"holds": _dense(n, 18), "fails": _dense(n, 19, unstable_pair=True)}
-    files = {}
-    for label, net in nets.items():
-        files[label] = tmp_path / f"{label}.json"
-        write_system(files[label], net)
-    common = ("--method", "brute", "--quiet", "--json")
+    sysfile = tmp_path / "dense18.json"
+    write_system(sysfile, _dense(n, 19, unstable_pair=True))
+    ck = tmp_path / "ck.json"
+    common = ("check", str(sysfile), "--method", "brute", "--quiet", "--json")
     env = _env()
-    pipes = {"stdout": subprocess.PIPE, "stderr": subprocess.PIPE, "text": True}
-    fresh = {k: subprocess.Popen(_cli("check", str(f), *common), env=env, **pipes)
-             for k, f in files.items()}
-    cks = {k: tmp_path / f"{k}.ck.json" for k in files}
-    first = {k: subprocess.Popen(_cli("check", str(f), *common, "--checkpoint",
-                                      str(cks[k])), env=env, **pipes)
-             for k, f in files.items()}
-    deadline = time.monotonic() + 120
-    for k, proc in first.items():
-        _kill_midway(proc, cks[k], n_chunks, deadline)
-    for k, proc in first.items():
-        proc.communicate(timeout=60)
-        assert proc.returncode == 128 + signal.SIGTERM, (k, proc.returncode)
-        data = json.loads(cks[k].read_text(encoding="utf-8"))  # valid JSON
-        assert data["format"] == CHECKPOINT_FORMAT and data["kind"] == "brute"
-        assert data["complete"] is False
-        assert 0 < len(data["done"]) < n_chunks
-        assert data["summary"]["checked"] == sum(
-            min(1 << n, (c + 1) * BRUTE_CHUNK) - max(1, c * BRUTE_CHUNK)
-            for c in data["done"])
-    if_fail = json.loads(cks["fails"].read_text(encoding="utf-8"))
-    # the counterexample {s1, s2} (mask 3) is in chunk 0, which is done
-    assert 0 in if_fail["done"] and if_fail["summary"]["smallest_unstable"][0] == [0, 1]
-    again = {k: subprocess.Popen(_cli("check", str(f), *common, "--checkpoint",
-                                      str(cks[k])), env=env, **pipes)
-             for k, f in files.items()}
+    pipes: dict[str, Any] = {"stdout": subprocess.PIPE, "stderr": subprocess.PIPE,
+                             "text": True, "env": env}
+    fresh = subprocess.Popen(_cli(*common), **pipes)
+    first = subprocess.Popen(_cli(*common, "--checkpoint", str(ck)), **pipes)
+    _kill_midway(first, ck, n_chunks, time.monotonic() + 120)
+    _, err = first.communicate(timeout=60)
+    assert first.returncode == 128 + signal.SIGTERM, (first.returncode, err)
+    data = json.loads(ck.read_text(encoding="utf-8"))  # valid JSON after the kill
+    assert data["format"] == CHECKPOINT_FORMAT and data["kind"] == "brute"
+    assert data["complete"] is False
+    assert 0 < len(data["done"]) < n_chunks
+    # chunk c holds the masks [1 + c * BRUTE_CHUNK, 1 + (c + 1) * BRUTE_CHUNK)
+    assert data["summary"]["checked"] == sum(
+        min(1 << n, 1 + (c + 1) * BRUTE_CHUNK) - (1 + c * BRUTE_CHUNK) for c in data["done"])
+    assert 0 in data["done"] and data["summary"]["smallest_unstable"][0] == [0, 1]
+    again = subprocess.Popen(_cli(*common, "--checkpoint", str(ck)), **pipes)
     outs = {}
-    for label, group in (("fresh", fresh), ("again", again)):
-        for k, proc in group.items():
-            out, err = proc.communicate(timeout=120)
-            assert proc.returncode == (0 if k == "holds" else 1), (label, k, err)
-            outs[label, k] = json.loads(out)
-    for k in files:
-        a, b = outs["fresh", k], outs["again", k]
-        for field in ("assumption1", "well_posed", "worst_abscissa", "worst_subset",
-                      "subsets_checked", "smallest_unstable", "n_unstable",
-                      "n_ill_posed", "ill_posed_subsets"):
-            assert a[field] == b[field], (k, field)
-        assert b["subsets_checked"] == (1 << n) - 1
-        assert any(RESUMED in note for note in b["notes"]), b["notes"]
-        assert not any(RESUMED in note for note in a["notes"])
-        assert json.loads(cks[k].read_text(encoding="utf-8"))["complete"] is True
-    assert outs["again", "holds"]["assumption1"] is True
-    assert outs["again", "fails"]["smallest_unstable"] == ["s1", "s2"]
+    for label, proc in (("fresh", fresh), ("again", again)):
+        out, err = proc.communicate(timeout=120)
+        assert proc.returncode == 1, (label, err)  # 1: Assumption 1 fails
+        outs[label] = json.loads(out)
+    a, b = outs["fresh"], outs["again"]
+    for field in ("assumption1", "well_posed", "worst_abscissa", "worst_subset",
+                  "subsets_checked", "smallest_unstable", "n_unstable", "n_ill_posed",
+                  "ill_posed_subsets"):
+        assert a[field] == b[field], field
+    assert b["subsets_checked"] == (1 << n) - 1
+    assert b["smallest_unstable"] == ["s1", "s2"]
+    assert any(RESUMED in note for note in b["notes"]), b["notes"]
+    assert not any(RESUMED in note for note in a["notes"])
+    assert json.loads(ck.read_text(encoding="utf-8"))["complete"] is True
 
 
 class _Stop:
@@ -357,7 +400,7 @@ def test_api_keyboard_interrupt_then_resume(tmp_path, backend):
     assert len(data["done"]) == 5 < n_chunks
     if backend == "serial":
         assert sorted(data["done"]) == [0, 1, 2, 3, 4]
-        assert data["summary"]["checked"] == 5 * chunk - 1
+        assert data["summary"]["checked"] == 5 * chunk
         assert data["summary"]["smallest_unstable"][0] == [0, 1]
     # resume (in another backend: the checkpoint does not depend on it)
     calls, prog = _counter()
@@ -375,7 +418,7 @@ def test_api_keyboard_interrupt_then_resume(tmp_path, backend):
 
 
 def test_api_exact_interrupt_then_resume_on_dask(tmp_path, cluster):
-    net = NETS["tree10"]
+    net = radial_feeder(14)  # holds; 105 connected subsets
     chunk = 6
     ref = check_exact(net, chunk=chunk)
     ck = tmp_path / "exact.json"
@@ -384,7 +427,7 @@ def test_api_exact_interrupt_then_resume_on_dask(tmp_path, cluster):
     assert len(json.loads(ck.read_text(encoding="utf-8"))["done"]) == 4
     r = check_exact(net, chunk=chunk, checkpoint=ck, backend="dask",
                     scheduler=cluster.scheduler_address)
-    assert _key(r) == _key(ref)
+    assert _key(r) == _key(ref) and r.holds
     assert any(RESUMED in note for note in r.notes)
 
 
@@ -430,6 +473,20 @@ def test_cli_rejects_foreign_checkpoint(tmp_path):
 
 
 # ------------------------------------------------------------------ first failure
+def _subtree_count(graph: nx.DiGraph) -> int:
+    """Connected induced subgraphs of a tree: ``sum_v prod_children (1 + f(child))``."""
+    tree = nx.Graph(graph.to_undirected())
+    order = list(nx.dfs_preorder_nodes(tree, 0))
+    parent = {0: None, **{v: u for u, v in nx.dfs_edges(tree, 0)}}
+    f: dict[int, int] = {}
+    for v in reversed(order):
+        f[v] = 1
+        for c in tree[v]:
+            if c != parent[v]:
+                f[v] *= 1 + f[c]
+    return sum(f.values())
+
+
 def _fragile_tree(n: int, seed: int) -> Network:
     """A random tree (Assumption 1 far out of reach of an exhaustive check: about
     1e10+ subtrees) made fragile by one strongly coupled edge at ``s1``."""
@@ -448,7 +505,7 @@ def test_first_failure_stops_quickly(backend):
     seconds = time.perf_counter() - t0
     assert not r.holds
     assert seconds < 20, seconds
-    assert r.subsets_checked < 1e5 < count_strongly_connected_subsets(net.graph)
+    assert r.subsets_checked < 1e5 < 1e9 < _subtree_count(net.graph)
     assert any(STOPPED in note for note in r.notes)
     assert r.smallest_unstable is not None
     assert _numpy_abscissa(net, r.smallest_unstable) >= -1e-9
@@ -488,58 +545,41 @@ def test_first_failure_on_network_that_holds(name):
 
 
 # ------------------------------------------------------------- retrofit synthesis
-LMI_EPS = 1.0009765625e-3  # a value no other test uses: its compiled problem starts cold
-
-
 @pytest.fixture(scope="module")
 def lmi_runs():
     net = random_network(nx.path_graph(200), order=2, coupling=0.2, seed=5)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        serial = local_gains(net, method="lmi", decay=0.5, eps=LMI_EPS)
-        par = local_gains(net, method="lmi", decay=0.5, eps=LMI_EPS, jobs=2,
-                          chunk_size=50)
+        serial = local_gains(net, method="lmi", decay=0.5)
+        par = local_gains(net, method="lmi", decay=0.5, jobs=2, chunk_size=50)
     return net, serial, par
 
 
-def test_parallel_lmi_gains_are_valid(lmi_runs):
+def test_parallel_lmi_gains_equal_serial(lmi_runs):
+    """4 chunks of 50 on 2 worker processes: the same gains as in this process.
+
+    (With an earlier ``lmi.solve`` that let cvxpy warm-start, the first solve of each
+    freshly compiled problem differed from later ones by up to 5e-4, so the first
+    subsystem of every chunk came out differently.)"""
     net, serial, par = lmi_runs
     assert list(par) == list(serial) == list(net.ids)
-    for sid, g in par.items():
-        s = net[sid]
-        assert np.linalg.eigvals(s.A + g.H @ s.C).real.max() < -0.5
-        assert g.method == "lmi" and g.lmi_margin < 0
-    # where they differ, it is only at the first subsystem of a chunk (see the xfail
-    # below); the other gains agree to 1e-12
-    differ = [sid for sid in net.ids
-              if not np.allclose(par[sid].H, serial[sid].H, rtol=0, atol=1e-12)]
-    assert set(differ) <= {net.ids[k] for k in range(0, net.N, 50)}, differ
-
-
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG: local LMI gains depend on the process's cache state: the first solve of a "
-    "freshly compiled LocalLMISynthesizer differs (up to ~5e-4) from later solves of "
-    "the same problem, so local_gains(jobs=2) != serial (and two serial calls in one "
-    "process differ)"))
-def test_parallel_lmi_gains_equal_serial(lmi_runs):
-    net, serial, par = lmi_runs
     for sid in net.ids:
         np.testing.assert_allclose(par[sid].H, serial[sid].H, rtol=0, atol=1e-12)
+        s = net[sid]
+        assert np.linalg.eigvals(s.A + par[sid].H @ s.C).real.max() < -0.5
+        assert par[sid].method == "lmi" and par[sid].lmi_margin < 0
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG: LocalLMISynthesizer.solve returns a different gain on its first call than on "
-    "later calls with identical data (cvxpy's first, compiling solve vs the cached DPP "
-    "path; the minimum-gain LMI has no unique optimum)"))
 def test_lmi_synthesizer_first_solve_equals_later_solves():
-    net = random_network(nx.path_graph(3), order=2, coupling=0.2, seed=5)
-    s = net["s1"]
-    syn = LocalLMISynthesizer(2, 1, Region(decay=0.5), eps=LMI_EPS * 1.5)
-    first = syn.solve(s.A, s.C)
-    second = syn.solve(s.A, s.C)
-    third = syn.solve(s.A, s.C)
-    np.testing.assert_array_equal(second.H, third.H)  # later solves are reproducible
-    np.testing.assert_allclose(first.H, second.H, rtol=0, atol=1e-12)
+    """A freshly compiled problem gives the same gain on its first and later solves
+    (so results do not depend on which worker solved what before)."""
+    net = random_network(nx.path_graph(40), order=2, coupling=0.2, seed=5)
+    for sid in ("s1", "s20", "s35"):
+        s = net[sid]
+        syn = LocalLMISynthesizer(2, 1, Region(decay=0.5))
+        first, second, third = (syn.solve(s.A, s.C) for _ in range(3))
+        np.testing.assert_array_equal(second.H, third.H)
+        np.testing.assert_allclose(first.H, second.H, rtol=0, atol=1e-12)
 
 
 def test_riccati_route_20000_subsystems():
@@ -566,28 +606,35 @@ VERDICT = ("assumption1", "well_posed", "worst_abscissa", "worst_subset",
 
 
 def test_cli_dask_backends_match_serial(tmp_path, cluster):
+    """``--backend dask --jobs 2`` (its own 2-worker LocalCluster: the API's
+    ``backend="dask", jobs=2`` without a scheduler) and ``--scheduler`` (the fixture
+    cluster) print the same JSON verdict as the serial run."""
     # 16,383 strongly connected subsets: 4 chunks of the default exact chunk size
+    net = _dense(14, 14, unstable_pair=True)
     sysfile = tmp_path / "dense14.json"
-    write_system(sysfile, _dense(14, 14, unstable_pair=True))
-    base = ("check", str(sysfile), "--method", "exact", "--quiet", "--json")
+    write_system(sysfile, net)
+    base = ["check", str(sysfile), "--method", "exact", "--quiet", "--json"]
     runs = {
-        "serial": _cli(*base),
-        "dask-local": _cli(*base, "--backend", "dask", "--jobs", "2"),
-        "scheduler": _cli(*base, "--scheduler", cluster.scheduler_address),
-        "dask-scheduler": _cli(*base, "--backend", "dask", "--scheduler",
-                               cluster.scheduler_address),
+        "serial": base,
+        "dask-local": [*base, "--backend", "dask", "--jobs", "2"],
+        "scheduler": [*base, "--scheduler", cluster.scheduler_address],
+        "dask-scheduler": [*base, "--backend", "dask", "--scheduler",
+                           cluster.scheduler_address],
     }
-    procs = {k: subprocess.Popen(v, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                 text=True, env=_env()) for k, v in runs.items()}
+    runner = CliRunner()
     outs = {}
-    for k, p in procs.items():
-        out, err = p.communicate(timeout=120)
-        assert p.returncode == 1, (k, err)
-        outs[k] = json.loads(out)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for k, args in runs.items():
+            res = runner.invoke(app, args)
+            assert res.exit_code == 1, (k, res.output, res.exception)
+            outs[k] = json.loads(res.stdout)
     ref = {f: outs["serial"][f] for f in VERDICT}
     assert ref["assumption1"] is False and ref["smallest_unstable"] == ["s1", "s2"]
+    assert ref["subsets_checked"] == 2**14 - 1
     for k, d in outs.items():
         assert {f: d[f] for f in VERDICT} == ref, k
+    assert ref == {f: check_exact(net).to_dict()[f] for f in VERDICT}
 
 
 @pytest.mark.parametrize(("args", "needle"), [
