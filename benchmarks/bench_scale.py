@@ -515,7 +515,7 @@ def table_c(ns: list[int], *, serial_lmi_max: int, data: dict[str, Any],
     _header("(c) retrofit synthesis at scale, random feeders of order-2 subsystems",
             ["N", "build network s", "Riccati (batched) s", "LMI serial s",
              "LMI processes jobs=2 s", "LMI dask 2 workers s", "speedup processes",
-             "speedup dask", "max |H - H_serial|", "all A_i + H_i C_i Hurwitz"])
+             "speedup dask", "max abs diff of H vs serial", "all A_i + H_i C_i Hurwitz"])
     rows = data.setdefault("c", [])
     try:
         for n in ns:
@@ -651,13 +651,14 @@ def main(argv: list[str] | None = None) -> int:
             for family in ("radial", "tree", "dense"):
                 table_a(family, ns_a, brute_budget=args.brute_budget, data=data,
                         save=save)
-            if not quick:
-                table_a_radial_large(NS_A_RADIAL_EXACT, exact_budget=args.exact_budget,
-                                     auto_n=N_AUTO, data=data, save=save)
         if "b" in args.only:
             table_b(ns_b, budget=naive_budget, data=data, save=save)
         if "c" in args.only:
             table_c(ns_c, serial_lmi_max=NS_C[-1], data=data, save=save)
+        if "a" in args.only and not quick:
+            # last: the longest single measurements (exact check on long paths)
+            table_a_radial_large(NS_A_RADIAL_EXACT, exact_budget=args.exact_budget,
+                                 auto_n=N_AUTO, data=data, save=save)
     except KeyboardInterrupt:
         data["interrupted"] = True
         save()

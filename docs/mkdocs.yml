@@ -31,6 +31,8 @@ plugins:
         python:
           paths: [../src]
           options:
+            extensions:
+              - griffe_rst.py:RstToMarkdown
             docstring_style: numpy
             show_source: false
             show_root_heading: true

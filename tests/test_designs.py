@@ -422,19 +422,41 @@ def _corrupting_solve(calls: list, always: bool = True):
     return fake
 
 
+def _corrupt_every_solve(monkeypatch, calls: list) -> None:
+    """Every cvxpy solve, whatever the caller, returns a corrupted Y."""
+    real = cp.Problem.solve
+
+    def fake(self, *a, **kw):
+        out = real(self, *a, **kw)
+        calls.append(1)
+        _corrupt_Y(self)
+        return out
+
+    monkeypatch.setattr(cp.Problem, "solve", fake)
+
+
 def test_lmi_gain_rejects_corrupted_answer(monkeypatch):
     calls: list = []
-    monkeypatch.setattr(rlocal, "solve", _corrupting_solve(calls))
+    _corrupt_every_solve(monkeypatch, calls)
     with pytest.raises(VerificationError, match="numpy re-check"):
         lmi_gain([[1.0]], [[1.0]], decay=2.0, subsystem="bad")
-    assert len(calls) == 3  # the whole retry ladder was tried
+    assert len(calls) >= 3  # every re-solve was tried and rejected
+
+
+def test_one_corrupted_answer_is_replaced_by_a_verified_one(monkeypatch):
+    """A corrupted first answer is never returned: the synthesizer re-solves."""
+    calls: list = []
+    monkeypatch.setattr(rlocal, "solve", _corrupting_solve(calls))
+    g = lmi_gain([[1.0]], [[1.0]], decay=2.0, subsystem="bad")
+    assert abscissa(np.array([[1.0]]) + g.H @ np.array([[1.0]])) < -2.0
+    assert any("re-solved" in n for n in g.notes)
 
 
 def test_lmi_gain_ladder_recovers_from_one_corrupted_answer(monkeypatch):
     calls: list = []
     monkeypatch.setattr(rlocal, "solve", _corrupting_solve(calls, always=False))
     g = lmi_gain([[1.0, 0.3], [0.0, 0.5]], [[1.0, 1.0]], decay=2.0, subsystem="ok")
-    assert len(calls) == 2
+    assert len(calls) == 1  # the synthesizer's own re-solve replaced the bad answer
     A, C = np.array([[1.0, 0.3], [0.0, 0.5]]), np.array([[1.0, 1.0]])
     assert abscissa(A + g.H @ C) < -2.0
 
@@ -447,7 +469,7 @@ def test_designs_reject_corrupted_answers(monkeypatch):
         naive_design(net, decay=2.0)
     with pytest.raises(VerificationError, match="numpy re-check"):
         conventional_design(net, decay=2.0)
-    monkeypatch.setattr(rlocal, "solve", _corrupting_solve(calls))
+    _corrupt_every_solve(monkeypatch, calls)
     with pytest.raises(VerificationError):
         retrofit_design(net, method="lmi", decay=4.0)
     # without the corruption the same designs are fine

@@ -287,7 +287,7 @@ def test_cli_reference_lists_every_flag() -> None:
     from retro_lmi.cli import app
 
     group = typer.main.get_command(app)
-    commands = {name: cmd for name, cmd in group.commands.items()  # type: ignore[attr-defined]
+    commands = {name: cmd for name, cmd in group.commands.items()
                 if not cmd.hidden}
     sections = _cli_sections()
     assert set(commands) == set(sections), (sorted(commands), sorted(sections))

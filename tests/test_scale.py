@@ -311,18 +311,34 @@ def _read_checkpoint(path: Path) -> dict[str, Any] | None:
 
 def _kill_midway(proc: subprocess.Popen, ck: Path, n_chunks: int, deadline: float
                  ) -> dict[str, Any]:
-    """SIGTERM ``proc`` once its checkpoint reports some but not all chunks done."""
-    while time.monotonic() < deadline:
-        data = _read_checkpoint(ck)
-        if data and not data["complete"] and 0 < len(data["done"]) < n_chunks:
-            proc.send_signal(signal.SIGTERM)
-            return data
-        if proc.poll() is not None:
-            pytest.fail(f"run finished (rc {proc.returncode}) before it could be "
-                        f"interrupted: {proc.stderr.read() if proc.stderr else ''}")
-        time.sleep(0.02)
-    proc.kill()
-    pytest.fail("no partial checkpoint appeared in time")
+    """SIGTERM ``proc`` once its checkpoint reports some but not all chunks done.
+
+    The check saves its checkpoint when a chunk finishes more than 2 s (wall clock)
+    after the previous save, so on a fast machine a short run could finish before the
+    first save. The run is therefore throttled with SIGSTOP/SIGCONT once it had 1 s to
+    start (then running half of the time): 2 s of wall clock then hold about a second of
+    work, a chunk or two, whatever the machine's speed."""
+    running = True
+    switch = time.monotonic() + 1.0
+    try:
+        while time.monotonic() < deadline:
+            data = _read_checkpoint(ck)
+            if data and not data["complete"] and 0 < len(data["done"]) < n_chunks:
+                proc.send_signal(signal.SIGTERM)
+                return data
+            if proc.poll() is not None:
+                pytest.fail(f"run finished (rc {proc.returncode}) before it could be "
+                            f"interrupted: {proc.stderr.read() if proc.stderr else ''}")
+            if time.monotonic() >= switch:
+                running = not running
+                proc.send_signal(signal.SIGCONT if running else signal.SIGSTOP)
+                switch = time.monotonic() + 0.4
+            time.sleep(0.01)
+        proc.kill()
+        pytest.fail("no partial checkpoint appeared in time")
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGCONT)
 
 
 def test_cli_sigterm_then_resume(tmp_path):

@@ -559,26 +559,49 @@ class LocalLMISynthesizer:
         self._set(a, c, reg)
         who = f"local LMI design, subsystem {subsystem!r}" if subsystem else "local LMI design"
         info = solve(self.problem, context=who, solver=self.solver)
+        out, why = self._verified(a, c, reg, subsystem, t0, info.status, info.solver)
+        if out is not None:
+            return out
+        # an inaccurate answer: re-solve without CLARABEL's equilibration, then with SCS
+        for name, opts in (("CLARABEL", {"equilibrate_enable": False}),
+                           ("SCS", {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iters": 100_000})):
+            try:
+                self.problem.solve(solver=name, warm_start=False, **opts)
+            except (KeyboardInterrupt, SystemExit):
+                raise
+            except BaseException:  # noqa: BLE001 - solver errors and clarabel panics
+                continue
+            if str(self.problem.status) not in ("optimal", "optimal_inaccurate"):
+                continue
+            out, why = self._verified(a, c, reg, subsystem, t0, str(self.problem.status), name)
+            if out is not None:
+                out.notes.append(f"first answer failed the numpy re-check; re-solved with "
+                                 f"{name} {opts}")
+                return out
+        raise VerificationError(f"{who}: the solver's answer failed the numpy re-check "
+                                f"({why}), also after re-solving")
+
+    def _verified(self, a: FloatArray, c: FloatArray, reg: Region, subsystem: str,
+                  t0: float, status: str, solver: str) -> tuple[LocalGain | None, str]:
+        """The numpy re-check of the current solution: (gain, "") or (None, why)."""
         if self.P.value is None or self.Y.value is None:
-            raise SolverError(f"{who}: solver returned no values")
+            return None, "no values"
         P = (self.P.value + self.P.value.T) / 2
         Y = np.asarray(self.Y.value)
         H = np.linalg.solve(P, Y)
-        # numpy re-check of the LMI at the numeric solution and of the spectrum
         Xn = P @ a + Y @ c
         blocks = _region_blocks(Xn, P, self.n, float(self.alpha.value),  # type: ignore[arg-type]
                                 float(self.q.value), float(self.r.value),  # type: ignore[arg-type]
                                 self.s, self.c, reg.key, np.block)
         margin = max(float(np.linalg.eigvalsh((b + b.T) / 2)[-1]) for b in blocks)
-        out = _finish(a, c, H, "lmi", subsystem, t0, P=P, status=info.status,
-                      solver=info.solver, lmi_margin=margin)
+        out = _finish(a, c, H, "lmi", subsystem, t0, P=P, status=status, solver=solver,
+                      lmi_margin=margin)
         pmin = float(np.linalg.eigvalsh(P)[0])
         viol = reg.violation(out.eigenvalues)
-        if not (margin < 0 and pmin > 0 and viol < 0):
-            raise VerificationError(
-                f"{who}: the solver's answer failed the numpy re-check (LMI max eig "
-                f"{margin:.3g}, min eig P {pmin:.3g}, region violation {viol:.3g})")
-        return out
+        if margin < 0 and pmin > 0 and viol < 0:
+            return out, ""
+        return None, (f"LMI max eig {margin:.3g}, min eig P {pmin:.3g}, region violation "
+                      f"{viol:.3g}")
 
 
 _CACHE: dict[tuple[Any, ...], LocalLMISynthesizer] = {}
