@@ -119,7 +119,7 @@ def shell_commands(text: str) -> list[tuple[str, list[str]]]:
             cmd = line[2:]
             while cmd.endswith("\\") and k + 1 < len(lines):
                 k += 1
-                cmd = cmd[:-1] + "\n" + lines[k]
+                cmd = cmd + "\n" + lines[k]  # bash joins "\\<newline>" itself
             out.append((cmd, []))
         elif out:
             if line.strip():
@@ -233,7 +233,11 @@ def test_pages_exist() -> None:
 
 @pytest.mark.parametrize("page", _page_ids(), ids=lambda p: p.relative_to(PAGES).as_posix())
 def test_code_blocks(page: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    blocks = parse_blocks(page.read_text(encoding="utf-8"))
+    markdown = page.read_text(encoding="utf-8")
+    if re.search(r"retro-lmi grid|retro_lmi\.grids|pandapower", markdown) and (
+            importlib.util.find_spec("pandapower") is None):
+        pytest.skip("the page uses retro_lmi.grids, which needs pandapower (extra 'grids')")
+    blocks = parse_blocks(markdown)
     monkeypatch.chdir(tmp_path)
     monkeypatch.setenv("PATH", _env()["PATH"])
     monkeypatch.setenv("MPLBACKEND", "Agg")

@@ -41,7 +41,9 @@ from .system import MATRIX_NAMES, Network, Subsystem
 __all__ = [
     "GAINS_FORMAT",
     "SYSTEM_FORMAT",
+    "check_gains",
     "example_names",
+    "example_path",
     "gains_from_dict",
     "gains_to_dict",
     "load_example",
@@ -51,7 +53,6 @@ __all__ = [
     "system_to_dict",
     "write_gains",
     "write_json_atomic",
-    "write_gains",
     "write_system",
 ]
 

@@ -23,13 +23,15 @@ import logging
 import time
 import warnings
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import cvxpy as cp
 import numpy as np
 from numpy.typing import NDArray
 
 from .exceptions import InaccurateSolutionWarning, InfeasibleError, SolverError
+
+if TYPE_CHECKING:  # cvxpy is imported when a problem is solved (it is slow to import)
+    import cvxpy as cp
 
 __all__ = [
     "DEFAULT_SOLVER",
@@ -98,7 +100,7 @@ def _is_panic(exc: BaseException) -> bool:
 
 
 def solve(
-    problem: cp.Problem,
+    problem: cp.Problem,  # noqa: F821
     *,
     context: str,
     solver: str | None = None,
@@ -129,11 +131,14 @@ def solve(
 
     Examples
     --------
+    >>> import cvxpy as cp
     >>> x = cp.Variable()
     >>> info = solve(cp.Problem(cp.Minimize(x), [x >= 1]), context="example")
     >>> round(float(x.value), 6), info.status
     (1.0, 'optimal')
     """
+    import cvxpy as cp
+
     first = (solver or DEFAULT_SOLVER).upper()
     if first not in _ATTEMPTS:
         raise ValueError(f"unknown solver {solver!r}; use CLARABEL or SCS")
