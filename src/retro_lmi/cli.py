@@ -750,5 +750,10 @@ def main() -> None:
     app()
 
 
+from . import cli_report  # noqa: E402, F401 - registers the `report` command
+
 if __name__ == "__main__":  # pragma: no cover
-    main()
+    # run the package's module (not this __main__ copy), so that every command is there
+    from retro_lmi.cli import main as _main
+
+    _main()

@@ -32,6 +32,7 @@ logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
 
 BACKENDS = ("auto", "serial", "processes", "dask")
+_THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 _WORKER_NETWORK: Network | None = None
 
 
@@ -100,9 +101,24 @@ def map_chunks(
             yield tid, func(network, *args)
         return
     if kind == "processes":
-        with ProcessPoolExecutor(max_workers=jobs, initializer=_init_worker,
-                                 initargs=(network,)) as pool:
-            yield from _drain(lambda a: pool.submit(_call, func, a), tasks, limit)
+        # fresh (spawned) workers with one BLAS thread each: N workers with several
+        # BLAS threads each oversubscribe the cores and run slower than one process
+        import multiprocessing as mp
+        import os
+
+        saved = {k: os.environ.get(k) for k in _THREAD_VARS}
+        os.environ.update({k: "1" for k in _THREAD_VARS})
+        try:
+            with ProcessPoolExecutor(max_workers=jobs, initializer=_init_worker,
+                                     initargs=(network,),
+                                     mp_context=mp.get_context("spawn")) as pool:
+                yield from _drain(lambda a: pool.submit(_call, func, a), tasks, limit)
+        finally:
+            for k, v in saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
         return
     yield from _dask_map(network, func, tasks, jobs, scheduler, limit)
 

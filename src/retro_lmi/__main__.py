@@ -1,0 +1,5 @@
+"""``python -m retro_lmi``: the ``retro-lmi`` command line."""
+
+from retro_lmi.cli import main
+
+main()
