@@ -26,7 +26,7 @@ from retro_lmi.system import Network, Subsystem
 def oracle(net: Network, margin: float = 1e-9) -> dict:
     """Literal 2^N - 1 loop, each A_cl(I) solved on its own with numpy."""
     st = net.stacked
-    worst, worst_sets, unstable, ill = -np.inf, [], [], []
+    worst, values, unstable, ill = -np.inf, [], [], []
     for k in range(1, net.N + 1):
         for sub in itertools.combinations(range(net.N), k):
             ix = net.signal_indices(sub, "n")
@@ -43,13 +43,13 @@ def oracle(net: Network, margin: float = 1e-9) -> dict:
                 continue
             acl = A + L @ M @ (np.linalg.solve(phi, W) if len(iw) else W)
             a = np.linalg.eigvals(acl).real.max()
-            if a > worst + 1e-9 * max(1, abs(worst)):
-                worst, worst_sets = a, [sub]
-            elif a >= worst - 1e-9 * max(1, abs(worst)):
-                worst = max(worst, a)
-                worst_sets.append(sub)
+            values.append((sub, a))
+            worst = max(worst, a)
             if a >= -margin:
                 unstable.append((sub, a))
+    # documented rule: largest abscissa rounded to 9 decimals, fewest members, first
+    top = max((round(a, 9) for _, a in values), default=None)
+    worst_sets = [sb for sb, a in values if round(a, 9) == top]
     smallest = None
     if unstable:
         kmin = min(len(s) for s, _ in unstable)

@@ -220,11 +220,6 @@ def test_dask_tasks_run_on_both_workers(cluster):
     assert _key(r) == _key(check_brute_force(net, chunk=8))
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG: parallel._dask_map creates as_completed() without loop=client.loop; inside a "
-    "user's `with Client(...)` block it then tracks its own client's futures on the "
-    "other client's event loop and falls back to 0.1 s polling: every chunk costs "
-    ">= 0.1 s (128 chunks of tree10: 0.8 s normally, 70 s inside the block)"))
 def test_dask_backend_inside_a_current_client_block(cluster, monkeypatch):
     created: list[Any] = []
     trackers: list[Any] = []
@@ -274,20 +269,31 @@ def _near_tie_network() -> Network:
                     for k, v in enumerate(vals)], {}, name="near ties")
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG: resilience._Summary._prune keeps only the 8 smallest candidates within the "
-    "tie tolerance of the *current* maximum; when the maximum later rises, a dropped "
-    "candidate that is still within tolerance of the final worst value is lost, so "
-    "worst_subset depends on the chunk size and (processes/dask) on the order in which "
-    "chunks finish: chunk=1 gives ['s10'], chunk=2 or 4096 gives ['s9']"))
+def _rule(net: Network) -> list[str]:
+    """The documented rule, by brute force: largest abscissa rounded to 9 decimals,
+    then fewest members, then lexicographically first (positions)."""
+    import itertools
+
+    best = None
+    for k in range(1, net.N + 1):
+        for sub in itertools.combinations(range(net.N), k):
+            a = round(float(np.linalg.eigvals(net.subnetwork(list(sub)).A_cl).real.max()), 9)
+            key = (-a, len(sub), sub)
+            if best is None or key < best:
+                best = key
+    assert best is not None
+    return [net.ids[i] for i in best[2]]
+
+
 def test_worst_subset_with_near_ties_does_not_depend_on_chunking():
     net = _near_tie_network()
+    want = _rule(net)
     for chunk in (1, 2, 3, 4096):
         r = check_exact(net, chunk=chunk)
         assert r.worst_abscissa == -1.0
-        assert r.worst_subset == ["s9"], chunk
+        assert r.worst_subset == want, chunk
     for chunk in (1, 64, 1 << 16):
-        assert check_brute_force(net, chunk=chunk).worst_subset == ["s9"], chunk
+        assert check_brute_force(net, chunk=chunk).worst_subset == want, chunk
 
 
 # ----------------------------------------------------------------- resumable runs

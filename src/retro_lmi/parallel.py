@@ -163,7 +163,7 @@ def _dask_map(network: Network, func: Callable[..., Any],
     try:
         net_f = client.scatter(network, broadcast=True)
         it = iter(tasks)
-        ac = as_completed()
+        ac = as_completed(loop=client.loop)
         ids: dict[Any, Any] = {}
         n = 0
         for tid, args in it:

@@ -78,33 +78,43 @@ Method = Literal["auto", "exact", "brute", "certificate"]
 
 
 # --------------------------------------------------------------------------- summaries
-def _worst_tol(value: float) -> float:
-    return 1e-9 * max(1.0, abs(value))
+#: The worst subset is chosen on abscissas rounded to this many decimals (then fewest
+#: members, then lexicographically first), so that the choice is a function of each
+#: subset's own value and does not depend on chunking or on the order of the workers.
+WORST_DECIMALS = 9
+
+
+def _worse(a: tuple[Subset, float], b: tuple[Subset, float] | None) -> bool:
+    """Whether candidate ``a`` beats ``b`` for the worst subset."""
+    if b is None:
+        return True
+    ra, rb = round(a[1], WORST_DECIMALS), round(b[1], WORST_DECIMALS)
+    if ra != rb:
+        return ra > rb
+    return (len(a[0]), a[0]) < (len(b[0]), b[0])
 
 
 @dataclass
 class _Summary:
-    """Order-independent summary of a set of checked subsets (mergeable)."""
+    """Order-independent summary of a set of checked subsets (mergeable).
+
+    Every field merges with an associative and commutative rule, so any chunking and
+    any order of the chunks gives the same summary.
+    """
 
     checked: int = 0
     worst_value: float = -math.inf
-    worst_candidates: list[tuple[Subset, float]] = field(default_factory=list)
+    worst: tuple[Subset, float] | None = None
     n_unstable: int = 0
     smallest_unstable: tuple[Subset, float] | None = None
     n_ill_posed: int = 0
     ill_posed: list[Subset] = field(default_factory=list)
 
-    def _prune(self) -> None:
-        cut = self.worst_value - _worst_tol(self.worst_value)
-        cands = {s: v for s, v in self.worst_candidates if v >= cut}
-        best = sorted(cands.items(), key=lambda sv: (len(sv[0]), sv[0]))[:8]
-        self.worst_candidates = best
-
     def merge(self, other: _Summary) -> _Summary:
         self.checked += other.checked
         self.worst_value = max(self.worst_value, other.worst_value)
-        self.worst_candidates = self.worst_candidates + other.worst_candidates
-        self._prune()
+        if other.worst is not None and _worse(other.worst, self.worst):
+            self.worst = other.worst
         self.n_unstable += other.n_unstable
         for cand in (other.smallest_unstable,):
             if cand is not None and (
@@ -122,7 +132,7 @@ class _Summary:
         return {
             "checked": self.checked,
             "worst_value": self.worst_value if math.isfinite(self.worst_value) else None,
-            "worst_candidates": [[list(sv[0]), sv[1]] for sv in self.worst_candidates],
+            "worst": None if self.worst is None else [list(self.worst[0]), self.worst[1]],
             "n_unstable": self.n_unstable,
             "smallest_unstable": None if self.smallest_unstable is None else
             [list(self.smallest_unstable[0]), self.smallest_unstable[1]],
@@ -134,11 +144,11 @@ class _Summary:
     def from_json(cls, d: dict[str, Any]) -> _Summary:
         """Inverse of :meth:`to_json`."""
         su = d.get("smallest_unstable")
+        w = d.get("worst")
         return cls(
             checked=int(d["checked"]),
             worst_value=-math.inf if d["worst_value"] is None else float(d["worst_value"]),
-            worst_candidates=[(tuple(int(x) for x in c[0]), float(c[1]))
-                              for c in d["worst_candidates"]],
+            worst=None if w is None else (tuple(int(x) for x in w[0]), float(w[1])),
             n_unstable=int(d["n_unstable"]),
             smallest_unstable=None if su is None else (tuple(int(x) for x in su[0]),
                                                        float(su[1])),
@@ -148,9 +158,7 @@ class _Summary:
 
     @property
     def worst_subset(self) -> Subset | None:
-        if not self.worst_candidates:
-            return None
-        return min(self.worst_candidates, key=lambda sv: (len(sv[0]), sv[0]))[0]
+        return None if self.worst is None else self.worst[0]
 
 
 def _unstable_key(c: tuple[Subset, float]) -> tuple[int, float, Subset]:
@@ -170,11 +178,12 @@ def summarise_values(rows: NDArray[np.int64], alpha: NDArray[np.float64],
         return out
     rows = rows[well_posed]
     alpha = alpha[well_posed]
-    top = float(alpha.max())
-    out.worst_value = top
-    near = np.nonzero(alpha >= top - _worst_tol(top))[0]
-    out.worst_candidates = [(tuple(int(x) for x in rows[i]), float(alpha[i])) for i in near[:64]]
-    out._prune()
+    out.worst_value = float(alpha.max())
+    rounded = np.round(alpha, WORST_DECIMALS)
+    tied = np.nonzero(rounded == rounded.max())[0]
+    # rows of a batch have equal size: the lexicographically first of the ties
+    first = tied[np.lexsort(rows[tied].T[::-1])[0]]
+    out.worst = (tuple(int(x) for x in rows[first]), float(alpha[first]))
     unstable = np.nonzero(alpha >= -margin)[0]
     out.n_unstable = int(unstable.size)
     if unstable.size:
@@ -324,8 +333,9 @@ class Assumption1Report:
         Largest spectral abscissa over the well-posed sub-networks checked (for the
         certificate route: a certified upper bound, see ``worst_is_bound``).
     worst_subset : list of str
-        Fewest-member sub-network attaining ``worst_abscissa`` (empty when the
-        certificate decided: no subset is identified).
+        The sub-network attaining ``worst_abscissa``: largest abscissa rounded to
+        ``WORST_DECIMALS`` decimals, then fewest members, then lexicographically first
+        (empty when a certificate decided: no subset is identified).
     smallest_unstable : list of str or None
         An unstable sub-network with the fewest members (ties: the largest abscissa,
         then lexicographic), or None.
