@@ -236,7 +236,7 @@ def closed_loop_study(model: FeederModel, gains: dict[str, Any], dt: float,
                      "on vbar_4^2 at t = 1")
         ax.legend(fontsize=8, ncol=5)
         healthy = [k for k, c in enumerate(model.customers) if c.id != ATTACKED]
-        res[d] = {"alarms": r.alarms,
+        res[d] = {"alarms": {k: round(v, 3) for k, v in r.alarms.items()},
                   "healthy_peak_deviation_v": float(np.max(np.abs(
                       V[:, healthy] - model.v_nominal[healthy]))),
                   "healthy_peak_deviation_per_customer_v": {
