@@ -660,9 +660,11 @@ def grid(
 ) -> None:
     """Build the paper's inverter network from a radial pandapower feeder."""
     try:
+        import pandapower  # noqa: F401
+
         from .grids import cigre_lv_five, feeder_from_pandapower, validate_against_runpp
     except ImportError:
-        _fail("the grid command needs pandapower (pip install 'retro_lmi[grids]')")
+        _fail("the grid command needs pandapower (pip install pandapower)")
 
     def _key(x: str) -> str | int:
         return int(x) if x.strip().lstrip("-").isdigit() else x.strip()
