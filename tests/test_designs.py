@@ -422,8 +422,22 @@ def _corrupting_solve(calls: list, always: bool = True):
     return fake
 
 
+def _corrupt_direct(monkeypatch) -> None:
+    """The direct CLARABEL route of the local LMI returns a corrupted Y."""
+    real = rlocal._decay_lmi_direct
+
+    def fake(*a, **kw):
+        out = real(*a, **kw)
+        if out is None:
+            return None
+        P, Y, status = out
+        return P, -10.0 * Y, status
+
+    monkeypatch.setattr(rlocal, "_decay_lmi_direct", fake)
+
+
 def _corrupt_every_solve(monkeypatch, calls: list) -> None:
-    """Every cvxpy solve, whatever the caller, returns a corrupted Y."""
+    """Every solve, cvxpy or direct, whatever the caller, returns a corrupted Y."""
     real = cp.Problem.solve
 
     def fake(self, *a, **kw):
@@ -433,6 +447,7 @@ def _corrupt_every_solve(monkeypatch, calls: list) -> None:
         return out
 
     monkeypatch.setattr(cp.Problem, "solve", fake)
+    _corrupt_direct(monkeypatch)
 
 
 def test_lmi_gain_rejects_corrupted_answer(monkeypatch):
@@ -444,16 +459,20 @@ def test_lmi_gain_rejects_corrupted_answer(monkeypatch):
 
 
 def test_one_corrupted_answer_is_replaced_by_a_verified_one(monkeypatch):
-    """A corrupted first answer is never returned: the synthesizer re-solves."""
+    """A corrupted answer is never returned: the direct route's bad answer is replaced
+    by the cvxpy route's, and a bad first cvxpy answer by a re-solve."""
     calls: list = []
+    _corrupt_direct(monkeypatch)
     monkeypatch.setattr(rlocal, "solve", _corrupting_solve(calls))
     g = lmi_gain([[1.0]], [[1.0]], decay=2.0, subsystem="bad")
     assert abscissa(np.array([[1.0]]) + g.H @ np.array([[1.0]])) < -2.0
+    assert "direct" not in g.solver
     assert any("re-solved" in n for n in g.notes)
 
 
 def test_lmi_gain_ladder_recovers_from_one_corrupted_answer(monkeypatch):
     calls: list = []
+    monkeypatch.setattr(rlocal, "_decay_lmi_direct", lambda *a, **kw: None)  # cvxpy route
     monkeypatch.setattr(rlocal, "solve", _corrupting_solve(calls, always=False))
     g = lmi_gain([[1.0, 0.3], [0.0, 0.5]], [[1.0, 1.0]], decay=2.0, subsystem="ok")
     assert len(calls) == 1  # the synthesizer's own re-solve replaced the bad answer

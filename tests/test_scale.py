@@ -203,8 +203,7 @@ def test_backends_bit_for_bit(name, method, cluster):
 
 def test_dask_tasks_run_on_both_workers(cluster):
     net = NETS["tree10"]
-    # an observer client that is not made the default or current one (see the xfail
-    # test below for what happens inside a ``with Client(...)`` block)
+    # an observer client that is not made the default or the current one
     client = distributed.Client(cluster.scheduler_address, set_as_default=False)
     try:
         before = client.run(lambda dask_worker: dask_worker.state.executed_count)
@@ -221,6 +220,11 @@ def test_dask_tasks_run_on_both_workers(cluster):
 
 
 def test_dask_backend_inside_a_current_client_block(cluster, monkeypatch):
+    """Inside a user's ``with Client(...)`` block the backend's own client is not the
+    current one; its completion tracker must still run on that client's event loop.
+    (With ``as_completed()`` on the current client's loop, an earlier parallel.py
+    tracked the futures across loops by 0.1 s polling: 128 chunks took 70 s, not 0.8 s.)
+    """
     created: list[Any] = []
     trackers: list[Any] = []
 
@@ -243,7 +247,7 @@ def test_dask_backend_inside_a_current_client_block(cluster, monkeypatch):
         r = check_brute_force(net, chunk=128, backend="dask",
                               scheduler=cluster.scheduler_address)
         monkeypatch.undo()
-    assert _key(r) == _key(ref)  # the answer is right, it is only slow
+    assert _key(r) == _key(ref)
     assert len(created) == 1 and len(trackers) == 1
     # the completion tracker must run on the loop of the client that owns the futures
     assert trackers[0].loop is created[0].loop
@@ -260,11 +264,13 @@ def test_results_do_not_depend_on_chunk_size():
 
 def _near_tie_network() -> Network:
     """Ten decoupled scalar subsystems (so ``A_cl(I)`` is diagonal and the abscissa of
-    ``I`` is the largest member's ``a_i``): s1..s8 at ``-1 - 1.5e-9`` (outside the
-    1e-9 tie tolerance of the worst value ``-1``), s9 at ``-1 - 0.6e-9`` (inside it)
-    and s10 at ``-1``. The fewest-member, then lexicographically first, sub-network
-    attaining the worst abscissa (within the tolerance) is ``{s9}``."""
-    vals = [-1.0 - 1.5e-9] * 8 + [-1.0 - 0.6e-9, -1.0]
+    ``I`` is its largest ``a_i``): s1..s8 at ``-1 - 1.5e-9``, s9 at ``-1 - 2e-10`` and
+    s10 at ``-1``. Rounded to 9 decimals s9 and s10 tie for the worst (``-1.0``) and
+    s1..s8 do not, so the rule picks ``{s9}`` by the lexicographic tie-break. (An
+    earlier ``_Summary`` kept only the 8 smallest candidates within 1e-9 of the running
+    maximum: with one subsystem per chunk it lost a tied candidate behind s1..s8, and
+    the answer depended on the chunk size and, with processes, on the finish order.)"""
+    vals = [-1.0 - 1.5e-9] * 8 + [-1.0 - 2e-10, -1.0]
     return Network([Subsystem(f"s{k + 1}", [[v]], [[1.0]], [[1.0]], [[1.0]])
                     for k, v in enumerate(vals)], {}, name="near ties")
 
@@ -285,15 +291,20 @@ def _rule(net: Network) -> list[str]:
     return [net.ids[i] for i in best[2]]
 
 
-def test_worst_subset_with_near_ties_does_not_depend_on_chunking():
+def test_worst_subset_with_near_ties_does_not_depend_on_chunking(cluster):
     net = _near_tie_network()
     want = _rule(net)
+    assert want == ["s9"]
     for chunk in (1, 2, 3, 4096):
         r = check_exact(net, chunk=chunk)
         assert r.worst_abscissa == -1.0
         assert r.worst_subset == want, chunk
     for chunk in (1, 64, 1 << 16):
         assert check_brute_force(net, chunk=chunk).worst_subset == want, chunk
+    for kw in ({"backend": "processes", "jobs": 2},
+               {"backend": "dask", "scheduler": cluster.scheduler_address}):
+        assert check_exact(net, chunk=1, **kw).worst_subset == want, kw
+        assert check_brute_force(net, chunk=16, **kw).worst_subset == want, kw
 
 
 # ----------------------------------------------------------------- resumable runs
@@ -480,6 +491,22 @@ def test_checkpoint_of_another_run_is_rejected(tmp_path):
     bad.write_text("{not json", encoding="utf-8")
     with pytest.raises(ValueError, match="unreadable"):
         check_exact(net, checkpoint=bad)
+
+
+def test_checkpoint_in_the_earlier_summary_layout(tmp_path):
+    net = radial_feeder(8)
+    ref = check_exact(net, chunk=4)
+    ck = tmp_path / "old.json"
+    check_exact(net, chunk=4, checkpoint=ck)
+    data = json.loads(ck.read_text(encoding="utf-8"))
+    # the summary as the earlier code wrote it: a list of near-worst candidates
+    data["summary"]["worst_candidates"] = [data["summary"].pop("worst")]
+    ck.write_text(json.dumps(data), encoding="utf-8")
+    try:
+        r = check_exact(net, chunk=4, checkpoint=ck)
+    except ValueError:
+        return  # rejected: acceptable
+    assert r.worst_subset == ref.worst_subset  # or kept
 
 
 def test_cli_rejects_foreign_checkpoint(tmp_path):

@@ -250,6 +250,12 @@ def _load_checkpoint(path: Any, fingerprint: str) -> tuple[set[int], _Summary]:
     if data.get("fingerprint") != fingerprint:
         raise ValueError(f"checkpoint {p} belongs to another system, method or options; "
                          "remove it or give another --checkpoint file")
+    summary = data.get("summary")
+    missing = {"checked", "worst_value", "worst", "n_unstable", "smallest_unstable",
+               "n_ill_posed", "ill_posed"} - set(summary or {})
+    if missing:
+        raise ValueError(f"checkpoint {p}: its summary lacks {', '.join(sorted(missing))} "
+                         "(written by another version of retro_lmi); remove it to start over")
     return {int(x) for x in data["done"]}, _Summary.from_json(data["summary"])
 
 
