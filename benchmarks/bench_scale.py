@@ -29,10 +29,10 @@ Tables
     * 2.5 exceeds its budget (600 s per row).
 (c) Retrofit synthesis for N = 1,000 / 10,000 / 100,000 order-2 subsystems: Riccati
     route (batched, serial), LMI route serial, LMI route with ``local_gains(jobs=2)``
-    (a process pool) and LMI route on a 2-worker Dask ``LocalCluster``. The designs
-    have no Dask backend, so the Dask column runs
-    ``retro_lmi.parallel.map_chunks(backend="dask")`` over chunks of subsystems, each
-    chunk calling ``lmi_gain`` per subsystem (what ``local_gains`` does).
+    (a process pool) and LMI route on a 2-worker Dask ``LocalCluster``:
+    ``local_gains(backend="dask", scheduler=...)`` when the installed retro_lmi has
+    that option, else ``retro_lmi.parallel.map_chunks(backend="dask")`` over chunks
+    of subsystems, each calling ``lmi_gain`` per subsystem (the output says which).
 
 ``--quick``: N <= 14 in (a), N <= 6 in (b), N = 1,000 in (c); about a minute.
 
@@ -507,10 +507,16 @@ def table_c(ns: list[int], *, serial_lmi_max: int, data: dict[str, Any],
             n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
             dashboard_address=None))
     data["c_cluster_start_s"] = t_cluster
+    import inspect
+
+    dask_native = "backend" in inspect.signature(local_gains).parameters
+    data["c_dask_route"] = ("local_gains(backend='dask')" if dask_native
+                            else "parallel.map_chunks(backend='dask') over lmi_gain")
     _emit(f"2-worker Dask LocalCluster started in {t_cluster:.2f} s (not included below). "
           f"LMI route: decay {DECAY_C}; chunk = ceil(N / 16) subsystems (at least 50) "
           "for both parallel columns. `local_gains` runs serially below "
-          "2 x chunk_size subsystems, so chunk_size is passed explicitly.")
+          "2 x chunk_size subsystems, so chunk_size is passed explicitly. Dask column: "
+          f"{data['c_dask_route']}.")
     _emit()
     _header("(c) retrofit synthesis at scale, random feeders of order-2 subsystems",
             ["N", "build network s", "Riccati (batched) s", "LMI serial s",
@@ -541,7 +547,13 @@ def table_c(ns: list[int], *, serial_lmi_max: int, data: dict[str, Any],
                 tasks = [(k, (s, min(n, s + chunk), DECAY_C))
                          for k, s in enumerate(range(0, n, chunk))]
 
-                def run_dask(net: Any = net, tasks: list[Any] = tasks) -> dict[str, Any]:
+                def run_dask(net: Any = net, tasks: list[Any] = tasks,
+                             chunk: int = chunk) -> dict[str, Any]:
+                    if dask_native:
+                        loc = local_gains(net, method="lmi", decay=DECAY_C, jobs=2,
+                                          chunk_size=chunk, backend="dask",
+                                          scheduler=cluster.scheduler_address)
+                        return {k: g.H for k, g in loc.items()}
                     got: dict[str, Any] = {}
                     for _, part in map_chunks(net, _lmi_chunk, tasks, backend="dask",
                                               scheduler=cluster.scheduler_address,

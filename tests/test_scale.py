@@ -595,28 +595,32 @@ def test_first_failure_on_network_that_holds(name):
 
 # ------------------------------------------------------------- retrofit synthesis
 @pytest.fixture(scope="module")
-def lmi_runs():
+def lmi_runs(cluster):
     net = random_network(nx.path_graph(200), order=2, coupling=0.2, seed=5)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         serial = local_gains(net, method="lmi", decay=0.5)
         par = local_gains(net, method="lmi", decay=0.5, jobs=2, chunk_size=50)
-    return net, serial, par
+        dask = local_gains(net, method="lmi", decay=0.5, jobs=2, chunk_size=50,
+                           backend="dask", scheduler=cluster.scheduler_address)
+    return net, serial, par, dask
 
 
 def test_parallel_lmi_gains_equal_serial(lmi_runs):
-    """4 chunks of 50 on 2 worker processes: the same gains as in this process.
+    """4 chunks of 50 on 2 worker processes, and on the 2 Dask workers: the same gains
+    as in this process.
 
     (With an earlier ``lmi.solve`` that let cvxpy warm-start, the first solve of each
     freshly compiled problem differed from later ones by up to 5e-4, so the first
     subsystem of every chunk came out differently.)"""
-    net, serial, par = lmi_runs
-    assert list(par) == list(serial) == list(net.ids)
+    net, serial, par, dask = lmi_runs
+    assert list(par) == list(dask) == list(serial) == list(net.ids)
     for sid in net.ids:
-        np.testing.assert_allclose(par[sid].H, serial[sid].H, rtol=0, atol=1e-12)
-        s = net[sid]
-        assert np.linalg.eigvals(s.A + par[sid].H @ s.C).real.max() < -0.5
-        assert par[sid].method == "lmi" and par[sid].lmi_margin < 0
+        for other in (par, dask):
+            np.testing.assert_allclose(other[sid].H, serial[sid].H, rtol=0, atol=1e-12)
+            s = net[sid]
+            assert np.linalg.eigvals(s.A + other[sid].H @ s.C).real.max() < -0.5
+            assert other[sid].method == "lmi" and other[sid].lmi_margin < 0
 
 
 def test_lmi_synthesizer_first_solve_equals_later_solves():
