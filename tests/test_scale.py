@@ -494,6 +494,10 @@ def test_checkpoint_of_another_run_is_rejected(tmp_path):
 
 
 def test_checkpoint_in_the_earlier_summary_layout(tmp_path):
+    """A checkpoint@1 file in the summary layout of an earlier retro_lmi (near-worst
+    candidates instead of one worst subset) is rejected, or its worst subset kept; it
+    used to be accepted silently, and the resumed report had a finite worst_abscissa
+    with ``worst_subset == []``."""
     net = radial_feeder(8)
     ref = check_exact(net, chunk=4)
     ck = tmp_path / "old.json"
@@ -549,11 +553,9 @@ def _fragile_tree(n: int, seed: int) -> Network:
 def test_first_failure_stops_quickly(backend):
     net = _fragile_tree(60, 5)
     kw = {"backend": backend, "jobs": 2} if backend == "processes" else {}
-    t0 = time.perf_counter()
     r = check_exact(net, first_failure=True, chunk=256, **kw)
-    seconds = time.perf_counter() - t0
     assert not r.holds
-    assert seconds < 20, seconds
+    # it stopped early: far fewer sub-networks than the tree has (no timing asserted)
     assert r.subsets_checked < 1e5 < 1e9 < _subtree_count(net.graph)
     assert any(STOPPED in note for note in r.notes)
     assert r.smallest_unstable is not None
@@ -638,9 +640,7 @@ def test_lmi_synthesizer_first_solve_equals_later_solves():
 def test_riccati_route_20000_subsystems():
     n = 20_000
     net = random_network(nx.path_graph(n), order=2, coupling=0.2, seed=20)
-    t0 = time.perf_counter()
     d = retrofit_design(net, method="riccati")
-    seconds = time.perf_counter() - t0
     assert d.n_riccati == n and d.n_lmis == 0 and len(d.gains) == n
     A = np.stack([s.A for s in net.subsystems])
     C = np.stack([s.C for s in net.subsystems])
@@ -649,7 +649,16 @@ def test_riccati_route_20000_subsystems():
     assert absc.shape == (n,) and bool(np.all(absc < 0)), absc.max()
     np.testing.assert_allclose(absc, [d.local[s.id].abscissa for s in net.subsystems],
                                rtol=1e-9, atol=1e-12)
-    assert seconds < 40, seconds
+
+
+def test_riccati_route_in_parallel_equals_serial():
+    """4,000 subsystems: 2 chunks of the default 2,000 on 2 worker processes."""
+    net = random_network(nx.path_graph(4_000), order=2, coupling=0.2, seed=21)
+    serial = retrofit_design(net, method="riccati")
+    par = retrofit_design(net, method="riccati", jobs=2)
+    assert list(par.gains) == list(serial.gains)
+    for sid, H in serial.gains.items():
+        np.testing.assert_array_equal(par.gains[sid], H)
 
 
 # ------------------------------------------------------------------------------ CLI

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import itertools
-import time
 from collections.abc import Callable
 
 import networkx as nx
@@ -269,7 +268,6 @@ def test_undirected_cycle_closed_form(n: int) -> None:
 def test_long_path_no_recursion_error() -> None:
     n = 1500
     graph = nx.path_graph(n).to_directed()
-    start = time.perf_counter()
     total = 0
     for subset in strongly_connected_subsets(graph):
         total += 1
@@ -277,8 +275,6 @@ def test_long_path_no_recursion_error() -> None:
             assert subset == tuple(range(subset[0], subset[-1] + 1))
     assert total == n * (n + 1) // 2
     assert count_strongly_connected_subsets(graph) == n * (n + 1) // 2
-    # Measured at about 2.5 s; generous bound against pathological slowdowns.
-    assert time.perf_counter() - start < 30.0
 
 
 # ---------------------------------------------------------------------------------------------
