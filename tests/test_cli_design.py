@@ -21,9 +21,9 @@ from typing import Any
 import numpy as np
 import pytest
 import scipy.linalg as sla
+from cli_helpers import assert_bad_input, invoke
 from typer.testing import CliRunner
 
-from retro_lmi.cli import app
 from retro_lmi.generators import radial_feeder
 from retro_lmi.io import example_path, read_gains, write_gains, write_system
 
@@ -31,20 +31,8 @@ runner = CliRunner()
 PATH6 = example_path("path6")
 
 
-def invoke(*args: str) -> tuple[int, str, str]:
-    res = runner.invoke(app, [str(a) for a in args])
-    if res.exception is not None and not isinstance(res.exception, SystemExit):
-        return 99, res.stdout, f"Traceback (in-process): {res.exception!r}"
-    return res.exit_code, res.stdout, res.stderr
 
 
-def assert_bad_input(rc: int, stdout: str, stderr: str) -> str:
-    assert rc == 2, (rc, stdout, stderr)
-    assert "Traceback" not in stderr and "Traceback" not in stdout
-    lines = stderr.rstrip("\n").split("\n")
-    assert len(lines) == 1, stderr
-    assert lines[0].startswith("retro-lmi: error: "), stderr
-    return lines[0]
 
 
 # ============================================================ raw-JSON reference

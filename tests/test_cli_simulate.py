@@ -17,31 +17,22 @@ from typing import Any
 import numpy as np
 import pytest
 import scipy.linalg as sla
+from cli_helpers import assert_bad_input as _assert_bad_input
+from cli_helpers import invoke
 from numpy.testing import assert_allclose
 from typer.testing import CliRunner
 
 import retro_lmi.io as rio
-from retro_lmi.cli import app
 
 PNG = b"\x89PNG\r\n\x1a\n"
 runner = CliRunner()
 
 
-def invoke(*args: Any) -> tuple[int, str, str]:
-    res = runner.invoke(app, [str(a) for a in args])
-    if res.exception is not None and not isinstance(res.exception, SystemExit):
-        return 99, res.stdout, f"Traceback (in-process): {res.exception!r}"
-    return res.exit_code, res.stdout, res.stderr
+
 
 
 def assert_bad_input(rc: int, stdout: str, stderr: str) -> str:
-    assert rc == 2, (rc, stdout, stderr)
-    assert "Traceback" not in stderr and "Traceback" not in stdout
-    lines = stderr.rstrip("\n").split("\n")
-    assert len(lines) == 1, stderr
-    assert lines[0].startswith("retro-lmi: error: "), stderr
-    assert stdout == ""
-    return lines[0]
+    return _assert_bad_input(rc, stdout, stderr, empty_stdout=True)
 
 
 @pytest.fixture(scope="module")

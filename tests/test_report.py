@@ -20,10 +20,10 @@ from typing import Any
 
 import numpy as np
 import pytest
+from cli_helpers import assert_bad_input, invoke
 from typer.testing import CliRunner
 
 import retro_lmi.cli_report  # noqa: F401 - registers the report command
-from retro_lmi.cli import app
 from retro_lmi.generators import radial_feeder
 from retro_lmi.io import example_names, load_example, write_gains, write_system
 from retro_lmi.observers.designs import retrofit_design
@@ -326,20 +326,8 @@ def test_bad_format_and_bad_gains(reports, tmp_path):
 
 
 # ---------------------------------------------------------------------- CLI
-def invoke(*args: str) -> tuple[int, str, str]:
-    res = runner.invoke(app, [str(a) for a in args])
-    if res.exception is not None and not isinstance(res.exception, SystemExit):
-        return 99, res.stdout, f"Traceback (in-process): {res.exception!r}"
-    return res.exit_code, res.stdout, res.stderr
 
 
-def assert_bad_input(rc: int, stdout: str, stderr: str) -> str:
-    assert rc == 2, (rc, stdout, stderr)
-    assert "Traceback" not in stderr and "Traceback" not in stdout
-    lines = stderr.rstrip("\n").split("\n")
-    assert len(lines) == 1, stderr
-    assert lines[0].startswith("retro-lmi: error: "), stderr
-    return lines[0]
 
 
 def test_cli_report_example(tmp_path):
