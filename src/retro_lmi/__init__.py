@@ -9,6 +9,9 @@ disconnection pattern.
 from __future__ import annotations
 
 from .exceptions import (
+    BadInputError as BadInputError,
+)
+from .exceptions import (
     DimensionError as DimensionError,
 )
 from .exceptions import (
@@ -24,7 +27,13 @@ from .exceptions import (
     InfeasibleError as InfeasibleError,
 )
 from .exceptions import (
+    InvalidOptionError as InvalidOptionError,
+)
+from .exceptions import (
     NotDetectableError as NotDetectableError,
+)
+from .exceptions import (
+    RetroLMIError as RetroLMIError,
 )
 from .exceptions import (
     SolverError as SolverError,
