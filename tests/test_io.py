@@ -4,6 +4,7 @@ formats (DESIGN.md section 4), atomic writes and the bundled examples."""
 from __future__ import annotations
 
 import copy
+import errno
 import json
 import os
 import re
@@ -73,7 +74,7 @@ def test_round_trip_random_network(tmp_path, seed):
     net = random_network(g, order=[1, 2, 3, 1, 2, 3], inputs=2, outputs=1, measurements=2,
                          references=1 + seed % 2, algebraic=0.3 * (seed % 2),
                          feedthrough=0.5, rng=rng, name=f"random {seed}")
-    path = tmp_path / "sub" / "net.json"  # the parent folder is created
+    path = tmp_path / "net.json"
     rio.write_system(path, net)
     assert_networks_identical(net, rio.read_system(path))
 
@@ -477,6 +478,106 @@ def test_failed_rename_keeps_old_content_and_removes_temp(tmp_path, rng, monkeyp
         rio.write_system(target, _full_random(rng))
     assert target.read_text(encoding="utf-8") == "old content"
     assert os.listdir(tmp_path) == ["n.json"]
+
+
+def test_missing_parent_folder_is_an_error_and_nothing_is_created(tmp_path, rng):
+    """A mistyped folder used to be created silently (``mkdir(parents=True)``)."""
+    target = tmp_path / "typo" / "deeper" / "n.json"
+    with pytest.raises(FileNotFoundError) as info:
+        rio.write_system(target, _full_random(rng))
+    assert str(info.value) == (f"cannot write {target}: folder {target.parent} "
+                               "does not exist")
+    assert info.value.errno == errno.ENOENT
+    assert os.listdir(tmp_path) == []
+
+
+def test_parent_that_is_a_file_and_target_that_is_a_folder(tmp_path, rng):
+    (tmp_path / "plain").write_text("x", encoding="utf-8")
+    with pytest.raises(NotADirectoryError, match=r"cannot write .*plain/n\.json: .*plain "
+                                                  r"is not a folder"):
+        rio.write_system(tmp_path / "plain" / "n.json", _full_random(rng))
+    (tmp_path / "d").mkdir()
+    with pytest.raises(IsADirectoryError, match=r"cannot write .*/d: it is a folder"):
+        rio.write_gains(tmp_path / "d", {})
+    assert sorted(os.listdir(tmp_path)) == ["d", "plain"]
+    assert os.listdir(tmp_path / "d") == []
+
+
+@pytest.mark.parametrize("stage", ["mkstemp", "replace", "chmod"])
+def test_write_errors_name_the_target_not_the_temporary_file(tmp_path, rng, monkeypatch,
+                                                              stage):
+    """An OSError while writing used to name the hidden ``.n.json.xxxx.tmp`` file."""
+    target = tmp_path / "n.json"
+    target.write_text("old content", encoding="utf-8")
+    real = {"mkstemp": rio.tempfile.mkstemp, "replace": rio.os.replace,
+            "chmod": rio.os.chmod}[stage]
+
+    def boom(*args: Any, **kwargs: Any) -> Any:
+        if stage == "mkstemp":
+            real(*args, **kwargs)  # the temporary file would be named in the error
+            raise PermissionError(errno.EACCES, "Permission denied",
+                                  str(tmp_path / ".n.json.abcd.tmp"))
+        raise PermissionError(errno.EACCES, "Permission denied", str(args[0]))
+
+    owner = rio.tempfile if stage == "mkstemp" else rio.os
+    monkeypatch.setattr(owner, stage, boom)
+    with pytest.raises(PermissionError) as info:
+        rio.write_system(target, _full_random(rng))
+    assert str(info.value) == f"cannot write {target}: Permission denied"
+    assert info.value.errno == errno.EACCES
+    assert ".tmp" not in str(info.value)
+    assert target.read_text(encoding="utf-8") == "old content"
+    if stage != "mkstemp":  # a file made by the real mkstemp above is the test's own
+        assert os.listdir(tmp_path) == ["n.json"]
+
+
+def test_unreadable_and_binary_files(tmp_path, monkeypatch):
+    """A binary file was a bare UnicodeDecodeError; a read error is one line naming the
+    path (the CLI maps both to exit 2)."""
+    binary = tmp_path / "b.json"
+    binary.write_bytes(b"\xff\xfe\x00garbage")
+    with pytest.raises(FormatError, match=r"b\.json: not a UTF-8 text file"):
+        rio.read_system(binary)
+    locked = tmp_path / "locked.json"
+    locked.write_text("{}", encoding="utf-8")
+
+    def denied(self: Path, *args: Any, **kwargs: Any) -> str:
+        raise PermissionError(errno.EACCES, "Permission denied", str(self))
+
+    monkeypatch.setattr(Path, "read_text", denied)
+    with pytest.raises(PermissionError) as info:
+        rio.read_system(locked)
+    assert str(info.value) == f"cannot read {locked}: Permission denied"
+    assert info.value.errno == errno.EACCES
+
+
+def test_validation_errors_of_the_model_are_format_errors(monkeypatch):
+    """Plain ``ValueError`` messages of the model classes become FormatError (exit 2 on
+    the command line); retro_lmi's own classes are kept, with the file named; any other
+    ``ValueError`` subclass (a bug, such as ``LinAlgError``) passes unchanged."""
+    from retro_lmi.exceptions import BadInputError
+
+    doc = {"format": "retro-lmi/system@1", "subsystems": [
+        {"id": "a", "A": [[-1.0]], "L": [[1.0]], "W": [[1.0]], "C": [[1.0]],
+         "Z": [[1.0, 2.0]]}]}
+    with pytest.raises(DimensionError, match=r"^f\.json: subsystem 'a', matrix Z"):
+        rio.system_from_dict(doc, source="f.json")
+    del doc["subsystems"][0]["Z"]
+    for raised, expected, message in (
+            (ValueError("subsystem 'a': m must be >= 0"), FormatError,
+             "f.json: subsystem 'a': m must be >= 0"),
+            (np.linalg.LinAlgError("Singular matrix"), np.linalg.LinAlgError,
+             "Singular matrix")):
+        def boom(*args: Any, exc: Exception = raised, **kwargs: Any) -> Any:
+            raise exc
+
+        monkeypatch.setattr(rio, "Subsystem", boom)
+        with pytest.raises(ValueError) as info:
+            rio.system_from_dict(doc, source="f.json")
+        assert type(info.value) is expected
+        assert str(info.value) == message
+    with pytest.raises(BadInputError, match="unknown example 'nope'"):
+        rio.example_path("nope")
 
 
 def test_non_finite_data_is_not_written(tmp_path):

@@ -14,15 +14,21 @@ Gains::
 each ``H_i`` of shape ``n_i x l_i`` in the sign convention ``H_i (y_hat_i - y_i)``
 (so that ``A_i + H_i C_i`` is Hurwitz). Optional keys ``design`` and ``meta`` are kept.
 
-Readers reject, with a message naming the subsystem, the key and the shapes: unknown
-format versions, missing required keys, non-numeric or non-finite entries,
-inconsistent shapes, couplings that name unknown subsystems, duplicate ids.
+Readers reject, with a message naming the file, the subsystem, the key and the shapes:
+unknown format versions, missing required keys, non-numeric or non-finite entries,
+inconsistent shapes, couplings that name unknown subsystems, duplicate ids. Every such
+error is a :class:`~retro_lmi.exceptions.BadInputError` (a ``ValueError``); a file that
+cannot be read or written raises an ``OSError`` whose message names the user's path.
+
 Writers write atomically (a temporary file renamed over the target), so an existing
-file is never left half-written.
+file is never left half-written. They never create folders: a missing parent folder is
+an error (a mistyped path must not "succeed"), and an error names the target, never the
+hidden temporary file.
 """
 
 from __future__ import annotations
 
+import errno
 import json
 import math
 import os
@@ -35,13 +41,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .exceptions import DimensionError, FormatError
+from .exceptions import DimensionError, FormatError, InvalidOptionError, RetroLMIError
 from .system import MATRIX_NAMES, Network, Subsystem
 
 __all__ = [
     "GAINS_FORMAT",
     "SYSTEM_FORMAT",
     "check_gains",
+    "check_output_path",
     "example_names",
     "example_path",
     "gains_from_dict",
@@ -183,7 +190,7 @@ def system_from_dict(data: Mapping[str, Any], *, source: str = "system") -> Netw
         try:
             subs.append(Subsystem(sid, **mats))
         except ValueError as exc:
-            raise type(exc)(f"{source}: {exc}") from None
+            raise _in_source(exc, source) from None
     raw_cpl = data.get("couplings", [])
     if not isinstance(raw_cpl, list):
         raise FormatError(f"{source}: 'couplings' must be a list")
@@ -211,7 +218,23 @@ def system_from_dict(data: Mapping[str, Any], *, source: str = "system") -> Netw
     try:
         return Network(tuple(subs), cpl, name=str(name))
     except ValueError as exc:
-        raise type(exc)(f"{source}: {exc}") from None
+        raise _in_source(exc, source) from None
+
+
+def _in_source(exc: ValueError, source: str) -> ValueError:
+    """A validation error of the model classes, with the file named in front.
+
+    The model classes (:mod:`retro_lmi.system`) reject values with retro_lmi's own
+    classes (kept) or with a plain ``ValueError`` carrying a validation message (a
+    :class:`FormatError` here: the file holds the value). Any other ``ValueError``
+    subclass (``numpy.linalg.LinAlgError``, a decoding error) is not a validation
+    message and is re-raised unchanged.
+    """
+    if isinstance(exc, RetroLMIError):
+        return type(exc)(f"{source}: {exc}")
+    if type(exc) is ValueError:
+        return FormatError(f"{source}: {exc}")
+    return exc
 
 
 def _tolist(a: NDArray[np.float64]) -> list[list[float]]:
@@ -239,25 +262,109 @@ def system_to_dict(network: Network) -> dict[str, Any]:
     return {"format": SYSTEM_FORMAT, "name": network.name, "subsystems": subs, "couplings": cpl}
 
 
+def _os_error(cls: type[OSError], code: int | None, message: str) -> OSError:
+    """``cls(message)`` whose ``str`` is ``message`` and whose ``errno`` is ``code``."""
+    try:
+        exc = cls(message)
+    except TypeError:  # an OSError subclass with another constructor
+        exc = OSError(message)
+    exc.errno = code
+    return exc
+
+
+def check_output_path(path: str | os.PathLike[str]) -> Path:
+    """Check that a file can be written at ``path``: its folder exists, it is no folder.
+
+    Folders are never created: a missing folder is most often a mistyped path.
+
+    Parameters
+    ----------
+    path : path-like
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    FileNotFoundError
+        ``cannot write X: folder Y does not exist``.
+    NotADirectoryError
+        The parent is a file.
+    IsADirectoryError
+        ``path`` is a folder.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> d = pathlib.Path(tempfile.mkdtemp())
+    >>> check_output_path(d / "x.json") == d / "x.json"
+    True
+    >>> check_output_path(d / "nope" / "x.json")
+    Traceback (most recent call last):
+    ...
+    FileNotFoundError: cannot write .../nope/x.json: folder .../nope does not exist
+    """
+    target = Path(path)
+    parent = target.parent
+    if not parent.exists():
+        raise _os_error(FileNotFoundError, errno.ENOENT,
+                        f"cannot write {target}: folder {parent} does not exist")
+    if not parent.is_dir():
+        raise _os_error(NotADirectoryError, errno.ENOTDIR,
+                        f"cannot write {target}: {parent} is not a folder")
+    if target.is_dir():
+        raise _os_error(IsADirectoryError, errno.EISDIR,
+                        f"cannot write {target}: it is a folder; give a file name")
+    return target
+
+
 def write_json_atomic(path: str | os.PathLike[str], data: Any) -> Path:
     """Write JSON to ``path`` atomically (temporary file in the same folder, renamed).
+
+    Parameters
+    ----------
+    path : path-like
+        The target. Its folder must exist (see :func:`check_output_path`).
+    data : object
+        JSON-serialisable, without NaN or infinities (else ``ValueError``, and nothing
+        is written).
 
     Returns
     -------
     Path
         The written path.
+
+    Raises
+    ------
+    OSError
+        The folder is missing, or the file cannot be written; the message names
+        ``path`` (never the temporary file), and an existing file is left unchanged.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> d = pathlib.Path(tempfile.mkdtemp())
+    >>> json.loads(write_json_atomic(d / "x.json", {"a": [1, 2]}).read_text())
+    {'a': [1, 2]}
     """
-    target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
+    target = check_output_path(path)
     text = json.dumps(data, indent=1, allow_nan=False)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    tmp: str | None = None
     try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp",
+                                   dir=target.parent)
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             fh.write(text + "\n")
         os.chmod(tmp, _file_mode(target))
         os.replace(tmp, target)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+    except BaseException as exc:
+        if tmp is not None:
+            Path(tmp).unlink(missing_ok=True)
+        if isinstance(exc, OSError):
+            reason = exc.strerror or str(exc) or type(exc).__name__
+            raise _os_error(type(exc), exc.errno, f"cannot write {target}: {reason}"
+                            ) from None
         raise
     return target
 
@@ -277,9 +384,15 @@ def _read_json(path: str | os.PathLike[str]) -> Any:
     try:
         text = p.read_text(encoding="utf-8")
     except FileNotFoundError:
-        raise FileNotFoundError(f"{p}: no such file") from None
+        raise _os_error(FileNotFoundError, errno.ENOENT, f"{p}: no such file") from None
     except IsADirectoryError:
         raise FormatError(f"{p}: is a directory, not a JSON file") from None
+    except UnicodeDecodeError as exc:
+        raise FormatError(f"{p}: not a UTF-8 text file (byte {exc.start}: {exc.reason})"
+                          ) from None
+    except OSError as exc:
+        reason = exc.strerror or str(exc) or type(exc).__name__
+        raise _os_error(type(exc), exc.errno, f"cannot read {p}: {reason}") from None
 
     # NaN / Infinity literals are parsed as floats so that the matrix readers reject
     # them with the subsystem and key in the message
@@ -438,7 +551,8 @@ def example_path(name: str) -> Path:
     """Filesystem path of a bundled example (``name`` without ``.json``)."""
     names = example_names()
     if name not in names:
-        raise ValueError(f"unknown example {name!r}; bundled examples: {', '.join(names)}")
+        raise InvalidOptionError(f"unknown example {name!r}; bundled examples: "
+                                 f"{', '.join(names)}")
     return Path(str(resources.files("retro_lmi") / "examples" / f"{name}.json"))
 
 
