@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..exceptions import BadInputError
 from ..system import Network, Subsystem
 
 __all__ = ["Customer", "FeederModel", "build_feeder_model", "sweep_voltages"]
@@ -99,12 +100,12 @@ class Customer:
                      "qc_var", "tau_s", "kappa_var_per_v2", "rating_var", "v_ref_v"):
             v = getattr(self, name)
             if not math.isfinite(v):
-                raise ValueError(f"customer {self.id!r}: {name} == {v!r} must be finite")
+                raise BadInputError(f"customer {self.id!r}: {name} == {v!r} must be finite")
         for name in ("r_seg_ohm", "x_seg_ohm", "r_branch_ohm", "x_branch_ohm"):
             if getattr(self, name) < 0:
-                raise ValueError(f"customer {self.id!r}: {name} must be >= 0")
+                raise BadInputError(f"customer {self.id!r}: {name} must be >= 0")
         if not (self.tau_s > 0 and self.kappa_var_per_v2 > 0):
-            raise ValueError(f"customer {self.id!r}: tau_s and kappa must be > 0")
+            raise BadInputError(f"customer {self.id!r}: tau_s and kappa must be > 0")
 
 
 def _subsystem(c: Customer) -> Subsystem:
@@ -299,9 +300,9 @@ def build_feeder_model(customers: Sequence[Customer], *, v_substation_v: float =
     seen: set[str] = set()
     for c in customers:
         if c.parent is not None and c.parent not in seen:
-            raise ValueError(f"customer {c.id!r}: parent {c.parent!r} must come first")
+            raise BadInputError(f"customer {c.id!r}: parent {c.parent!r} must come first")
         if c.id in seen:
-            raise ValueError(f"duplicate customer id {c.id!r}")
+            raise BadInputError(f"duplicate customer id {c.id!r}")
         seen.add(c.id)
     net = Network(tuple(_subsystem(c) for c in customers), _couplings(customers), name=name)
     # steady state: q = kappa (vbar^2 - v^2(q)), v^2 affine in q
@@ -357,7 +358,7 @@ def sweep_voltages(buses: Sequence[Hashable],
     for a, b, r, x in lines:
         g.add_edge(a, b, r=r, x=x)
     if not nx.is_tree(g):
-        raise ValueError("sweep_voltages needs a radial (tree) network")
+        raise BadInputError("sweep_voltages needs a radial (tree) network")
     order = list(nx.bfs_tree(g, root))
     parent = {v: u for u, v in nx.bfs_edges(g, root)}
     P = {b: -injections.get(b, 0).real for b in buses}

@@ -19,6 +19,7 @@ from typing import Any
 import networkx as nx
 import numpy as np
 
+from ..exceptions import BadInputError
 from .lindistflow import Customer, FeederModel, build_feeder_model, sweep_voltages
 
 __all__ = ["cigre_lv_five", "feeder_from_pandapower", "validate_against_runpp"]
@@ -30,13 +31,13 @@ CIGRE_CONNECTIONS = ("Bus R3", "Bus R4", "Bus R6", "Bus R9", "Bus R10")
 def _bus_index(net: Any, key: str | int) -> int:
     if isinstance(key, int | np.integer):
         if int(key) not in net.bus.index:
-            raise ValueError(f"bus index {key} is not in the net")
+            raise BadInputError(f"bus index {key} is not in the net")
         return int(key)
     hits = net.bus.index[net.bus.name == key].tolist()
     if not hits:
-        raise ValueError(f"no bus named {key!r} in the net")
+        raise BadInputError(f"no bus named {key!r} in the net")
     if len(hits) > 1:
-        raise ValueError(f"bus name {key!r} is not unique")
+        raise BadInputError(f"bus name {key!r} is not unique")
     return int(hits[0])
 
 
@@ -58,8 +59,8 @@ def _line_graph(net: Any) -> nx.Graph:
         r = float(ln.r_ohm_per_km) * float(ln.length_km) / par
         x = float(ln.x_ohm_per_km) * float(ln.length_km) / par
         if g.has_edge(a, b):
-            raise ValueError(f"lines in parallel between {_bus_name(net, a)} and "
-                             f"{_bus_name(net, b)}: the net is not radial")
+            raise BadInputError(f"lines in parallel between {_bus_name(net, a)} and "
+                                f"{_bus_name(net, b)}: the net is not radial")
         g.add_edge(a, b, r=r, x=x)
     return g
 
@@ -69,8 +70,8 @@ def _feeder_tree(net: Any, root: int) -> nx.Graph:
     comp = g.subgraph(nx.node_connected_component(g, root)).copy()
     if not nx.is_tree(comp):
         cyc = nx.find_cycle(comp)
-        raise ValueError(f"the feeder rooted at {_bus_name(net, root)} is not radial: lines "
-                         f"form a loop through {_bus_name(net, cyc[0][0])}")
+        raise BadInputError(f"the feeder rooted at {_bus_name(net, root)} is not radial: lines "
+                            f"form a loop through {_bus_name(net, cyc[0][0])}")
     return comp
 
 
@@ -142,7 +143,7 @@ def feeder_from_pandapower(
 
     Raises
     ------
-    ValueError
+    BadInputError
         Unknown buses, a net that is not radial, a DG bus that is not on the feeder,
         a connection point that is not on the customer's path, or a layout the paper's
         lumped model cannot represent: every line must belong to one customer's
@@ -156,10 +157,10 @@ def feeder_from_pandapower(
     the order of ``dg_buses`` and ``model.meta["dg_bus_index"]`` maps ids to buses.
     """
     if not dg_buses:
-        raise ValueError("at least one DG bus is needed")
+        raise BadInputError("at least one DG bus is needed")
     if root is None:
         if len(net.ext_grid) == 0:
-            raise ValueError("the net has no ext_grid: give root=")
+            raise BadInputError("the net has no ext_grid: give root=")
         r = int(net.ext_grid.bus.iloc[0])
     else:
         r = _bus_index(net, root)
@@ -169,22 +170,22 @@ def feeder_from_pandapower(
     v_substation_v = v_nom if v_substation_v is None else float(v_substation_v)
     dgs = [_bus_index(net, b) for b in dg_buses]
     if len(set(dgs)) != len(dgs):
-        raise ValueError("a DG bus is given twice")
+        raise BadInputError("a DG bus is given twice")
     for b in dgs:
         if b not in tree:
-            raise ValueError(f"DG bus {_bus_name(net, b)} is not on the feeder rooted at "
-                             f"{_bus_name(net, r)} (no line path)")
+            raise BadInputError(f"DG bus {_bus_name(net, b)} is not on the feeder rooted at "
+                                f"{_bus_name(net, r)} (no line path)")
         if b == r:
-            raise ValueError(f"DG bus {_bus_name(net, b)} is the substation bus")
+            raise BadInputError(f"DG bus {_bus_name(net, b)} is the substation bus")
     paths = {b: nx.shortest_path(tree, r, b) for b in dgs}
     if connections is not None:
         if len(connections) != len(dgs):
-            raise ValueError(f"connections: expected {len(dgs)} buses, got {len(connections)}")
+            raise BadInputError(f"connections: expected {len(dgs)} buses, got {len(connections)}")
         conn = [_bus_index(net, c) for c in connections]
         for b, c in zip(dgs, conn, strict=True):
             if c not in paths[b]:
-                raise ValueError(f"connection point {_bus_name(net, c)} is not on the path "
-                                 f"from {_bus_name(net, r)} to {_bus_name(net, b)}")
+                raise BadInputError(f"connection point {_bus_name(net, c)} is not on the path "
+                                    f"from {_bus_name(net, r)} to {_bus_name(net, b)}")
     else:
         conn = []
         for b in dgs:
@@ -194,7 +195,7 @@ def feeder_from_pandapower(
     n = len(dgs)
     names = list(ids) if ids is not None else [f"dg{k + 1}" for k in range(n)]
     if len(names) != n or len(set(names)) != n:
-        raise ValueError("ids must be unique, one per DG bus")
+        raise BadInputError("ids must be unique, one per DG bus")
     depth = {c: len(nx.shortest_path(tree, r, c)) for c in conn}
     order = sorted(range(n), key=lambda k: (depth[conn[k]], k))
     loads = _loads_per_phase(net)
@@ -224,8 +225,8 @@ def feeder_from_pandapower(
         rb, xb = _path_z(tree, br)
         ld = loads.get(dgs[k], 0)
         if kap[k] <= 0:
-            raise ValueError(f"customer at {_bus_name(net, dgs[k])}: droop gain must be > 0 "
-                             "(a DG without load gets no default rating: give rating_var)")
+            raise BadInputError(f"customer at {_bus_name(net, dgs[k])}: droop gain must be > 0 "
+                                "(a DG without load gets no default rating: give rating_var)")
         customers.append(Customer(names[k], _bus_name(net, dgs[k]), _bus_name(net, conn[k]),
                                   None if parent is None else names[parent], rs, xs, rb, xb,
                                   -ld.real, ld.imag, float(vec[k]), float(kap[k]),
@@ -293,7 +294,7 @@ def _check_lumping(net: Any, tree: nx.Graph, root: int, dgs: Sequence[int],
                 got = down.get(child, set())
                 if got != want:
                     others = sorted(_bus_name(net, dgs[j]) for j in got - want)
-                    raise ValueError(
+                    raise BadInputError(
                         f"the line {_bus_name(net, u)} - {_bus_name(net, v)} on the {what} "
                         f"of the customer at {_bus_name(net, dgs[k])} also carries the power "
                         f"of {', '.join(others) or 'no other customer'}: the DG paths branch "
@@ -303,12 +304,12 @@ def _check_lumping(net: Any, tree: nx.Graph, root: int, dgs: Sequence[int],
 
 def _per_customer(value: float | Sequence[float] | None, n: int, name: str) -> list[float]:
     if value is None:
-        raise ValueError(f"{name} is required")
+        raise BadInputError(f"{name} is required")
     if isinstance(value, int | float):
         return [float(value)] * n
     vals = [float(v) for v in value]
     if len(vals) != n:
-        raise ValueError(f"{name}: expected {n} values, got {len(vals)}")
+        raise BadInputError(f"{name}: expected {n} values, got {len(vals)}")
     return vals
 
 
