@@ -153,8 +153,9 @@ def test_pool_contains_fragile_networks():
 
 
 def _partially_ill_posed(rng: np.random.Generator, n: int) -> Network:
-    """A path of scalar subsystems where one adjacent pair has det(I - Z M) = 0."""
-    z = rng.uniform(0.5, 1.5, size=n)
+    """A path of scalar subsystems where one adjacent pair has det(I - Z M) = 0 exactly
+    (powers of two, so that the product is exact in floating point)."""
+    z = rng.choice([0.5, 1.0, 2.0], size=n)
     subs = [Subsystem(f"s{k + 1}", [[-1.0 - rng.uniform()]], [[rng.normal()]], [[1.0]],
                       [[1.0]], Z=[[z[k]]]) for k in range(n)]
     cpl = {}
@@ -163,7 +164,8 @@ def _partially_ill_posed(rng: np.random.Generator, n: int) -> Network:
         cpl[(f"s{k + 1}", f"s{k + 2}")] = [[a]]
         cpl[(f"s{k + 2}", f"s{k + 1}")] = [[rng.uniform(0.2, 0.6)]]
     j = int(rng.integers(0, n - 1))
-    m = cpl[(f"s{j + 1}", f"s{j + 2}")][0][0]
+    m = float(rng.choice([0.25, 0.5]))
+    cpl[(f"s{j + 1}", f"s{j + 2}")] = [[m]]
     cpl[(f"s{j + 2}", f"s{j + 1}")] = [[1.0 / (z[j] * m * z[j + 1])]]
     return Network(tuple(subs), cpl)
 

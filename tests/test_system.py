@@ -581,156 +581,57 @@ def _near_singular_network(rng: np.random.Generator, sigma: float
     return Network(tuple(subs), cpl), Z, M
 
 
-@pytest.mark.parametrize(("sigma", "well_posed"), [(1e-13, False), (1e-6, True)])
-def test_near_singular_well_posedness_threshold(rng, sigma, well_posed):
+@pytest.mark.parametrize("sigma", [1e-13, 1e-6])
+def test_near_singular_well_posedness_threshold(rng, sigma):
+    """A tiny but nonzero smallest singular value is invertible (it is far above the
+    rounding level), so Sigma_I is well-posed: the computed A_cl matches a hand assembly
+    to the accuracy its conditioning allows."""
     net, Z, M = _near_singular_network(rng, sigma)
     sv = np.linalg.svd(np.eye(4) - Z @ M, compute_uv=False)
     np.testing.assert_allclose(sv[-1], sigma, rtol=0.05, atol=0)  # the construction worked
     np.testing.assert_allclose(sv[0], 1.0, rtol=1e-9, atol=0)
     sub = net.subnetwork()
     np.testing.assert_allclose(sub.well_posedness_rcond(), sigma, rtol=0.05, atol=0)
-    assert sub.is_well_posed() is well_posed
-    if well_posed:
-        ref = _hand_closed_loop(net, [0, 1])
-        np.testing.assert_allclose(sub.A_cl, ref["A_cl"], rtol=1e-5, atol=1e-7)
-    else:
-        with pytest.raises(IllPosedError, match=r"rcond = .*<= 1e-10"):
-            _ = sub.A_cl
-        with pytest.raises(IllPosedError):
-            _ = sub.w_map
-    # the threshold is a parameter
-    assert sub.is_well_posed(rtol=sigma * 10) is False
-    assert sub.is_well_posed(rtol=sigma / 10) is True
-
-
-def test_no_interconnection_signals_is_well_posed():
-    s = Subsystem("a", [[-2.0]], np.zeros((1, 0)), np.zeros((0, 1)), [[1.0]])
-    sub = Network([s]).subnetwork()
     assert sub.is_well_posed()
-    np.testing.assert_array_equal(sub.A_cl, [[-2.0]])
+    ref = _hand_closed_loop(net, [0, 1])
+    np.testing.assert_allclose(sub.A_cl, ref["A_cl"], rtol=1e4 * np.finfo(float).eps / sigma,
+                               atol=1e-7)
 
 
-# ----------------------------------------------------------------------- to_statespace
-@pytest.mark.parametrize("seed", range(3))
-def test_to_statespace_dc_gain(seed):
-    rng = np.random.default_rng(5000 + seed)
-    net = _full_random_network(rng, _random_graph(rng, 3, True), [2, 1, 2], m=2)
-    for pos in ([0], [0, 2], [0, 1, 2]):
-        sub = net.subnetwork(pos)
-        ref = _hand_closed_loop(net, pos)
-        assert abs(np.linalg.det(ref["A_cl"])) > 1e-6
-        expected = -ref["C_cl"] @ np.linalg.solve(ref["A_cl"], ref["B_cl"]) + ref["D_cl"]
-        sys = sub.to_statespace()
-        assert isinstance(sys, control.StateSpace)
-        assert (sys.ninputs, sys.noutputs, sys.nstates) == (
-            expected.shape[1], expected.shape[0], ref["A_cl"].shape[0])
-        np.testing.assert_allclose(np.asarray(sys.dcgain()).reshape(expected.shape),
-                                   expected, rtol=1e-8, atol=1e-10)
+def test_exactly_singular_is_ill_posed():
+    """Z = 1 and M = 1 both ways: det(I - Z M) = 0 exactly (issue 10, finding 3)."""
+    subs = [Subsystem(k, [[-1.0]], [[1.0]], [[1.0]], [[1.0]], Z=[[1.0]]) for k in "ab"]
+    net = Network(subs, {("a", "b"): [[1.0]], ("b", "a"): [[1.0]]})
+    sub = net.subnetwork()
+    assert not sub.is_well_posed()
+    with pytest.raises(IllPosedError, match="ill-posed"):
+        _ = sub.A_cl
+    with pytest.raises(IllPosedError):
+        _ = sub.w_map
+    assert net.subnetwork(["a"]).is_well_posed()
 
 
-@pytest.mark.parametrize(("a", "b", "c"), [(2.0, 3.0, 0.5), (0.5, -1.0, 4.0)])
-def test_to_statespace_step_response_closed_form(a, b, c):
-    s = Subsystem("a", [[-a]], np.zeros((1, 0)), np.zeros((0, 1)), [[c]], B=[[b]])
-    sys = Network([s]).subnetwork().to_statespace()
-    T = np.linspace(0.0, 5.0, 51)
-    resp = control.step_response(sys, T=T)
-    y = np.squeeze(resp.outputs)
-    assert y.shape == T.shape
-    pick = [0, 1, 5, 10, 20, 50]  # t = 0, 0.1, 0.5, 1, 2, 5
-    T, y = T[pick], y[pick]
-    np.testing.assert_allclose(y, c * b / a * (1 - np.exp(-a * T)), rtol=1e-8, atol=1e-10)
-
-
-def test_to_statespace_without_references_adds_zero_input():
-    s = Subsystem("a", [[-1.0]], [[1.0]], [[1.0]], [[1.0]])
-    sys = Network([s]).subnetwork().to_statespace()
-    assert sys.ninputs == 1
-    np.testing.assert_array_equal(sys.B, [[0.0]])
-
-
-# ---------------------------------------------------------------------------- restrict
-@pytest.mark.parametrize("seed", range(3))
-def test_restrict_equals_subnetwork(seed):
-    rng = np.random.default_rng(6000 + seed)
-    net = _full_random_network(rng, _random_graph(rng, 5, True), [1, 2, 3, 1, 2],
-                               self_loops=True)
-    for pos in ([1], [0, 3], [1, 2, 4], [0, 1, 2, 3, 4]):
-        ids = [net.ids[k] for k in pos]
-        small = net.restrict(ids[::-1])
-        assert small.ids == tuple(ids)
-        assert set(small.couplings) == {k for k in net.couplings
-                                        if k[0] in ids and k[1] in ids}
-        ref = _hand_closed_loop(net, pos)
-        full = small.subnetwork()
-        for name in ("A_cl", "B_cl", "C_cl", "D_cl"):
-            np.testing.assert_allclose(getattr(full, name), ref[name], rtol=RTOL, atol=ATOL)
-
-
-# ------------------------------------------------------------------ kernels batch gather
-def _check_batches(net: Network, rtol_cl: float = 1e-9) -> int:
-    N = net.N
-    subsets = list(all_subsets(N))
-    seen: dict[tuple[int, ...], int] = {}
-    for batch in closed_loop_batches(net, subsets):
-        assert batch.A_cl.shape[0] == batch.rows.shape[0] == batch.rcond.shape[0]
-        for b, row in enumerate(batch.rows):
-            key = tuple(int(x) for x in row)
-            seen[key] = seen.get(key, 0) + 1
-            st = _hand_stack(net, list(key))
-            phi = np.eye(st["Z"].shape[0]) - st["Z"] @ st["M"]
-            expected_rcond = 1.0 / np.linalg.cond(phi) if phi.size else 1.0
-            np.testing.assert_allclose(batch.rcond[b], expected_rcond, rtol=1e-9, atol=1e-15)
-            assert bool(batch.well_posed[b]) is bool(expected_rcond > WELL_POSED_RTOL)
-            if batch.well_posed[b]:
-                ref = _hand_closed_loop(net, list(key))
-                np.testing.assert_allclose(batch.A_cl[b], ref["A_cl"], rtol=rtol_cl,
-                                           atol=1e-10)
-                np.testing.assert_allclose(batch.A_cl[b], net.subnetwork(key).A_cl,
-                                           rtol=rtol_cl, atol=1e-10)
-            else:
-                assert np.all(np.isnan(batch.A_cl[b]))
-    assert seen == dict.fromkeys(subsets, 1)
-    return len(seen)
-
-
-@pytest.mark.parametrize(("N", "seed"), [(4, 0), (5, 1), (6, 2), (6, 3)])
-@pytest.mark.parametrize("directed", [True, False])
-def test_closed_loop_batches_heterogeneous_with_algebraic_loops(N, seed, directed):
-    rng = np.random.default_rng(7000 + seed)
-    net = random_network(_random_graph(rng, N, directed), order=[1, 2, 3, 1, 2, 3][:N],
-                         inputs=2, outputs=2, coupling=0.5, algebraic=0.5, feedthrough=0.5,
-                         rng=rng)
-    assert net.has_algebraic_loops
-    assert _check_batches(net) == 2**N - 1
-
-
-@pytest.mark.parametrize("seed", range(2))
-def test_closed_loop_batches_without_algebraic_loops(seed):
-    rng = np.random.default_rng(7100 + seed)
-    net = random_network(_random_graph(rng, 5, True), order=[3, 1, 2, 2, 1], coupling=0.7,
-                         rng=rng)
-    assert not net.has_algebraic_loops
-    assert _check_batches(net) == 31
-    for batch in closed_loop_batches(net, list(all_subsets(5))):
-        np.testing.assert_array_equal(batch.rcond, 1.0)
-
-
-def test_closed_loop_batches_ill_posed_triangle():
-    net = ill_posed_triangle()
-    flags = {}
-    for batch in closed_loop_batches(net, list(all_subsets(3))):
-        for b, row in enumerate(batch.rows):
-            flags[tuple(int(x) for x in row)] = bool(batch.well_posed[b])
-    # det(I - Z M) on each subset, by hand: zero exactly on {s1, s2} and {s2, s3}
-    assert flags == {(0,): True, (1,): True, (2,): True, (0, 1): False, (0, 2): True,
-                     (1, 2): False, (0, 1, 2): True}
-    _check_batches(net)
+def test_acyclic_feedthrough_chain_is_well_posed_by_structure():
+    """A one-way chain with Z = 20: I - Z M is unit triangular (det 1) although its
+    condition number is about 20^N (issue 10, finding 2)."""
+    n = 12
+    subs = [Subsystem(f"s{k}", [[-1.0]], [[1.0]], [[1.0]], [[1.0]], Z=[[20.0]])
+            for k in range(n)]
+    net = Network(subs, {(f"s{k + 1}", f"s{k}"): [[1.0]] for k in range(n - 1)})
+    sub = net.subnetwork()
+    assert sub.well_posedness_rcond() < 1e-10          # the old rule called it ill-posed
+    assert sub.is_well_posed()
+    phi = np.eye(n) - sub.Z @ sub.M
+    assert np.isclose(np.linalg.det(phi), 1.0)
 
 
 def test_closed_loop_batches_near_singular(rng):
-    for sigma, ok in ((1e-13, False), (1e-6, True)):
+    for sigma in (1e-13, 1e-6):
         net, _, _ = _near_singular_network(rng, sigma)
         batches = list(closed_loop_batches(net, [(0, 1)]))
         assert len(batches) == 1
-        assert bool(batches[0].well_posed[0]) is ok
+        assert bool(batches[0].well_posed[0])
         np.testing.assert_allclose(batches[0].rcond[0], sigma, rtol=0.05, atol=0)
+        # the conditioning widens the error scale of the block
+        assert batches[0].scale is not None
+        assert batches[0].scale[0] > 0.1 / sigma

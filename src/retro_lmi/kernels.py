@@ -18,12 +18,32 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .system import WELL_POSED_RTOL, Network
+from .numerics import (
+    EPS,
+    STABLE,
+    UNDECIDED,
+    WELL_POSED_RTOL,
+    AbscissaBounds,
+    abscissa_bounds,
+    exact_det_is_zero,
+    singular_rtol,
+    structurally_invertible,
+)
+from .system import Network
 
 __all__ = [
     "ClosedLoopBatch",
+    "ComponentValues",
     "closed_loop_batches",
+    "component_masks",
+    "evaluate_components",
     "group_by_size",
+    "masks_to_rows",
+    "rows_to_masks",
+    "SubsetValues",
+    "adjacency_bitmasks",
+    "bounds_where",
+    "combine_components",
     "spectral_abscissa",
     "spectral_abscissa_batch",
 ]
@@ -121,15 +141,21 @@ class ClosedLoopBatch:
     rows : ndarray (b, k)
         The subsets (positions).
     rcond : ndarray (b,)
-        Reciprocal condition number of ``I - Z_I M_II`` (1.0 without algebraic loops).
+        Reciprocal condition number of ``I - Z_I M_II`` (1.0 without algebraic loops or
+        when invertible by structure).
     well_posed : ndarray of bool (b,)
-        ``rcond > rtol``.
+        ``I - Z_I M_II`` is invertible (see :mod:`retro_lmi.numerics`: by structure, by
+        its singular values, or by its exact determinant).
     A_cl : ndarray (b, n_I, n_I)
         ``A_cl(I)``; rows that are ill-posed hold NaN.
     C_cl : ndarray (b, l_I, n_I) or None
         ``C_cl(I)`` when asked for (``with_output=True``).
     x_index, y_index : ndarray (b, n_I), (b, l_I) or None
         Indices of the members' states and measurements in the network's stacks.
+    scale : ndarray (b,) or None
+        Scale of the data ``A_cl(I)`` was formed from (``|| |A| + |L| |M Phi^-1 W| ||_F``,
+        times ``1 / rcond`` with algebraic loops that no structure settles): the error
+        radius of :func:`~retro_lmi.numerics.abscissa_bounds` is relative to it.
     """
 
     rows: IntArray
@@ -139,66 +165,135 @@ class ClosedLoopBatch:
     C_cl: FloatArray | None = None
     x_index: IntArray | None = None
     y_index: IntArray | None = None
+    scale: FloatArray | None = None
+
+    def bounds(self, margin: float = 0.0) -> AbscissaBounds:
+        """Abscissa enclosures of ``A_cl`` for the well-posed rows (ill-posed rows:
+        value NaN, interval ``(-inf, inf)``)."""
+        return bounds_where(self.A_cl, self.well_posed, self.scale, margin)
 
 
-def _closed_loop_part(network: Network, rows: IntArray, rtol: float,
+def bounds_where(stack: FloatArray, ok: NDArray[np.bool_], scale: FloatArray | None,
+                 margin: float) -> AbscissaBounds:
+    """:func:`~retro_lmi.numerics.abscissa_bounds` on the rows ``ok`` of a stack; the
+    other rows get value NaN and the interval ``(-inf, inf)``."""
+    nb = stack.shape[0]
+    value = np.full(nb, np.nan)
+    lower = np.full(nb, -np.inf)
+    upper = np.full(nb, np.inf)
+    cond = np.full(nb, np.inf)
+    if np.any(ok):
+        b = abscissa_bounds(stack[ok], None if scale is None else scale[ok], margin=margin)
+        value[ok], lower[ok], upper[ok], cond[ok] = b.value, b.lower, b.upper, b.condition
+        if scale is not None:
+            # no information where the matrix could not be formed accurately
+            value[ok & ~np.isfinite(scale)] = np.nan
+    return AbscissaBounds(value, lower, upper, cond)
+
+
+def _frob_rows(stack: FloatArray) -> FloatArray:
+    return np.asarray(np.sqrt(np.sum(stack * stack, axis=(-2, -1))), dtype=float)
+
+
+def _closed_loop_part(network: Network, rows: IntArray, rtol: float | None,
                       with_output: bool = False) -> ClosedLoopBatch:
     st = network.stacked
     ix = _gather(network, rows, "n")
     iy = _gather(network, rows, "l") if with_output else None
     b = ix.shape[0]
     if not network.has_algebraic_loops:
-        full_a, full_c = _full_closed_loop(network)
+        full_a, full_c, full_abs = _full_closed_loop(network)
         acl = full_a[ix[:, :, None], ix[:, None, :]]
         ccl = full_c[iy[:, :, None], ix[:, None, :]] if iy is not None else None
-        return ClosedLoopBatch(rows, np.ones(b), np.ones(b, dtype=bool), acl, ccl, ix, iy)
+        scale = _frob_rows(full_abs[ix[:, :, None], ix[:, None, :]])
+        return ClosedLoopBatch(rows, np.ones(b), np.ones(b, dtype=bool), acl, ccl, ix, iy,
+                               scale)
     iv = _gather(network, rows, "p")
     iw = _gather(network, rows, "q")
     A = st["A"][ix[:, :, None], ix[:, None, :]]
     C = st["C"][iy[:, :, None], ix[:, None, :]] if iy is not None else None
     q = iw.shape[1]
     if q == 0 or iv.shape[1] == 0:
-        return ClosedLoopBatch(rows, np.ones(b), np.ones(b, dtype=bool), A, C, ix, iy)
+        return ClosedLoopBatch(rows, np.ones(b), np.ones(b, dtype=bool), A, C, ix, iy,
+                               _frob_rows(A))
     L = st["L"][ix[:, :, None], iv[:, None, :]]
     W = st["W"][iw[:, :, None], ix[:, None, :]]
     Z = st["Z"][iw[:, :, None], iv[:, None, :]]
     M = st["M"][iv[:, :, None], iw[:, None, :]]
     phi = np.eye(q)[None, :, :] - Z @ M
-    sv = np.linalg.svd(phi, compute_uv=False)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        rcond = np.where(sv[:, 0] > 0, sv[:, -1] / sv[:, 0], 0.0)
-    ok = rcond > rtol
+    rcond = np.ones(b)
+    ok = np.ones(b, dtype=bool)
+    amplify = np.ones(b)
+    if not _structurally_well_posed(network):
+        sv = np.linalg.svd(phi, compute_uv=False)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rcond = np.where(sv[:, 0] > 0, sv[:, -1] / sv[:, 0], 0.0)
+        thr = max(singular_rtol(q), WELL_POSED_RTOL if rtol is None else rtol)
+        amplify = np.where(rcond > 0, 1.0 / np.maximum(rcond, EPS * EPS), np.inf)
+        for r in np.nonzero(~(rcond > thr))[0]:
+            if structurally_invertible(Z[r] != 0, M[r] != 0):
+                rcond[r], amplify[r] = 1.0, 1.0
+                continue
+            if rcond[r] > singular_rtol(q):
+                continue  # provably invertible by its singular values
+            zero = exact_det_is_zero(Z[r], M[r])
+            # exactly singular: ill-posed. A nonzero determinant (or one too large to
+            # compute) of a matrix singular to working precision: invertible or not
+            # known, and A_cl cannot be formed accurately: an unbounded error scale
+            # makes the abscissa interval (-inf, inf), so the verdict is undecided
+            ok[r] = zero is False
+            amplify[r] = np.inf
     acl = np.full_like(A, np.nan)
     ccl = None if C is None else np.full_like(C, np.nan)
+    scale = np.full(b, np.inf)
     if np.any(ok):
         x = M[ok] @ np.linalg.solve(phi[ok], W[ok])
         acl[ok] = A[ok] + L[ok] @ x
+        absx = _frob_rows(np.abs(A[ok]) + np.abs(L[ok]) @ np.abs(x))
+        with np.errstate(invalid="ignore", over="ignore"):
+            scale[ok] = absx * np.where(amplify[ok] > 1.0, amplify[ok], 1.0)
         if ccl is not None and C is not None and iy is not None:
             E = st["E"][iy[ok][:, :, None], iv[ok][:, None, :]]
             ccl[ok] = C[ok] + E @ x
-    return ClosedLoopBatch(rows, rcond, ok, acl, ccl, ix, iy)
+    return ClosedLoopBatch(rows, rcond, ok, acl, ccl, ix, iy, scale)
+
+
+_STRUCT_CACHE_ATTR = "_retro_lmi_structurally_well_posed"
+
+
+def _structurally_well_posed(network: Network) -> bool:
+    """Whether ``I - Z M`` of the full network is invertible by structure (then so is
+    every ``I - Z_I M_II``: the channel graph of a sub-network is a subgraph)."""
+    cached = network.__dict__.get(_STRUCT_CACHE_ATTR)
+    if cached is None:
+        st = network.stacked
+        cached = structurally_invertible(st["Z"] != 0, st["M"] != 0)
+        network.__dict__[_STRUCT_CACHE_ATTR] = cached
+    return bool(cached)
 
 
 _FULL_CACHE_ATTR = "_retro_lmi_full_closed_loop"
 
 
-def _full_closed_loop(network: Network) -> tuple[FloatArray, FloatArray]:
+def _full_closed_loop(network: Network) -> tuple[FloatArray, FloatArray, FloatArray]:
     """``A + L M W`` and ``C + E M W`` of the full network (principal blocks give
-    ``A_cl(I)``, ``C_cl(I)`` when ``Z = 0``)."""
+    ``A_cl(I)``, ``C_cl(I)`` when ``Z = 0``), and ``|A| + |L| |M| |W|`` (the scale of
+    the rounding made in forming them)."""
     cached = network.__dict__.get(_FULL_CACHE_ATTR)
     if cached is None:
         st = network.stacked
         mw = st["M"] @ st["W"]
-        cached = (st["A"] + st["L"] @ mw, st["C"] + st["E"] @ mw)
+        absa = np.abs(st["A"]) + np.abs(st["L"]) @ (np.abs(st["M"]) @ np.abs(st["W"]))
+        cached = (st["A"] + st["L"] @ mw, st["C"] + st["E"] @ mw, absa)
         network.__dict__[_FULL_CACHE_ATTR] = cached
-    return cached[0], cached[1]
+    return cached[0], cached[1], cached[2]
 
 
 def closed_loop_batches(
     network: Network,
     subsets: Iterable[Sequence[int]] | dict[int, IntArray],
     *,
-    rtol: float = WELL_POSED_RTOL,
+    rtol: float | None = None,
     with_output: bool = False,
 ) -> Iterator[ClosedLoopBatch]:
     """Closed-loop matrices ``A_cl(I)`` of many sub-networks, batched by shape.
@@ -207,8 +302,10 @@ def closed_loop_batches(
     ----------
     network : Network
     subsets : iterable of sorted position tuples, or ``{k: (b, k) array}``
-    rtol : float
-        Well-posedness threshold on the reciprocal condition number.
+    rtol : float, optional
+        Threshold on the reciprocal condition number of ``I - Z_I M_II`` below which
+        the exact determinant decides (default: the size-relative rule of
+        :func:`~retro_lmi.numerics.singular_rtol`).
     with_output : bool
         Also compute ``C_cl(I)`` (and the measurement indices).
 
@@ -223,7 +320,11 @@ def closed_loop_batches(
     submatrix of ``A + L M W`` and is gathered directly. Otherwise
     ``I - Z_I M_II`` is formed, its singular values give the well-posedness test,
     and ``A_cl(I) = A_I + L_I M_II (I - Z_I M_II)^{-1} W_I`` is solved in one batched
-    call for the well-posed rows.
+    call for the well-posed rows. When the channel graph of ``Z M`` has no cycle,
+    ``I - Z_I M_II`` is invertible by structure and no singular value is computed.
+    The rows should be strongly connected subsets (components): ``A_cl`` of any other
+    subset is block triangular over its components, and its abscissa is the largest
+    of theirs (:func:`evaluate_components`).
 
     Examples
     --------
@@ -240,3 +341,199 @@ def closed_loop_batches(
             continue
         for part in _split_by_totals(network, rows):
             yield _closed_loop_part(network, part, rtol, with_output)
+
+
+# ------------------------------------------------------------ structural evaluation
+def adjacency_bitmasks(network: Network) -> IntArray:
+    """Successor bitmasks of the coupling graph (bit ``u`` of entry ``v``: edge
+    ``v -> u``; self-loops dropped), for networks of at most 62 subsystems."""
+    n = network.N
+    if n > 62:
+        raise ValueError(f"bitmask evaluation needs N <= 62, got {n}")
+    succ = np.zeros(n, dtype=np.int64)
+    for j, i in network.graph.edges():
+        if i != j:
+            succ[j] |= np.int64(1) << np.int64(i)
+    return succ
+
+
+def rows_to_masks(rows: IntArray) -> IntArray:
+    """Bitmask of each row of positions (``(b, k) -> (b,)``)."""
+    return np.bitwise_or.reduce(np.int64(1) << rows.astype(np.int64), axis=1) \
+        if rows.shape[1] else np.zeros(rows.shape[0], dtype=np.int64)
+
+
+def masks_to_rows(masks: IntArray, n: int) -> dict[int, tuple[IntArray, IntArray]]:
+    """Group bitmasks by popcount: ``{k: (rows (count, k), positions in masks)}``.
+
+    Examples
+    --------
+    >>> {k: (r.tolist(), i.tolist()) for k, (r, i) in masks_to_rows(np.array([5, 2]), 3).items()}
+    {1: ([[1]], [1]), 2: ([[0, 2]], [0])}
+    """
+    masks = np.asarray(masks, dtype=np.int64)
+    bits = ((masks[:, None] >> np.arange(n, dtype=np.int64)[None, :]) & 1).astype(bool)
+    counts = bits.sum(axis=1)
+    out: dict[int, tuple[IntArray, IntArray]] = {}
+    for k in np.unique(counts):
+        if k == 0:
+            continue
+        sel = np.nonzero(counts == k)[0]
+        r, c = np.nonzero(bits[sel])
+        out[int(k)] = (c.reshape(sel.size, int(k)).astype(np.int64), sel.astype(np.int64))
+    return out
+
+
+def component_masks(succ: IntArray, masks: IntArray) -> IntArray:
+    """Strongly connected component of every member of every subset.
+
+    Parameters
+    ----------
+    succ : int64 array (N,)
+        Successor bitmasks (:func:`adjacency_bitmasks`).
+    masks : int64 array (b,)
+        Subsets as bitmasks.
+
+    Returns
+    -------
+    int64 array (b, N)
+        Entry ``(r, v)``: the bitmask of the strongly connected component of ``G[I_r]``
+        containing ``v`` (0 when ``v`` is not in ``I_r``). Reachability within ``I_r`` is
+        found by path doubling on bitsets, vectorised over the subsets.
+
+    Examples
+    --------
+    A directed cycle 0 -> 1 -> 2 -> 0 and the subsets {0, 1, 2} and {0, 1}:
+
+    >>> succ = np.array([0b010, 0b100, 0b001])
+    >>> component_masks(succ, np.array([0b111, 0b011])).tolist()
+    [[7, 7, 7], [1, 2, 0]]
+    """
+    n = succ.shape[0]
+    masks = np.asarray(masks, dtype=np.int64)
+    pos = np.arange(n, dtype=np.int64)
+    bit = np.int64(1) << pos
+    member = ((masks[:, None] >> pos[None, :]) & 1).astype(bool)
+    reach = np.where(member, bit[None, :] | (succ[None, :] & masks[:, None]), 0)
+    while True:
+        new = reach.copy()
+        for u in range(n):
+            has = ((reach >> u) & 1).astype(bool)
+            new |= np.where(has, reach[:, u:u + 1], 0)
+        if np.array_equal(new, reach):
+            break
+        reach = new
+    comp = np.zeros_like(reach)
+    for u in range(n):
+        fwd = (reach >> u) & 1                           # u reachable from v
+        back = (reach[:, u:u + 1] >> pos[None, :]) & 1   # v reachable from u
+        comp |= (fwd & back) << np.int64(u)
+    return comp
+
+
+@dataclass(frozen=True)
+class ComponentValues:
+    """Verdict data of strongly connected sub-networks (one entry per component).
+
+    Attributes
+    ----------
+    masks : int64 array (u,)
+        The components as bitmasks (sorted, unique).
+    value, lower, upper : ndarray (u,)
+        Computed abscissa and its enclosure (NaN / infinite where ill-posed).
+    code : int8 array (u,)
+        :data:`~retro_lmi.numerics.STABLE`, ``UNDECIDED`` or ``UNSTABLE``.
+    ill_posed : bool array (u,)
+    """
+
+    masks: IntArray
+    value: FloatArray
+    lower: FloatArray
+    upper: FloatArray
+    code: NDArray[np.int8]
+    ill_posed: NDArray[np.bool_]
+
+    def lookup(self, comp: IntArray) -> IntArray:
+        """Index of each component mask of ``comp`` (any shape) in :attr:`masks`."""
+        return np.searchsorted(self.masks, comp)
+
+
+def evaluate_components(network: Network, masks: IntArray, *, margin: float = 0.0,
+                        rtol: float | None = None) -> ComponentValues:
+    """Abscissa enclosures of ``A_cl(C)`` for strongly connected subsets ``C``.
+
+    Parameters
+    ----------
+    network : Network
+    masks : int64 array
+        Bitmasks of strongly connected subsets (duplicates allowed; 0 ignored).
+    margin, rtol
+        See :func:`~retro_lmi.numerics.classify` and :func:`closed_loop_batches`.
+
+    Returns
+    -------
+    ComponentValues
+    """
+    uniq = np.unique(np.asarray(masks, dtype=np.int64))
+    uniq = uniq[uniq != 0]
+    u = uniq.size
+    value = np.full(u, np.nan)
+    lower = np.full(u, -np.inf)
+    upper = np.full(u, np.inf)
+    ill = np.zeros(u, dtype=bool)
+    for k, (rows, _) in masks_to_rows(uniq, network.N).items():
+        # batches may be regrouped by signal totals: locate their rows by mask
+        for batch in closed_loop_batches(network, {k: rows}, rtol=rtol):
+            sel = np.searchsorted(uniq, rows_to_masks(batch.rows))
+            bd = batch.bounds(margin)
+            value[sel], lower[sel], upper[sel] = bd.value, bd.lower, bd.upper
+            ill[sel] = ~batch.well_posed
+    code = classify_codes(lower, upper, margin)
+    return ComponentValues(uniq, value, lower, upper, code, ill)
+
+
+def classify_codes(lower: FloatArray, upper: FloatArray, margin: float) -> NDArray[np.int8]:
+    """:func:`~retro_lmi.numerics.classify` (kept here for the batch code paths)."""
+    from .numerics import classify
+
+    return classify(lower, upper, margin)
+
+
+@dataclass(frozen=True)
+class SubsetValues:
+    """Per-subset verdict data combined from the subsets' components."""
+
+    value: FloatArray
+    lower: FloatArray
+    upper: FloatArray
+    code: NDArray[np.int8]
+    ill_posed: NDArray[np.bool_]
+
+
+def combine_components(comp: IntArray, cv: ComponentValues) -> SubsetValues:
+    """Verdict data of each subset from those of its components: abscissa and bounds
+    are the largest over the components (block triangular matrix), the code the worst,
+    ill-posed when any component is.
+
+    Parameters
+    ----------
+    comp : int64 array (b, N)
+        :func:`component_masks` of the subsets.
+    cv : ComponentValues
+        Values of (at least) every component occurring in ``comp``.
+    """
+    present = comp != 0
+    idx = cv.lookup(np.where(present, comp, cv.masks[0] if cv.masks.size else 0))
+    idx = np.clip(idx, 0, max(cv.masks.size - 1, 0))
+
+    def agg(arr: FloatArray, fill: float) -> FloatArray:
+        vals = np.where(present, arr[idx], fill)
+        return np.asarray(vals.max(axis=1), dtype=float)
+
+    ill = np.any(present & cv.ill_posed[idx], axis=1)
+    value = agg(np.nan_to_num(cv.value, nan=-np.inf), -np.inf)
+    lower = agg(cv.lower, -np.inf)
+    upper = agg(cv.upper, -np.inf)
+    code = np.where(present, cv.code[idx], STABLE).min(axis=1).astype(np.int8)
+    code[ill] = UNDECIDED
+    return SubsetValues(value, lower, upper, code, ill)

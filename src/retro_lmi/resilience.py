@@ -43,9 +43,29 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import subsets as _subsets
-from .kernels import ClosedLoopBatch, closed_loop_batches, spectral_abscissa_batch
+from .exceptions import FormatError, InvalidOptionError
+from .kernels import (
+    ClosedLoopBatch,
+    SubsetValues,
+    adjacency_bitmasks,
+    closed_loop_batches,
+    combine_components,
+    component_masks,
+    evaluate_components,
+)
 from .lmi import max_eig_sym, min_eig_sym, solve, sym
-from .system import WELL_POSED_RTOL, Network
+from .numerics import (
+    DEFAULT_MARGIN,
+    EIG_BACKWARD_FACTOR,
+    EPS,
+    FAILS,
+    HOLDS,
+    UNDECIDED,
+    UNDECIDED_TEXT,
+    UNSTABLE,
+    WELL_POSED_RTOL,
+)
+from .system import Network
 
 __all__ = [
     "DEFAULT_MARGIN",
@@ -62,12 +82,8 @@ __all__ = [
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
 
-#: A sub-network counts as stable when its spectral abscissa is below ``-DEFAULT_MARGIN``.
-DEFAULT_MARGIN = 1e-9
 #: At most this many ill-posed subsets are listed in a report (all are counted).
 MAX_LISTED = 1000
-#: ``auto`` tries the certificate first above this many subsystems.
-AUTO_CERTIFICATE_ABOVE = 40
 #: Subsets per chunk in the exact check.
 EXACT_CHUNK = 4096
 #: Bitmasks per chunk in the brute-force check.
@@ -109,6 +125,10 @@ class _Summary:
     smallest_unstable: tuple[Subset, float] | None = None
     n_ill_posed: int = 0
     ill_posed: list[Subset] = field(default_factory=list)
+    n_undecided: int = 0
+    #: an undecided subset (fewest members, then the largest upper bound) with its
+    #: abscissa enclosure ``(subset, lower, upper)``
+    undecided: tuple[Subset, float, float] | None = None
 
     def merge(self, other: _Summary) -> _Summary:
         self.checked += other.checked
@@ -125,6 +145,11 @@ class _Summary:
         self.n_ill_posed += other.n_ill_posed
         self.ill_posed = sorted(set(self.ill_posed) | set(other.ill_posed),
                                 key=lambda s: (len(s), s))[:MAX_LISTED]
+        self.n_undecided += other.n_undecided
+        if other.undecided is not None and (
+                self.undecided is None or _undecided_key(other.undecided)
+                < _undecided_key(self.undecided)):
+            self.undecided = other.undecided
         return self
 
     def to_json(self) -> dict[str, Any]:
@@ -138,6 +163,10 @@ class _Summary:
             [list(self.smallest_unstable[0]), self.smallest_unstable[1]],
             "n_ill_posed": self.n_ill_posed,
             "ill_posed": [list(x) for x in self.ill_posed],
+            "n_undecided": self.n_undecided,
+            "undecided": None if self.undecided is None else
+            [list(self.undecided[0]), _json_num(self.undecided[1]),
+             _json_num(self.undecided[2])],
         }
 
     @classmethod
@@ -145,6 +174,7 @@ class _Summary:
         """Inverse of :meth:`to_json`."""
         su = d.get("smallest_unstable")
         w = d.get("worst")
+        ud = d.get("undecided")
         return cls(
             checked=int(d["checked"]),
             worst_value=-math.inf if d["worst_value"] is None else float(d["worst_value"]),
@@ -154,6 +184,10 @@ class _Summary:
                                                        float(su[1])),
             n_ill_posed=int(d["n_ill_posed"]),
             ill_posed=[tuple(int(x) for x in c) for c in d["ill_posed"]],
+            n_undecided=int(d["n_undecided"]),
+            undecided=None if ud is None else (tuple(int(x) for x in ud[0]),
+                                               _from_json_num(ud[1]),
+                                               _from_json_num(ud[2])),
         )
 
     @property
@@ -165,10 +199,26 @@ def _unstable_key(c: tuple[Subset, float]) -> tuple[int, float, Subset]:
     return (len(c[0]), -c[1], c[0])
 
 
+def _undecided_key(c: tuple[Subset, float, float]) -> tuple[int, float, Subset]:
+    return (len(c[0]), -c[2], c[0])
+
+
+def _json_num(x: float) -> float | str:
+    return float(x) if math.isfinite(x) else ("inf" if x > 0 else "-inf")
+
+
+def _from_json_num(x: float | str) -> float:
+    return float(x)
+
+
 def summarise_values(rows: NDArray[np.int64], alpha: NDArray[np.float64],
-                     well_posed: NDArray[np.bool_], margin: float) -> _Summary:
-    """Summary of one batch of equally sized subsets with abscissas ``alpha``
-    (entries of ill-posed rows are ignored)."""
+                     well_posed: NDArray[np.bool_], code: NDArray[np.int8],
+                     lower: NDArray[np.float64] | None = None,
+                     upper: NDArray[np.float64] | None = None) -> _Summary:
+    """Summary of one batch of equally sized subsets with abscissas ``alpha`` and
+    verdict codes ``code`` (:mod:`retro_lmi.numerics`); entries of ill-posed rows are
+    ignored. ``lower``/``upper`` are the abscissa enclosures (for the undecided
+    example)."""
     out = _Summary(checked=int(rows.shape[0]))
     bad = np.nonzero(~well_posed)[0]
     if bad.size:
@@ -178,13 +228,26 @@ def summarise_values(rows: NDArray[np.int64], alpha: NDArray[np.float64],
         return out
     rows = rows[well_posed]
     alpha = alpha[well_posed]
+    code = np.asarray(code)[well_posed]
+    known = np.isfinite(alpha)
+    lo = np.full(alpha.shape, -np.inf) if lower is None else np.asarray(lower)[well_posed]
+    up = np.full(alpha.shape, np.inf) if upper is None else np.asarray(upper)[well_posed]
+    und = np.nonzero(code == UNDECIDED)[0]
+    out.n_undecided = int(und.size)
+    if und.size:
+        best_u = min(und, key=lambda i: (-up[i], tuple(rows[i])))
+        out.undecided = (tuple(int(x) for x in rows[best_u]), float(lo[best_u]),
+                         float(up[best_u]))
+    if not np.any(known):
+        return out
+    alpha = np.where(known, alpha, -np.inf)
     out.worst_value = float(alpha.max())
     rounded = np.round(alpha, WORST_DECIMALS)
     tied = np.nonzero(rounded == rounded.max())[0]
     # rows of a batch have equal size: the lexicographically first of the ties
     first = tied[np.lexsort(rows[tied].T[::-1])[0]]
     out.worst = (tuple(int(x) for x in rows[first]), float(alpha[first]))
-    unstable = np.nonzero(alpha >= -margin)[0]
+    unstable = np.nonzero(code == UNSTABLE)[0]
     out.n_unstable = int(unstable.size)
     if unstable.size:
         # all rows of a batch have the same size: pick the largest abscissa, then lexicographic
@@ -194,15 +257,15 @@ def summarise_values(rows: NDArray[np.int64], alpha: NDArray[np.float64],
 
 
 def _summarise(batch: ClosedLoopBatch, margin: float) -> _Summary:
-    alpha = np.full(batch.rows.shape[0], np.nan)
-    ok = batch.well_posed
-    if np.any(ok):
-        alpha[ok] = spectral_abscissa_batch(batch.A_cl[ok])
-    return summarise_values(batch.rows, alpha, ok, margin)
+    """Summary of a batch whose rows are strongly connected (each is one block)."""
+    bd = batch.bounds(margin)
+    return summarise_values(batch.rows, bd.value, batch.well_posed, bd.classify(margin),
+                            bd.lower, bd.upper)
 
 
 def _summarise_subsets(network: Network, subsets: Sequence[Subset], margin: float,
-                       rtol: float) -> _Summary:
+                       rtol: float | None) -> _Summary:
+    """Summary of strongly connected subsets (the exact route)."""
     total = _Summary()
     for batch in closed_loop_batches(network, subsets, rtol=rtol):
         total.merge(_summarise(batch, margin))
@@ -210,11 +273,31 @@ def _summarise_subsets(network: Network, subsets: Sequence[Subset], margin: floa
 
 
 def _summarise_masks(network: Network, start: int, stop: int, margin: float,
-                     rtol: float) -> _Summary:
-    groups = _subsets.subset_masks_by_size(network.N, start, stop)
+                     rtol: float | None) -> _Summary:
+    """Summary of every subset with a bitmask in ``[start, stop)`` (brute force): each
+    subset is split into the strongly connected components of its induced coupling
+    graph (bitset reachability), the distinct components are evaluated once, and a
+    subset's abscissa is the largest over its components (block triangular ``A_cl``)."""
+    lo, hi = max(int(start), 1), min(int(stop), 1 << network.N)
     total = _Summary()
-    for batch in closed_loop_batches(network, groups, rtol=rtol):
-        total.merge(_summarise(batch, margin))
+    if lo >= hi:
+        return total
+    masks = np.arange(lo, hi, dtype=np.int64)
+    comp = component_masks(adjacency_bitmasks(network), masks)
+    cv = evaluate_components(network, comp[comp != 0], margin=margin, rtol=rtol)
+    return summarise_mask_range(network, lo, hi, combine_components(comp, cv))
+
+
+def summarise_mask_range(network: Network, lo: int, hi: int, sv: SubsetValues
+                         ) -> _Summary:
+    """Summary of the subsets with bitmasks ``lo..hi-1`` from their combined values."""
+    total = _Summary()
+    masks = np.arange(lo, hi, dtype=np.int64)
+    counts = _subsets.popcount(masks, network.N)
+    for k, rows in _subsets.subset_masks_by_size(network.N, lo, hi).items():
+        sel = counts == k
+        total.merge(summarise_values(rows, sv.value[sel], ~sv.ill_posed[sel], sv.code[sel],
+                                     sv.lower[sel], sv.upper[sel]))
     return total
 
 
@@ -222,7 +305,8 @@ def _summarise_masks(network: Network, start: int, stop: int, margin: float,
 CHECKPOINT_FORMAT = "retro-lmi/checkpoint@1"
 
 
-def _fingerprint(network: Network, kind: str, margin: float, rtol: float, chunk: int) -> str:
+def _fingerprint(network: Network, kind: str, margin: float, rtol: float | None,
+                 chunk: int) -> str:
     import hashlib
     import json
 
@@ -243,18 +327,18 @@ def _load_checkpoint(path: Any, fingerprint: str) -> tuple[set[int], _Summary]:
     try:
         data = json.loads(p.read_text(encoding="utf-8"))
     except (OSError, ValueError) as exc:
-        raise ValueError(f"checkpoint {p}: unreadable ({exc}); remove it to start over"
+        raise FormatError(f"checkpoint {p}: unreadable ({exc}); remove it to start over"
                          ) from None
     if data.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"checkpoint {p}: not a {CHECKPOINT_FORMAT} file")
+        raise FormatError(f"checkpoint {p}: not a {CHECKPOINT_FORMAT} file")
     if data.get("fingerprint") != fingerprint:
-        raise ValueError(f"checkpoint {p} belongs to another system, method or options; "
+        raise FormatError(f"checkpoint {p} belongs to another system, method or options; "
                          "remove it or give another --checkpoint file")
     summary = data.get("summary")
     missing = {"checked", "worst_value", "worst", "n_unstable", "smallest_unstable",
-               "n_ill_posed", "ill_posed"} - set(summary or {})
+               "n_ill_posed", "ill_posed", "n_undecided", "undecided"} - set(summary or {})
     if missing:
-        raise ValueError(f"checkpoint {p}: its summary lacks {', '.join(sorted(missing))} "
+        raise FormatError(f"checkpoint {p}: its summary lacks {', '.join(sorted(missing))} "
                          "(written by another version of retro_lmi); remove it to start over")
     return {int(x) for x in data["done"]}, _Summary.from_json(data["summary"])
 
@@ -275,7 +359,7 @@ def _run_chunks(
     func: Callable[..., _Summary],
     *,
     margin: float,
-    rtol: float,
+    rtol: float | None,
     chunk: int,
     jobs: int,
     backend: str,
@@ -283,11 +367,14 @@ def _run_chunks(
     checkpoint: Any,
     first_failure: bool,
     progress: Callable[[int], None] | None,
-) -> tuple[_Summary, bool, int]:
+    deadline: float | None = None,
+) -> tuple[_Summary, str, int]:
     """Run the chunk tasks, merging summaries; checkpoint and stop early on request.
 
-    Returns the merged summary, whether the run stopped early, and how many chunks
-    were taken from the checkpoint.
+    ``deadline`` (a ``time.perf_counter()`` value) stops the run after the chunk that
+    passes it. Returns the merged summary, why the run stopped early (``""``,
+    ``"first_failure"`` or ``"budget"``), and how many chunks were taken from the
+    checkpoint.
     """
     from .parallel import map_chunks
 
@@ -299,12 +386,13 @@ def _run_chunks(
     resumed = len(done)
     if progress is not None and total.checked:
         progress(total.checked)
-    stopped = first_failure and (total.n_unstable > 0 or total.n_ill_posed > 0)
+    stop = "first_failure" if first_failure and (total.n_unstable > 0 or
+                                                 total.n_ill_posed > 0) else ""
     todo = ((tid, args) for tid, args in tasks if tid not in done)
     last = time.perf_counter()
     complete = False
     try:
-        if not stopped:
+        if not stop:
             for tid, part in map_chunks(network, func, todo, jobs=jobs, backend=backend,
                                         scheduler=scheduler):
                 total.merge(part)
@@ -315,13 +403,16 @@ def _run_chunks(
                     _save_checkpoint(checkpoint, fp, kind, done, total, False)
                     last = time.perf_counter()
                 if first_failure and (part.n_unstable or part.n_ill_posed):
-                    stopped = True
+                    stop = "first_failure"
                     break
-        complete = not stopped
+                if deadline is not None and time.perf_counter() > deadline:
+                    stop = "budget"
+                    break
+        complete = not stop
     finally:
         if checkpoint is not None:
             _save_checkpoint(checkpoint, fp, kind, done, total, complete)
-    return total, stopped, resumed
+    return total, stop, resumed
 
 
 # ------------------------------------------------------------------------- reports
@@ -361,6 +452,20 @@ class Assumption1Report:
         ``worst_abscissa`` is an upper bound, not attained.
     notes : list of str
         Human-readable remarks (e.g. why the certificate did not decide).
+    verdict : {"holds", "fails", "undecided"}
+        The answer. ``holds`` is True exactly when the verdict is "holds".
+    reason : str
+        Why the answer is "undecided" (empty otherwise).
+    advice : str
+        What to try next when undecided.
+    n_undecided : int
+        Sub-networks whose abscissa sign the arithmetic could not decide.
+    undecided_subset : list of str or None
+        One of them (fewest members, then the largest upper bound).
+    decided_by : str
+        What decided: "exhaustive check", "brute force", "block-diagonal Lyapunov
+        certificate", "dissipativity certificate", "witness" (an unstable or ill-posed
+        sub-network found by the quick tests), or "" when undecided.
     """
 
     holds: bool
@@ -377,11 +482,29 @@ class Assumption1Report:
     seconds: float
     worst_is_bound: bool = False
     notes: list[str] = field(default_factory=list)
+    verdict: str = ""
+    reason: str = ""
+    advice: str = ""
+    n_undecided: int = 0
+    undecided_subset: list[str] | None = None
+    decided_by: str = ""
+
+    def __post_init__(self) -> None:
+        if not self.verdict:
+            self.verdict = HOLDS if self.holds else FAILS
+        if self.holds != (self.verdict == HOLDS):
+            raise AssertionError(f"holds={self.holds} contradicts verdict {self.verdict!r}")
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict with the keys of the ``retro-lmi check --json`` contract."""
         return {
             "assumption1": self.holds,
+            "verdict": self.verdict,
+            "reason": self.reason,
+            "advice": self.advice,
+            "n_undecided": self.n_undecided,
+            "undecided_subset": self.undecided_subset,
+            "decided_by": self.decided_by,
             "well_posed": self.well_posed,
             "worst_abscissa": _finite_or_none(self.worst_abscissa),
             "worst_subset": list(self.worst_subset),
@@ -403,15 +526,42 @@ def _finite_or_none(x: float) -> float | None:
 
 
 def _report_from(network: Network, s: _Summary, method: str, seconds: float,
-                 notes: list[str] | None = None) -> Assumption1Report:
+                 notes: list[str] | None = None, *, complete: bool = True,
+                 incomplete_reason: str = "", incomplete_advice: str = "") -> Assumption1Report:
+    """The report of a summary: fails on any ill-posed or unstable sub-network found;
+    undecided when a sub-network could not be decided or the run was incomplete
+    (``complete=False``, with the reason); holds otherwise."""
     ids = network.ids
 
     def names(sub: Subset) -> list[str]:
         return [ids[k] for k in sub]
 
     worst = s.worst_subset
+    reason = advice = ""
+    if s.n_ill_posed or s.n_unstable:
+        verdict = FAILS
+    elif s.n_undecided:
+        verdict = UNDECIDED_TEXT
+        assert s.undecided is not None
+        sub, lo, up = s.undecided
+        reason = (f"{s.n_undecided:,} sub-network(s) could not be decided: the spectral "
+                  f"abscissa of {{{', '.join(names(sub))}}} lies in [{lo:.3g}, {up:.3g}], "
+                  "so double-precision arithmetic cannot tell its sign (a marginal, "
+                  "defective or badly conditioned eigenvalue, or a nearly singular "
+                  "I - Z M)")
+        advice = ("check that sub-network by hand (retro-lmi check on it alone, or "
+                  "high-precision eigenvalues); ask for a decay margin (--margin) to "
+                  "test a stricter property; rescale the model")
+    elif not complete or s.checked == 0:
+        verdict = UNDECIDED_TEXT
+        reason = incomplete_reason or "no sub-network was checked"
+        advice = incomplete_advice
+    else:
+        verdict = HOLDS
+    decided_by = {"exact": "exhaustive check of the strongly connected sub-networks",
+                  "brute": "brute force over all sub-networks"}.get(method, method)
     return Assumption1Report(
-        holds=s.n_ill_posed == 0 and s.n_unstable == 0 and s.checked > 0,
+        holds=verdict == HOLDS,
         well_posed=s.n_ill_posed == 0,
         worst_abscissa=s.worst_value,
         worst_subset=names(worst) if worst is not None else [],
@@ -424,22 +574,28 @@ def _report_from(network: Network, s: _Summary, method: str, seconds: float,
         method=method,
         seconds=seconds,
         notes=list(notes or []),
+        verdict=verdict,
+        reason=reason,
+        advice=advice,
+        n_undecided=s.n_undecided,
+        undecided_subset=names(s.undecided[0]) if s.undecided else None,
+        decided_by="" if verdict == UNDECIDED_TEXT else decided_by,
     )
 
 
 # ------------------------------------------------------------------------- checks
 def _check_options(margin: float, jobs: int) -> None:
     if not (isinstance(margin, int | float) and math.isfinite(margin) and margin >= 0):
-        raise ValueError(f"margin == {margin!r}, must be a finite number >= 0")
+        raise InvalidOptionError(f"margin == {margin!r}, must be a finite number >= 0")
     if not isinstance(jobs, int) or jobs < 1:
-        raise ValueError(f"jobs == {jobs!r}, must be an integer >= 1")
+        raise InvalidOptionError(f"jobs == {jobs!r}, must be an integer >= 1")
 
 
 def check_exact(
     network: Network,
     *,
     margin: float = DEFAULT_MARGIN,
-    rtol: float = WELL_POSED_RTOL,
+    rtol: float | None = WELL_POSED_RTOL,
     jobs: int = 1,
     backend: str = "auto",
     scheduler: str | None = None,
@@ -447,6 +603,7 @@ def check_exact(
     first_failure: bool = False,
     chunk: int = EXACT_CHUNK,
     progress: Callable[[int], None] | None = None,
+    budget: float | None = None,
 ) -> Assumption1Report:
     """Exact Assumption 1 check over the strongly connected induced sub-networks.
 
@@ -473,10 +630,15 @@ def check_exact(
         Subsets per chunk.
     progress : callable, optional
         Called with the number of subsets finished after each chunk.
+    budget : float, optional
+        Seconds; the run stops after the chunk that exceeds it and the verdict is then
+        "undecided" unless a failure was found (resume with ``checkpoint``).
 
     Returns
     -------
     Assumption1Report
+        Each strongly connected sub-network is one block; its abscissa is decided
+        with the enclosure of :func:`retro_lmi.numerics.abscissa_bounds`.
 
     Examples
     --------
@@ -490,16 +652,17 @@ def check_exact(
     """
     _check_options(margin, jobs)
     if chunk < 1:
-        raise ValueError(f"chunk == {chunk}, must be >= 1")
+        raise InvalidOptionError(f"chunk == {chunk}, must be >= 1")
+    _check_budget(budget)
     t0 = time.perf_counter()
     tasks = ((k, (c, margin, rtol)) for k, c in enumerate(_cost_chunks(
         network, _subsets.strongly_connected_subsets(network.graph), chunk)))
-    s, stopped, resumed = _run_chunks(
+    s, stop, resumed = _run_chunks(
         network, "exact", tasks, _summarise_subsets, margin=margin, rtol=rtol, chunk=chunk,
         jobs=jobs, backend=backend, scheduler=scheduler, checkpoint=checkpoint,
-        first_failure=first_failure, progress=progress)
-    return _report_from(network, s, "exact", time.perf_counter() - t0,
-                        _run_notes(stopped, resumed))
+        first_failure=first_failure, progress=progress,
+        deadline=None if budget is None else t0 + budget)
+    return _finish(network, s, "exact", t0, stop, resumed, budget, checkpoint)
 
 
 #: Largest work per exact-check chunk, in units of (states of a sub-network)^3.
@@ -526,21 +689,45 @@ def _cost_chunks(network: Network, subsets: Iterable[Subset], max_count: int
         yield chunk
 
 
-def _run_notes(stopped: bool, resumed: int) -> list[str]:
+def _run_notes(stop: str, resumed: int) -> list[str]:
     notes = []
-    if stopped:
+    if stop == "first_failure":
         notes.append("stopped at the first failure (--first-failure): counts are partial "
                      "and smallest_unstable is the smallest found so far")
+    if stop == "budget":
+        notes.append("stopped when the time budget ran out: counts are partial")
     if resumed:
         notes.append(f"resumed from a checkpoint ({resumed} chunks already done)")
     return notes
+
+
+def _check_budget(budget: float | None) -> None:
+    if budget is not None and not (isinstance(budget, int | float) and budget > 0
+                                   and math.isfinite(budget)):
+        raise InvalidOptionError(f"budget == {budget!r}, must be a finite number of "
+                                 "seconds > 0")
+
+
+def _finish(network: Network, s: _Summary, method: str, t0: float, stop: str,
+            resumed: int, budget: float | None, checkpoint: Any) -> Assumption1Report:
+    """Report of a chunked run (complete, stopped at a failure, or out of budget)."""
+    again = (f"rerun with --checkpoint {checkpoint} and a larger --budget to resume"
+             if checkpoint is not None else
+             "rerun with a larger --budget, and --checkpoint FILE to make it resumable")
+    return _report_from(
+        network, s, method, time.perf_counter() - t0, _run_notes(stop, resumed),
+        complete=stop != "budget",
+        incomplete_reason=(f"the time budget of {budget:g} s ran out after "
+                           f"{s.checked:,} sub-networks, none unstable or ill-posed so far"
+                           if stop == "budget" and budget is not None else ""),
+        incomplete_advice=again + "; --method certificate may decide without enumeration")
 
 
 def check_brute_force(
     network: Network,
     *,
     margin: float = DEFAULT_MARGIN,
-    rtol: float = WELL_POSED_RTOL,
+    rtol: float | None = WELL_POSED_RTOL,
     jobs: int = 1,
     backend: str = "auto",
     scheduler: str | None = None,
@@ -549,16 +736,25 @@ def check_brute_force(
     chunk: int = BRUTE_CHUNK,
     max_subsystems: int = 30,
     progress: Callable[[int], None] | None = None,
+    budget: float | None = None,
 ) -> Assumption1Report:
     """Assumption 1 by the literal enumeration of all ``2^N - 1`` sub-networks.
 
     Parameters
     ----------
     network : Network
-    margin, rtol, jobs, backend, scheduler, checkpoint, first_failure, progress
+    margin, rtol, jobs, backend, scheduler, checkpoint, first_failure, progress, budget
         As for :func:`check_exact`.
     chunk : int
         Bitmasks per chunk.
+
+    Notes
+    -----
+    Every subset is split into the strongly connected components of its induced
+    coupling graph (bitset reachability, independent of the enumerator the exact check
+    uses); ``A_cl(I)`` is block triangular over them, so its abscissa is the largest
+    of theirs, each evaluated as one block. Taking eigenvalues of the whole
+    ``A_cl(I)`` instead is wrong for one-way cascades of non-normal blocks.
     max_subsystems : int
         Refuse networks larger than this (``2^N`` grows fast); default 30.
 
@@ -583,22 +779,23 @@ def check_brute_force(
     _check_options(margin, jobs)
     n = network.N
     if n > max_subsystems:
-        raise ValueError(
+        raise InvalidOptionError(
             f"brute force over 2^{n} - 1 = {_subsets.total_subsets(n):,} subsets refused "
             f"(N = {n} > max_subsystems = {max_subsystems}); use the exact method"
         )
     if chunk < 1:
-        raise ValueError(f"chunk == {chunk}, must be >= 1")
+        raise InvalidOptionError(f"chunk == {chunk}, must be >= 1")
     t0 = time.perf_counter()
-    stop = 1 << n
-    tasks = ((k, (start, min(stop, start + chunk), margin, rtol))
-             for k, start in enumerate(range(1, stop, chunk)))
-    s, stopped, resumed = _run_chunks(
+    _check_budget(budget)
+    end = 1 << n
+    tasks = ((k, (start, min(end, start + chunk), margin, rtol))
+             for k, start in enumerate(range(1, end, chunk)))
+    s, stop, resumed = _run_chunks(
         network, "brute", tasks, _summarise_masks, margin=margin, rtol=rtol, chunk=chunk,
         jobs=jobs, backend=backend, scheduler=scheduler, checkpoint=checkpoint,
-        first_failure=first_failure, progress=progress)
-    return _report_from(network, s, "brute", time.perf_counter() - t0,
-                        _run_notes(stopped, resumed))
+        first_failure=first_failure, progress=progress,
+        deadline=None if budget is None else t0 + budget)
+    return _finish(network, s, "brute", t0, stop, resumed, budget, checkpoint)
 
 
 # --------------------------------------------------------------------- certificate
@@ -639,6 +836,7 @@ class LyapunovCertificate:
     solver: str
     seconds: float
     reason: str = ""
+    notes: list[str] = field(default_factory=list)
 
 
 def lyapunov_certificate(
@@ -682,7 +880,7 @@ def lyapunov_certificate(
 
     t0 = time.perf_counter()
     if not eps > 0:
-        raise ValueError(f"eps == {eps!r}, must be > 0")
+        raise InvalidOptionError(f"eps == {eps!r}, must be > 0")
     if network.has_algebraic_loops:
         return LyapunovCertificate(False, False, [], math.nan, math.nan, math.nan, math.nan,
                                    "not_applicable", "", time.perf_counter() - t0,
@@ -694,6 +892,7 @@ def lyapunov_certificate(
     sizes = [s.n for s in network.subsystems]
     Pv: list[NDArray[np.float64]] | None = None
     status, used = "", ""
+    notes: list[str] = []
     if solver is None or solver.upper() == "CLARABEL":
         try:
             Pv, status = _lyapunov_clarabel(Acl, sizes, eps)
@@ -710,6 +909,9 @@ def lyapunov_certificate(
             raise
         except BaseException as exc:  # noqa: BLE001 - includes clarabel panics
             logger.info("direct CLARABEL Lyapunov LMI failed (%s); trying cvxpy", exc)
+            notes.append(f"Lyapunov certificate: the direct CLARABEL solve failed "
+                         f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
+                         "); re-solved through cvxpy")
             Pv = None
     if Pv is None:
         blocks = [cp.Variable((n, n), symmetric=True) for n in sizes]
@@ -730,20 +932,30 @@ def lyapunov_certificate(
             return LyapunovCertificate(False, True, [], math.nan, math.nan, math.nan,
                                        math.nan, "infeasible_or_failed", "",
                                        time.perf_counter() - t0,
-                                       f"no block-diagonal Lyapunov certificate: {exc}")
+                                       f"no block-diagonal Lyapunov certificate: {exc}",
+                                       notes)
+        if len(info.attempts) > 1:
+            notes.append("Lyapunov certificate: solver attempts: " + "; ".join(info.attempts))
         Pv = [np.asarray(sym(np.asarray(b.value, dtype=float))) for b in blocks]
         status, used = info.status, info.solver
+    if status == "optimal_inaccurate":
+        notes.append(f"Lyapunov certificate: {used} returned an inaccurate solution; it was "
+                     "accepted only after the numpy re-check with margin")
     Pfull = sp.block_diag(Pv, format="csr")
     lmax = _verified_max_eig(Acl.T @ Pfull + Pfull @ Acl)
     pmin = min(min_eig_sym(b) for b in Pv)
     pmax = max(float(np.linalg.eigvalsh(b)[-1]) for b in Pv)
-    ok = bool(pmin > 0.5 and lmax < -0.5 * eps)
+    # the exact A_cl differs from the computed one by the rounding made in forming it
+    form = EIG_BACKWARD_FACTOR * acl.shape[0] * EPS * (
+        float(np.linalg.norm(st["A"])) + float(np.linalg.norm(st["L"]))
+        * float(np.linalg.norm(st["M"])) * float(np.linalg.norm(st["W"])))
+    ok = bool(pmin > 0.5 and lmax + 2 * pmax * form < -0.5 * eps)
     reason = "" if ok else (
         f"solver answer failed the numpy re-check (min eig P = {pmin:.3g}, "
         f"max eig of A^T P + P A = {lmax:.3g})")
     return LyapunovCertificate(ok, True, Pv if ok else [], lmax, pmin, pmax,
-                               lmax / (2 * pmax), status, used,
-                               time.perf_counter() - t0, reason)
+                               (lmax + 2 * pmax * form) / (2 * pmax), status, used,
+                               time.perf_counter() - t0, reason, notes)
 
 
 def _svec_index(i: NDArray[np.int64], j: NDArray[np.int64]) -> NDArray[np.int64]:
@@ -960,7 +1172,7 @@ def dissipativity_certificate(network: Network, *, solver: str | None = None,
 
     t0 = time.perf_counter()
     if not eps > 0:
-        raise ValueError(f"eps == {eps!r}, must be > 0")
+        raise InvalidOptionError(f"eps == {eps!r}, must be > 0")
     subs = network.subsystems
     P: list[Any] = [cp.Variable((s.n, s.n), symmetric=True) for s in subs]
     Q: list[Any] = [cp.Variable((s.p, s.p), symmetric=True) if s.p else None for s in subs]
@@ -1055,12 +1267,58 @@ def dissipativity_certificate(network: Network, *, solver: str | None = None,
                                     time.perf_counter() - t0, reason)
 
 
+def _quick_subsets(network: Network) -> list[Subset]:
+    """The cheap decisive candidates: every singleton, every two-way coupled pair, and
+    the strongly connected components of the full network (smallest first)."""
+    import networkx as nx
+
+    g = network.graph
+    cands: set[Subset] = {(k,) for k in range(network.N)}
+    for j, i in g.edges():
+        if i != j and g.has_edge(i, j):
+            cands.add(tuple(sorted((i, j))))
+    for comp in nx.strongly_connected_components(g):
+        cands.add(tuple(sorted(int(x) for x in comp)))
+    return sorted(cands, key=lambda c: (len(c), c))
+
+
+def _work(network: Network, subsets: Iterable[Subset]) -> float:
+    """Work units (states^3 summed) of evaluating the given subsets."""
+    sizes = np.diff(network.offsets["n"])
+    return float(sum(float(sizes[list(c)].sum()) ** 3 for c in subsets))
+
+
+def _count_capped(network: Network, cap: int, deadline: float) -> tuple[int, float, bool]:
+    """Strongly connected subsets counted up to ``cap`` (and until ``deadline``): the
+    count, their work units, and whether the enumeration finished."""
+    sizes = np.diff(network.offsets["n"]).astype(float)
+    count, work = 0, 0.0
+    for c in _subsets.strongly_connected_subsets(network.graph):
+        count += 1
+        work += float(sizes[list(c)].sum()) ** 3
+        if count > cap or (count % 4096 == 0 and time.perf_counter() > deadline):
+            return count, work, False
+    return count, work, True
+
+
+#: ``auto`` enumerates at most this many strongly connected subsets unless
+#: ``max_subsets`` says otherwise.
+AUTO_MAX_SUBSETS = 2_000_000
+#: Seconds per subset of fixed overhead in the exact check's cost model.
+SECONDS_PER_SUBSET = 2e-5
+#: Lower bound on the seconds per work unit (states^3) in the cost model.
+SECONDS_PER_UNIT_FLOOR = 2e-9
+#: ``auto`` runs the exact check before any certificate when it is predicted to take
+#: less than this many seconds (it gives the worst sub-network, not only a bound).
+AUTO_EXACT_FIRST_S = 5.0
+
+
 def check_assumption1(
     network: Network,
     *,
     method: Method = "auto",
     margin: float = DEFAULT_MARGIN,
-    rtol: float = WELL_POSED_RTOL,
+    rtol: float | None = WELL_POSED_RTOL,
     jobs: int = 1,
     backend: str = "auto",
     scheduler: str | None = None,
@@ -1068,8 +1326,11 @@ def check_assumption1(
     first_failure: bool = False,
     solver: str | None = None,
     progress: Callable[[int], None] | None = None,
+    budget: float | None = 60.0,
+    max_subsets: int | None = None,
+    on_total: Callable[[int], None] | None = None,
 ) -> Assumption1Report:
-    """Decide Assumption 1 with the requested method.
+    """Decide Assumption 1 with the requested method; never runs past ``budget``.
 
     Parameters
     ----------
@@ -1077,13 +1338,26 @@ def check_assumption1(
     method : {"auto", "exact", "brute", "certificate"}
         ``exact``: strongly connected sub-networks only (decides). ``brute``: all
         ``2^N - 1`` subsets. ``certificate``: the block-diagonal Lyapunov LMI (when
-        ``Z = 0``), then the dissipativity certificate, falling back to ``exact`` when
-        neither decides (the report's ``method`` and ``notes`` say which route
-        decided). ``auto``: ``exact`` for ``N <= 40``, else ``certificate``.
+        ``Z = 0``), then the dissipativity certificate, then ``exact`` within the budget
+        when neither decides (the report's ``decided_by`` and ``notes`` say which route
+        decided). ``auto``: cheap decisive tests first (every singleton, every two-way
+        coupled pair, the strongly connected components of the full network: an
+        unstable or ill-posed one fails at once), then the exact check when its
+        predicted cost is small, then the certificates, then the exact check when its
+        predicted cost (subsets x measured cost per subset) fits the budget and
+        ``max_subsets``; otherwise "undecided" with the partial result.
     margin, rtol, jobs, backend, scheduler, checkpoint, first_failure, progress
         As for :func:`check_exact`.
     solver : str, optional
         Solver for the certificate.
+    budget : float or None
+        Seconds for the whole check (default 60; None: no limit).
+    max_subsets : int, optional
+        ``auto`` enumerates at most this many sub-networks (default
+        :data:`AUTO_MAX_SUBSETS`).
+    on_total : callable, optional
+        Called once with the number of sub-networks the enumeration will evaluate,
+        when it is known (for a progress bar with a total and an ETA).
 
     Returns
     -------
@@ -1096,22 +1370,78 @@ def check_assumption1(
     >>> net = Network(s, {("a", "b"): [[0.5]], ("b", "a"): [[0.5]]})
     >>> check_assumption1(net, method="certificate").method
     'certificate'
+    >>> check_assumption1(net).verdict
+    'holds'
     """
     if method not in ("auto", "exact", "brute", "certificate"):
-        raise ValueError(f"method == {method!r}, must be auto, exact, brute or certificate")
+        raise InvalidOptionError(f"method == {method!r}, must be auto, exact, brute or "
+                                 "certificate")
+    _check_options(margin, jobs)
+    _check_budget(budget)
+    if max_subsets is not None and not (isinstance(max_subsets, int) and max_subsets >= 1):
+        raise InvalidOptionError(f"max_subsets == {max_subsets!r}, must be an integer >= 1")
+    if checkpoint is not None and method == "certificate":
+        raise InvalidOptionError("a checkpoint does not apply to method='certificate' "
+                                 "(nothing is enumerated)")
+    t0 = time.perf_counter()
+    deadline = math.inf if budget is None else t0 + budget
     kw: dict[str, Any] = dict(margin=margin, rtol=rtol, jobs=jobs, backend=backend,
                               scheduler=scheduler, checkpoint=checkpoint,
                               first_failure=first_failure, progress=progress)
+
+    def left() -> float | None:
+        return None if budget is None else max(deadline - time.perf_counter(), 1e-3)
+
     if method == "exact":
-        return check_exact(network, **kw)
+        if on_total is not None and network.N <= 20:
+            on_total(_subsets.count_strongly_connected_subsets(network.graph))
+        return check_exact(network, budget=budget, **kw)
     if method == "brute":
-        return check_brute_force(network, **kw)
-    if method == "auto" and network.N <= AUTO_CERTIFICATE_ABOVE:
-        return check_exact(network, **kw)
-    t0 = time.perf_counter()
+        if on_total is not None and network.N <= 62:
+            on_total(_subsets.total_subsets(network.N))
+        return check_brute_force(network, budget=budget, **kw)
+    notes: list[str] = []
+    unit = SECONDS_PER_UNIT_FLOOR
+    if method == "auto":
+        quick = _quick_subsets(network)
+        tq = time.perf_counter()
+        qs = _summarise_subsets(network, quick, margin, rtol)
+        elapsed = time.perf_counter() - tq
+        unit = max(unit, (elapsed - SECONDS_PER_SUBSET * len(quick))
+                   / max(_work(network, quick), 1.0))
+        if qs.n_unstable or qs.n_ill_posed:
+            rep = _report_from(network, qs, "auto", time.perf_counter() - t0)
+            singles_done = True  # every singleton and pair was among the quick tests
+            small = rep.smallest_unstable is not None and len(rep.smallest_unstable) <= 2
+            rep.decided_by = ("witness: an unstable or ill-posed sub-network found by the "
+                              "quick tests (singletons, two-way pairs, the full network's "
+                              "strongly connected components)")
+            rep.notes.append(
+                "counts cover only the quick tests; " + (
+                    "smallest_unstable is a smallest one (every singleton and pair was "
+                    "checked)" if small and singles_done else
+                    "smallest_unstable is the smallest found, not proved smallest (run "
+                    "--method exact for that)"))
+            return rep
+        cap = max_subsets if max_subsets is not None else AUTO_MAX_SUBSETS
+        count_deadline = min(deadline, time.perf_counter() + max(0.1 * (left() or 60), 1.0))
+        count, work, finished = _count_capped(network, cap, count_deadline)
+        predicted = SECONDS_PER_SUBSET * count + unit * work
+        if finished and predicted <= min(AUTO_EXACT_FIRST_S, left() or math.inf):
+            if on_total is not None:
+                on_total(count)
+            rep = check_exact(network, budget=left(), **kw)
+            rep.method = "exact"
+            rep.seconds = time.perf_counter() - t0
+            return rep
+        size_text = (f"{count:,} strongly connected sub-networks (predicted "
+                     f"{predicted:.3g} s)" if finished else
+                     f"more than {count - 1:,} strongly connected sub-networks (counting "
+                     "stopped)")
     reasons = []
     if not network.has_algebraic_loops:
         cert = lyapunov_certificate(network, solver=solver)
+        notes.extend(cert.notes)
         if cert.holds:
             return Assumption1Report(
                 holds=True, well_posed=True, worst_abscissa=cert.decay_bound,
@@ -1119,9 +1449,10 @@ def check_assumption1(
                 n_ill_posed=0, n_unstable=0, subsets_checked=0,
                 subsets_total=_subsets.total_subsets(network.N), method="certificate",
                 seconds=time.perf_counter() - t0, worst_is_bound=True,
-                notes=[f"decided by a block-diagonal Lyapunov certificate ({cert.solver}, "
-                       f"{cert.status}); worst_abscissa is the certified upper bound "
-                       f"max eig(A^T P + P A) / (2 max eig P)"],
+                notes=notes + [f"decided by a block-diagonal Lyapunov certificate "
+                               f"({cert.solver}, {cert.status}); worst_abscissa is the "
+                               "certified upper bound max eig(A^T P + P A) / (2 max eig P)"],
+                decided_by="block-diagonal Lyapunov certificate",
             )
         reasons.append(f"Lyapunov: {cert.reason}")
     dcert = dissipativity_certificate(network, solver=solver)
@@ -1131,13 +1462,34 @@ def check_assumption1(
             smallest_unstable=None, ill_posed_subsets=[], n_ill_posed=0, n_unstable=0,
             subsets_checked=0, subsets_total=_subsets.total_subsets(network.N),
             method="certificate", seconds=time.perf_counter() - t0, worst_is_bound=True,
-            notes=[f"decided by a dissipativity certificate ({dcert.solver}, "
-                   f"{dcert.status}); it proves stability and well-posedness of every "
-                   "sub-network but gives no decay rate (worst_abscissa 0 is only the "
-                   "stability bound)"])
+            notes=notes + [f"decided by a dissipativity certificate ({dcert.solver}, "
+                           f"{dcert.status}); it proves stability and well-posedness of "
+                           "every sub-network but gives no decay rate (worst_abscissa 0 "
+                           "is only the stability bound)"],
+            decided_by="dissipativity certificate")
     reasons.append(f"dissipativity: {dcert.reason}")
-    report = check_exact(network, **kw)
-    report.notes.insert(0, f"certificates did not decide ({'; '.join(reasons)}); "
-                           "the exact check decided")
+    why = f"certificates did not decide ({'; '.join(reasons)})"
+    if method == "auto":
+        fits = finished and predicted <= (left() or math.inf)
+        if not fits:
+            rep = _report_from(network, qs, "auto", time.perf_counter() - t0, notes,
+                               complete=False,
+                               incomplete_reason=(
+                                   f"{why}, and the exact check needs {size_text}, more "
+                                   f"than the budget of {budget} s or --max-subsets {cap:,} "
+                                   "allows"),
+                               incomplete_advice=(
+                                   "give a larger --budget (and --max-subsets), with "
+                                   "--checkpoint FILE to make the run resumable; or "
+                                   "--method exact to enumerate regardless"))
+            rep.notes.append("counts cover only the quick tests (singletons, two-way pairs, "
+                             "the full network's strongly connected components): none "
+                             "was unstable or ill-posed")
+            return rep
+        if on_total is not None:
+            on_total(count)
+    report = check_exact(network, budget=left(), **kw)
+    report.notes[:0] = notes + [f"{why}; the exact check decided" if report.verdict != "undecided"
+                                else why]
     report.seconds = time.perf_counter() - t0
     return report

@@ -38,6 +38,7 @@ __all__ = [
     "chunked",
     "count_strongly_connected_subsets",
     "is_symmetric",
+    "popcount",
     "strongly_connected_subsets",
     "subset_masks_by_size",
     "total_subsets",
@@ -413,7 +414,14 @@ def _all_subsets(n: int) -> Iterator[tuple[int, ...]]:
         yield from itertools.combinations(range(n), k)
 
 
-def _popcount(masks: npt.NDArray[np.int64], n: int) -> npt.NDArray[np.int64]:
+def popcount(masks: npt.NDArray[np.int64], n: int) -> npt.NDArray[np.int64]:
+    """Number of set bits of each of the ``n``-bit masks.
+
+    Examples
+    --------
+    >>> popcount(np.array([0, 5, 7]), 3).tolist()
+    [0, 2, 3]
+    """
     if hasattr(np, "bitwise_count"):
         return np.bitwise_count(masks).astype(np.int64)
     counts = np.zeros(masks.shape, dtype=np.int64)  # pragma: no cover - numpy < 2
@@ -465,7 +473,7 @@ def subset_masks_by_size(n: int, start: int, stop: int) -> dict[int, npt.NDArray
     if lo >= hi:
         return {}
     masks = np.arange(lo, hi, dtype=np.int64)
-    counts = _popcount(masks, n)
+    counts = popcount(masks, n)
     result: dict[int, npt.NDArray[np.int64]] = {}
     for k in range(1, n + 1):
         sel = masks[counts == k]

@@ -30,6 +30,7 @@ import networkx as nx
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from . import numerics as _policy
 from .exceptions import DimensionError, IllPosedError
 
 __all__ = [
@@ -43,9 +44,9 @@ __all__ = [
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
 
-#: ``Sigma_I`` is well-posed when the reciprocal 2-norm condition number
-#: ``sigma_min / sigma_max`` of ``I - Z_I M_II`` exceeds this value.
-WELL_POSED_RTOL = 1e-10
+#: Below this reciprocal condition number of ``I - Z_I M_II`` the exact determinant
+#: decides well-posedness (see :mod:`retro_lmi.numerics`).
+WELL_POSED_RTOL = _policy.WELL_POSED_RTOL
 
 FloatArray = NDArray[np.float64]
 
@@ -653,21 +654,37 @@ class SubNetwork:
         s = np.linalg.svd(self.phi, compute_uv=False)
         return float(s[-1] / s[0]) if s[0] > 0 else 0.0
 
-    def is_well_posed(self, rtol: float = WELL_POSED_RTOL) -> bool:
-        """Whether ``I - Z_I M_II`` is invertible: ``rcond > rtol``.
+    def is_well_posed(self, rtol: float | None = WELL_POSED_RTOL) -> bool:
+        """Whether ``I - Z_I M_II`` is invertible.
+
+        By structure first (an acyclic channel graph of ``Z_I M_II`` makes it unit
+        triangular after a permutation), then by its singular values
+        (``sigma_min / sigma_max > rtol``), and below that threshold by its exact
+        determinant in rational arithmetic (:mod:`retro_lmi.numerics`).
 
         Parameters
         ----------
-        rtol : float
-            Threshold on ``sigma_min / sigma_max`` (default :data:`WELL_POSED_RTOL`).
+        rtol : float, optional
+            Threshold on ``sigma_min / sigma_max`` (default: the size-relative
+            :func:`~retro_lmi.numerics.singular_rtol`).
         """
-        return self.well_posedness_rcond() > rtol
+        if self.phi.size == 0:
+            return True
+        if _policy.structurally_invertible(self.Z != 0, self.M != 0):
+            return True
+        thr = max(_policy.singular_rtol(self.phi.shape[0]),
+                  _policy.WELL_POSED_RTOL if rtol is None else rtol)
+        rc = self.well_posedness_rcond()
+        if rc > thr or rc > _policy.singular_rtol(self.phi.shape[0]):
+            return True
+        return _policy.exact_det_is_zero(self.Z, self.M) is False
 
     def _solve_phi(self, rhs: FloatArray) -> FloatArray:
         if not self.is_well_posed():
             raise IllPosedError(
                 f"sub-network {list(self.ids)} is ill-posed: I - Z_I M_II is singular "
-                f"(rcond = {self.well_posedness_rcond():.3g} <= {WELL_POSED_RTOL:g})"
+                f"(rcond = {self.well_posedness_rcond():.3g}; exact determinant 0 or not "
+                "computable)"
             )
         if rhs.shape[0] == 0:
             return rhs.copy()
@@ -699,13 +716,40 @@ class SubNetwork:
         """``D_I + E_I M_II (I - Z_I M_II)^{-1} U_I`` (reference feedthrough)."""
         return self.D + self.E @ self.M @ self.w_map[1]
 
+    def blocks(self) -> list[tuple[int, ...]]:
+        """The strongly connected components of the coupling graph restricted to the
+        members (network positions), in a topological order of the condensation:
+        ``A_cl(I)`` is block triangular over them."""
+        g = self.network.graph.subgraph(self.members)
+        cond = nx.condensation(g)
+        return [tuple(sorted(int(x) for x in cond.nodes[c]["members"]))
+                for c in nx.topological_sort(cond)]
+
+    def abscissa_bounds(self, margin: float = 0.0) -> _policy.AbscissaBounds:
+        """Spectral abscissa of ``A_cl(I)`` with an enclosure, evaluated block by block
+        over :meth:`blocks` (the largest over the diagonal blocks), see
+        :func:`retro_lmi.numerics.abscissa_bounds`."""
+        vals, los, ups, conds = [], [], [], []
+        for blk in self.blocks():
+            sub = self.network.subnetwork(blk)
+            b = _policy.abscissa_bounds(sub.A_cl[None], margin=margin)
+            vals.append(b.value[0])
+            los.append(b.lower[0])
+            ups.append(b.upper[0])
+            conds.append(b.condition[0])
+        return _policy.AbscissaBounds(np.array([max(vals)]), np.array([max(los)]),
+                                      np.array([max(ups)]), np.array([max(conds)]))
+
     def spectral_abscissa(self) -> float:
-        """Largest real part of the eigenvalues of ``A_cl(I)``."""
-        return float(np.max(np.linalg.eigvals(self.A_cl).real))
+        """Largest real part of the eigenvalues of ``A_cl(I)``, taken over the diagonal
+        blocks of its strongly connected components (exact block triangular structure;
+        eigenvalues of a whole non-normal cascade can be far off)."""
+        return float(self.abscissa_bounds().value[0])
 
     def is_stable(self, margin: float = 0.0) -> bool:
-        """Whether ``A_cl(I)`` is Hurwitz with ``spectral_abscissa() < -margin``."""
-        return self.spectral_abscissa() < -margin
+        """Whether ``A_cl(I)`` is provably Hurwitz with abscissa ``< -margin`` (False
+        when the arithmetic cannot decide; see :meth:`abscissa_bounds`)."""
+        return bool(self.abscissa_bounds(margin).classify(margin)[0] == _policy.STABLE)
 
     def to_statespace(self) -> Any:
         """``Sigma_I`` as a :class:`control.StateSpace` from ``r_I`` to ``y_I``.

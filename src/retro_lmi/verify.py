@@ -6,15 +6,21 @@ For given gains ``H_i`` the same gains are evaluated three ways on every sub-net
 * ``zero``: ``H_i = 0``; the error matrix is the plant's ``A_cl(I)``;
 * ``conventional``: the gains in eq. 2; error matrix ``A_cl(I) + H_I C_cl(I)``;
 * ``retrofit``: the gains in eq. 6; the explicit (untransformed) error system in
-  ``(e, chi)`` of :mod:`retro_lmi.observers.realize`, whose spectrum is checked
-  against the theorem ``spec A_cl(I) U spec(A_i + H_i C_i)`` (``theorem_max_error``,
-  relative, after an optimal matching of the two eigenvalue lists), and the retrofit
-  condition ``G_{omega(mu,nu)} K_i = 0`` of every subsystem by its Markov parameters.
+  ``(e, chi)``. In the coordinates ``(e - chi, chi)`` it is block triangular,
+  ``[[A_cl(I), 0], [H_I C_cl(I), blkdiag(A_i + H_i C_i)]]``: this structure is checked
+  on every sub-network (``theorem_max_error``: the largest norm of the block that must
+  vanish and of the deviations of the diagonal blocks, relative to the norm of the
+  error matrix), and the spectrum is then taken block by block, never by matching two
+  eigenvalue lists. The retrofit condition ``G_{omega(mu,nu)} K_i = 0`` of every
+  subsystem is checked by its Markov parameters.
 
 All three error matrices are block triangular over the strongly connected components
-of ``G[I]`` (as ``A_cl(I)`` is), so the ``exact`` method (strongly connected
-sub-networks) finds the worst abscissa over all ``2^N - 1`` subsets; ``brute`` lists
-them all.
+of ``G[I]`` (as ``A_cl(I)`` is), so every abscissa is the largest over the diagonal
+blocks of the components, each with the enclosure of
+:func:`retro_lmi.numerics.abscissa_bounds`; a sub-network is stable, unstable or
+undecided by those enclosures. The ``exact`` method (strongly connected sub-networks)
+covers all ``2^N - 1`` subsets; ``brute`` lists them all, splitting each into its
+components with bitsets.
 """
 
 from __future__ import annotations
@@ -25,17 +31,36 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+import networkx as nx
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import linear_sum_assignment
 
 from . import subsets as _subsets
+from .exceptions import InvalidOptionError
 from .io import check_gains
-from .kernels import ClosedLoopBatch, closed_loop_batches, spectral_abscissa_batch
+from .kernels import (
+    ComponentValues,
+    adjacency_bitmasks,
+    bounds_where,
+    closed_loop_batches,
+    combine_components,
+    component_masks,
+    rows_to_masks,
+)
+from .numerics import (
+    BLOCK_ZERO_RTOL,
+    DEFAULT_MARGIN,
+    FAILS,
+    UNDECIDED_TEXT,
+    WELL_POSED_RTOL,
+    AbscissaBounds,
+    abscissa_bounds,
+    classify,
+)
 from .observers.realize import retrofit_condition_markov
 from .parallel import map_chunks
-from .resilience import DEFAULT_MARGIN, _Summary, summarise_values
-from .system import WELL_POSED_RTOL, Network, block_diag
+from .resilience import _Summary, summarise_mask_range, summarise_values
+from .system import Network, block_diag
 
 __all__ = [
     "DesignVerification",
@@ -62,7 +87,7 @@ class DesignVerification:
     worst_subset : list of str
         Fewest-member sub-network attaining it.
     n_unstable : int
-        Sub-networks (of those checked) with unstable error dynamics.
+        Sub-networks (of those checked) with provably unstable error dynamics.
     smallest_unstable : list of str or None
     subsets_checked : int
     full_abscissa : float
@@ -70,10 +95,15 @@ class DesignVerification:
     local_abscissa : dict or None
         ``retrofit``: spectral abscissa of ``A_i + H_i C_i`` per id.
     theorem_max_error : float or None
-        ``retrofit``: largest relative distance between the eq. 6 error spectrum and
-        ``spec A_cl(I) U spec(A_i + H_i C_i)`` over the sub-networks checked.
+        ``retrofit``: largest relative size of the block of the ``(e - chi, chi)`` form
+        that must vanish, and of the deviations of its diagonal blocks from ``A_cl(I)``
+        and ``blkdiag(A_i + H_i C_i)``, over the sub-networks checked.
     retrofit_condition_max : float or None
         ``retrofit``: largest relative Markov parameter of ``G_{omega(mu,nu)} K_i``.
+    n_undecided : int
+        Sub-networks whose stability the arithmetic could not decide.
+    undecided_subset : list of str or None
+        One of them.
     """
 
     design: str
@@ -86,18 +116,33 @@ class DesignVerification:
     local_abscissa: dict[str, float] | None = None
     theorem_max_error: float | None = None
     retrofit_condition_max: float | None = None
+    n_undecided: int = 0
+    undecided_subset: list[str] | None = None
+
+    @property
+    def status(self) -> str:
+        """``"stable"`` (on every checked sub-network), ``"unstable"`` (on
+        :attr:`n_unstable` of them) or ``"undecided"`` (none unstable, some undecided)."""
+        if self.n_unstable:
+            return "unstable"
+        if self.n_undecided or self.subsets_checked == 0:
+            return "undecided"
+        return "stable"
 
     @property
     def stable_everywhere(self) -> bool:
-        """No checked sub-network has unstable error dynamics."""
-        return self.n_unstable == 0 and self.subsets_checked > 0
+        """Every checked sub-network has provably stable error dynamics."""
+        return self.status == "stable"
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict (keys of the ``retro-lmi verify --json`` contract)."""
         d: dict[str, Any] = {
+            "status": self.status,
             "worst_abscissa": _num(self.worst_abscissa),
             "worst_subset": list(self.worst_subset),
             "n_unstable": self.n_unstable,
+            "n_undecided": self.n_undecided,
+            "undecided_subset": self.undecided_subset,
             "smallest_unstable": self.smallest_unstable,
             "subsets_checked": self.subsets_checked,
             "full_abscissa": _num(self.full_abscissa),
@@ -128,8 +173,11 @@ class VerificationReport:
     subsets_total : int
         ``2^N - 1``.
     n_ill_posed : int
-        Ill-posed sub-networks skipped.
+        Ill-posed sub-networks found (no observer can run on them).
     seconds : float
+    notes : list of str
+    ill_posed_subsets : list of list of str
+        Ill-posed sub-networks (the strongly connected ones for ``exact``).
     """
 
     results: dict[str, DesignVerification]
@@ -138,40 +186,61 @@ class VerificationReport:
     n_ill_posed: int
     seconds: float
     notes: list[str] = field(default_factory=list)
+    ill_posed_subsets: list[list[str]] = field(default_factory=list)
 
     def __getitem__(self, key: str) -> DesignVerification:
         return self.results[key]
 
+    @property
+    def verdict(self) -> str:
+        """``"verified"``, ``"fails"`` or ``"undecided"`` for the retrofit design (or, when
+        it was not verified, for every design asked for): fails when a sub-network is
+        ill-posed, the error dynamics are unstable on one, or the eq. 6 structure check
+        fails; undecided when a sub-network could not be decided."""
+        designs = [self.results["retrofit"]] if "retrofit" in self.results else \
+            list(self.results.values())
+        if self.n_ill_posed or any(d.status == "unstable" for d in designs):
+            return FAILS
+        r = self.results.get("retrofit")
+        if r is not None and not (r.theorem_max_error or 0.0) <= BLOCK_ZERO_RTOL:
+            return FAILS
+        if r is not None and not (r.retrofit_condition_max or 0.0) <= BLOCK_ZERO_RTOL:
+            return FAILS
+        if any(d.status == "undecided" for d in designs):
+            return UNDECIDED_TEXT
+        return "verified"
+
+    @property
+    def passed(self) -> bool:
+        """The verdict is ``"verified"``."""
+        return self.verdict == "verified"
+
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready dict: one object per design, plus ``method``, ``subsets_total``,
-        ``n_ill_posed``, ``seconds``."""
+        """JSON-ready dict: one object per design, plus ``verdict``, ``method``,
+        ``subsets_total``, ``n_ill_posed``, ``ill_posed_subsets``, ``seconds``,
+        ``notes``."""
         d: dict[str, Any] = {k: v.to_dict() for k, v in self.results.items()}
-        d.update(method=self.method, subsets_total=self.subsets_total,
-                 n_ill_posed=self.n_ill_posed, seconds=self.seconds, notes=self.notes)
+        d.update(verdict=self.verdict, method=self.method, subsets_total=self.subsets_total,
+                 n_ill_posed=self.n_ill_posed, ill_posed_subsets=self.ill_posed_subsets,
+                 seconds=self.seconds, notes=self.notes)
         return d
-
-
-def _spectrum_error(got: NDArray[np.complex128], want: NDArray[np.complex128]) -> float:
-    """Largest relative distance after an optimal one-to-one matching."""
-    if got.size == 0:
-        return 0.0
-    cost = np.abs(got[:, None] - want[None, :])
-    r, c = linear_sum_assignment(cost)
-    return float(np.max(cost[r, c] / np.maximum(1.0, np.abs(want[c]))))
 
 
 def _stack_blocks(rows_of_blocks: Sequence[Sequence[FloatArray]]) -> FloatArray:
     return np.concatenate([np.concatenate(list(r), axis=2) for r in rows_of_blocks], axis=1)
 
 
+DESIGNS = ("zero", "conventional", "retrofit")
+
+
 def verify_gains(
     network: Network,
     gains: Mapping[str, ArrayLike],
     *,
-    designs: Iterable[str] = ("zero", "conventional", "retrofit"),
+    designs: Iterable[str] = DESIGNS,
     method: Literal["auto", "exact", "brute"] = "auto",
     margin: float = DEFAULT_MARGIN,
-    rtol: float = WELL_POSED_RTOL,
+    rtol: float | None = WELL_POSED_RTOL,
     max_brute: int = 22,
     jobs: int = 1,
     backend: str = "auto",
@@ -191,7 +260,7 @@ def verify_gains(
     margin : float
         Stable means abscissa ``< -margin``.
     rtol : float
-        Well-posedness threshold.
+        Well-posedness threshold (see :func:`~retro_lmi.kernels.closed_loop_batches`).
     max_brute : int
         ``brute`` refuses larger N.
     jobs, backend, scheduler
@@ -208,24 +277,27 @@ def verify_gains(
     >>> from retro_lmi.observers.designs import retrofit_design
     >>> net = radial_feeder(4)
     >>> rep = verify_gains(net, retrofit_design(net).gains)
-    >>> rep["retrofit"].n_unstable, rep["retrofit"].subsets_checked
-    (0, 15)
-    >>> bool(rep["retrofit"].theorem_max_error < 1e-8)
+    >>> rep["retrofit"].status, rep["retrofit"].subsets_checked, rep.verdict
+    ('stable', 15, 'verified')
+    >>> bool(rep["retrofit"].theorem_max_error < 1e-12)
     True
     """
     t0 = time.perf_counter()
     check_gains(network, gains)
     wanted = list(designs)
     for d in wanted:
-        if d not in ("zero", "conventional", "retrofit"):
-            raise ValueError(f"design {d!r}: verify zero, conventional or retrofit")
+        if d not in DESIGNS:
+            raise InvalidOptionError(f"design {d!r}: verify zero, conventional or retrofit")
+    if not (isinstance(margin, int | float) and math.isfinite(margin) and margin >= 0):
+        raise InvalidOptionError(f"margin == {margin!r}, must be a finite number >= 0")
     if method == "auto":
         method = "brute" if network.N <= AUTO_BRUTE_UP_TO else "exact"
     Hblob = {k: np.asarray(gains[k], dtype=float) for k in network.ids}
     if method == "brute":
         if network.N > max_brute:
-            raise ValueError(f"brute-force verification over 2^{network.N} - 1 subsets "
-                             f"refused (N > max_brute = {max_brute}); use method='exact'")
+            raise InvalidOptionError(
+                f"brute-force verification over 2^{network.N} - 1 subsets refused "
+                f"(N > max_brute = {max_brute}); use method='exact'")
         tasks: Iterable[Any] = (
             (k, (("masks", start, start + (1 << 16)), Hblob, wanted, margin, rtol))
             for k, start in enumerate(range(1, 1 << network.N, 1 << 16)))
@@ -234,115 +306,216 @@ def verify_gains(
                  enumerate(_subsets.chunked(
                      _subsets.strongly_connected_subsets(network.graph), 4096)))
     else:
-        raise ValueError(f"method == {method!r}, must be auto, exact or brute")
+        raise InvalidOptionError(f"method == {method!r}, must be auto, exact or brute")
 
     summaries = {d: _Summary() for d in wanted}
     theorem_err = 0.0
-    n_ill = 0
     for _, part in map_chunks(network, _verify_chunk, tasks, jobs=jobs, backend=backend,
                               scheduler=scheduler):
-        sums, err, ill = part
+        sums, err = part
         theorem_err = max(theorem_err, err)
-        n_ill += ill
         for d in wanted:
             summaries[d].merge(sums[d])
-    Hmats, Hfull, st, local_eigs = _prepare(network, Hblob)
-
-    full = tuple(range(network.N))
-    (fb,) = list(closed_loop_batches(network, [full], rtol=rtol, with_output=True))
-    full_alpha = _batch_abscissas(fb, wanted, Hfull, st, local_eigs, network)
+    Hmats = _gain_blocks(network, Hblob)
+    local = _local_bounds(network, Hmats, margin)
+    full = _full_network_values(network, Hmats, local, wanted, margin, rtol)
     ids = network.ids
+
+    def names(sub: tuple[int, ...] | None) -> list[str] | None:
+        return None if sub is None else [ids[k] for k in sub]
+
     results = {}
     for d in wanted:
         s = summaries[d]
-        worst = s.worst_subset
         res = DesignVerification(
             design=d, worst_abscissa=s.worst_value,
-            worst_subset=[ids[k] for k in worst] if worst else [],
+            worst_subset=names(s.worst_subset) or [],
             n_unstable=s.n_unstable,
-            smallest_unstable=[ids[k] for k in s.smallest_unstable[0]]
-            if s.smallest_unstable else None,
+            smallest_unstable=names(s.smallest_unstable[0]) if s.smallest_unstable else None,
             subsets_checked=s.checked,
-            full_abscissa=float(full_alpha[d][0]) if fb.well_posed[0] else math.nan,
+            full_abscissa=full[d],
+            n_undecided=s.n_undecided,
+            undecided_subset=names(s.undecided[0]) if s.undecided else None,
         )
         if d == "retrofit":
-            res.local_abscissa = {k: float(np.max(v.real)) for k, v in local_eigs.items()}
+            res.local_abscissa = {ids[k]: float(local.value[k]) for k in range(network.N)}
             res.theorem_max_error = theorem_err
             res.retrofit_condition_max = max(
-                retrofit_condition_markov(s_.A, s_.W, Hmats[s_.id])
-                for s_ in network.subsystems)
+                retrofit_condition_markov(s_.A, s_.W, Hmats[k])
+                for k, s_ in enumerate(network.subsystems))
         results[d] = res
+    first = summaries[wanted[0]] if wanted else _Summary()
     notes = []
-    if n_ill:
-        notes.append(f"{n_ill} ill-posed sub-networks skipped")
-    return VerificationReport(results, method, _subsets.total_subsets(network.N), n_ill,
-                              time.perf_counter() - t0, notes)
+    if first.n_ill_posed:
+        notes.append(f"{first.n_ill_posed:,} ill-posed sub-networks: no observer can run "
+                     "on them, so the verification fails")
+    return VerificationReport(results, method, _subsets.total_subsets(network.N),
+                              first.n_ill_posed, time.perf_counter() - t0, notes,
+                              [[ids[k] for k in sub] for sub in first.ill_posed])
 
 
-def _prepare(network: Network, Hmats: Mapping[str, FloatArray]) -> tuple[Any, ...]:
-    Hfull = block_diag([Hmats[k] for k in network.ids])
-    local_eigs = {s.id: np.asarray(np.linalg.eigvals(s.A + Hmats[s.id] @ s.C), dtype=complex)
-                  for s in network.subsystems}
-    return Hmats, Hfull, network.stacked, local_eigs
+def _gain_blocks(network: Network, Hmats: Mapping[str, FloatArray]) -> list[FloatArray]:
+    return [np.asarray(Hmats[k], dtype=float) for k in network.ids]
+
+
+def _local_bounds(network: Network, H: Sequence[FloatArray], margin: float
+                  ) -> AbscissaBounds:
+    """Abscissa enclosures of ``A_i + H_i C_i`` per subsystem (network order)."""
+    n = network.N
+    value, lower, upper, cond = (np.empty(n) for _ in range(4))
+    for k, s in enumerate(network.subsystems):
+        m = s.A + H[k] @ s.C
+        scale = float(np.linalg.norm(s.A)) + float(np.linalg.norm(H[k])) * float(
+            np.linalg.norm(s.C))
+        b = abscissa_bounds(m[None], np.array([scale]), margin=margin)
+        value[k], lower[k], upper[k], cond[k] = b.value[0], b.lower[0], b.upper[0], \
+            b.condition[0]
+    return AbscissaBounds(value, lower, upper, cond)
+
+
+def _frob(stack: FloatArray) -> FloatArray:
+    return np.asarray(np.sqrt(np.sum(stack * stack, axis=(-2, -1))), dtype=float)
+
+
+def _component_values(network: Network, comps: NDArray[np.int64] | Sequence[Any],
+                      H: Sequence[FloatArray], local: AbscissaBounds,
+                      wanted: Sequence[str], margin: float, rtol: float | None
+                      ) -> tuple[dict[str, ComponentValues], float]:
+    """Per design, the verdict data of strongly connected sub-networks (given as sorted
+    unique bitmasks, or as position tuples when ``N > 62``), and the largest relative
+    error of the eq. 6 structure check."""
+    if isinstance(comps, np.ndarray):
+        groups: Any = {}
+        from .kernels import masks_to_rows
+
+        for k, (rows, _) in masks_to_rows(comps, network.N).items():
+            groups[k] = rows
+        keys = comps
+    else:
+        groups = list(comps)
+        keys = np.arange(len(groups), dtype=np.int64)
+    u = keys.size
+    out = {d: [np.full(u, np.nan), np.full(u, -np.inf), np.full(u, np.inf)] for d in wanted}
+    ill = np.zeros(u, dtype=bool)
+    err = 0.0
+    Hfull = block_diag(list(H))
+    st = network.stacked
+    for b in closed_loop_batches(network, groups, rtol=rtol, with_output=True):
+        if isinstance(comps, np.ndarray):
+            sel = np.searchsorted(keys, rows_to_masks(b.rows))
+        else:
+            index = {tuple(int(x) for x in g): i for i, g in enumerate(groups)}
+            sel = np.array([index[tuple(int(x) for x in r)] for r in b.rows], dtype=np.int64)
+        ok = b.well_posed
+        ill[sel] = ~ok
+        assert b.C_cl is not None and b.x_index is not None and b.y_index is not None
+        ix, iy = b.x_index, b.y_index
+        plant = bounds_where(b.A_cl, ok, b.scale, margin)
+        if "zero" in wanted:
+            for t, arr in enumerate((plant.value, plant.lower, plant.upper)):
+                out["zero"][t][sel] = arr
+        if not np.any(ok):
+            continue
+        Hb = Hfull[ix[:, :, None], iy[:, None, :]]
+        Acl = np.where(ok[:, None, None], b.A_cl, 0.0)
+        Ccl = np.where(ok[:, None, None], b.C_cl, 0.0)
+        HC = Hb @ Ccl
+        if "conventional" in wanted:
+            assert b.scale is not None
+            sc = b.scale + _frob(Hb) * _frob(np.abs(Ccl))
+            conv = bounds_where(Acl + HC, ok, sc, margin)
+            for t, arr in enumerate((conv.value, conv.lower, conv.upper)):
+                out["conventional"][t][sel] = arr
+        if "retrofit" in wanted:
+            Aloc = st["A"][ix[:, :, None], ix[:, None, :]]
+            Cloc = st["C"][iy[:, :, None], ix[:, None, :]]
+            err = max(err, _retrofit_structure_error(Acl[ok], Ccl[ok], Hb[ok], Aloc[ok],
+                                                     Cloc[ok]))
+            # spectrum = spec A_cl(I) U spec(A_i + H_i C_i), block by block
+            member = np.zeros((b.rows.shape[0], network.N), dtype=bool)
+            member[np.arange(b.rows.shape[0])[:, None], b.rows] = True
+            vals = []
+            for t, (pa, la) in enumerate(zip((plant.value, plant.lower, plant.upper),
+                                             (local.value, local.lower, local.upper),
+                                             strict=True)):
+                loc = np.where(member, la[None, :], -np.inf).max(axis=1)
+                v = np.maximum(pa, loc)
+                v[~ok] = (np.nan, -np.inf, np.inf)[t]
+                vals.append(v)
+            for t in range(3):
+                out["retrofit"][t][sel] = vals[t]
+    res = {}
+    for d in wanted:
+        v, lo, up = out[d]
+        code = classify(lo, up, margin)
+        res[d] = ComponentValues(keys, v, lo, up, code, ill.copy())
+    return res, err
+
+
+def _retrofit_structure_error(Acl: FloatArray, Ccl: FloatArray, H: FloatArray,
+                              Aloc: FloatArray, Cloc: FloatArray) -> float:
+    """Largest relative deviation of the eq. 6 error matrix from its block triangular
+    form in the coordinates ``(e - chi, chi)``."""
+    if Acl.shape[0] == 0:
+        return 0.0
+    HC = H @ Ccl
+    HCd = H @ (Cloc - Ccl)
+    E11, E12, E21, E22 = Acl + HC, Aloc - Acl + HCd, HC, Aloc + HCd
+    T11 = E11 - E21                      # (e - chi)' in terms of e - chi
+    T12 = T11 + E12 - E22                # must vanish
+    T22 = E21 + E22                      # chi' in terms of chi
+    norm = _frob(_stack_blocks([[E11, E12], [E21, E22]]))
+    dev = np.maximum.reduce([_frob(T12), _frob(T11 - Acl), _frob(T22 - (Aloc + H @ Cloc))])
+    return float(np.max(dev / np.maximum(norm, np.finfo(float).tiny)))
+
+
+def _full_network_values(network: Network, H: Sequence[FloatArray], local: AbscissaBounds,
+                         wanted: Sequence[str], margin: float, rtol: float | None
+                         ) -> dict[str, float]:
+    """Abscissa of each design's error matrix on the full network (over the strongly
+    connected components of the coupling graph; NaN when a component is ill-posed)."""
+    comps = [tuple(sorted(int(x) for x in c))
+             for c in nx.strongly_connected_components(network.graph)]
+    vals, _ = _component_values(network, comps, H, local, wanted, margin, rtol)
+    out = {}
+    for d in wanted:
+        cv = vals[d]
+        out[d] = math.nan if cv.ill_posed.any() or not np.all(np.isfinite(cv.value)) \
+            else float(cv.value.max())
+    return out
 
 
 def _verify_chunk(network: Network, spec: tuple[Any, ...], Hmats: Mapping[str, FloatArray],
-                  wanted: Sequence[str], margin: float, rtol: float
-                  ) -> tuple[dict[str, _Summary], float, int]:
+                  wanted: Sequence[str], margin: float, rtol: float | None
+                  ) -> tuple[dict[str, _Summary], float]:
     """Summaries of one chunk (subsets or a bitmask range) for every design."""
-    _, Hfull, st, local_eigs = _prepare(network, Hmats)
-    if spec[0] == "masks":
-        chunk: Any = _subsets.subset_masks_by_size(network.N, spec[1], spec[2])
-    else:
-        chunk = spec[1]
+    H = _gain_blocks(network, Hmats)
+    local = _local_bounds(network, H, margin)
     sums = {d: _Summary() for d in wanted}
-    err = 0.0
-    ill = 0
-    for b in closed_loop_batches(network, chunk, rtol=rtol, with_output=True):
-        ill += int(np.count_nonzero(~b.well_posed))
-        alphas = _batch_abscissas(b, wanted, Hfull, st, local_eigs, network)
-        err = max(err, alphas.pop("_theorem", 0.0))
+    if spec[0] == "masks":
+        lo, hi = max(int(spec[1]), 1), min(int(spec[2]), 1 << network.N)
+        if lo >= hi:
+            return sums, 0.0
+        masks = np.arange(lo, hi, dtype=np.int64)
+        comp = component_masks(adjacency_bitmasks(network), masks)
+        uniq = np.unique(comp[comp != 0])
+        vals, err = _component_values(network, uniq, H, local, wanted, margin, rtol)
         for d in wanted:
-            sums[d].merge(summarise_values(b.rows, alphas[d], b.well_posed, margin))
-    return sums, err, ill
+            sums[d] = summarise_mask_range(network, lo, hi, combine_components(comp, vals[d]))
+        return sums, err
+    chunk = [tuple(int(x) for x in c) for c in spec[1]]
+    vals, err = _component_values(network, chunk, H, local, wanted, margin, rtol)
+    for size, idx in _by_size(chunk).items():
+        rows = np.asarray([chunk[i] for i in idx], dtype=np.int64).reshape(len(idx), size)
+        for d in wanted:
+            cv = vals[d]
+            sums[d].merge(summarise_values(rows, cv.value[idx], ~cv.ill_posed[idx],
+                                           cv.code[idx], cv.lower[idx], cv.upper[idx]))
+    return sums, err
 
 
-def _batch_abscissas(
-    b: ClosedLoopBatch,
-    wanted: Sequence[str],
-    Hfull: FloatArray,
-    st: Mapping[str, FloatArray],
-    local_eigs: Mapping[str, NDArray[np.complex128]],
-    network: Network,
-) -> dict[str, Any]:
-    """Abscissas of the requested error matrices for one batch (NaN where ill-posed)."""
-    ok = b.well_posed
-    nb = b.rows.shape[0]
-    out: dict[str, Any] = {d: np.full(nb, np.nan) for d in wanted}
-    if not np.any(ok):
-        return out
-    assert b.C_cl is not None and b.x_index is not None and b.y_index is not None
-    ix, iy = b.x_index[ok], b.y_index[ok]
-    Acl, Ccl = b.A_cl[ok], b.C_cl[ok]
-    H = Hfull[ix[:, :, None], iy[:, None, :]]
-    if "zero" in wanted:
-        out["zero"][ok] = spectral_abscissa_batch(Acl)
-    HC = H @ Ccl
-    if "conventional" in wanted:
-        out["conventional"][ok] = spectral_abscissa_batch(Acl + HC)
-    if "retrofit" in wanted:
-        Aloc = st["A"][ix[:, :, None], ix[:, None, :]]
-        Cloc = st["C"][iy[:, :, None], ix[:, None, :]]
-        HCd = H @ (Cloc - Ccl)
-        E6 = _stack_blocks([[Acl + HC, Aloc - Acl + HCd], [HC, Aloc + HCd]])
-        eig6 = np.linalg.eigvals(E6)
-        out["retrofit"][ok] = eig6.real.max(axis=-1)
-        eig_plant = np.linalg.eigvals(Acl)
-        rows = b.rows[ok]
-        worst = 0.0
-        for r in range(rows.shape[0]):
-            want = np.concatenate([eig_plant[r]] + [local_eigs[network.ids[k]]
-                                                    for k in rows[r]])
-            worst = max(worst, _spectrum_error(eig6[r], want))
-        out["_theorem"] = worst
-    return out
+def _by_size(subsets: Sequence[tuple[int, ...]]) -> dict[int, NDArray[np.int64]]:
+    groups: dict[int, list[int]] = {}
+    for i, c in enumerate(subsets):
+        groups.setdefault(len(c), []).append(i)
+    return {k: np.asarray(v, dtype=np.int64) for k, v in groups.items()}

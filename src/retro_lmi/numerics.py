@@ -1,0 +1,429 @@
+"""The one numerical policy of retro_lmi: tolerances, margins, conditioning, verdicts.
+
+Every tolerance the package uses lives here, and every other module imports it
+(python-control keeps its defaults in one registry, cvxpy its tolerances in
+``settings.py``; this is retro_lmi's). The rules:
+
+Three answers
+    A sign is *decided* only when the arithmetic decides it. Every spectral abscissa
+    comes with an interval ``[lower, upper]`` that contains the exact abscissa of the
+    exact matrix (up to the rounding made in computing the bound itself). A block is
+    **stable** when ``upper < -margin``, **unstable** when ``lower >= -margin``, and
+    **undecided** otherwise. ``margin`` is the user's decay requirement (absolute,
+    default 0: "stable" is "Hurwitz").
+Error radius of a block
+    A computed matrix ``A_hat`` differs from the exact one by the formation error
+    (``A_cl(I)`` is a product and a solve), and the QR algorithm returns the exact
+    eigenvalues of ``A_hat + E`` with ``||E|| <= c d eps ||A||``. Both are covered by
+    ``err = EIG_BACKWARD_FACTOR * d * EPS * scale`` with ``scale`` the norm of the block
+    (or the larger formation scale the caller passes: ``||A|| + ||L|| ||M|| ||Phi^-1 W||``).
+Bounds on the abscissa
+    *Numerical abscissa* (cheap, rigorous): ``alpha(A) <= lambda_max((A + A^T) / 2)``;
+    a block whose symmetric part is negative definite with room ``2 err`` is stable
+    without any eigenvector. *Bauer-Fike* (rigorous, a posteriori): with the computed
+    eigen decomposition ``V diag(lambda) V^-1`` and its residual
+    ``F = A - V diag(lambda) V^-1``, every eigenvalue of ``A`` lies within
+    ``rho = kappa_F(V) (||F||_F + err)`` of a computed one, and every connected component
+    of those discs holds at least one true eigenvalue. Hence
+    ``alpha(A) <= max Re lambda + rho`` and ``alpha(A) >= min_{j in C} Re lambda_j - rho``
+    for the component ``C`` of the rightmost computed eigenvalue. Defective and nearly
+    defective blocks get a large ``kappa(V)``, hence a wide interval: an honest
+    "undecided" rather than a wrong sign. Per-eigenvalue condition numbers
+    ``||y_i|| ||x_i|| / |y_i^* x_i|`` are reported as the conditioning estimate.
+Well-posedness
+    ``I - Z_I M_II`` is invertible *by structure* when the channel graph of the pattern
+    of ``Z_I M_II`` is acyclic (the matrix is unit triangular after a permutation: its
+    determinant is 1, whatever the values). Otherwise its singular values decide:
+    ``sigma_min > SINGULAR_FACTOR * q * EPS * sigma_max`` proves it invertible; below
+    that, or below :data:`WELL_POSED_RTOL` whichever is larger, the determinant is
+    computed exactly in rational arithmetic from the given floats (up to
+    :data:`EXACT_DET_MAX` channels): zero is ill-posed, nonzero is well-posed, and the
+    conditioning ``1 / rcond`` widens the abscissa interval of the block.
+LMI re-checks
+    A solver answer is accepted only when its inequalities hold in numpy with a margin
+    relative to the scale of the matrices (:func:`lmi_holds`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from fractions import Fraction
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = [
+    "DECAY_BISECTION_RTOL",
+    "DEFAULT_MARGIN",
+    "EIG_BACKWARD_FACTOR",
+    "EPS",
+    "EXACT_DET_MAX",
+    "FAILS",
+    "HOLDS",
+    "LMI_EPS",
+    "LMI_RTOL",
+    "LOCAL_DECAY_BISECTION_RTOL",
+    "PBH_RTOL",
+    "PSD_RTOL",
+    "RICCATI_RTOL",
+    "SCS_EPS",
+    "SINGULAR_FACTOR",
+    "STABLE",
+    "UNDECIDED",
+    "UNDECIDED_TEXT",
+    "UNSTABLE",
+    "VERDICTS",
+    "WELL_POSED_RTOL",
+    "AbscissaBounds",
+    "abscissa_bounds",
+    "classify",
+    "exact_det_is_zero",
+    "lmi_holds",
+    "lmi_tolerance",
+    "singular_rtol",
+    "structurally_invertible",
+]
+
+FloatArray = NDArray[np.float64]
+
+#: Machine epsilon of float64.
+EPS = float(np.finfo(float).eps)
+#: Backward error of the eigenvalue and formation steps: ``||E|| <= factor d EPS scale``.
+EIG_BACKWARD_FACTOR = 10.0
+#: Default decay requirement: stable means abscissa ``< -margin`` (absolute).
+DEFAULT_MARGIN = 0.0
+#: ``I - Z_I M_II`` counts as numerically singular when
+#: ``sigma_min <= SINGULAR_FACTOR * q * EPS * sigma_max`` (then the exact determinant decides).
+SINGULAR_FACTOR = 10.0
+#: Below this ``sigma_min / sigma_max`` of ``I - Z_I M_II`` (and no structure settling
+#: it), invertibility is decided by the exact determinant instead of the singular values.
+WELL_POSED_RTOL = 1e-10
+#: Exact rational determinants are computed up to this many channels.
+EXACT_DET_MAX = 40
+#: LMI re-checks: a strict inequality ``S < 0`` holds when ``max eig S <= -LMI_RTOL * scale``.
+LMI_RTOL = 1e-9
+#: Detectability (PBH): ``[A - lambda I; C]`` counts as rank deficient when its smallest
+#: singular value is ``<= PBH_RTOL * max(1, ||A||_2, ||C||_2)`` (a gain seeing that mode
+#: would need a norm of order ``1 / PBH_RTOL``).
+PBH_RTOL = 1e-9
+#: Strictness margin written into the observer LMIs (``X < 0`` as ``X <= -LMI_EPS I``,
+#: with ``P >= I``). Measured on 300 random order-2 subsystems: with 1e-6, 7 % of the
+#: CLARABEL answers failed the numpy re-check; with 1e-3, none did.
+LMI_EPS = 1e-3
+#: SCS accuracy (``eps_abs = eps_rel``) of the solver fallbacks.
+SCS_EPS = 1e-9
+#: The decay-rate bisections of the network LMI designs stop when the bracket is shorter
+#: than ``DECAY_BISECTION_RTOL * max(1, |alpha|)``.
+DECAY_BISECTION_RTOL = 1e-2
+#: The same for the local maximal-decay bisection (one small LMI per step).
+LOCAL_DECAY_BISECTION_RTOL = 1e-3
+#: Batched Riccati answers: relative residual of the Riccati equation and relative
+#: imaginary part of the solution accepted without the scipy re-solve.
+RICCATI_RTOL = 1e-8
+#: A symmetric matrix (an LQR weight, a Riccati solution) counts as positive
+#: semidefinite when ``lambda_min >= -PSD_RTOL * max(1, ||X||)``.
+PSD_RTOL = 1e-10
+
+#: A block of a structured matrix counts as zero when its norm is below this times the
+#: norm of the matrix (the eq. 6 structure check, the retrofit condition).
+BLOCK_ZERO_RTOL = 1e-10
+
+#: Per-block verdict codes.
+STABLE, UNDECIDED, UNSTABLE = 1, 0, -1
+#: The three answers of every check.
+HOLDS, FAILS, UNDECIDED_TEXT = "holds", "fails", "undecided"
+VERDICTS = (HOLDS, FAILS, UNDECIDED_TEXT)
+
+
+def singular_rtol(q: int) -> float:
+    """Threshold on ``sigma_min / sigma_max`` below which a ``q x q`` matrix is
+    numerically singular (then :func:`exact_det_is_zero` decides).
+
+    Examples
+    --------
+    >>> singular_rtol(2) < 1e-14
+    True
+    """
+    return SINGULAR_FACTOR * max(q, 1) * EPS
+
+
+def lmi_tolerance(scale: float) -> float:
+    """Margin by which a strict LMI must hold in the numpy re-check, for matrices of
+    norm ``scale``.
+
+    Examples
+    --------
+    >>> lmi_tolerance(1e3)
+    1e-06
+    """
+    return LMI_RTOL * max(float(scale), 1.0)
+
+
+def lmi_holds(S: Any, *, scale: float | None = None, required: float = 0.0
+              ) -> tuple[bool, float]:
+    """Re-check of a strict LMI ``S < -required I`` in numpy.
+
+    Parameters
+    ----------
+    S : array (symmetric part is taken)
+    scale : float, optional
+        Scale of the data the LMI was built from (default ``||S||_F``).
+    required : float
+        Requested margin (``>= 0``).
+
+    Returns
+    -------
+    (bool, float)
+        Whether ``max eig(sym S) < -required - lmi_tolerance(scale)``, and that largest
+        eigenvalue.
+
+    Examples
+    --------
+    >>> lmi_holds(-np.eye(2))
+    (True, -1.0)
+    >>> lmi_holds(np.diag([-1.0, 0.0]))[0]
+    False
+    """
+    S = np.asarray(S, dtype=float)
+    if S.size == 0:
+        return True, -math.inf
+    sy = (S + S.T) / 2
+    top = float(np.linalg.eigvalsh(sy)[-1])
+    sc = float(np.linalg.norm(sy)) if scale is None else float(scale)
+    return bool(top < -required - lmi_tolerance(sc)), top
+
+
+def structurally_invertible(z_pattern: NDArray[np.bool_], m_pattern: NDArray[np.bool_]
+                            ) -> bool:
+    """Whether ``I - Z M`` is invertible by structure alone.
+
+    The pattern of ``Z M`` (boolean product, so no value can cancel) defines a graph on
+    the interconnection channels; when it has no cycle (self-loops included), ``Z M`` is
+    nilpotent and ``I - Z M`` is unit triangular after a permutation, with determinant 1.
+
+    Examples
+    --------
+    >>> z = np.array([[False, True], [False, False]])
+    >>> structurally_invertible(z, np.eye(2, dtype=bool))
+    True
+    >>> structurally_invertible(np.ones((1, 1), bool), np.ones((1, 1), bool))
+    False
+    """
+    zm = (z_pattern.astype(np.int64) @ m_pattern.astype(np.int64)) > 0
+    q = zm.shape[0]
+    if q == 0:
+        return True
+    # nilpotent pattern <=> repeated removal of rows without entries empties the graph
+    alive = np.ones(q, dtype=bool)
+    while alive.any():
+        sub = zm[np.ix_(alive, alive)]
+        sinks = ~sub.any(axis=1)
+        if not sinks.any():
+            return False
+        idx = np.nonzero(alive)[0]
+        alive[idx[sinks]] = False
+    return True
+
+
+def exact_det_is_zero(Z: FloatArray, M: FloatArray) -> bool | None:
+    """Whether ``det(I - Z M) == 0`` exactly, in rational arithmetic on the given floats.
+
+    Returns None when the matrix is larger than :data:`EXACT_DET_MAX` (not computed).
+
+    Examples
+    --------
+    >>> exact_det_is_zero(np.ones((2, 2)) / 2, np.eye(2))
+    False
+    >>> exact_det_is_zero(np.array([[0.0, 1.0], [1.0, 0.0]]), np.array([[0.0, 1.0], [1.0, 0.0]]))
+    True
+    """
+    q = Z.shape[0]
+    if q == 0:
+        return False
+    if q > EXACT_DET_MAX:
+        return None
+    zf = [[Fraction(float(x)) for x in row] for row in Z]
+    mf = [[Fraction(float(x)) for x in row] for row in M]
+    p = M.shape[0]
+    a = [[(Fraction(1) if i == j else Fraction(0))
+          - sum((zf[i][k] * mf[k][j] for k in range(p)), Fraction(0))
+          for j in range(q)] for i in range(q)]
+    for col in range(q):
+        piv = next((r for r in range(col, q) if a[r][col] != 0), None)
+        if piv is None:
+            return True
+        a[col], a[piv] = a[piv], a[col]
+        for r in range(col + 1, q):
+            f = a[r][col] / a[col][col]
+            if f:
+                for c in range(col, q):
+                    a[r][c] -= f * a[col][c]
+    return False
+
+
+@dataclass(frozen=True)
+class AbscissaBounds:
+    """Spectral abscissas of a stack of matrices with rigorous enclosures.
+
+    Attributes
+    ----------
+    value : ndarray (b,)
+        Computed abscissa ``max Re lambda`` (``-inf`` for empty matrices).
+    lower, upper : ndarray (b,)
+        ``lower <= alpha(A) <= upper`` for the exact matrix (see the module notes);
+        ``lower`` is ``-inf`` where the cheap screen already proved ``upper`` small.
+    condition : ndarray (b,)
+        Conditioning estimate: the largest eigenvalue condition number of the block (1
+        where the screen decided; ``inf`` for a numerically singular eigenvector basis).
+    """
+
+    value: FloatArray
+    lower: FloatArray
+    upper: FloatArray
+    condition: FloatArray
+
+    def classify(self, margin: float = DEFAULT_MARGIN) -> NDArray[np.int8]:
+        """Per-block verdict: :data:`STABLE`, :data:`UNSTABLE` or :data:`UNDECIDED`."""
+        return classify(self.lower, self.upper, margin)
+
+
+def classify(lower: Any, upper: Any, margin: float = DEFAULT_MARGIN) -> NDArray[np.int8]:
+    """Verdict codes from abscissa enclosures: stable when ``upper < -margin``,
+    unstable when ``lower >= -margin``, undecided otherwise (and for NaN).
+
+    Examples
+    --------
+    >>> classify(np.array([-2.0, 0.5, -1e-3]), np.array([-1.0, 1.0, 1e-3])).tolist()
+    [1, -1, 0]
+    """
+    lo = np.asarray(lower, dtype=float)
+    up = np.asarray(upper, dtype=float)
+    out = np.zeros(lo.shape, dtype=np.int8)
+    out[up < -margin] = STABLE
+    out[lo >= -margin] = UNSTABLE
+    return out
+
+
+def _frob(stack: NDArray[Any]) -> FloatArray:
+    return np.asarray(np.sqrt(np.sum(np.abs(stack) ** 2, axis=(-2, -1))), dtype=float)
+
+
+def abscissa_bounds(stack: FloatArray, scale: FloatArray | None = None, *,
+                    margin: float = DEFAULT_MARGIN) -> AbscissaBounds:
+    """Spectral abscissa of each matrix of a ``(b, d, d)`` stack, with an enclosure.
+
+    Parameters
+    ----------
+    stack : ndarray (b, d, d)
+    scale : ndarray (b,), optional
+        Scale of the data the matrices were formed from (default: their Frobenius
+        norms); the error radius is ``EIG_BACKWARD_FACTOR * d * EPS * scale``.
+    margin : float
+        Blocks whose numerical abscissa is already below ``-margin`` (with room for the
+        error) skip the eigenvector step.
+
+    Returns
+    -------
+    AbscissaBounds
+
+    Examples
+    --------
+    A defective block (a Jordan block at -0.002) and a non-normal stable one:
+
+    >>> jordan = np.array([[-0.002, 1.0], [0.0, -0.002]])
+    >>> b = abscissa_bounds(np.stack([jordan, -np.eye(2)]))
+    >>> b.classify().tolist()
+    [1, 1]
+    >>> bool(b.lower[0] <= -0.002 <= b.upper[0])
+    True
+    """
+    stack = np.asarray(stack, dtype=float)
+    nb = stack.shape[0]
+    d = stack.shape[-1] if stack.ndim == 3 else 0
+    if nb == 0 or d == 0:
+        empty = np.full(nb, -np.inf)
+        return AbscissaBounds(empty, empty.copy(), empty.copy(), np.ones(nb))
+    if not np.all(np.isfinite(stack)):
+        raise ValueError("abscissa_bounds: the matrices hold NaN or infinite entries")
+    norm = _frob(stack)
+    sc = norm if scale is None else np.maximum(norm, np.asarray(scale, dtype=float))
+    err = EIG_BACKWARD_FACTOR * d * EPS * sc
+    # tier 1: numerical abscissa (no eigenvector needed when it decides)
+    sym = (stack + np.swapaxes(stack, -1, -2)) / 2
+    upper = np.linalg.eigvalsh(sym)[:, -1] + 2 * err
+    lam = np.linalg.eigvals(stack)
+    value = lam.real.max(axis=-1)
+    lower = np.full(nb, -np.inf)
+    cond = np.ones(nb)
+    # tier 2: Henrici's bound from the departure from normality (eigenvalues only)
+    dep2 = np.maximum(norm**2 - np.sum(np.abs(lam) ** 2, axis=-1), 0.0)
+    rad = _henrici_radius(err, np.sqrt(dep2), d)
+    upper = np.minimum(upper, value + rad)
+    decided = (upper < -margin) | (value - rad >= -margin)
+    todo = np.nonzero(~decided)[0]
+    # tier 3: Bauer-Fike with the computed eigenvectors, where still undecided
+    if todo.size:
+        A = stack[todo]
+        lam3, V = np.linalg.eig(A)
+        Vinv = _batched_inverse(V)
+        kappa = _frob(V) * _frob(Vinv)
+        F = A - (V * lam3[:, None, :]) @ Vinv
+        rho = kappa * (_frob(F) + err[todo])
+        rho[~np.isfinite(rho)] = np.inf
+        rbest = np.minimum(rho, rad[todo])
+        lam[todo] = lam3
+        value[todo] = lam3.real.max(axis=-1)
+        upper[todo] = np.minimum(upper[todo], value[todo] + rbest)
+        rad[todo] = rbest
+        ci = np.linalg.norm(Vinv, axis=-1) * np.linalg.norm(V, axis=-2)
+        cond[todo] = np.where(np.isfinite(kappa), ci.max(axis=-1), np.inf)
+    # lower bounds where they can matter (not proved stable)
+    for t in np.nonzero(upper >= -margin)[0]:
+        lower[t] = _component_lower(lam[t], float(rad[t]))
+    return AbscissaBounds(value, lower, upper, cond)
+
+
+def _henrici_radius(err: FloatArray, dep: FloatArray, d: int) -> FloatArray:
+    """Henrici: every eigenvalue of ``A + E`` is within ``max(theta, theta^(1/d))`` of
+    one of ``A``, ``theta = ||E|| sum_{k<d} dep^k`` (``dep``: departure from normality,
+    the Frobenius norm of the strictly upper part of a Schur form)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        geo = np.where(np.isclose(dep, 1.0), float(d),
+                       (dep**d - 1.0) / np.where(dep == 1.0, 1.0, dep - 1.0))
+        theta = err * np.where(dep == 0, 1.0, geo)
+        out = np.maximum(theta, theta ** (1.0 / d))
+    return np.where(np.isfinite(out), out, np.inf)
+
+
+def _batched_inverse(V: NDArray[np.complex128]) -> NDArray[np.complex128]:
+    """``V^-1`` per matrix (``inf`` entries for an exactly singular ``V``)."""
+    try:
+        return np.asarray(np.linalg.inv(V))
+    except np.linalg.LinAlgError:
+        out = np.empty_like(V)
+        for k in range(V.shape[0]):
+            try:
+                out[k] = np.linalg.inv(V[k])
+            except np.linalg.LinAlgError:
+                out[k] = np.inf
+        return out
+
+
+def _component_lower(lam: NDArray[np.complex128], rho: float) -> float:
+    """Lower bound on the abscissa: the component of overlapping discs (radius ``rho``)
+    around the rightmost computed eigenvalue holds a true eigenvalue."""
+    if not math.isfinite(rho):
+        return -math.inf
+    start = int(np.argmax(lam.real))
+    member = np.zeros(lam.size, dtype=bool)
+    member[start] = True
+    frontier = [start]
+    while frontier:
+        k = frontier.pop()
+        near = (np.abs(lam - lam[k]) <= 2 * rho) & ~member
+        idx = np.nonzero(near)[0]
+        member[idx] = True
+        frontier.extend(int(i) for i in idx)
+    return float(lam.real[member].min() - rho)
