@@ -246,16 +246,31 @@ def _closed_loop_part(network: Network, rows: IntArray, rtol: float | None,
     acl = np.full_like(A, np.nan)
     ccl = None if C is None else np.full_like(C, np.nan)
     scale = np.full(b, np.inf)
-    if np.any(ok):
-        x = M[ok] @ np.linalg.solve(phi[ok], W[ok])
-        acl[ok] = A[ok] + L[ok] @ x
-        absx = _frob_rows(np.abs(A[ok]) + np.abs(L[ok]) @ np.abs(x))
-        with np.errstate(invalid="ignore", over="ignore"):
-            scale[ok] = absx * np.where(amplify[ok] > 1.0, amplify[ok], 1.0)
+    # rows that are invertible but singular to working precision cannot be formed:
+    # placeholders with an infinite error scale (interval (-inf, inf): undecided)
+    vague = ok & ~np.isfinite(amplify)
+    acl[vague] = 0.0
+    if ccl is not None:
+        ccl[vague] = 0.0
+    form = ok & np.isfinite(amplify)
+    if np.any(form):
+        x = M[form] @ _solve_rows(phi[form], W[form])
+        acl[form] = A[form] + L[form] @ x
+        absx = _frob_rows(np.abs(A[form]) + np.abs(L[form]) @ np.abs(x))
+        scale[form] = absx * np.maximum(amplify[form], 1.0)
         if ccl is not None and C is not None and iy is not None:
-            E = st["E"][iy[ok][:, :, None], iv[ok][:, None, :]]
-            ccl[ok] = C[ok] + E @ x
+            E = st["E"][iy[form][:, :, None], iv[form][:, None, :]]
+            ccl[form] = C[form] + E @ x
     return ClosedLoopBatch(rows, rcond, ok, acl, ccl, ix, iy, scale)
+
+
+def _solve_rows(phi: FloatArray, rhs: FloatArray) -> FloatArray:
+    """Batched ``phi^-1 rhs``; a row whose LU breaks down gets least squares."""
+    try:
+        return np.asarray(np.linalg.solve(phi, rhs))
+    except np.linalg.LinAlgError:
+        return np.stack([np.linalg.lstsq(p, r, rcond=None)[0] for p, r in zip(phi, rhs,
+                                                                            strict=True)])
 
 
 _STRUCT_CACHE_ATTR = "_retro_lmi_structurally_well_posed"
