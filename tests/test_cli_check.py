@@ -19,15 +19,15 @@ from typing import Any
 import networkx as nx
 import numpy as np
 import pytest
-from typer.testing import CliRunner
+from cli_helpers import assert_bad_input as _assert_bad_input
+from cli_helpers import invoke
 
 import retro_lmi
-from retro_lmi.cli import app
 
 EXAMPLES = Path(retro_lmi.__file__).parent / "examples"
 JSON_KEYS = {"assumption1", "well_posed", "worst_abscissa", "worst_subset",
              "smallest_unstable", "ill_posed_subsets", "subsets_checked", "subsets_total",
-             "method", "seconds"}
+             "method", "seconds", "verdict"}
 
 
 # ------------------------------------------------------------- independent reference
@@ -121,18 +121,14 @@ def test_reference_fragile3_matrix():
 
 # ------------------------------------------------------------------ helpers for runs
 def assert_bad_input(rc: int, stdout: str, stderr: str) -> str:
-    assert rc == 2, (rc, stdout, stderr)
-    assert "Traceback" not in stderr and "Traceback" not in stdout
-    lines = stderr.rstrip("\n").split("\n")
-    assert len(lines) == 1, stderr
-    assert lines[0].startswith("retro-lmi: error: "), stderr
-    assert stdout == ""
-    return lines[0]
+    return _assert_bad_input(rc, stdout, stderr, empty_stdout=True)
 
 
 def assert_json_contract(d: dict[str, Any]) -> None:
     assert JSON_KEYS <= set(d)
     assert isinstance(d["assumption1"], bool)
+    assert d["verdict"] in ("holds", "fails", "undecided")
+    assert d["assumption1"] is (d["verdict"] == "holds")
     assert isinstance(d["well_posed"], bool)
     assert isinstance(d["worst_abscissa"], float)
     assert isinstance(d["worst_subset"], list)
@@ -147,16 +143,6 @@ def assert_json_contract(d: dict[str, Any]) -> None:
         assert isinstance(d[k], int) and not isinstance(d[k], bool)
     assert d["method"] in ("exact", "brute", "certificate")
     assert isinstance(d["seconds"], float) and d["seconds"] >= 0
-
-
-runner = CliRunner()
-
-
-def invoke(*args: str) -> tuple[int, str, str]:
-    res = runner.invoke(app, list(args))
-    if res.exception is not None and not isinstance(res.exception, SystemExit):
-        return 99, res.stdout, f"Traceback (in-process): {res.exception!r}"
-    return res.exit_code, res.stdout, res.stderr
 
 
 # -------------------------------------------------------------- malformed system files

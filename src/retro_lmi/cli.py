@@ -1,14 +1,32 @@
 """The ``retro-lmi`` command line.
 
-Exit status: 0 success (for ``check``: Assumption 1 holds), 1 a negative verdict,
-2 bad input (a one-line error on stderr, no traceback).
+Exit status, every command (DESIGN.md section 6):
+
+* 0 (:data:`EXIT_OK`) yes: Assumption 1 holds, the gains are verified, the file is written;
+* 1 (:data:`EXIT_NEGATIVE`) no: Assumption 1 fails, a design is not stable where it
+  promised, a solver found no answer that passes the re-check;
+* 2 (:data:`EXIT_BAD_INPUT`) bad input: one line ``retro-lmi: error: ...`` naming the
+  thing. Only retro_lmi's own exceptions (:mod:`retro_lmi.exceptions`) and file errors
+  (``OSError``) are bad input;
+* 3 (:data:`EXIT_UNDECIDED`) undecided: the arithmetic or the budget could not decide;
+  the output says why and what to try;
+* 4 (:data:`EXIT_INTERNAL`) internal error, a bug: one line naming the exception
+  (``--debug`` prints the traceback). A plain ``ValueError``, ``LinAlgError``,
+  ``IndexError`` and any other exception not raised on purpose is one;
+* 130 / 143: interrupted (Ctrl-C / SIGTERM): one line saying what was saved and how to
+  resume.
+
+Every command runs inside :func:`_errors` (as a decorator or a ``with`` block), the one
+place that maps exceptions to these statuses.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import shlex
 import sys
+import traceback
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -17,49 +35,177 @@ from typing import Annotated, Any, NoReturn
 import typer
 
 from . import io as rio
-from .exceptions import (
-    DimensionError,
-    FormatError,
-    IllPosedError,
-    NotDetectableError,
-    SolverError,
-    VerificationError,
-)
+from .exceptions import RetroLMIError, SolverError, VerificationError
+from .numerics import DEFAULT_MARGIN, FAILS, HOLDS, UNDECIDED_TEXT
 from .system import Network
+
+try:  # typer >= 0.2x runs on its own copy of click
+    from typer._click import core as _click_core
+    from typer._click import exceptions as _click_exceptions
+    from typer._click.globals import get_current_context as _current_context
+except ImportError:  # pragma: no cover - older typer runs on click itself
+    from click import core as _click_core  # type: ignore[no-redef]
+    from click import exceptions as _click_exceptions  # type: ignore[no-redef]
+    from click.globals import get_current_context as _current_context  # type: ignore[no-redef]
 
 app = typer.Typer(
     add_completion=False,
     no_args_is_help=True,
     pretty_exceptions_enable=False,
-    help="Disconnection-aware attack detection: Assumption 1 checks and observer designs.",
+    help="Disconnection-aware attack detection: Assumption 1 checks and observer designs.\n\n"
+         "Exit status: 0 yes, 1 no, 2 bad input, 3 undecided, 4 internal error (a bug; "
+         "--debug prints the traceback).",
 )
 
-EXIT_OK, EXIT_NEGATIVE, EXIT_BAD_INPUT = 0, 1, 2
-BAD_INPUT = (FormatError, DimensionError, IllPosedError, NotDetectableError, ValueError,
-             OSError)
-#: Failures that are a negative answer rather than bad input (exit status 1).
-FAILED = (SolverError, VerificationError)
+#: Yes: holds, verified, written.
+EXIT_OK = 0
+#: No: fails, not stable where it promised, no verified solver answer.
+EXIT_NEGATIVE = 1
+#: Bad input: one line naming the thing, no traceback.
+EXIT_BAD_INPUT = 2
+#: Undecided: the reason and what to try.
+EXIT_UNDECIDED = 3
+#: Internal error (a bug): one line, the traceback with ``--debug``.
+EXIT_INTERNAL = 4
+#: Exit status of each verdict (``check``: holds / fails / undecided; ``verify``:
+#: verified / fails / undecided).
+EXIT_OF_VERDICT = {HOLDS: EXIT_OK, "verified": EXIT_OK, FAILS: EXIT_NEGATIVE,
+                   UNDECIDED_TEXT: EXIT_UNDECIDED}
+#: Failures that are a negative answer (exit status 1): checked before BAD_INPUT.
+FAILED: tuple[type[Exception], ...] = (SolverError, VerificationError)
+#: The user's errors (exit status 2): retro_lmi's own exceptions and file errors. A plain
+#: ``ValueError`` (``LinAlgError``, broadcasting) is a bug, not bad input.
+BAD_INPUT: tuple[type[Exception], ...] = (RetroLMIError, OSError)
+
+
+class Terminated(SystemExit):
+    """SIGTERM, raised by the handler :func:`main` installs (status ``128 + SIGTERM``),
+    so that ``finally`` blocks run (checkpoints are saved)."""
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else ""
 
 
 def _fail(message: str) -> NoReturn:
+    """One line ``retro-lmi: error: MESSAGE`` on stderr, exit status 2."""
     typer.echo(f"retro-lmi: error: {message}", err=True)
     raise typer.Exit(EXIT_BAD_INPUT)
 
 
+def _debug() -> bool:
+    """``--debug`` was given (on the root command)."""
+    ctx = _current_context(silent=True)
+    return bool(ctx is not None and ctx.find_root().params.get("debug"))
+
+
+def _internal_error(exc: BaseException) -> NoReturn:
+    what = type(exc).__name__ + (f": {_first_line(exc)}" if _first_line(exc) else "")
+    if _debug():
+        typer.echo("".join(traceback.format_exception(exc)).rstrip("\n"), err=True)
+        typer.echo(f"retro-lmi: internal error: {what} (a bug; please report it with "
+                   "the traceback above)", err=True)
+    else:
+        typer.echo(f"retro-lmi: internal error: {what} (a bug; rerun with --debug for "
+                   "the traceback)", err=True)
+    raise typer.Exit(EXIT_INTERNAL)
+
+
+def _command_line(ctx: Any) -> str:
+    """The current command as it could be typed again (the options given, not the
+    defaults)."""
+    ParameterSource = _click_core.ParameterSource
+
+    words = ["retro-lmi", ctx.info_name or ctx.command.name or ""]
+    args: list[str] = []
+    for param in ctx.command.params:
+        name = param.name or ""
+        value = ctx.params.get(name)
+        if ctx.get_parameter_source(name) in (None, ParameterSource.DEFAULT) or value is None:
+            continue
+        if getattr(param, "param_type_name", "") == "argument":
+            args += [str(v) for v in value] if isinstance(value, list | tuple) else [str(value)]
+            continue
+        flag = max(param.opts, key=len)
+        if getattr(param, "is_flag", False):
+            if value:
+                words.append(flag)
+            elif param.secondary_opts:
+                words.append(param.secondary_opts[0])
+        elif isinstance(value, list | tuple):
+            for v in value:
+                words += [flag, str(v)]
+        else:
+            words += [flag, str(value)]
+    return shlex.join(words[:2] + args + words[2:])
+
+
+def _interrupted(exc: BaseException) -> NoReturn:
+    """One line: what was saved and the command that resumes (or reruns) the run."""
+    import signal
+
+    code = exc.code if isinstance(exc, Terminated) and isinstance(exc.code, int) else (
+        128 + signal.SIGINT)
+    ctx = _current_context(silent=True)
+    params = ctx.params if ctx is not None else {}
+    checkpoint = params.get("checkpoint")
+    again = _command_line(ctx) if ctx is not None else "retro-lmi"
+    if checkpoint is not None and Path(checkpoint).is_file():
+        msg = f"interrupted; progress saved in {checkpoint}; resume with: {again}"
+    elif "checkpoint" in params:
+        msg = (f"interrupted; nothing was saved; rerun with --checkpoint FILE to make it "
+               f"resumable: {again}")
+    else:
+        msg = f"interrupted; nothing was written; rerun with: {again}"
+    typer.echo(f"retro-lmi: {msg}", err=True)
+    raise typer.Exit(code)
+
+
 @contextmanager
-def _bad_input() -> Iterator[None]:
-    """Turn user-facing errors into one line on stderr and exit status 2."""
+def _errors() -> Iterator[None]:
+    """The one map from exceptions to exit statuses, used by every command.
+
+    Use as a decorator under ``@app.command()`` or as a ``with`` block (nesting is
+    harmless: the innermost block decides):
+
+    * :data:`FAILED` (``SolverError``, ``VerificationError``): one line, exit 1;
+    * :data:`BAD_INPUT` (retro_lmi's own exceptions, ``OSError``): one line, exit 2;
+    * ``KeyboardInterrupt`` / :class:`Terminated`: one line saying what was saved and
+      the command to resume, exit 130 / 143;
+    * anything else is a bug: one line ``retro-lmi: internal error: TYPE: MESSAGE``,
+      exit 4 (with ``--debug``, the traceback first).
+
+    ``typer.Exit`` and click's own usage errors pass through unchanged.
+    """
     try:
         yield
-    except typer.Exit:
+    except (typer.Exit, typer.Abort, _click_exceptions.ClickException):
         raise
-    except BAD_INPUT as exc:
-        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        _fail(msg)
     except FAILED as exc:
-        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        typer.echo(f"retro-lmi: error: {msg}", err=True)
+        typer.echo(f"retro-lmi: error: {_first_line(exc) or type(exc).__name__}", err=True)
         raise typer.Exit(EXIT_NEGATIVE) from None
+    except BAD_INPUT as exc:
+        _fail(_first_line(exc) or type(exc).__name__)
+    except (KeyboardInterrupt, Terminated) as exc:
+        _interrupted(exc)
+    except Exception as exc:  # noqa: BLE001 - everything else is a bug: exit 4
+        _internal_error(exc)
+
+
+#: The former name of :func:`_errors` (same mapping).
+_bad_input = _errors
+
+
+@app.callback()
+def _root(
+    debug: Annotated[bool, typer.Option("--debug", help="On an internal error (exit "
+                                        "status 4), print the traceback.")] = False,
+) -> None:
+    """Disconnection-aware attack detection: Assumption 1 checks and observer designs.
+
+    Exit status: 0 yes, 1 no, 2 bad input, 3 undecided, 4 internal error (a bug).
+    """
 
 
 def _load_system(system: Path | None, example: str | None) -> Network:
@@ -74,29 +220,67 @@ def _load_system(system: Path | None, example: str | None) -> Network:
     raise AssertionError("unreachable")
 
 
-@contextmanager
-def _progress(enabled: bool, description: str, total: int | None = None
-              ) -> Iterator[Callable[[int], None] | None]:
-    """A rich progress bar on stderr (count, rate, elapsed, ETA when the total is
-    known); a no-op when disabled or when stderr is not a terminal."""
-    if not enabled or not sys.stderr.isatty():
-        yield None
-        return
-    from rich.console import Console
+def _human(x: float) -> str:
+    """A rate or a count for people: two significant digits and k / M / G.
+
+    >>> [_human(v) for v in (0.25, 7, 42.7, 999.7, 1234.5678, 98765, 2.5e6)]
+    ['0.25', '7.0', '43', '1.0k', '1.2k', '99k', '2.5M']
+    """
+    r = float(f"{x:.2g}")
+    for unit, scale in (("G", 1e9), ("M", 1e6), ("k", 1e3)):
+        if abs(r) >= scale:
+            v = r / scale
+            return f"{v:.1f}{unit}" if abs(v) < 10 else f"{v:.0f}{unit}"
+    if abs(r) < 1:
+        return f"{r:.2g}"
+    return f"{r:.1f}" if abs(r) < 10 else f"{r:.0f}"
+
+
+def _progress_columns() -> list[Any]:
+    """Columns of the CLI progress bars: description, bar, ``done/total`` (total when
+    known), the rate rounded (``1.2k/s``), elapsed time and ETA (when the total is
+    known)."""
     from rich.progress import (
         BarColumn,
-        Progress,
+        ProgressColumn,
         SpinnerColumn,
+        Task,
         TextColumn,
         TimeElapsedColumn,
         TimeRemainingColumn,
     )
+    from rich.text import Text
+
+    class Count(ProgressColumn):
+        def render(self, task: Task) -> Text:
+            done = f"{int(task.completed):,}"
+            if task.total is not None:
+                done += f"/{int(task.total):,}"
+            return Text(done, style="progress.download")
+
+    class Rate(ProgressColumn):
+        def render(self, task: Task) -> Text:
+            speed = task.finished_speed or task.speed
+            return Text("" if speed is None else f"{_human(speed)}/s",
+                        style="progress.data.speed")
+
+    return [SpinnerColumn(), TextColumn("{task.description}"), BarColumn(), Count(),
+            Rate(), TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn()]
+
+
+@contextmanager
+def _progress(enabled: bool, description: str, total: int | None = None
+              ) -> Iterator[Callable[[int], None] | None]:
+    """A rich progress bar on stderr (see :func:`_progress_columns`); a no-op when
+    disabled or when stderr is not a terminal."""
+    if not enabled or not sys.stderr.isatty():
+        yield None
+        return
+    from rich.console import Console
+    from rich.progress import Progress
 
     console = Console(stderr=True)
-    with Progress(SpinnerColumn(), TextColumn("{task.description}"), BarColumn(),
-                  TextColumn("{task.completed:,.0f}"), TextColumn("{task.speed}/s"),
-                  TimeElapsedColumn(), TimeRemainingColumn(),
-                  console=console, transient=True) as prog:
+    with Progress(*_progress_columns(), console=console, transient=True) as prog:
         task = prog.add_task(description, total=total)
 
         def advance(n: int) -> None:
@@ -121,14 +305,55 @@ JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object on 
 QuietOpt = Annotated[bool, typer.Option("--quiet", "-q", help="No progress output.")]
 
 
+def _check_parallel(jobs: int, backend: str, scheduler: str | None) -> None:
+    """``--jobs``, ``--backend``, ``--scheduler``: values and combinations."""
+    if jobs < 1:
+        _fail(f"--jobs {jobs}: must be >= 1")
+    if backend not in ("auto", "serial", "processes", "dask"):
+        _fail(f"--backend {backend!r}: use auto, serial, processes or dask")
+    if scheduler is not None and backend not in ("auto", "dask"):
+        _fail(f"--scheduler needs --backend dask (or auto), not --backend {backend}")
+    if backend == "serial" and jobs > 1:
+        _fail(f"--jobs {jobs} does not apply with --backend serial (one process); "
+              "drop one of them")
+
+
+def _check_output(path: Path | None, flag: str) -> None:
+    """An output file named by ``flag``: its folder must exist (no silent mkdir), and it
+    must not be a folder. Checked before any work is done."""
+    if path is None:
+        return
+    try:
+        rio.check_output_path(path)
+    except OSError as exc:
+        _fail(f"{flag}: {exc}")
+
+
+def _positive(value: float | None, flag: str) -> None:
+    if value is not None and not (math.isfinite(value) and value > 0):
+        _fail(f"{flag} {value}: must be a finite number > 0")
+
+
+def _fmt_num(x: float | None, spec: str = ".6g") -> str:
+    return "n/a" if x is None or not math.isfinite(x) else format(x, spec)
+
+
 @app.command()
+@_errors()
 def check(
     system: SystemArg = None,
     example: ExampleOpt = None,
     method: Annotated[str, typer.Option(help="auto | exact | brute | certificate")] = "auto",
     jobs: Annotated[int, typer.Option(help="Worker processes (>= 1).")] = 1,
     margin: Annotated[float, typer.Option(help="Stable means spectral abscissa "
-                                          "< -margin (>= 0).")] = 1e-9,
+                                          "< -margin (>= 0).")] = DEFAULT_MARGIN,
+    budget: Annotated[float, typer.Option(help="Time budget in seconds (> 0): an "
+                                          "enumeration predicted or found to take longer "
+                                          "stops with the answer undecided (exit 3).")
+                      ] = 60.0,
+    max_subsets: Annotated[int | None, typer.Option("--max-subsets", help="Enumerate at "
+                                                    "most this many sub-networks (>= 1); "
+                                                    "more needed: undecided.")] = None,
     backend: Annotated[str, typer.Option(help="auto | serial | processes | dask "
                                          "(dask: a LocalCluster of --jobs workers).")
                        ] = "auto",
@@ -141,38 +366,56 @@ def check(
     json_out: JsonOpt = False,
     quiet: QuietOpt = False,
 ) -> None:
-    """Check Assumption 1: every sub-network is well-posed and stable."""
+    """Check Assumption 1: every sub-network is well-posed and stable.
+
+    Exit status 0 holds, 1 fails, 3 undecided (with the reason and what to try).
+    """
     from .resilience import check_assumption1
 
-    net = _load_system(system, example)
-    if jobs < 1:
-        _fail(f"--jobs {jobs}: must be >= 1")
-    if not (margin >= 0 and math.isfinite(margin)):
-        _fail(f"--margin {margin}: must be a finite number >= 0")
     if method not in ("auto", "exact", "brute", "certificate"):
         _fail(f"--method {method!r}: use auto, exact, brute or certificate")
-    if backend not in ("auto", "serial", "processes", "dask"):
-        _fail(f"--backend {backend!r}: use auto, serial, processes or dask")
+    if not (math.isfinite(margin) and margin >= 0):
+        _fail(f"--margin {margin}: must be a finite number >= 0")
+    _positive(budget, "--budget")
+    if max_subsets is not None and max_subsets < 1:
+        _fail(f"--max-subsets {max_subsets}: must be >= 1")
+    _check_parallel(jobs, backend, scheduler)
+    if checkpoint is not None and method == "certificate":
+        _fail("--checkpoint does not apply with --method certificate (a certificate is "
+              "one solve, nothing to resume); drop --checkpoint or use --method exact")
+    _check_output(checkpoint, "--checkpoint")
+    net = _load_system(system, example)
     total = (2**net.N - 1) if method == "brute" and net.N <= 30 else None
-    with _bad_input(), _progress(not quiet, "checking sub-networks", total) as prog:
+    if total is not None and max_subsets is not None:
+        total = min(total, max_subsets)
+    with _progress(not quiet, "checking sub-networks", total) as prog:
         report = check_assumption1(net, method=method, jobs=jobs,  # type: ignore[arg-type]
                                    margin=margin, progress=prog, backend=backend,
                                    scheduler=scheduler, checkpoint=checkpoint,
-                                   first_failure=first_failure)
+                                   first_failure=first_failure, budget=budget,
+                                   max_subsets=max_subsets)
+    verdict = report.verdict
     if json_out:
         d = report.to_dict()
         d["system"] = net.name
         d["N"] = net.N
         _print_json(d)
     else:
-        verdict = "HOLDS" if report.holds else "FAILS"
-        typer.echo(f"Assumption 1 {verdict} for {net.name or 'system'} (N = {net.N})")
-        typer.echo(f"  method:            {report.method} ({report.seconds:.3g} s)")
+        typer.echo(f"Assumption 1 {verdict.upper()} for {net.name or 'system'} "
+                   f"(N = {net.N})")
+        if verdict == UNDECIDED_TEXT:
+            typer.echo(f"  reason:            {report.reason or 'not given'}")
+            if report.advice:
+                typer.echo(f"  try:               {report.advice}")
+            if report.undecided_subset:
+                typer.echo(f"  undecided at:      {_fmt_subset(report.undecided_subset)}")
+        typer.echo(f"  method:            {report.method} ({report.seconds:.3g} s)"
+                   + (f", decided by {report.decided_by}" if report.decided_by else ""))
         typer.echo(f"  sub-networks:      {report.subsets_checked:,} checked of "
                    f"{report.subsets_total:,}")
         kind = "upper bound" if report.worst_is_bound else "at " + _fmt_subset(
             report.worst_subset)
-        typer.echo(f"  worst abscissa:    {report.worst_abscissa:.6g} ({kind})")
+        typer.echo(f"  worst abscissa:    {_fmt_num(report.worst_abscissa)} ({kind})")
         typer.echo(f"  well-posed:        {'yes' if report.well_posed else 'no'}")
         if report.ill_posed_subsets:
             shown = ", ".join(_fmt_subset(s) for s in report.ill_posed_subsets[:5])
@@ -181,9 +424,11 @@ def check(
         if report.smallest_unstable is not None:
             typer.echo(f"  smallest unstable: {_fmt_subset(report.smallest_unstable)} "
                        f"({report.n_unstable:,} unstable sub-networks checked)")
+        if report.n_undecided:
+            typer.echo(f"  undecided:         {report.n_undecided:,} sub-networks")
         for note in report.notes:
             typer.echo(f"  note: {note}")
-    raise typer.Exit(EXIT_OK if report.holds else EXIT_NEGATIVE)
+    raise typer.Exit(EXIT_OF_VERDICT[verdict])
 
 
 def _parse_weight(text: str | None, name: str) -> Any:
@@ -339,6 +584,7 @@ def design(
 
 
 @app.command()
+@_errors()
 def verify(
     system: Annotated[Path, typer.Argument(help="System file (retro-lmi/system@1).")],
     gains: Annotated[Path, typer.Argument(help="Gains file (retro-lmi/gains@1).")],
@@ -350,34 +596,48 @@ def verify(
     json_out: JsonOpt = False,
 ) -> None:
     """Verify the same gains as zero, eq. 2 (conventional) and eq. 6 (retrofit) on
-    every sub-network. Exit 0 when the retrofit observer is stable on all of them."""
+    every sub-network.
+
+    Exit status 0 when the retrofit observer is verified (every sub-network well-posed,
+    the retrofit error stable on all of them), 1 when a sub-network is ill-posed or the
+    retrofit error is unstable somewhere, 3 when undecided.
+    """
     from .verify import verify_gains
 
-    net = _load_system(system, None)
     if method not in ("auto", "exact", "brute"):
         _fail(f"--method {method!r}: use auto, exact or brute")
-    with _bad_input():
-        if jobs < 1:
-            _fail(f"--jobs {jobs}: must be >= 1")
-        H = rio.read_gains(gains, net)
-        rep = verify_gains(net, H, method=method, jobs=jobs,  # type: ignore[arg-type]
-                           backend=backend, scheduler=scheduler)
-    ok = rep["retrofit"].stable_everywhere and (rep["retrofit"].theorem_max_error or 0) < 1e-6
+    _check_parallel(jobs, backend, scheduler)
+    net = _load_system(system, None)
+    H = rio.read_gains(gains, net)
+    rep = verify_gains(net, H, method=method, jobs=jobs,  # type: ignore[arg-type]
+                       backend=backend, scheduler=scheduler)
+    verdict = rep.verdict
+    ill = rep.ill_posed_subsets
     if json_out:
         _print_json(rep.to_dict())
     else:
         typer.echo(f"verification of {gains} on {net.name or 'system'} (N = {net.N}), "
-                   f"method {rep.method}, {rep.seconds:.3g} s")
+                   f"method {rep.method}, {rep.seconds:.3g} s: {verdict.upper()}")
+        if rep.n_ill_posed:
+            if ill:
+                shown = ", ".join(_fmt_subset(s) for s in ill[:5])
+                more = rep.n_ill_posed - min(5, len(ill))
+                shown += f" (+{more} more)" if more else ""
+            else:
+                shown = f"{rep.n_ill_posed:,} (not listed)"
+            typer.echo(f"  ill-posed sub-networks: {shown}: I - Z M is singular there, "
+                       "so no observer is defined on them (Assumption 1 fails)")
         for name, r in rep.results.items():
-            typer.echo(f"  {name:12s} worst abscissa {r.worst_abscissa:+.6g} at "
-                       f"{_fmt_subset(r.worst_subset)}; unstable {r.n_unstable:,} of "
-                       f"{r.subsets_checked:,}; full network {r.full_abscissa:+.6g}")
+            typer.echo(f"  {name:12s} {r.status}: worst abscissa "
+                       f"{_fmt_num(r.worst_abscissa, '+.6g')} at {_fmt_subset(r.worst_subset)}; "
+                       f"unstable {r.n_unstable:,} of {r.subsets_checked:,}; full network "
+                       f"{_fmt_num(r.full_abscissa, '+.6g')}")
         rr = rep["retrofit"]
-        typer.echo(f"  retrofit theorem max error {rr.theorem_max_error:.2e}, retrofit "
-                   f"condition max {rr.retrofit_condition_max:.2e}")
+        typer.echo(f"  retrofit theorem max error {_fmt_num(rr.theorem_max_error, '.2e')}, "
+                   f"retrofit condition max {_fmt_num(rr.retrofit_condition_max, '.2e')}")
         for note in rep.notes:
             typer.echo(f"  note: {note}")
-    raise typer.Exit(EXIT_OK if ok else EXIT_NEGATIVE)
+    raise typer.Exit(EXIT_OF_VERDICT[verdict])
 
 
 def _parse_timed_ids(text: str, flag: str, net: Network) -> tuple[list[str], float]:
@@ -418,6 +678,7 @@ def _json_float(x: float) -> float | None:
 
 
 @app.command()
+@_errors()
 def simulate(
     system: Annotated[Path, typer.Argument(help="System file (retro-lmi/system@1).")],
     gains: Annotated[Path | None, typer.Argument(help="Gains file (retro-lmi/gains@1); "
@@ -433,21 +694,26 @@ def simulate(
     reconnect: Annotated[list[str] | None, typer.Option(help="IDS@TIME (repeatable).")
                          ] = None,
     auto_disconnect: Annotated[bool, typer.Option("--auto-disconnect", help="Disconnect "
-                                                  "Sigma_i when its local test fires.")
-                               ] = False,
-    threshold: Annotated[float, typer.Option(help="Threshold of the normalised residual "
-                                             "test.")] = 0.95,
+                                                  "Sigma_i when its local test fires "
+                                                  "(needs --attack).")] = False,
+    threshold: Annotated[float | None, typer.Option(help="Threshold of the normalised "
+                                                    "residual test (needs --attack; "
+                                                    "default 0.95).", show_default=False)
+                         ] = None,
     restore_after: Annotated[float | None, typer.Option(help="With --auto-disconnect: "
                                                         "reconnect this many seconds after "
                                                         "the alarm.")] = None,
     noise: Annotated[str | None, typer.Option(help="Noise standard deviations, e.g. "
                                               "'y=0.01,x=0.001'.")] = None,
-    seed: Annotated[int, typer.Option(help="Seed of the noise generator.")] = 0,
-    far: Annotated[float | None, typer.Option(help="With --noise: also report the "
-                                              "detection delay of each test at this "
-                                              "false-alarm rate per hour (Monte Carlo).")
-                   ] = None,
-    runs: Annotated[int, typer.Option(help="Monte Carlo runs for --far.")] = 10,
+    seed: Annotated[int | None, typer.Option(help="Seed of the noise generator (needs "
+                                             "--noise; default 0).", show_default=False)
+                    ] = None,
+    far: Annotated[float | None, typer.Option(help="With --noise and --attack: also "
+                                              "report the detection delay of each test at "
+                                              "this false-alarm rate per hour (Monte "
+                                              "Carlo).")] = None,
+    runs: Annotated[int | None, typer.Option(help="Monte Carlo runs for --far (default "
+                                             "10).", show_default=False)] = None,
     t_end: Annotated[float, typer.Option("--t-end", help="Horizon (s).")] = 10.0,
     dt: Annotated[float, typer.Option(help="Step (s).")] = 0.01,
     output: Annotated[Path | None, typer.Option("-o", "--output", help="Write the "
@@ -458,17 +724,28 @@ def simulate(
     json_out: JsonOpt = False,
     quiet: QuietOpt = False,
 ) -> None:
-    """Simulate plant and observer(s) under attacks and disconnections."""
+    """Simulate plant and observer(s) under attacks and disconnections.
+
+    Detection: alarms before the attack starts are false alarms (counted per subsystem);
+    a test already in alarm at the attack start has no detection delay (null), never 0.
+    """
     from .attacks import parse_attack, validate_attacks
     from .detect import (
         NormalizedThreshold,
+        attack_onset,
         delay_at_false_alarm_rate,
-        detection_times,
+        detections,
         peak_deviation,
         residual_dc_gain,
         residual_slices,
     )
-    from .simulate import Simulator
+    from .simulate import (
+        MAX_TRAJECTORY_BYTES,
+        MIN_DT,
+        Simulator,
+        TrajectorySize,
+        trajectory_size,
+    )
     from .simulate import disconnect as ev_disconnect
     from .simulate import reconnect as ev_reconnect
 
@@ -480,19 +757,26 @@ def simulate(
             _fail(f"--design {d!r}: use retrofit, conventional, naive or zero")
     H = None
     if gains is not None:
-        with _bad_input():
+        with _errors():
             H = rio.read_gains(gains, net)
     elif any(d != "zero" for d in designs):
         _fail("GAINS.json is needed unless --design zero")
+    # values, with the flag's name
     if not (math.isfinite(t_end) and t_end > 0):
         _fail(f"--t-end {t_end}: must be a finite number > 0")
     if not (math.isfinite(dt) and 0 < dt <= t_end):
         _fail(f"--dt {dt}: must be > 0 and <= --t-end")
-    if not (math.isfinite(threshold) and threshold > 0):
+    if threshold is not None and not (math.isfinite(threshold) and threshold > 0):
         _fail(f"--threshold {threshold}: must be > 0")
-    if runs < 1:
+    if restore_after is not None and not (math.isfinite(restore_after) and restore_after > 0):
+        _fail(f"--restore-after {restore_after}: must be a finite number > 0")
+    if far is not None and not (math.isfinite(far) and far > 0):
+        _fail(f"--far {far}: must be a finite number > 0 (false alarms per hour)")
+    if runs is not None and runs < 1:
         _fail(f"--runs {runs}: must be >= 1")
-    with _bad_input():
+    if seed is not None and seed < 0:
+        _fail(f"--seed {seed}: must be an integer >= 0")
+    with _errors():
         attacks = validate_attacks(net, [parse_attack(a) for a in (attack or [])], t_end)
     events = []
     for text in disconnect or []:
@@ -501,115 +785,182 @@ def simulate(
     for text in reconnect or []:
         ids, t = _parse_timed_ids(text, "--reconnect", net)
         events.append((t, "r", ids))
-    with _bad_input():
+    with _errors():
         evs = [ev_disconnect(ids, t) if k == "d" else ev_reconnect(ids, t)
                for t, k, ids in sorted(events, key=lambda e: e[0])]
     noise_d = _parse_noise(noise)
-    if far is not None and not noise_d:
-        _fail("--far needs --noise (false alarms need noise)")
+    # combinations: an option that does not apply is an error, never ignored
+    if far is not None and not any(noise_d.values()):
+        _fail("--far needs --noise with a standard deviation > 0 (false alarms need "
+              "noise)")
+    if far is not None and not attacks:
+        _fail("--far needs an --attack (the delay is measured from its start)")
+    if runs is not None and far is None:
+        _fail("--runs applies to the Monte Carlo of --far; give --far or drop --runs")
+    if seed is not None and noise is None:
+        _fail("--seed seeds the noise generator; give --noise or drop --seed")
     if auto_disconnect and not attacks:
         _fail("--auto-disconnect needs an --attack (its size normalises the test)")
+    if restore_after is not None and not auto_disconnect:
+        _fail("--restore-after applies to --auto-disconnect (reconnect after the alarm); "
+              "give --auto-disconnect or drop --restore-after")
+    if threshold is not None and not attacks:
+        _fail("--threshold applies to the detection test, which needs an --attack (its "
+              "DC gain normalises the test)")
     if output is not None and output.suffix not in (".npz", ".csv"):
         _fail(f"-o {output}: use a .npz or .csv file name")
     if plot is not None and plot.suffix not in (".png", ".pdf", ".svg"):
         _fail(f"--plot {plot}: use a .png, .pdf or .svg file name")
+    outputs = ([output] if len(designs) == 1 else
+               [output.with_name(f"{output.stem}_{d}{output.suffix}") for d in designs]
+               ) if output is not None else []
+    for target in outputs:
+        _check_output(target, "-o")
+    _check_output(plot, "--plot")
+    thr = 0.95 if threshold is None else threshold
+    n_runs = 10 if runs is None else runs
+    seed_v = 0 if seed is None else seed
+    # memory, before anything of the run's length is allocated: the runs held at once
+    # (each design's result when it is written or plotted, else one; the attack-free
+    # reference run; one Monte Carlo run) and, with --far, the calibration residuals
+    # (one hour of samples) with their statistic
+    size = max((trajectory_size(net, t_end, dt, design=d, attacks=attacks, noise=noise_d,
+                                events=evs) for d in designs), key=lambda s: s.nbytes)
+    held = ((len(designs) if (outputs or plot is not None) else 1) + bool(attacks)
+            + (far is not None))
+    need = held * size.nbytes
+    what = f"{held} run(s) x {size.steps:,} steps x {size.width} values"
+    if far is not None:
+        cal = math.ceil(3600.0 / dt) + math.ceil(3600.0 / t_end) + 1
+        need += cal * (net.dims["l"] + net.N + 3) * 8
+        what += f" and {cal:,} calibration samples for --far"
+    if need > MAX_TRAJECTORY_BYTES:
+        _fail(f"--dt {dt:g} with --t-end {t_end:g}: {what} would need "
+              f"~{TrajectorySize.gib(need)} for the trajectory (steps x states; limit "
+              f"{TrajectorySize.gib(MAX_TRAJECTORY_BYTES)}); increase --dt or shorten "
+              "--t-end")
+    if dt < MIN_DT:
+        _fail(f"--dt {dt:g}: must be >= {MIN_DT:g} s (event and attack times are matched "
+              "to 1e-9 s)")
 
     results: dict[str, Any] = {}
     report: dict[str, Any] = {"system": net.name, "t_end": t_end, "dt": dt,
                               "attacks": [a.label for a in attacks], "designs": {}}
     slices = residual_slices(net)
     first = attacks[0] if attacks else None
-    with _bad_input():
-        for d in designs:
-            sim = Simulator(net, H, design=d, dt=dt)
-            gamma = {}
-            if first is not None:
-                gamma = residual_dc_gain(sim, first)
-                # each local test is normalised by the DC gain of an attack of the same
-                # kind on its own subsystem (what O_i can know at design time)
-                own = {sid: residual_dc_gain(sim, _same_kind(first, sid, net))[sid]
-                       if _same_kind(first, sid, net) is not None else gamma[sid]
-                       for sid in net.ids}
-            else:
-                own = {}
-            on_step = None
-            if auto_disconnect and first is not None:
-                scale = 1.0 / abs(first.amplitude) if first.amplitude else 1.0
-                on_step = NormalizedThreshold(slices, own, threshold, scale).online(dt)
-            res = sim.run(t_end, attacks=attacks, events=evs, noise=noise_d, seed=seed,
-                          on_step=on_step, restore_after=restore_after)
-            nominal = sim.run(t_end, events=evs, noise=noise_d, seed=seed)
-            entry: dict[str, Any] = {"topology": [[t, list(c)] for t, c in res.topology],
-                                     "alarms": res.alarms}
-            if first is not None:
-                scale = 1.0 / abs(first.amplitude) if first.amplitude else 1.0
-                det = NormalizedThreshold(slices, own, threshold, scale)
-                times = detection_times(res, det, after=first.start)
-                entry["detection_times"] = {k: _json_float(v) for k, v in times.items()}
-                entry["gamma"] = {k: v.tolist() for k, v in own.items()}
-                t_att = times.get(first.subsystem, math.nan)
-                entry["detection_delay"] = _json_float(t_att - first.start)
-                healthy = [sid for sid in net.ids if sid not in {a.subsystem for a in attacks}]
-                entry["peak_deviation_healthy"] = {
-                    k: v for k, v in peak_deviation(res, nominal, healthy).items()}
-                entry["residual_final"] = {sid: res.residual_of(sid)[-1].tolist()
-                                           for sid in net.ids}
-                if far is not None:
-                    entry["delay_at_far"] = {}
-                    with _progress(not quiet, f"Monte Carlo {d}", 3) as prog:
-                        for test in ("normalized", "chi2", "cusum"):
-                            r = delay_at_false_alarm_rate(
-                                sim, first, test=test, noise=noise_d, target_per_hour=far,
-                                t_end=t_end, runs=runs, seed=seed)
-                            entry["delay_at_far"][test] = {
-                                "threshold": r.threshold,
-                                "false_alarms_per_hour": r.achieved_per_hour,
-                                "median_delay": _json_float(r.median_delay),
-                                "detected_fraction": r.detected_fraction}
-                            if prog is not None:
-                                prog(1)
-            results[d] = (res, own)
-            report["designs"][d] = entry
-    with _bad_input():
-        for target in (output, plot):
-            if target is not None:
-                target.parent.mkdir(parents=True, exist_ok=True)
+    # alarms before the earliest attack start are false alarms
+    quiet_until = min((a.start for a in attacks), default=0.0)
+    # the attack-free reference run has the same time grid (and so the same noise
+    # samples): the attacks with zero amplitude
+    silent = [_zero_attack(a) for a in attacks]
+    keep = bool(outputs) or plot is not None
+    for d in designs:
+        sim = Simulator(net, H, design=d, dt=dt)
+        own: dict[str, Any] = {}
+        if first is not None:
+            gamma = residual_dc_gain(sim, first)
+            # each local test is normalised by the DC gain of an attack of the same
+            # kind on its own subsystem (what O_i can know at design time)
+            own = {sid: residual_dc_gain(sim, _same_kind(first, sid, net))[sid]
+                   if _same_kind(first, sid, net) is not None else gamma[sid]
+                   for sid in net.ids}
+        scale = 1.0 / abs(first.amplitude) if first is not None and first.amplitude else 1.0
+        on_step = None
+        if auto_disconnect and first is not None:
+            on_step = NormalizedThreshold(slices, own, thr, scale).online(dt)
+        res = sim.run(t_end, attacks=attacks, events=evs, noise=noise_d, seed=seed_v,
+                      on_step=on_step, restore_after=restore_after)
+        entry: dict[str, Any] = {"topology": [[t, list(c)] for t, c in res.topology],
+                                 "alarms": res.alarms}
+        if first is None:
+            entry["detection_delay"] = None
+            entry["detection_note"] = "no attack"
+        else:
+            det = NormalizedThreshold(slices, own, thr, scale)
+            found = detections(res, det, start=first.start,
+                               onset=attack_onset(sim, res, first),
+                               false_alarms_before=(quiet_until if quiet_until < first.start
+                                                    else None))
+            entry["detection_times"] = {k: _json_float(v.time) for k, v in found.items()}
+            entry["detection_notes"] = {k: v.note for k, v in found.items()}
+            entry["gamma"] = {k: v.tolist() for k, v in own.items()}
+            mine = found[first.subsystem]
+            entry["detection_delay"] = _json_float(mine.time - first.start)
+            entry["detection_note"] = mine.note
+            entry["false_alarms"] = {k: {"count": v.false_alarms,
+                                         "first_time": _json_float(v.first_false_alarm)}
+                                     for k, v in found.items()}
+            nominal = sim.run(t_end, attacks=silent, events=evs, noise=noise_d, seed=seed_v)
+            healthy = [sid for sid in net.ids if sid not in {a.subsystem for a in attacks}]
+            entry["peak_deviation_healthy"] = dict(peak_deviation(res, nominal, healthy))
+            del nominal
+            entry["residual_final"] = {sid: res.residual_of(sid)[-1].tolist()
+                                       for sid in net.ids}
+            if far is not None:
+                entry["delay_at_far"] = {}
+                with _progress(not quiet, f"Monte Carlo {d}", 3) as prog:
+                    for test in ("normalized", "chi2", "cusum"):
+                        r = delay_at_false_alarm_rate(
+                            sim, first, test=test, noise=noise_d, target_per_hour=far,
+                            t_end=t_end, runs=n_runs, seed=seed_v)
+                        entry["delay_at_far"][test] = {
+                            "threshold": r.threshold,
+                            "false_alarms_per_hour": r.achieved_per_hour,
+                            "median_delay": _json_float(r.median_delay),
+                            "detected_fraction": r.detected_fraction,
+                            "runs_in_alarm_at_start": r.in_alarm_at_start}
+                        if prog is not None:
+                            prog(1)
+        results[d] = (res if keep else None, own)
+        report["designs"][d] = entry
+        del res
     if plot is not None:
-        _simulation_figure(results, report, plot, threshold, first)
+        _simulation_figure(results, report, plot, thr, first)
         report["plot"] = str(plot)
-    if output is not None:
-        with _bad_input():
-            for d, (res, _) in results.items():
-                target = output if len(results) == 1 else output.with_name(
-                    f"{output.stem}_{d}{output.suffix}")
-                (res.to_npz if output.suffix == ".npz" else res.to_csv)(target)
-                report["designs"][d]["output"] = str(target)
+    if outputs:
+        for d, target in zip(results, outputs, strict=True):
+            res_d = results[d][0]
+            (res_d.to_npz if target.suffix == ".npz" else res_d.to_csv)(target)
+            report["designs"][d]["output"] = str(target)
     if json_out:
         _print_json(report)
+        return
+    typer.echo(f"simulated {net.name or 'system'} for {t_end:g} s (dt {dt:g}), "
+               f"attacks: {', '.join(report['attacks']) or 'none'}")
+    for d, entry in report["designs"].items():
+        typer.echo(f"  {d:12s} " + _detection_line(entry, first, t_end))
+        for test, r in entry.get("delay_at_far", {}).items():
+            md = r["median_delay"]
+            extra = (f", {r['runs_in_alarm_at_start']} run(s) already in alarm at attack "
+                     "start" if r["runs_in_alarm_at_start"] else "")
+            typer.echo(f"      {test:10s} at {far:g} false alarms/h: median delay "
+                       f"{'none' if md is None else f'{md:.3g} s'} "
+                       f"(detected {r['detected_fraction']:.0%}{extra})")
+    if output is not None:
+        typer.echo(f"  trajectories written to {', '.join(str(p) for p in outputs)}")
+    if plot is not None:
+        typer.echo(f"  figure written to {plot}")
+
+
+def _detection_line(entry: dict[str, Any], first: Any, t_end: float) -> str:
+    """One design's detection summary: delay (or why there is none), peak healthy
+    deviation, false alarms before the attack, closed-loop alarms."""
+    if first is None:
+        line = "no attack; no alarm (the normalised test needs an attack for its scale)"
     else:
-        typer.echo(f"simulated {net.name or 'system'} for {t_end:g} s (dt {dt:g}), "
-                   f"attacks: {', '.join(report['attacks']) or 'none'}")
-        for d, entry in report["designs"].items():
-            line = f"  {d:12s}"
-            if "detection_delay" in entry:
-                dd = entry["detection_delay"]
-                line += (f" detection delay at {first.subsystem if first else ''}: "
-                         f"{'none' if dd is None else f'{dd:.3g} s'}")
-                peak = max(entry["peak_deviation_healthy"].values(), default=0.0)
-                line += f"; peak healthy deviation {peak:.3g}"
-            if entry["alarms"]:
-                line += "; alarms " + ", ".join(f"{k}@{v:.3g}" for k, v in
-                                                entry["alarms"].items())
-            typer.echo(line)
-            for test, r in entry.get("delay_at_far", {}).items():
-                md = r["median_delay"]
-                typer.echo(f"      {test:10s} at {far:g} false alarms/h: median delay "
-                           f"{'none' if md is None else f'{md:.3g} s'} "
-                           f"(detected {r['detected_fraction']:.0%})")
-        if output is not None:
-            typer.echo(f"  trajectories written to {output}")
-        if plot is not None:
-            typer.echo(f"  figure written to {plot}")
+        dd, note = entry["detection_delay"], entry["detection_note"]
+        what = (f"{dd:.3g} s" if dd is not None else
+                f"none ({note})" if note != "no alarm" else f"none (no alarm by {t_end:g} s)")
+        line = f"detection delay at {first.subsystem}: {what}"
+        peak = max(entry["peak_deviation_healthy"].values(), default=0.0)
+        line += f"; peak healthy deviation {peak:.3g}"
+        fa = {k: v for k, v in entry["false_alarms"].items() if v["count"]}
+        line += "; false alarms before the attack: " + (", ".join(
+            f"{k} x{v['count']} (first at {v['first_time']:.3g} s)" for k, v in fa.items())
+            or "none")
+    if entry["alarms"]:
+        line += "; alarms " + ", ".join(f"{k}@{v:.3g}" for k, v in entry["alarms"].items())
+    return line
 
 
 def _simulation_figure(results: dict[str, Any], report: dict[str, Any], plot: Path,
@@ -642,7 +993,42 @@ def _same_kind(a: Any, sid: str, net: Network) -> Any:
                   a.duration, a.times, a.values, a.hold_last)
 
 
+def _zero_attack(a: Any) -> Any:
+    """The attack ``a`` with a zero signal (same breakpoints and input column, so a run
+    with it has the same time grid and the same noise samples as one with ``a``)."""
+    import dataclasses
+
+    return dataclasses.replace(a, amplitude=0.0, values=tuple(0.0 for _ in a.values))
+
+
+def _pandapower_net(path: Path) -> Any:
+    """A pandapower net read from the user's JSON file (one line and exit 2 if not)."""
+    import pandapower as pp
+    import pandas as pd
+
+    try:
+        pnet = pp.from_json(str(path))
+    except Exception as exc:  # noqa: BLE001 - pandapower's reader fails in many ways
+        # (AttributeError, KeyError, UserWarning raised as an error, ...) on a file that
+        # is no pandapower net; no retro_lmi code runs inside this call
+        _fail(f"{path}: not a pandapower JSON net ({type(exc).__name__}: "
+              f"{_first_line(exc)})")
+    needed = {"bus": ("name", "vn_kv"),
+              "line": ("from_bus", "to_bus", "r_ohm_per_km", "x_ohm_per_km", "length_km"),
+              "load": ("bus", "p_mw", "q_mvar"), "ext_grid": ("bus",)}
+    for table, columns in needed.items():
+        frame = pnet.get(table) if hasattr(pnet, "get") else None
+        if not isinstance(frame, pd.DataFrame):
+            _fail(f"{path}: not a pandapower JSON net (no {table!r} table)")
+        missing = [c for c in columns if c not in frame.columns]
+        if missing:
+            _fail(f"{path}: not a pandapower JSON net (table {table!r} lacks "
+                  f"{', '.join(missing)})")
+    return pnet
+
+
 @app.command()
+@_errors()
 def grid(
     source: Annotated[str, typer.Argument(help="'cigre-lv' (the paper's five-customer "
                                           "feeder) or a pandapower net saved as JSON.")],
@@ -666,40 +1052,46 @@ def grid(
     except ImportError:
         _fail("the grid command needs pandapower (pip install pandapower)")
 
-    def _key(x: str) -> str | int:
-        return int(x) if x.strip().lstrip("-").isdigit() else x.strip()
+    def _keys(text: str) -> list[str | int]:
+        return [int(x) if x.strip().lstrip("-").isdigit() else x.strip()
+                for x in text.split(",")]
 
-    with _bad_input():
-        if source == "cigre-lv":
-            if dg_buses or connections or root:
-                _fail("cigre-lv fixes its DG buses; --dg-buses/--root/--connections are for "
-                      "pandapower nets")
-            import pandapower.networks as pn
+    _positive(tau, "--tau")
+    _check_output(output, "-o")
+    if source == "cigre-lv":
+        if dg_buses or connections or root:
+            _fail("cigre-lv fixes its DG buses; --dg-buses/--root/--connections are for "
+                  "pandapower nets")
+        import pandapower.networks as pn
 
-            pnet = pn.create_cigre_network_lv()
-            model = cigre_lv_five(tau_s=tau)
-        else:
-            import pandapower as pp
-
-            path = Path(source)
-            if not path.is_file():
-                _fail(f"{source}: no such file (give 'cigre-lv' or a pandapower JSON net)")
-            if not dg_buses:
-                _fail("--dg-buses is needed for a pandapower net")
-            try:
-                pnet = pp.from_json(str(path))
-            except Exception as exc:  # noqa: BLE001 - pandapower raises many kinds
-                _fail(f"{source}: not a pandapower JSON net ({type(exc).__name__}: {exc})")
-            model = feeder_from_pandapower(
-                pnet, [_key(b) for b in dg_buses.split(",")],
-                root=_key(root) if root else None,
-                connections=[_key(c) for c in connections.split(",")] if connections
-                else None, tau_s=tau, name=path.stem)
+        pnet = pn.create_cigre_network_lv()
+        model = cigre_lv_five(tau_s=tau)
+    else:
+        path = Path(source)
+        if not path.is_file():
+            _fail(f"{source}: no such file (give 'cigre-lv' or a pandapower JSON net)")
+        if not dg_buses:
+            _fail("--dg-buses is needed for a pandapower net")
+        dgs = _keys(dg_buses)
+        conns = _keys(connections) if connections else None
+        if conns is not None and len(conns) != len(dgs):
+            _fail(f"--connections {connections!r}: give one connection bus per DG bus "
+                  f"({len(dgs)} in --dg-buses), found {len(conns)}")
+        pnet = _pandapower_net(path)
+        if root is None and len(pnet.ext_grid) == 0:
+            _fail(f"{source}: the net has no ext_grid; give the substation bus with --root")
+        model = feeder_from_pandapower(
+            pnet, dgs, root=_keys(root)[0] if root else None, connections=conns,
+            tau_s=tau, name=path.stem)
+    try:
         val = validate_against_runpp(model, pnet)
-        cert = model.structural_certificate()
+    except pandapower.LoadflowNotConverged as exc:
+        _fail(f"{source}: pandapower's power flow of the feeder did not converge "
+              f"({_first_line(exc) or 'LoadflowNotConverged'}); the LinDistFlow model "
+              "cannot be checked")
+    cert = model.structural_certificate()
     if output is not None:
-        with _bad_input():
-            rio.write_system(output, model.network)
+        rio.write_system(output, model.network)
     summary = {
         "system": model.network.name, "N": model.network.N,
         "customers": [{"id": c.id, "bus": c.bus, "connection": c.connection,
@@ -730,6 +1122,7 @@ def grid(
 
 
 @app.command("examples")
+@_errors()
 def examples_cmd() -> None:
     """List the bundled example systems."""
     for name in rio.example_names():
@@ -740,13 +1133,14 @@ def examples_cmd() -> None:
 def main() -> None:
     """Entry point of the ``retro-lmi`` console script.
 
-    SIGTERM is turned into a normal exit, so that interrupted long runs still write
-    their checkpoint.
+    SIGTERM is turned into :class:`Terminated` (a ``SystemExit`` with status
+    ``128 + SIGTERM``), so that interrupted long runs still write their checkpoint and
+    end with one line saying how to resume (see :func:`_errors`).
     """
     import signal
 
     def _term(signum: int, frame: Any) -> None:
-        raise SystemExit(128 + signum)
+        raise Terminated(128 + signum)
 
     signal.signal(signal.SIGTERM, _term)
     app()
