@@ -462,3 +462,13 @@ def test_progress_bar_shows_total_rate_and_eta():
     assert "1,234/5,000" in text
     assert "1.2k/s" in text and "1234.5" not in text
     assert "ETA" in text
+
+
+def test_parallel_option_errors_are_retro_lmi_classes():
+    """``resolve_backend`` rejects the user's options with InvalidOptionError (exit 2
+    wherever a command reaches it), no longer a bare ValueError (exit 4)."""
+    from retro_lmi.parallel import resolve_backend
+
+    for args in (("bogus", 1, None), ("serial", 0, None), ("processes", 2, "tcp://h:1")):
+        with pytest.raises(InvalidOptionError):
+            resolve_backend(*args)

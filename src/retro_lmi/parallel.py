@@ -24,6 +24,7 @@ from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from typing import Any
 
+from .exceptions import InvalidOptionError
 from .system import Network
 
 __all__ = ["BACKENDS", "map_chunks"]
@@ -59,11 +60,11 @@ def resolve_backend(backend: str, jobs: int, scheduler: str | None) -> str:
     ('serial', 'processes')
     """
     if backend not in BACKENDS:
-        raise ValueError(f"backend {backend!r}: use {', '.join(BACKENDS)}")
+        raise InvalidOptionError(f"backend {backend!r}: use {', '.join(BACKENDS)}")
     if not isinstance(jobs, int) or jobs < 1:
-        raise ValueError(f"jobs == {jobs!r}, must be an integer >= 1")
+        raise InvalidOptionError(f"jobs == {jobs!r}, must be an integer >= 1")
     if scheduler is not None and backend not in ("auto", "dask"):
-        raise ValueError("a scheduler address needs the dask backend")
+        raise InvalidOptionError("a scheduler address needs the dask backend")
     if backend == "auto":
         if scheduler is not None:
             return "dask"
