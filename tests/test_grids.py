@@ -21,6 +21,8 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+from retro_lmi.exceptions import BadInputError
+
 pp = pytest.importorskip("pandapower")
 pn = pytest.importorskip("pandapower.networks")
 
@@ -476,18 +478,12 @@ def test_bug_branch_overlapping_downstream_connection():
     for nm in ("B2", "B3"):
         pp.create_load(net, bus[nm], p_mw=0.01, q_mvar=0.003)
     pp.create_ext_grid(net, bus["B0"])
-    try:
-        model = feeder_from_pandapower(net, ["B2", "B3"], connections=["B1", "B2"],
-                                       tau_s=1.0, kappa_var_per_v2=0.01, v_ref_v=V0,
-                                       v_substation_v=V0)
-    except ValueError:
-        return  # rejecting the topology is a correct answer too
-    cf = ClosedForm(net, bus["B0"])
-    dg = model_bus_index(model)
-    inj = load_injections(net, cf.buses)
-    q = fixed_point(cf, V0, inj, dg, [0.01, 0.01], [V0**2] * 2)
-    assert_allclose(model.v_nominal, np.sqrt(cf.v2(V0, with_dgs(inj, dg, q), dg)),
-                    rtol=1e-9, atol=1e-6)
+    # the lumped model cannot represent a connection branch that carries another
+    # customer's power: refused, naming the line and what to do
+    with pytest.raises(BadInputError, match=r"B1 - B2 .* also carries the power of B3"):
+        feeder_from_pandapower(net, ["B2", "B3"], connections=["B1", "B2"],
+                               tau_s=1.0, kappa_var_per_v2=0.01, v_ref_v=V0,
+                               v_substation_v=V0)
 
 
 # ============================================================ CIGRE LV (the paper)

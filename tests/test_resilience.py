@@ -97,7 +97,12 @@ def _assert_agree(net: Network) -> dict:
     for r in (ex, bf):
         assert r.holds == (not ref["unstable"] and not ref["ill"])
         assert r.well_posed == (not ref["ill"])
-        assert r.n_ill_posed == len(ref["ill"]) or r.method == "exact"
+        if r.method == "brute":
+            assert r.n_ill_posed == len(ref["ill"])
+        else:  # the exact check lists the strongly connected ill-posed subsets
+            g = net.graph
+            assert r.n_ill_posed == sum(1 for s in ref["ill"]
+                                        if nx.is_strongly_connected(g.subgraph(s)))
         if np.isfinite(ref["worst"]):
             np.testing.assert_allclose(r.worst_abscissa, ref["worst"], rtol=1e-8, atol=1e-10)
             assert r.worst_subset == _names(net, min(ref["worst_sets"],
@@ -225,12 +230,10 @@ def test_lyapunov_not_applicable_with_algebraic_loops():
     cert = lyapunov_certificate(net)
     assert not cert.applicable and not cert.holds
     r = check_assumption1(net, method="certificate")
-    # the dissipativity certificate covers algebraic loops; otherwise exact decides
-    assert r.method in ("certificate", "exact")
-    if r.method == "certificate":
-        assert "dissipativity" in r.notes[0] and check_brute_force(net).holds
-    else:
-        assert "certificates did not decide" in r.notes[0]
+    # the dissipativity certificate covers algebraic loops and decides this network
+    assert r.method == "certificate" and r.decided_by == "dissipativity certificate"
+    assert r.verdict == "holds" and "dissipativity" in r.notes[0]
+    assert check_brute_force(net).verdict == "holds"
 
 
 def test_certificate_fails_falls_back_to_exact():

@@ -33,6 +33,7 @@ import pytest
 from typer.testing import CliRunner
 
 from retro_lmi.cli import app
+from retro_lmi.exceptions import FormatError
 from retro_lmi.generators import (
     fragile_triangle,
     ill_posed_triangle,
@@ -495,7 +496,7 @@ def test_checkpoint_of_another_run_is_rejected(tmp_path):
 
 def test_checkpoint_in_the_earlier_summary_layout(tmp_path):
     """A checkpoint@1 file in the summary layout of an earlier retro_lmi (near-worst
-    candidates instead of one worst subset) is rejected, or its worst subset kept; it
+    candidates instead of one worst subset) is rejected, naming why; it
     used to be accepted silently, and the resumed report had a finite worst_abscissa
     with ``worst_subset == []``."""
     net = radial_feeder(8)
@@ -506,21 +507,19 @@ def test_checkpoint_in_the_earlier_summary_layout(tmp_path):
     # the summary as the earlier code wrote it: a list of near-worst candidates
     data["summary"]["worst_candidates"] = [data["summary"].pop("worst")]
     ck.write_text(json.dumps(data), encoding="utf-8")
-    try:
-        r = check_exact(net, chunk=4, checkpoint=ck)
-    except ValueError:
-        return  # rejected: acceptable
-    assert r.worst_subset == ref.worst_subset  # or kept
+    with pytest.raises(FormatError, match="written by another version"):
+        check_exact(net, chunk=4, checkpoint=ck)
+    assert ref.verdict == "holds"
 
 
 def test_cli_rejects_foreign_checkpoint(tmp_path):
     ck = tmp_path / "ck.json"
     runner = CliRunner()
-    r1 = runner.invoke(app, ["check", "--example", "fragile3", "--checkpoint", str(ck),
-                             "--quiet", "--json"])
+    r1 = runner.invoke(app, ["check", "--example", "fragile3", "--method", "exact",
+                             "--checkpoint", str(ck), "--quiet", "--json"])
     assert r1.exit_code == 1 and ck.exists()
-    r2 = runner.invoke(app, ["check", "--example", "path6", "--checkpoint", str(ck),
-                             "--quiet", "--json"])
+    r2 = runner.invoke(app, ["check", "--example", "path6", "--method", "exact",
+                             "--checkpoint", str(ck), "--quiet", "--json"])
     assert r2.exit_code == 2
     assert "belongs to another" in r2.output
 
