@@ -15,7 +15,12 @@ import warnings
 import numpy as np
 import pytest
 
-from retro_lmi.exceptions import DimensionError, NotDetectableError, VerificationError
+from retro_lmi.exceptions import (
+    DimensionError,
+    NotDetectableError,
+    UndecidedError,
+    VerificationError,
+)
 from retro_lmi.observers.local import (
     LocalLMISynthesizer,
     Region,
@@ -293,8 +298,7 @@ def test_max_decay_is_the_largest_reachable_with_gain_bound():
 # ------------------------------------------------------------------ detectability
 UNDETECTABLE = [
     ([[1.0, 0.0], [0.0, -1.0]], [[0.0, 1.0]]),                         # unstable unseen
-    ([[0.0]], [[0.0]]),                                                  # zero mode
-    ([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]], [[0.0, 0.0, 1.0]]),  # +-i
+    ([[0.0]], [[0.0]]),                                                  # zero mode (exact)
     ([[2.0, 0.0], [0.0, 2.0]], [[1.0, 0.0]]),                           # repeated
 ]
 
@@ -309,6 +313,20 @@ def test_undetectable_pairs_raise_with_subsystem_id(A, C):
         lmi_gain(A, C, decay=0.1, subsystem="sub7")
     with pytest.raises(NotDetectableError, match="'sub7'"):
         max_decay_gain(A, C, subsystem="sub7")
+
+
+def test_unseen_mode_on_the_axis_is_undecided():
+    """+-i unseen by C: the computed real part is 0 only to within rounding, so whether
+    the mode is stable (and the pair detectable) is undecided, never a wrong sign."""
+    A = [[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]]
+    C = [[0.0, 0.0, 1.0]]
+    for f in (check_detectable, riccati_gain, lmi_gain, max_decay_gain):
+        with pytest.raises(UndecidedError, match=r"'sub7'.*lambda = \S+ \+- 1i.*within rounding"):
+            f(A, C, subsystem="sub7")
+    # the same mode damped by 1e-6 is decided: stable, so the pair is detectable
+    A2 = np.array(A) - 1e-6 * np.eye(3)
+    check_detectable(A2, C)
+    assert abscissa(A2 + riccati_gain(A2, C).H @ np.array(C)) < 0
 
 
 def test_undetectable_after_similarity_transform():

@@ -28,7 +28,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .exceptions import InaccurateSolutionWarning, InfeasibleError, SolverError
+from .exceptions import InaccurateSolutionWarning, InfeasibleError, InvalidOptionError, SolverError
+from .numerics import EIG_BACKWARD_FACTOR, EPS, SCS_EPS, lmi_holds, lmi_tolerance
 
 if TYPE_CHECKING:  # cvxpy is imported when a problem is solved (it is slow to import)
     import cvxpy as cp
@@ -36,7 +37,10 @@ if TYPE_CHECKING:  # cvxpy is imported when a problem is solved (it is slow to i
 __all__ = [
     "DEFAULT_SOLVER",
     "FALLBACK_SOLVER",
+    "LMICheck",
     "SolveInfo",
+    "lmi_recheck",
+    "scs_options",
     "solve",
     "sym",
 ]
@@ -49,14 +53,26 @@ FALLBACK_SOLVER = "SCS"
 
 FloatArray = NDArray[np.float64]
 
+
+def scs_options(max_iters: int = 200_000) -> dict[str, Any]:
+    """SCS settings of every fallback: accuracy :data:`~retro_lmi.numerics.SCS_EPS`.
+
+    Examples
+    --------
+    >>> scs_options(10)["max_iters"]
+    10
+    """
+    return {"eps_abs": SCS_EPS, "eps_rel": SCS_EPS, "max_iters": max_iters}
+
+
 _ATTEMPTS: dict[str, list[tuple[str, dict[str, Any]]]] = {
     "CLARABEL": [
         ("CLARABEL", {"chordal_decomposition_merge_method": "parent_child"}),
         ("CLARABEL", {"chordal_decomposition_enable": False}),
-        ("SCS", {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iters": 200_000}),
+        ("SCS", scs_options()),
     ],
     "SCS": [
-        ("SCS", {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iters": 200_000}),
+        ("SCS", scs_options()),
         ("CLARABEL", {"chordal_decomposition_merge_method": "parent_child"}),
     ],
 }
@@ -82,6 +98,51 @@ class SolveInfo:
     status: str
     seconds: float
     attempts: list[str] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class LMICheck:
+    """The numpy re-check of one strict LMI ``S < -required I`` (:func:`lmi_recheck`).
+
+    Attributes
+    ----------
+    holds : bool
+    top : float
+        Largest eigenvalue of the symmetric part of ``S``.
+    threshold : float
+        ``top`` had to be below ``-threshold``.
+    """
+
+    holds: bool
+    top: float
+    threshold: float
+
+
+def lmi_recheck(S: Any, *, data_scale: float, formation_scale: float,
+                required: float = 0.0) -> LMICheck:
+    """Re-check a strict LMI ``S < -required I`` at a solver's numeric answer.
+
+    ``S`` is formed in floating point from the answer (e.g. ``P A + Y C + (.)^T``), so
+    it carries a rounding error of at most ``EIG_BACKWARD_FACTOR * d * EPS *
+    formation_scale`` (``formation_scale``: the norms of the products, such as
+    ``2 ||P|| ||A|| + 2 ||Y|| ||C||``). The LMI holds when
+    ``max eig S < -(required + rounding)`` with the relative margin of
+    :func:`retro_lmi.numerics.lmi_holds` on top (relative to ``data_scale``, the scale
+    of the problem data ``A``, ``C``, ``alpha``: not of the unknowns, whose size the
+    normalisation ``P >= I`` does not bound).
+
+    Examples
+    --------
+    >>> lmi_recheck(-np.eye(2), data_scale=1.0, formation_scale=1.0).holds
+    True
+    >>> lmi_recheck(-1e-12 * np.eye(2), data_scale=1.0, formation_scale=1.0).holds
+    False
+    """
+    S = np.asarray(S, dtype=float)
+    d = max(S.shape[0], 1) if S.ndim == 2 else 1
+    rounding = EIG_BACKWARD_FACTOR * d * EPS * float(formation_scale)
+    ok, top = lmi_holds(S, scale=data_scale, required=required + rounding)
+    return LMICheck(ok, top, required + rounding + lmi_tolerance(data_scale))
 
 
 def sym(x: Any) -> Any:
@@ -141,7 +202,7 @@ def solve(
 
     first = (solver or DEFAULT_SOLVER).upper()
     if first not in _ATTEMPTS:
-        raise ValueError(f"unknown solver {solver!r}; use CLARABEL or SCS")
+        raise InvalidOptionError(f"unknown solver {solver!r}; use CLARABEL or SCS")
     attempts: list[str] = []
     t0 = time.perf_counter()
     infeasible_seen: str | None = None

@@ -17,8 +17,14 @@ Two routes:
   The problem is compiled once per shape with cvxpy parameters (DPP) and re-solved for
   every subsystem of that shape.
 
-Every answer is re-verified in numpy (eigenvalues of ``A + H C`` against the region,
-and the LMI matrices with the numeric ``P``, ``Y``) before it is returned.
+Every answer is re-verified in numpy before it is returned: the LMI matrices at the
+numeric ``P``, ``Y`` through :func:`retro_lmi.numerics.lmi_holds` (with its relative
+margin; an ``optimal_inaccurate`` status is accepted only when that re-check passes),
+the eigenvalues of ``A + H C`` against the region, and stability of ``A + H C`` by
+:func:`retro_lmi.numerics.abscissa_bounds`. Every fallback and retry (the direct
+CLARABEL route replaced by cvxpy, a re-solve without equilibration, SCS, a tenfold
+margin, a bisection step the solver could not answer) is recorded in
+:attr:`LocalGain.notes`.
 """
 
 from __future__ import annotations
@@ -35,23 +41,42 @@ import scipy.linalg as sla
 from numpy.typing import ArrayLike, NDArray
 
 from ..exceptions import (
+    BadInputError,
     DimensionError,
     InfeasibleError,
+    InvalidOptionError,
     NotDetectableError,
     SolverError,
+    UndecidedError,
     VerificationError,
 )
-from ..lmi import solve
+from ..lmi import lmi_recheck, scs_options, solve
+from ..numerics import (
+    LMI_EPS,
+    LOCAL_DECAY_BISECTION_RTOL,
+    PBH_RTOL,
+    PSD_RTOL,
+    RICCATI_RTOL,
+    STABLE,
+    UNSTABLE,
+    abscissa_bounds,
+    singular_rtol,
+)
 
 __all__ = [
     "LocalGain",
     "LocalLMISynthesizer",
     "Region",
+    "UnobservableMode",
     "check_detectable",
+    "eigen_radius",
+    "format_mode",
+    "hurwitz_codes",
     "lmi_gain",
     "max_decay_gain",
     "riccati_gain",
     "riccati_gains_batch",
+    "unobservable_modes",
 ]
 
 logger = logging.getLogger(__name__)
@@ -60,9 +85,8 @@ logger.addHandler(logging.NullHandler())
 FloatArray = NDArray[np.float64]
 
 #: Default margin of the strict LMIs (``X < 0`` is written ``X <= -eps I``; with the
-#: normalisation ``P >= I``). Measured on 300 random order-2 subsystems: with 1e-6,
-#: 7 % of the CLARABEL answers failed the numpy re-check; with 1e-3, none did.
-DEFAULT_EPS = 1e-3
+#: normalisation ``P >= I``): :data:`retro_lmi.numerics.LMI_EPS`.
+DEFAULT_EPS = LMI_EPS
 #: Default bound on ``||Y||_2`` (hence on ``||H||_2``) of the maximal-decay LMI.
 DEFAULT_MAX_GAIN = 100.0
 
@@ -97,13 +121,15 @@ class Region:
         if self.decay is None and self.disk is None and self.sector is None:
             object.__setattr__(self, "decay", 0.0)
         if self.decay is not None and not math.isfinite(self.decay):
-            raise ValueError(f"decay == {self.decay!r}, must be finite")
+            raise InvalidOptionError(f"decay == {self.decay!r}, must be finite")
         if self.disk is not None:
             c, r = self.disk
             if not (math.isfinite(c) and math.isfinite(r) and r > 0):
-                raise ValueError(f"disk == {self.disk!r}: need a finite center and radius > 0")
+                raise InvalidOptionError(f"disk == {self.disk!r}: need a finite center and "
+                                         "radius > 0")
         if self.sector is not None and not 0 < self.sector <= math.pi / 2:
-            raise ValueError(f"sector == {self.sector!r}, must be in (0, pi/2] radians")
+            raise InvalidOptionError(f"sector == {self.sector!r}, must be in (0, pi/2] "
+                                     "radians")
 
     @property
     def key(self) -> tuple[bool, bool, bool]:
@@ -220,16 +246,141 @@ def _as_pair(A: ArrayLike, C: ArrayLike, subsystem: str) -> tuple[FloatArray, Fl
         raise DimensionError(f"{who}, matrix C: expected shape (l, {a.shape[0]}), "
                              f"found {c.shape}")
     if not (np.all(np.isfinite(a)) and np.all(np.isfinite(c))):
-        raise ValueError(f"{who}: A and C must be finite")
+        raise BadInputError(f"{who}: A and C must be finite")
     return a, c
 
 
+@dataclass(frozen=True)
+class UnobservableMode:
+    """A mode of ``A`` that the measurements ``C`` do not see (PBH rank deficiency).
+
+    Attributes
+    ----------
+    eigenvalue : complex
+        The computed eigenvalue ``lambda``.
+    sigma : float
+        Smallest singular value of ``[A - lambda I; C]``.
+    vector : ndarray (n,)
+        The right singular vector of ``sigma`` (an eigenvector of ``A`` with ``C v ~ 0``).
+    unstable : bool
+        ``Re lambda`` is at least the eigenvalue error radius: the mode is certainly not
+        asymptotically stable. Otherwise its real part is within rounding of 0 (or of a
+        value the arithmetic cannot place), and stability is undecided.
+    """
+
+    eigenvalue: complex
+    sigma: float
+    vector: NDArray[np.complex128]
+    unstable: bool
+
+
+def unobservable_modes(A: ArrayLike, C: ArrayLike, *, eigenvalues: ArrayLike | None = None,
+                       radius: float | None = None) -> list[UnobservableMode]:
+    """The modes of ``A`` that are not proved stable and not seen by ``C`` (PBH test).
+
+    Parameters
+    ----------
+    A, C : array_like
+        ``n x n`` and ``l x n``.
+    eigenvalues : array_like, optional
+        Candidate eigenvalues (default: those of ``A``). Pass the eigenvalues of the
+        diagonal blocks of a block triangular ``A``: they are more accurate than those
+        of the whole matrix.
+    radius : float, optional
+        Error radius of the candidate eigenvalues (default: from
+        :func:`retro_lmi.numerics.abscissa_bounds` of ``A``). Eigenvalues with
+        ``Re lambda < -radius`` are stable and are not tested.
+
+    Returns
+    -------
+    list of UnobservableMode
+        One per candidate ``lambda`` (conjugate pairs once) with
+        ``sigma_min [A - lambda I; C] <= PBH_RTOL * max(1, ||A||_2, ||C||_2)``.
+
+    Examples
+    --------
+    >>> [m.eigenvalue for m in unobservable_modes([[1.0, 0.0], [0.0, -1.0]], [[0.0, 1.0]])]
+    [(1+0j)]
+    >>> unobservable_modes([[1.0]], [[2.0]])
+    []
+    """
+    a = np.asarray(A, dtype=float)
+    c = np.asarray(C, dtype=float).reshape(-1, a.shape[0])
+    n = a.shape[0]
+    if n == 0:
+        return []
+    if eigenvalues is None or radius is None:
+        b = abscissa_bounds(a[None])
+        if eigenvalues is None and b.classify()[0] == STABLE:
+            return []
+        if radius is None:
+            radius = eigen_radius(b)
+    lams = np.linalg.eigvals(a) if eigenvalues is None else \
+        np.asarray(eigenvalues, dtype=complex).ravel()
+    scale = max(1.0, float(np.linalg.norm(a, 2)), float(np.linalg.norm(c, 2)) if c.size else 0)
+    out: list[UnobservableMode] = []
+    seen: set[complex] = set()
+    for lam in lams:
+        # A is real: lambda and its conjugate have the same PBH rank
+        if lam.real < -radius or lam.imag < 0 or complex(lam) in seen:
+            continue
+        seen.add(complex(lam))
+        pbh = np.vstack([a - lam * np.eye(n), c.astype(complex)])
+        _, sv, vh = np.linalg.svd(pbh)
+        if sv[-1] <= PBH_RTOL * scale:
+            out.append(UnobservableMode(complex(lam), float(sv[-1]), np.conj(vh[-1]),
+                                        bool(lam.real >= radius)))
+    return out
+
+
+def format_mode(z: complex) -> str:
+    """An eigenvalue for messages: ``1`` for a real one, ``-0.5 +- 2i`` for a pair.
+
+    Examples
+    --------
+    >>> format_mode(1 + 0j), format_mode(complex(-0.5, -2.0))
+    ('1', '-0.5 +- 2i')
+    """
+    z = complex(z)
+    if z.imag == 0:
+        return f"{z.real:.6g}"
+    return f"{z.real:.6g} +- {abs(z.imag):.6g}i"
+
+
+def eigen_radius(b: Any, k: int = 0) -> float:
+    """A radius within which every computed eigenvalue of block ``k`` of the
+    :class:`~retro_lmi.numerics.AbscissaBounds` ``b`` has a true one (``inf`` if none
+    is known)."""
+    value, lower, upper = float(b.value[k]), float(b.lower[k]), float(b.upper[k])
+    if not math.isfinite(lower):
+        return math.inf
+    return max(value - lower, upper - value, 0.0)
+
+
 def check_detectable(A: ArrayLike, C: ArrayLike, *, subsystem: str = "",
-                     tol: float = 1e-9) -> None:
+                     tol: float | None = None) -> None:
     """Raise :class:`NotDetectableError` unless ``(A, C)`` is detectable.
 
-    PBH test: every eigenvalue ``lambda`` of ``A`` with ``Re lambda >= -tol`` must
-    give ``rank [A - lambda I; C] = n`` (rank with relative tolerance ``1e-9``).
+    PBH test (:func:`unobservable_modes`): every eigenvalue ``lambda`` of ``A`` not
+    proved stable must give ``rank [A - lambda I; C] = n`` (rank with the relative
+    tolerance :data:`~retro_lmi.numerics.PBH_RTOL`).
+
+    Parameters
+    ----------
+    A, C : array_like
+    subsystem : str
+        Named in errors.
+    tol : float, optional
+        Error radius of the eigenvalues (default: from
+        :func:`~retro_lmi.numerics.abscissa_bounds`).
+
+    Raises
+    ------
+    NotDetectableError
+        A mode with ``Re lambda >= tol`` is not seen by ``C``.
+    UndecidedError
+        A mode not seen by ``C`` has a real part within ``tol`` of 0: whether it is
+        stable cannot be decided (an error decaying that slowly is no observer).
 
     Examples
     --------
@@ -240,19 +391,20 @@ def check_detectable(A: ArrayLike, C: ArrayLike, *, subsystem: str = "",
     retro_lmi.exceptions.NotDetectableError: subsystem 's1': (A, C) is not detectable: ...
     """
     a, c = _as_pair(A, C, subsystem)
-    n = a.shape[0]
-    scale = max(1.0, float(np.linalg.norm(a, 2)), float(np.linalg.norm(c, 2)) if c.size else 0)
-    for lam in np.linalg.eigvals(a):
-        if lam.real < -tol:
-            continue
-        pbh = np.vstack([a - lam * np.eye(n), c.astype(complex)])
-        sv = np.linalg.svd(pbh, compute_uv=False)
-        if sv[-1] <= 1e-9 * scale:
-            who = f"subsystem {subsystem!r}: " if subsystem else ""
+    modes = unobservable_modes(a, c, radius=tol)
+    who = f"subsystem {subsystem!r}: " if subsystem else ""
+    for m in modes:
+        if m.unstable:
             raise NotDetectableError(
-                f"{who}(A, C) is not detectable: the mode lambda = {lam:.6g} is not "
-                f"stable and not seen by C, so no gain H makes A + H C Hurwitz"
-            )
+                f"{who}(A, C) is not detectable: the mode lambda = {format_mode(m.eigenvalue)} is "
+                "not stable and not seen by C, so no gain H makes A + H C Hurwitz")
+    if modes:
+        m = modes[0]
+        raise UndecidedError(
+            f"{who}detectability undecided: the mode lambda = {format_mode(m.eigenvalue)} is not "
+            "seen by C and its real part is 0 to within rounding, so no gain can move it "
+            "and its stability cannot be decided; shift or damp that mode in the model, "
+            "or measure it")
 
 
 def _finish(a: FloatArray, c: FloatArray, H: FloatArray, method: str, subsystem: str,
@@ -275,8 +427,48 @@ def _weight(w: ArrayLike | float | None, size: int, name: str, who: str) -> Floa
         raise DimensionError(f"{who}: LQR weight {name}: expected shape {(size, size)}, "
                              f"found {m.shape}")
     if not np.all(np.isfinite(m)):
-        raise ValueError(f"{who}: LQR weight {name} must be finite")
+        raise InvalidOptionError(f"{who}: LQR weight {name} must be finite")
     return (m + m.T) / 2
+
+
+def _check_weights(q: FloatArray, r: FloatArray, who: str) -> None:
+    """``Q`` positive semidefinite and ``R`` positive definite (relative to their norms)."""
+    qmin = float(np.linalg.eigvalsh(q)[0])
+    rmin = float(np.linalg.eigvalsh(r)[0])
+    if qmin < -PSD_RTOL * max(1.0, float(np.linalg.norm(q, 2))) or not rmin > 0:
+        raise InvalidOptionError(f"{who}: Q must be positive semidefinite and R positive "
+                                 f"definite (smallest eigenvalues {qmin:.3g}, {rmin:.3g})")
+
+
+def hurwitz_codes(stack: ArrayLike) -> NDArray[np.int8]:
+    """Verdict codes (:data:`~retro_lmi.numerics.STABLE`, ``UNDECIDED``, ``UNSTABLE``)
+    of each matrix of a ``(b, d, d)`` stack, by :func:`~retro_lmi.numerics.abscissa_bounds`.
+
+    Examples
+    --------
+    >>> hurwitz_codes(np.array([[[-1.0]], [[1.0]]])).tolist()
+    [1, -1]
+    """
+    st = np.asarray(stack, dtype=float)
+    if st.shape[0] == 0:
+        return np.zeros(0, dtype=np.int8)
+    return abscissa_bounds(st).classify()
+
+
+def _require_hurwitz(m: FloatArray, who: str, what: str) -> None:
+    """Raise unless ``m`` is proved Hurwitz: VerificationError when it is proved not to
+    be, UndecidedError when the arithmetic cannot tell."""
+    b = abscissa_bounds(m[None])
+    code = int(b.classify()[0])
+    if code == STABLE:
+        return
+    if code == UNSTABLE:
+        raise VerificationError(f"{who}: {what} leaves A + H C with spectral abscissa "
+                                f"{float(b.value[0]):.6g} >= 0")
+    raise UndecidedError(f"{who}: {what}: whether A + H C is Hurwitz cannot be decided "
+                         f"(abscissa in [{float(b.lower[0]):.3g}, {float(b.upper[0]):.3g}], "
+                         f"eigenvalue condition {float(b.condition[0]):.3g}); rescale the "
+                         "model or ask for a decay rate (--decay)")
 
 
 def riccati_gain(
@@ -330,8 +522,7 @@ def riccati_gain(
         return _finish(a, c, np.zeros((n, 0)), "riccati", subsystem, t0)
     q = _weight(Q, n, "Q", who)
     r = _weight(R, l_, "R", who)
-    if np.linalg.eigvalsh(q)[0] < -1e-12 or np.linalg.eigvalsh(r)[0] <= 0:
-        raise ValueError(f"{who}: Q must be positive semidefinite and R positive definite")
+    _check_weights(q, r, who)
     try:
         X = sla.solve_continuous_are(a.T, c.T, q, r)
     except (np.linalg.LinAlgError, ValueError) as exc:
@@ -339,9 +530,7 @@ def riccati_gain(
                                 f"solution ({exc})") from None
     H = -X @ c.T @ np.linalg.inv(r)
     out = _finish(a, c, H, "riccati", subsystem, t0, P=X, solver="scipy.solve_continuous_are")
-    if not out.abscissa < 0:
-        raise VerificationError(f"{who}: the Riccati gain leaves A + H C with spectral "
-                                f"abscissa {out.abscissa:.3g} >= 0")
+    _require_hurwitz(a + H @ c, who, "the Riccati gain")
     return out
 
 
@@ -359,7 +548,7 @@ def riccati_gains_batch(
     ``X = U_2 U_1^{-1}`` where ``[U_1; U_2]`` spans the stable invariant subspace of
     the Hamiltonian ``[[A^T, -C^T R^{-1} C], [-Q, -A]]``; all eigen-decompositions
     are one batched numpy call. Each answer is verified (relative ARE residual
-    ``< 1e-8``, ``X`` symmetric positive semidefinite, ``A + H C`` Hurwitz); a pair
+    ``< RICCATI_RTOL``, ``X`` symmetric positive semidefinite, ``A + H C`` Hurwitz); a pair
     that fails is re-solved with :func:`riccati_gain` (scipy), so the result is the
     same as calling :func:`riccati_gain` one by one.
 
@@ -395,9 +584,7 @@ def riccati_gains_batch(
         return [riccati_gain(a[k], c[k], Q=Q, R=R, subsystem=names[k]) for k in range(b)]
     q = _weight(Q, n, "Q", "batched Riccati")
     r = _weight(R, l_, "R", "batched Riccati")
-    if np.linalg.eigvalsh(q)[0] < -1e-12 or np.linalg.eigvalsh(r)[0] <= 0:
-        raise ValueError("batched Riccati: Q must be positive semidefinite and R positive "
-                         "definite")
+    _check_weights(q, r, "batched Riccati")
     rinv = np.linalg.inv(r)
     at = np.swapaxes(a, 1, 2)
     ct = np.swapaxes(c, 1, 2)
@@ -413,7 +600,8 @@ def riccati_gains_batch(
         stable_ok = np.take_along_axis(w.real, order, axis=1).max(axis=1) < 0
         U = np.take_along_axis(V, order[:, None, :], axis=2)
         U1, U2 = U[:, :n, :], U[:, n:, :]
-        cond_ok = np.abs(np.linalg.det(U1)) > 1e-12
+        sv1 = np.linalg.svd(U1, compute_uv=False)
+        cond_ok = sv1[:, -1] > singular_rtol(n) * sv1[:, 0]
         idx = np.nonzero(stable_ok & cond_ok)[0]
         if idx.size:
             Xc = np.swapaxes(np.linalg.solve(np.swapaxes(U1[idx], 1, 2),
@@ -424,20 +612,28 @@ def riccati_gains_batch(
             res = ai @ Xr + Xr @ np.swapaxes(ai, 1, 2) - Xr @ si @ Xr + q
             scale = (np.linalg.norm(ai, axis=(1, 2)) * np.linalg.norm(Xr, axis=(1, 2))
                      + np.linalg.norm(q) + 1.0)
-            good = (np.linalg.norm(res, axis=(1, 2)) < 1e-8 * scale) & \
-                (np.abs(Xc.imag).max(axis=(1, 2)) < 1e-8 * (1 + np.abs(Xr).max(axis=(1, 2))))
-            psd = np.linalg.eigvalsh(Xr)[:, 0] > -1e-10 * (1 + np.abs(Xr).max(axis=(1, 2)))
+            big = 1 + np.abs(Xr).max(axis=(1, 2))
+            good = (np.linalg.norm(res, axis=(1, 2)) < RICCATI_RTOL * scale) & \
+                (np.abs(Xc.imag).max(axis=(1, 2)) < RICCATI_RTOL * big)
+            psd = np.linalg.eigvalsh(Xr)[:, 0] > -PSD_RTOL * big
             good &= psd
             X[idx[good]] = Xr[good]
             ok[idx[good]] = True
     H = -X @ ct @ rinv
-    eig = np.linalg.eigvals(a + H @ c)
-    ok &= eig.real.max(axis=1) < 0
+    closed = a + H @ c
+    eig = np.linalg.eigvals(closed)
+    codes = np.zeros(b, dtype=np.int8)
+    if np.any(ok):
+        codes[ok] = hurwitz_codes(closed[ok])
+    ok &= codes == STABLE
     per = (time.perf_counter() - t0) / b
     out: list[LocalGain] = []
     for k in range(b):
         if not ok[k]:
-            out.append(riccati_gain(a[k], c[k], Q=Q, R=R, subsystem=names[k]))
+            g = riccati_gain(a[k], c[k], Q=Q, R=R, subsystem=names[k])
+            g.notes.append("the batched Hamiltonian answer was not verified (residual, "
+                           "symmetry or stability); re-solved with scipy")
+            out.append(g)
             continue
         out.append(LocalGain(H=H[k], eigenvalues=eig[k].astype(complex),
                              abscissa=float(eig[k].real.max()), method="riccati",
@@ -481,7 +677,7 @@ class LocalLMISynthesizer:
         if n < 1 or l < 1:
             raise ValueError(f"need n >= 1 and l >= 1, got n={n}, l={l}")
         if not eps > 0:
-            raise ValueError(f"eps == {eps!r}, must be > 0")
+            raise InvalidOptionError(f"eps == {eps!r}, must be > 0")
         self.n, self.l, self.region, self.eps, self.solver = n, l, region, eps, solver
         self.max_gain = max_gain
         self.pA = cp.Parameter((n, n), name="A")
@@ -558,37 +754,57 @@ class LocalLMISynthesizer:
         reg = region or self.region
         self._set(a, c, reg)
         who = f"local LMI design, subsystem {subsystem!r}" if subsystem else "local LMI design"
+        notes: list[str] = []
         if reg.key == (True, False, False) and self.solver in (None, "CLARABEL"):
             direct = _decay_lmi_direct(a, c, float(reg.decay or 0.0), self.eps,
                                        self.max_gain)
-            if direct is not None:
+            if direct is None:
+                notes.append("the direct CLARABEL route gave no solved answer; solved "
+                             "through cvxpy")
+            else:
                 P, Y, status = direct
-                out, _ = self._check_values(a, c, reg, subsystem, t0, P, Y, status,
-                                            "CLARABEL (direct)")
+                out, why = self._check_values(a, c, reg, subsystem, t0, P, Y, status,
+                                              "CLARABEL (direct)")
                 if out is not None:
+                    if status != "optimal":
+                        out.notes.append(f"direct CLARABEL status {status}; accepted after "
+                                         "the numpy re-check")
                     return out
+                notes.append(f"the direct CLARABEL answer failed the numpy re-check ({why}); "
+                             "solved through cvxpy")
         info = solve(self.problem, context=who, solver=self.solver)
+        if len(info.attempts) > 1:
+            notes.append("solver fallbacks: " + "; ".join(info.attempts))
         out, why = self._verified(a, c, reg, subsystem, t0, info.status, info.solver)
         if out is not None:
+            if info.status != "optimal":
+                notes.append(f"{info.solver} status {info.status}; accepted after the numpy "
+                             "re-check")
+            out.notes[:0] = notes
             return out
-        # an inaccurate answer: re-solve without CLARABEL's equilibration, then with SCS
+        notes.append(f"the {info.solver} answer failed the numpy re-check ({why})")
+        # re-solve without CLARABEL's equilibration, then with SCS
         for name, opts in (("CLARABEL", {"equilibrate_enable": False}),
-                           ("SCS", {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iters": 100_000})):
+                           ("SCS", scs_options(100_000))):
             try:
                 self.problem.solve(solver=name, warm_start=False, **opts)
             except (KeyboardInterrupt, SystemExit):
                 raise
-            except BaseException:  # noqa: BLE001 - solver errors and clarabel panics
+            except BaseException as exc:  # noqa: BLE001 - solver errors and clarabel panics
+                notes.append(f"re-solve with {name} {opts}: {type(exc).__name__}")
                 continue
-            if str(self.problem.status) not in ("optimal", "optimal_inaccurate"):
+            status = str(self.problem.status)
+            if status not in ("optimal", "optimal_inaccurate"):
+                notes.append(f"re-solve with {name} {opts}: status {status}")
                 continue
-            out, why = self._verified(a, c, reg, subsystem, t0, str(self.problem.status), name)
+            out, why = self._verified(a, c, reg, subsystem, t0, status, name)
             if out is not None:
-                out.notes.append(f"first answer failed the numpy re-check; re-solved with "
-                                 f"{name} {opts}")
+                out.notes[:0] = notes + [f"re-solved with {name} {opts} (status {status}); "
+                                         "that answer passed the numpy re-check"]
                 return out
+            notes.append(f"re-solve with {name} {opts}: failed the numpy re-check ({why})")
         raise VerificationError(f"{who}: the solver's answer failed the numpy re-check "
-                                f"({why}), also after re-solving")
+                                f"({why}), also after re-solving ({'; '.join(notes)})")
 
     def _verified(self, a: FloatArray, c: FloatArray, reg: Region, subsystem: str,
                   t0: float, status: str, solver: str) -> tuple[LocalGain | None, str]:
@@ -602,22 +818,35 @@ class LocalLMISynthesizer:
     def _check_values(self, a: FloatArray, c: FloatArray, reg: Region, subsystem: str,
                       t0: float, P: FloatArray, Y: FloatArray, status: str,
                       solver: str) -> tuple[LocalGain | None, str]:
-        """The numpy re-check of ``(P, Y)``: (gain, "") or (None, why)."""
-        P = (P + P.T) / 2
+        """The numpy re-check of ``(P, Y)`` (:func:`~retro_lmi.numerics.lmi_holds` on
+        ``-P`` and on every region matrix, then the eigenvalues against the region):
+        (gain, "") or (None, why)."""
+        P = (np.asarray(P, dtype=float) + np.asarray(P, dtype=float).T) / 2
+        Y = np.asarray(Y, dtype=float)
+        if not (np.all(np.isfinite(P)) and np.all(np.isfinite(Y))):
+            return None, "non-finite values"
+        pn = float(np.linalg.norm(P, 2))
+        pos = lmi_recheck(-P, data_scale=1.0, formation_scale=pn)
+        if not pos.holds:
+            return None, f"P not positive definite (min eig {-pos.top:.3g})"
         H = np.asarray(np.linalg.solve(P, Y), dtype=float)
         Xn = P @ a + Y @ c
-        blocks = _region_blocks(Xn, P, self.n, float(self.alpha.value),  # type: ignore[arg-type]
-                                float(self.q.value), float(self.r.value),  # type: ignore[arg-type]
-                                self.s, self.c, reg.key, np.block)
-        margin = max(float(np.linalg.eigvalsh((b + b.T) / 2)[-1]) for b in blocks)
+        alpha, q, r = (float(self.alpha.value), float(self.q.value),  # type: ignore[arg-type]
+                       float(self.r.value))  # type: ignore[arg-type]
+        blocks = _region_blocks(Xn, P, self.n, alpha, q, r, self.s, self.c, reg.key,
+                                np.block)
+        an, cn = float(np.linalg.norm(a, 2)), float(np.linalg.norm(c, 2))
+        data = max(an, cn, abs(alpha), abs(q), r)
+        formed = 2 * (pn * (an + abs(alpha) + abs(q) + r) + float(np.linalg.norm(Y, 2)) * cn)
+        checks = [lmi_recheck(b, data_scale=data, formation_scale=formed) for b in blocks]
+        worst = max(checks, key=lambda k: k.top + k.threshold)
         out = _finish(a, c, H, "lmi", subsystem, t0, P=P, status=status, solver=solver,
-                      lmi_margin=margin)
-        pmin = float(np.linalg.eigvalsh(P)[0])
+                      lmi_margin=worst.top)
         viol = reg.violation(out.eigenvalues)
-        if margin < 0 and pmin > 0 and viol < 0:
+        if all(k.holds for k in checks) and viol < 0:
             return out, ""
-        return None, (f"LMI max eig {margin:.3g}, min eig P {pmin:.3g}, region violation "
-                      f"{viol:.3g}")
+        return None, (f"LMI max eig {worst.top:.3g} (must be < {-worst.threshold:.2g}), "
+                      f"region violation {viol:.3g}")
 
 
 def _svec_basis(n: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
@@ -762,7 +991,7 @@ def lmi_gain(
     True
     """
     if region is not None and decay is not None:
-        raise ValueError("give either region or decay, not both")
+        raise InvalidOptionError("give either region or decay, not both")
     reg = region or Region(decay=0.0 if decay is None else decay)
     a, c = _as_pair(A, C, subsystem)
     if c.shape[0] == 0:
@@ -774,20 +1003,41 @@ def lmi_gain(
                                   f"spectrum of A is not in {reg.describe()}")
         return out
     check_detectable(a, c, subsystem=subsystem)
-    # retry ladder: a tenfold margin, then the other solver; the numpy re-check decides
-    ladder = [(eps, solver), (10 * eps, solver), (eps, "SCS" if solver != "SCS" else None)]
+    # retry ladder: a tenfold margin, then the other solver; the numpy re-check decides.
+    # Only an infeasible answer to the requested margin is an answer: a tenfold margin
+    # that is infeasible proves nothing about the requested one.
+    other = "SCS" if (solver or "CLARABEL").upper() != "SCS" else "CLARABEL"
+    ladder = [(eps, solver), (10 * eps, solver), (eps, other)]
+    notes: list[str] = []
     last: Exception | None = None
-    for e, sv in ladder:
+    for k, (e, sv) in enumerate(ladder):
         syn = _synthesizer(a.shape[0], c.shape[0], reg, e, max_gain, sv)
         try:
-            return syn.solve(a, c, region=reg, subsystem=subsystem, check=False)
-        except (VerificationError, SolverError) as exc:
-            if isinstance(exc, InfeasibleError):
+            out = syn.solve(a, c, region=reg, subsystem=subsystem, check=False)
+        except InfeasibleError as exc:
+            if e == eps:
                 raise
             last = exc
+            notes.append(f"retry {k} (eps {e:g}, solver {sv or 'default'}): infeasible with "
+                         "the stricter margin (no answer for the requested one)")
+        except (VerificationError, SolverError) as exc:
+            last = exc
+            notes.append(f"retry {k} (eps {e:g}, solver {sv or 'default'}): "
+                         f"{type(exc).__name__}" if k else
+                         f"first solve (eps {e:g}, solver {sv or 'default'}): "
+                         f"{type(exc).__name__}")
             logger.info("retrying local LMI: %s", exc)
+        else:
+            if k:
+                notes.append(f"retry {k} (eps {e:g}, solver {sv or 'default'}) gave the "
+                             "verified answer")
+            out.notes[:0] = notes
+            return out
     assert last is not None
-    raise last
+    who = f"local LMI design, subsystem {subsystem!r}" if subsystem else "local LMI design"
+    if isinstance(last, InfeasibleError):
+        raise VerificationError(f"{who}: no verified answer ({'; '.join(notes)})") from last
+    raise type(last)(f"{last} [retries: {'; '.join(notes)}]") from last
 
 
 def max_decay_gain(
@@ -795,7 +1045,7 @@ def max_decay_gain(
     C: ArrayLike,
     *,
     max_gain: float = DEFAULT_MAX_GAIN,
-    tol: float = 1e-3,
+    tol: float = LOCAL_DECAY_BISECTION_RTOL,
     eps: float = DEFAULT_EPS,
     solver: str | None = None,
     subsystem: str = "",
@@ -831,30 +1081,73 @@ def max_decay_gain(
     """
     a, c = _as_pair(A, C, subsystem)
     if not (math.isfinite(max_gain) and max_gain >= 0):
-        raise ValueError(f"max_gain == {max_gain!r}, must be a finite number >= 0")
+        raise InvalidOptionError(f"max_gain == {max_gain!r}, must be a finite number >= 0")
+    if not (math.isfinite(tol) and tol > 0):
+        raise InvalidOptionError(f"tol == {tol!r}, must be a finite number > 0")
     check_detectable(a, c, subsystem=subsystem)
     if c.shape[0] == 0:
-        return lmi_gain(a, c, decay=-float(np.max(np.linalg.eigvals(a).real)) - 1e-9,
-                        subsystem=subsystem)
+        t0 = time.perf_counter()
+        out = _finish(a, c, np.zeros((a.shape[0], 0)), "lmi", subsystem, t0)
+        out.notes.append(f"no measurements: the decay rate is that of A "
+                         f"({-out.abscissa:.6g})")
+        return out
     syn = _synthesizer(a.shape[0], c.shape[0], Region(decay=0.0), eps, max_gain, solver)
+    notes: list[str] = []
+    undecided: list[float] = []
+
+    def step(alpha: float) -> LocalGain | None:
+        """A verified gain at decay ``alpha``, or None (infeasible, or undecided: then
+        recorded). A solver error is never counted as infeasibility: the step is
+        retried with :func:`lmi_gain`'s ladder first."""
+        try:
+            return syn.solve(a, c, region=Region(decay=alpha), subsystem=subsystem,
+                             check=False)
+        except InfeasibleError:
+            return None
+        except (VerificationError, SolverError) as exc:
+            first = type(exc).__name__
+        try:
+            g = lmi_gain(a, c, decay=alpha, eps=eps, max_gain=max_gain, solver=solver,
+                         subsystem=subsystem)
+        except InfeasibleError:
+            notes.append(f"bisection step at decay {alpha:.6g}: {first}, then infeasible "
+                         "in the retry ladder")
+            return None
+        except (VerificationError, SolverError) as exc:
+            notes.append(f"bisection step at decay {alpha:.6g} undecided ({first}, then "
+                         f"{type(exc).__name__} in the retry ladder); taken as the upper "
+                         "end of the bracket, which is then not proved infeasible")
+            undecided.append(alpha)
+            return None
+        notes.append(f"bisection step at decay {alpha:.6g}: {first}; the retry ladder gave "
+                     "a verified answer")
+        return g
+
     # bracket: lo feasible, hi infeasible; the decay can never exceed
     # -min Re eig(A) + max_gain ||C|| (a crude but valid upper bound)
     lo = -float(np.max(np.linalg.eigvals(a).real)) - 1.0
     hi = float(np.max(-np.linalg.eigvals(a).real)) + max_gain * float(np.linalg.norm(c, 2)) + 1
-    best: LocalGain | None = None
-    try:
-        best = syn.solve(a, c, region=Region(decay=lo), subsystem=subsystem, check=False)
-    except (InfeasibleError, VerificationError, SolverError):
+    best = step(lo)
+    if best is None:
         lo = lo - 10.0 * max(1.0, abs(lo))
-        best = syn.solve(a, c, region=Region(decay=lo), subsystem=subsystem, check=False)
+        notes.append(f"no verified answer at the first bracket end; lowered it to {lo:.6g}")
+        best = step(lo)
+        if best is None:
+            who = f"subsystem {subsystem!r}" if subsystem else "local design"
+            raise VerificationError(f"{who}: maximal decay: no verified answer even at decay "
+                                    f"{lo:.6g} ({'; '.join(notes)})")
     while hi - lo > tol * max(1.0, abs(lo)):
         mid = (lo + hi) / 2
-        try:
-            best = syn.solve(a, c, region=Region(decay=mid), subsystem=subsystem, check=False)
-            lo = mid
-        except (InfeasibleError, VerificationError, SolverError):
+        got = step(mid)
+        if got is None:
             hi = mid
-    assert best is not None
+        else:
+            best, lo = got, mid
+    best.notes.extend(notes)
     best.notes.append(f"maximal decay rate {lo:.6g} certified with ||P H|| <= {max_gain:g}, "
                       f"P >= I (bisection tolerance {tol:g})")
+    if undecided:
+        best.notes.append(f"{len(undecided)} bisection step(s) undecided (lowest at decay "
+                          f"{min(undecided):.6g}): the decay {lo:.6g} is verified, but a "
+                          "faster one may exist")
     return best
