@@ -23,7 +23,12 @@ from scipy.optimize import linear_sum_assignment
 import retro_lmi.lmi as rlmi
 import retro_lmi.observers.designs as rdesigns
 import retro_lmi.observers.local as rlocal
-from retro_lmi.exceptions import InfeasibleError, SolverError, VerificationError
+from retro_lmi.exceptions import (
+    InfeasibleError,
+    SolverError,
+    UnstableDesignError,
+    VerificationError,
+)
 from retro_lmi.generators import radial_feeder, random_network
 from retro_lmi.observers.designs import (
     conventional_design,
@@ -382,7 +387,7 @@ def test_random_search_conventional_local_breaks_on_subnetwork():
             continue
         try:
             d = conventional_design(net, method="local", Q=100.0)
-        except InfeasibleError:
+        except (InfeasibleError, UnstableDesignError):
             continue
         conv = verify_gains(net, d.gains)["conventional"]
         if conv.n_unstable > 0 and conv.full_abscissa < 0:
