@@ -141,7 +141,9 @@ def assert_json_contract(d: dict[str, Any]) -> None:
                for s in d["ill_posed_subsets"])
     for k in ("subsets_checked", "subsets_total"):
         assert isinstance(d[k], int) and not isinstance(d[k], bool)
-    assert d["method"] in ("exact", "brute", "certificate")
+    assert d["method"] in ("exact", "brute", "certificate", "auto")
+    if d["method"] == "auto":  # decided by the quick tests of auto: a counterexample
+        assert d["decided_by"].startswith("witness") and d["verdict"] == "fails"
     assert isinstance(d["seconds"], float) and d["seconds"] >= 0
 
 
@@ -249,7 +251,7 @@ def test_subprocess_fragile3_json(proc):
     assert d["smallest_unstable"] == ref["smallest_unstable"] == ["s1", "s2"]
     assert d["ill_posed_subsets"] == []
     assert d["subsets_total"] == 7
-    assert d["subsets_checked"] == ref["n_scc"]
+    assert d["subsets_checked"] <= ref["n_scc"]  # auto stops at a counterexample
 
 
 def test_subprocess_illposed3_json(proc):
@@ -313,6 +315,10 @@ def test_json_matches_brute_force(name, method):
         assert d["method"] == "brute"
         assert d["subsets_checked"] == ref["total"]
         assert d["n_unstable"] == ref["n_unstable_all"]
+    elif d["method"] == "auto":  # a witness of the quick tests: counts are partial
+        assert method == "auto" and not ref["holds"]
+        assert d["subsets_checked"] <= ref["n_scc"]
+        assert d["n_unstable"] <= ref["n_unstable_scc"]
     else:
         assert d["method"] == "exact"
         assert d["subsets_checked"] == ref["n_scc"]
