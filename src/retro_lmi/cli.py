@@ -293,8 +293,18 @@ def _print_json(obj: Any) -> None:
     typer.echo(json.dumps(obj, indent=1, allow_nan=False))
 
 
-def _fmt_subset(s: list[str] | None) -> str:
-    return "none" if not s else "{" + ", ".join(s) + "}"
+def _fmt_subset(s: list[str] | None, *, most: int = 10) -> str:
+    """``{s1, s2}``; a sub-network of more than ``most`` members is shortened (the JSON
+    output lists every member).
+
+    >>> _fmt_subset([f"s{k}" for k in range(1, 64)])
+    '{s1, s2, s3, s4, s5, ..., s63} (63 subsystems)'
+    """
+    if not s:
+        return "none"
+    if len(s) <= most:
+        return "{" + ", ".join(s) + "}"
+    return "{" + ", ".join(s[:5]) + f", ..., {s[-1]}}} ({len(s)} subsystems)"
 
 
 SystemArg = Annotated[Path | None, typer.Argument(help="System file (retro-lmi/system@1 JSON).",
