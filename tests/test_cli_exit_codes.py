@@ -19,6 +19,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -472,3 +473,34 @@ def test_parallel_option_errors_are_retro_lmi_classes():
     for args in (("bogus", 1, None), ("serial", 0, None), ("processes", 2, "tcp://h:1")):
         with pytest.raises(InvalidOptionError):
             resolve_backend(*args)
+
+
+def test_check_progress_bar_gets_the_total_from_the_library(monkeypatch):
+    """The check's bar had no total (so no ETA) except for brute force; the library
+    announces the number of sub-networks it will evaluate through ``on_total``."""
+    import retro_lmi.cli as cli
+
+    class TTY:
+        def isatty(self) -> bool:
+            return True
+
+    seen: dict[str, Any] = {}
+
+    def spy(net: Any, **kw: Any) -> _FakeReport:
+        kw["on_total"](100)
+        kw["progress"](40)
+        task = kw["progress"]._progress.tasks[0]
+        seen.update(total=task.total, completed=task.completed)
+        return _FakeReport("holds")
+
+    monkeypatch.setattr(resilience, "check_assumption1", spy)
+    monkeypatch.setattr(cli, "sys", SimpleNamespace(stderr=TTY()))  # cli's isatty test
+    rc, _, err = invoke("check", "--example", "path6")
+    assert rc == 0, err
+    assert seen == {"total": 100, "completed": 40}
+
+
+def test_max_subsets_applies_to_auto_only():
+    line = assert_bad_input(*invoke("check", "--example", "path6", "--method", "exact",
+                                    "--max-subsets", "5"), empty_stdout=True)
+    assert "--max-subsets" in line and "--method exact" in line

@@ -27,7 +27,7 @@ import math
 import shlex
 import sys
 import traceback
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated, Any, NoReturn
@@ -268,10 +268,24 @@ def _progress_columns() -> list[Any]:
             Rate(), TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn()]
 
 
+class _Bar:
+    """A running progress bar: ``bar(n)`` advances it by ``n``; ``bar.set_total(t)``
+    gives the total once it is known (then the bar shows ``done/total`` and an ETA)."""
+
+    def __init__(self, progress: Any, task: Any) -> None:
+        self._progress, self._task = progress, task
+
+    def __call__(self, n: int) -> None:
+        self._progress.advance(self._task, n)
+
+    def set_total(self, total: int) -> None:
+        self._progress.update(self._task, total=total)
+
+
 @contextmanager
 def _progress(enabled: bool, description: str, total: int | None = None
-              ) -> Iterator[Callable[[int], None] | None]:
-    """A rich progress bar on stderr (see :func:`_progress_columns`); a no-op when
+              ) -> Iterator[_Bar | None]:
+    """A rich progress bar on stderr (see :func:`_progress_columns`); None when
     disabled or when stderr is not a terminal."""
     if not enabled or not sys.stderr.isatty():
         yield None
@@ -281,12 +295,7 @@ def _progress(enabled: bool, description: str, total: int | None = None
 
     console = Console(stderr=True)
     with Progress(*_progress_columns(), console=console, transient=True) as prog:
-        task = prog.add_task(description, total=total)
-
-        def advance(n: int) -> None:
-            prog.advance(task, n)
-
-        yield advance
+        yield _Bar(prog, prog.add_task(description, total=total))
 
 
 def _print_json(obj: Any) -> None:
@@ -389,21 +398,22 @@ def check(
     _positive(budget, "--budget")
     if max_subsets is not None and max_subsets < 1:
         _fail(f"--max-subsets {max_subsets}: must be >= 1")
+    if max_subsets is not None and method != "auto":
+        _fail(f"--max-subsets applies to --method auto only (it caps the enumeration auto "
+              f"may choose), not to --method {method}; use --budget to bound the time")
     _check_parallel(jobs, backend, scheduler)
     if checkpoint is not None and method == "certificate":
         _fail("--checkpoint does not apply with --method certificate (a certificate is "
               "one solve, nothing to resume); drop --checkpoint or use --method exact")
     _check_output(checkpoint, "--checkpoint")
     net = _load_system(system, example)
-    total = (2**net.N - 1) if method == "brute" and net.N <= 30 else None
-    if total is not None and max_subsets is not None:
-        total = min(total, max_subsets)
-    with _progress(not quiet, "checking sub-networks", total) as prog:
+    with _progress(not quiet, "checking sub-networks") as prog:
         report = check_assumption1(net, method=method, jobs=jobs,  # type: ignore[arg-type]
                                    margin=margin, progress=prog, backend=backend,
                                    scheduler=scheduler, checkpoint=checkpoint,
                                    first_failure=first_failure, budget=budget,
-                                   max_subsets=max_subsets)
+                                   max_subsets=max_subsets,
+                                   on_total=None if prog is None else prog.set_total)
     verdict = report.verdict
     if json_out:
         d = report.to_dict()
