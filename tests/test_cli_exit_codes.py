@@ -504,3 +504,21 @@ def test_max_subsets_applies_to_auto_only():
     line = assert_bad_input(*invoke("check", "--example", "path6", "--method", "exact",
                                     "--max-subsets", "5"), empty_stdout=True)
     assert "--max-subsets" in line and "--method exact" in line
+
+
+def test_brute_force_size_limits_name_the_flag(tmp_path):
+    """The refusal used to name library keywords ("max_subsystems = 30", "max_brute",
+    "method='exact'")."""
+    big = radial_feeder(31)
+    system = tmp_path / "f31.json"
+    rio.write_system(system, big)
+    line = assert_bad_input(*invoke("check", system, "--method", "brute"), empty_stdout=True)
+    assert line == ("retro-lmi: error: --method brute: 2,147,483,647 sub-networks for "
+                    "N = 31 (refused above N = 30); use --method exact or --method auto")
+    gains = tmp_path / "g.json"
+    rio.write_gains(gains, {s.id: np.zeros((s.n, s.l)) for s in big.subsystems})
+    line = assert_bad_input(*invoke("verify", system, gains, "--method", "brute"),
+                            empty_stdout=True)
+    assert "--method brute: 2,147,483,647 sub-networks for N = 31 (refused above N = 22)" \
+        in line
+    assert "max_" not in line and "method=" not in line

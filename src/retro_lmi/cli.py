@@ -353,6 +353,19 @@ def _positive(value: float | None, flag: str) -> None:
         _fail(f"{flag} {value}: must be a finite number > 0")
 
 
+def _check_brute_size(net: Network, func: Any, limit_name: str) -> None:
+    """``--method brute``: refuse a network above the library's size limit (the default
+    of ``func``'s ``limit_name``) with the flag's name, before any work is done."""
+    import inspect
+
+    from .subsets import total_subsets
+
+    limit = inspect.signature(func).parameters[limit_name].default
+    if net.N > limit:
+        _fail(f"--method brute: {total_subsets(net.N):,} sub-networks for N = {net.N} "
+              f"(refused above N = {limit}); use --method exact or --method auto")
+
+
 def _fmt_num(x: float | None, spec: str = ".6g") -> str:
     return "n/a" if x is None or not math.isfinite(x) else format(x, spec)
 
@@ -407,6 +420,10 @@ def check(
               "one solve, nothing to resume); drop --checkpoint or use --method exact")
     _check_output(checkpoint, "--checkpoint")
     net = _load_system(system, example)
+    if method == "brute":
+        from .resilience import check_brute_force
+
+        _check_brute_size(net, check_brute_force, "max_subsystems")
     with _progress(not quiet, "checking sub-networks") as prog:
         report = check_assumption1(net, method=method, jobs=jobs,  # type: ignore[arg-type]
                                    margin=margin, progress=prog, backend=backend,
@@ -707,6 +724,8 @@ def verify(
         _fail(f"--method {method!r}: use auto, exact or brute")
     _check_parallel(jobs, backend, scheduler)
     net = _load_system(system, None)
+    if method == "brute":
+        _check_brute_size(net, verify_gains, "max_brute")
     H = rio.read_gains(gains, net)
     rep = verify_gains(net, H, method=method, jobs=jobs,  # type: ignore[arg-type]
                        backend=backend, scheduler=scheduler)
