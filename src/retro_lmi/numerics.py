@@ -60,6 +60,7 @@ __all__ = [
     "EIG_BACKWARD_FACTOR",
     "EPS",
     "EXACT_DET_MAX",
+    "HENRICI_MAX_DIM",
     "FAILS",
     "HOLDS",
     "LMI_EPS",
@@ -100,6 +101,9 @@ SINGULAR_FACTOR = 10.0
 #: Below this ``sigma_min / sigma_max`` of ``I - Z_I M_II`` (and no structure settling
 #: it), invertibility is decided by the exact determinant instead of the singular values.
 WELL_POSED_RTOL = 1e-10
+#: Henrici's eigenvalue bound (eigenvalues only, no eigenvectors) is tried first on
+#: blocks up to this size; its ``theta^(1/d)`` term makes it weak for larger ones.
+HENRICI_MAX_DIM = 8
 #: Exact rational determinants are computed up to this many channels.
 EXACT_DET_MAX = 40
 #: LMI re-checks: a strict inequality ``S < 0`` holds when ``max eig S <= -LMI_RTOL * scale``.
@@ -353,36 +357,62 @@ def abscissa_bounds(stack: FloatArray, scale: FloatArray | None = None, *,
     # tier 1: numerical abscissa (no eigenvector needed when it decides)
     sym = (stack + np.swapaxes(stack, -1, -2)) / 2
     upper = np.linalg.eigvalsh(sym)[:, -1] + 2 * err
-    lam = np.linalg.eigvals(stack)
-    value = lam.real.max(axis=-1)
-    lower = np.full(nb, -np.inf)
+    easy = upper < -margin
+    lam = np.empty((nb, d), dtype=complex)
+    rad = np.full(nb, np.inf)
     cond = np.ones(nb)
-    # tier 2: Henrici's bound from the departure from normality (eigenvalues only)
-    dep2 = np.maximum(norm**2 - np.sum(np.abs(lam) ** 2, axis=-1), 0.0)
-    rad = _henrici_radius(err, np.sqrt(dep2), d)
-    upper = np.minimum(upper, value + rad)
-    decided = (upper < -margin) | (value - rad >= -margin)
+    # tier 2 (small blocks, or blocks the screen decided): eigenvalues only, with
+    # Henrici's bound from the departure from normality
+    cheap = easy | (d <= HENRICI_MAX_DIM)
+    if np.any(cheap):
+        lam[cheap] = np.linalg.eigvals(stack[cheap])
+        rad[cheap] = _henrici(lam[cheap], norm[cheap], sc[cheap], err[cheap], d)
+    value = np.where(cheap, lam.real.max(axis=-1) if nb else 0.0, np.nan)
+    upper = np.where(cheap, np.minimum(upper, value + rad), upper)
+    decided = easy | (cheap & ((upper < -margin) | (value - rad >= -margin)))
     todo = np.nonzero(~decided)[0]
     # tier 3: Bauer-Fike with the computed eigenvectors, where still undecided
     if todo.size:
-        A = stack[todo]
-        lam3, V = np.linalg.eig(A)
-        Vinv = _batched_inverse(V)
-        kappa = _frob(V) * _frob(Vinv)
-        F = A - (V * lam3[:, None, :]) @ Vinv
-        rho = kappa * (_frob(F) + err[todo])
-        rho[~np.isfinite(rho)] = np.inf
-        rbest = np.minimum(rho, rad[todo])
+        lam3, rbest, c3 = _bauer_fike(stack[todo], norm[todo], sc[todo], err[todo], d)
         lam[todo] = lam3
         value[todo] = lam3.real.max(axis=-1)
         upper[todo] = np.minimum(upper[todo], value[todo] + rbest)
         rad[todo] = rbest
-        ci = np.linalg.norm(Vinv, axis=-1) * np.linalg.norm(V, axis=-2)
-        cond[todo] = np.where(np.isfinite(kappa), ci.max(axis=-1), np.inf)
+        cond[todo] = c3
     # lower bounds where they can matter (not proved stable)
+    lower = np.full(nb, -np.inf)
     for t in np.nonzero(upper >= -margin)[0]:
         lower[t] = _component_lower(lam[t], float(rad[t]))
     return AbscissaBounds(value, lower, upper, cond)
+
+
+def _bauer_fike(A: FloatArray, norm: FloatArray, sc: FloatArray, err: FloatArray, d: int
+                ) -> tuple[NDArray[np.complex128], FloatArray, FloatArray]:
+    """Eigenvalues, a rigorous inclusion radius (the smaller of Bauer-Fike's and
+    Henrici's) and the largest eigenvalue condition number of each matrix."""
+    lam, V = np.linalg.eig(A)
+    with np.errstate(over="ignore", invalid="ignore"):
+        Vinv = _batched_inverse(V)
+        kappa = _frob(V) * _frob(Vinv)
+        F = A - (V * lam[:, None, :]) @ Vinv
+        # the residual itself is computed with rounding of size eps kappa |lambda|
+        fl = EIG_BACKWARD_FACTOR * d * EPS * kappa * np.abs(lam).max(axis=-1)
+        rho = kappa * (_frob(F) + err + fl)
+        rho[~np.isfinite(rho)] = np.inf
+        ci = np.linalg.norm(Vinv, axis=-1) * np.linalg.norm(V, axis=-2)
+        cond = np.where(np.isfinite(kappa), ci.max(axis=-1), np.inf)
+    return lam, np.minimum(rho, _henrici(lam, norm, sc, err, d)), cond
+
+
+def _henrici(lam: NDArray[np.complex128], norm: FloatArray, sc: FloatArray, err: FloatArray,
+             d: int) -> FloatArray:
+    """Henrici radius from computed eigenvalues: the departure from normality
+    ``sqrt(||A||_F^2 - sum |lambda|^2)`` is over-estimated by the rounding of both
+    terms."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        dep2 = np.maximum(norm**2 - np.sum(np.abs(lam) ** 2, axis=-1), 0.0) \
+            + EIG_BACKWARD_FACTOR * d * EPS * sc**2
+        return _henrici_radius(err, np.sqrt(dep2), d)
 
 
 def _henrici_radius(err: FloatArray, dep: FloatArray, d: int) -> FloatArray:
