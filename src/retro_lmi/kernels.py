@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from .exceptions import InvalidOptionError
 from .numerics import (
     EPS,
     STABLE,
@@ -364,7 +365,7 @@ def adjacency_bitmasks(network: Network) -> IntArray:
     ``v -> u``; self-loops dropped), for networks of at most 62 subsystems."""
     n = network.N
     if n > 62:
-        raise ValueError(f"bitmask evaluation needs N <= 62, got {n}")
+        raise InvalidOptionError(f"bitmask evaluation needs N <= 62, got {n}")
     succ = np.zeros(n, dtype=np.int64)
     for j, i in network.graph.edges():
         if i != j:

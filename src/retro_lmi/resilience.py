@@ -445,7 +445,9 @@ class Assumption1Report:
     subsets_checked, subsets_total : int
         Sub-networks evaluated versus ``2^N - 1``.
     method : str
-        ``exact``, ``brute`` or ``certificate`` (the route that decided).
+        ``exact``, ``brute``, ``certificate`` (the route that decided) or ``auto``
+        (``auto`` decided by its quick tests, or ran out of budget: the counts then
+        cover only the quick tests).
     seconds : float
         Wall time.
     worst_is_bound : bool

@@ -33,6 +33,8 @@ import networkx as nx
 import numpy as np
 import numpy.typing as npt
 
+from .exceptions import InvalidOptionError
+
 __all__ = [
     "all_subsets",
     "chunked",
@@ -67,7 +69,7 @@ def _num_nodes(graph: nx.DiGraph) -> int:
     nodes = list(graph.nodes)
     for node in nodes:
         if isinstance(node, bool) or not isinstance(node, numbers.Integral):
-            raise ValueError(
+            raise InvalidOptionError(
                 f"graph nodes must be the integers 0..N-1; got non-integer node {node!r}"
             )
     n = len(nodes)
@@ -76,7 +78,7 @@ def _num_nodes(graph: nx.DiGraph) -> int:
     if node_set != expected:
         missing = sorted(expected - node_set)
         unexpected = sorted(node_set - expected)
-        raise ValueError(
+        raise InvalidOptionError(
             f"graph nodes must be exactly the integers 0..N-1 with N={n}; "
             f"missing {missing[:10]}, unexpected {unexpected[:10]}"
         )
@@ -350,7 +352,7 @@ def count_strongly_connected_subsets(graph: nx.DiGraph) -> int:
 
 def _check_n(n: int) -> None:
     if n < 0:
-        raise ValueError(f"n must be nonnegative, got {n}")
+        raise InvalidOptionError(f"n must be nonnegative, got {n}")
 
 
 def total_subsets(n: int) -> int:
@@ -467,7 +469,7 @@ def subset_masks_by_size(n: int, start: int, stop: int) -> dict[int, npt.NDArray
     """
     _check_n(n)
     if n > _MAX_MASK_BITS:
-        raise ValueError(f"n must be at most {_MAX_MASK_BITS} for int64 masks, got {n}")
+        raise InvalidOptionError(f"n must be at most {_MAX_MASK_BITS} for int64 masks, got {n}")
     lo = max(int(start), 1)
     hi = min(int(stop), 1 << n)
     if lo >= hi:
@@ -517,7 +519,7 @@ def chunked(iterable: Iterable[T], size: int) -> Iterator[list[T]]:
     [[0, 1], [2, 3], [4]]
     """
     if size < 1:
-        raise ValueError(f"chunk size must be at least 1, got {size}")
+        raise InvalidOptionError(f"chunk size must be at least 1, got {size}")
     return _chunked(iter(iterable), size)
 
 

@@ -31,7 +31,13 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import numerics as _policy
-from .exceptions import DimensionError, IllPosedError
+from .exceptions import (
+    BadInputError,
+    DimensionError,
+    FormatError,
+    IllPosedError,
+    InvalidOptionError,
+)
 
 __all__ = [
     "WELL_POSED_RTOL",
@@ -60,16 +66,16 @@ def _as_matrix(value: ArrayLike, owner: str, name: str) -> FloatArray:
     try:
         raw = np.asarray(value) if not isinstance(value, np.ndarray) else value
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"{owner}, matrix {name}: entries must be numbers in a "
+        raise FormatError(f"{owner}, matrix {name}: entries must be numbers in a "
                          f"rectangular matrix ({exc})") from None
     if raw.dtype.kind in "USb" or (raw.dtype.kind == "O" and any(
             isinstance(x, str | bool) for x in raw.ravel())):
-        raise ValueError(f"{owner}, matrix {name}: entries must be numbers (found "
+        raise FormatError(f"{owner}, matrix {name}: entries must be numbers (found "
                          f"{raw.dtype.kind == 'b' and 'booleans' or 'text'})")
     try:
         arr = np.array(raw, dtype=float)
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"{owner}, matrix {name}: entries must be numbers ({exc})") from None
+        raise FormatError(f"{owner}, matrix {name}: entries must be numbers ({exc})") from None
     if arr.ndim == 0:
         arr = arr.reshape(1, 1)
     if arr.ndim != 2:
@@ -78,7 +84,7 @@ def _as_matrix(value: ArrayLike, owner: str, name: str) -> FloatArray:
             f"{arr.ndim} dimension(s) and shape {arr.shape}"
         )
     if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{owner}, matrix {name}: entries must be finite (found NaN or inf)")
+        raise FormatError(f"{owner}, matrix {name}: entries must be finite (found NaN or inf)")
     arr.setflags(write=False)
     return arr
 
@@ -184,7 +190,7 @@ class Subsystem:
         m: int | None = None,
     ) -> None:
         if not isinstance(id, str) or not id:
-            raise ValueError(f"subsystem id must be a non-empty string, got {id!r}")
+            raise BadInputError(f"subsystem id must be a non-empty string, got {id!r}")
         object.__setattr__(self, "id", id)
         raw: dict[str, Any] = {"A": A, "L": L, "W": W, "C": C, "B": B, "Z": Z, "U": U,
                                "E": E, "D": D}
@@ -215,7 +221,7 @@ class Subsystem:
                     )
         m = 0 if m is None else int(m)
         if m < 0:
-            raise ValueError(f"{owner}: m must be >= 0, got {m}")
+            raise BadInputError(f"{owner}: m must be >= 0, got {m}")
         expected = {"B": (n, m), "Z": (q, p), "U": (q, m), "E": (l_, p), "D": (l_, m)}
         for k in _OPTIONAL:
             if k in given:
@@ -280,10 +286,10 @@ def _normalise_couplings(
     out: dict[tuple[str, str], ArrayLike] = {}
     for item in items:
         if len(item) != 3:
-            raise ValueError(f"a coupling must be (to, from, M), got {item!r}")
+            raise BadInputError(f"a coupling must be (to, from, M), got {item!r}")
         to, frm, M = item
         if (to, frm) in out:
-            raise ValueError(f"coupling to {to!r} from {frm!r} is given twice")
+            raise BadInputError(f"coupling to {to!r} from {frm!r} is given twice")
         out[(to, frm)] = M
     return out
 
@@ -333,7 +339,7 @@ class Network:
         object.__setattr__(self, "name", str(name))
         subs = tuple(subsystems)
         if not subs:
-            raise ValueError("a network needs at least one subsystem")
+            raise BadInputError("a network needs at least one subsystem")
         for s in subs:
             if not isinstance(s, Subsystem):
                 raise TypeError(f"subsystems must be Subsystem objects, got {type(s).__name__}")
@@ -341,7 +347,7 @@ class Network:
         seen: set[str] = set()
         for i in ids:
             if i in seen:
-                raise ValueError(f"duplicate subsystem id {i!r}")
+                raise BadInputError(f"duplicate subsystem id {i!r}")
             seen.add(i)
         by_id = {s.id: s for s in subs}
         raw = _normalise_couplings(couplings)
@@ -349,7 +355,7 @@ class Network:
         for (to, frm), M in raw.items():
             for role, sid in (("to", to), ("from", frm)):
                 if sid not in by_id:
-                    raise ValueError(
+                    raise BadInputError(
                         f"coupling to {to!r} from {frm!r}: unknown subsystem id {sid!r} "
                         f"({role}); known ids: {', '.join(ids)}"
                     )
@@ -499,19 +505,21 @@ class Network:
         for item in subset:
             if isinstance(item, str):
                 if item not in self.index:
-                    raise ValueError(
+                    raise InvalidOptionError(
                         f"unknown subsystem id {item!r}; known ids: {', '.join(self.ids)}"
                     )
                 pos.add(self.index[item])
             elif isinstance(item, int | np.integer):
                 k = int(item)
                 if not 0 <= k < self.N:
-                    raise ValueError(f"subsystem position {k} out of range 0..{self.N - 1}")
+                    raise InvalidOptionError(
+                        f"subsystem position {k} out of range 0..{self.N - 1}")
                 pos.add(k)
             else:
-                raise ValueError(f"a subset member must be an id or a position, got {item!r}")
+                raise InvalidOptionError(
+                    f"a subset member must be an id or a position, got {item!r}")
         if not pos:
-            raise ValueError("a sub-network needs at least one subsystem")
+            raise InvalidOptionError("a sub-network needs at least one subsystem")
         return tuple(sorted(pos))
 
     def subnetwork(self, subset: Iterable[str | int] | None = None) -> SubNetwork:
