@@ -11,7 +11,6 @@ from __future__ import annotations
 import itertools
 import re
 
-import control
 import networkx as nx
 import numpy as np
 import pytest
@@ -20,7 +19,6 @@ from scipy.linalg import block_diag
 from retro_lmi.exceptions import DimensionError, IllPosedError
 from retro_lmi.generators import ill_posed_triangle, random_network
 from retro_lmi.kernels import closed_loop_batches
-from retro_lmi.subsets import all_subsets
 from retro_lmi.system import WELL_POSED_RTOL, Network, Subsystem
 
 RTOL = 1e-9
