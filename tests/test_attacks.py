@@ -17,6 +17,7 @@ from retro_lmi.attacks import (
     parse_attack,
     validate_attacks,
 )
+from retro_lmi.exceptions import InvalidOptionError
 from retro_lmi.system import Network, Subsystem
 
 T = np.linspace(0.0, 6.0, 601)  # step 0.01, includes the breakpoints used below
@@ -109,7 +110,7 @@ def test_value_is_zero_before_start_for_every_kind() -> None:
 ])
 def test_attack_rejects_bad_parameters(kwargs: dict, match: str) -> None:
     base = {"subsystem": "s1", "channel": "y", "index": 0, "kind": "step"}
-    with pytest.raises(ValueError, match=match):
+    with pytest.raises(InvalidOptionError, match=match):
         Attack(**{**base, **kwargs})
 
 
@@ -124,7 +125,7 @@ def test_attack_rejects_bad_parameters(kwargs: dict, match: str) -> None:
     ((0.0, 2.0, 1.0), (1.0, 2.0, 3.0), r"increase strictly"),
 ])
 def test_array_attack_rejects_bad_samples(times: tuple, values: tuple, match: str) -> None:
-    with pytest.raises(ValueError, match=match):
+    with pytest.raises(InvalidOptionError, match=match):
         Attack("s1", "y", 0, "array", times=times, values=values)
 
 
@@ -187,7 +188,7 @@ def test_array_label() -> None:
     ("s4:r[0]:pulse:1,0@1", r"pulse duration must be > 0"),
 ])
 def test_parse_attack_rejects(text: str, match: str) -> None:
-    with pytest.raises(ValueError, match=match):
+    with pytest.raises(InvalidOptionError, match=match):
         parse_attack(text)
 
 
@@ -211,20 +212,21 @@ def test_validate_attacks_accepts_every_channel_component() -> None:
 def test_validate_attacks_rejects_index_out_of_range(sid: str, channel: str, index: int,
                                                      size: int) -> None:
     a = Attack(sid, channel, index, "step")
-    with pytest.raises(ValueError, match=rf"channel {channel} of '{sid}' has {size} "
+    with pytest.raises(InvalidOptionError, match=rf"channel {channel} of '{sid}' has {size} "
                        rf"component\(s\), index {index} is out of range"):
         validate_attacks(_net(), [a])
 
 
 def test_validate_attacks_rejects_unknown_id() -> None:
-    with pytest.raises(ValueError, match=r"unknown subsystem id 's9'; known ids: s1, s2, s3"):
+    with pytest.raises(InvalidOptionError,
+                       match=r"unknown subsystem id 's9'; known ids: s1, s2, s3"):
         validate_attacks(_net(), [Attack("s9", "y", 0, "step")])
 
 
 @pytest.mark.parametrize("start", [5.0, 5.5, 100.0])
 def test_validate_attacks_rejects_start_outside_horizon(start: float) -> None:
     a = Attack("s1", "y", 0, "step", start=start)
-    with pytest.raises(ValueError, match=r"outside the horizon \[0, 5\)"):
+    with pytest.raises(InvalidOptionError, match=r"outside the horizon \[0, 5\)"):
         validate_attacks(_net(), [a], t_end=5.0)
     assert validate_attacks(_net(), [a]) == [a]  # no horizon given: no check
 

@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .exceptions import InvalidOptionError
 from .system import Network
 
 __all__ = ["CHANNELS", "KINDS", "Attack", "parse_attack", "validate_attacks"]
@@ -88,35 +89,37 @@ class Attack:
 
     def __post_init__(self) -> None:
         if self.channel not in CHANNELS:
-            raise ValueError(f"attack on {self.subsystem!r}: channel {self.channel!r}, "
-                             f"must be one of {', '.join(CHANNELS)}")
+            raise InvalidOptionError(f"attack on {self.subsystem!r}: channel {self.channel!r}, "
+                                      f"must be one of {', '.join(CHANNELS)}")
         if self.kind not in KINDS:
-            raise ValueError(f"attack on {self.subsystem!r}: kind {self.kind!r}, must be "
-                             f"one of {', '.join(KINDS)}")
+            raise InvalidOptionError(f"attack on {self.subsystem!r}: kind {self.kind!r}, must be "
+                                      f"one of {', '.join(KINDS)}")
         if not isinstance(self.index, int | np.integer) or self.index < 0:
-            raise ValueError(f"attack on {self.subsystem!r}: index {self.index!r} must be "
-                             "an integer >= 0")
+            raise InvalidOptionError(f"attack on {self.subsystem!r}: index {self.index!r} must be "
+                                      "an integer >= 0")
         for name in ("amplitude", "start", "freq", "duration"):
             v = getattr(self, name)
             if not isinstance(v, int | float | np.floating) or not math.isfinite(v):
-                raise ValueError(f"attack on {self.subsystem!r}: {name} == {v!r}, must be "
-                                 "a finite number")
+                raise InvalidOptionError(f"attack on {self.subsystem!r}: {name} == {v!r}, must be "
+                                          "a finite number")
         if self.start < 0:
-            raise ValueError(f"attack on {self.subsystem!r}: start time {self.start} < 0")
+            raise InvalidOptionError(f"attack on {self.subsystem!r}: start time {self.start} < 0")
         if self.kind == "pulse" and not self.duration > 0:
-            raise ValueError(f"attack on {self.subsystem!r}: pulse duration must be > 0")
+            raise InvalidOptionError(f"attack on {self.subsystem!r}: pulse duration must be > 0")
         if self.kind == "array":
             t = np.asarray(self.times, dtype=float)
             v = np.asarray(self.values, dtype=float)
             if t.ndim != 1 or t.size == 0 or t.shape != v.shape:
-                raise ValueError(f"attack on {self.subsystem!r}: array attacks need equally "
-                                 f"long 1-D times and values, got {t.shape} and {v.shape}")
+                raise InvalidOptionError(
+                    f"attack on {self.subsystem!r}: array attacks need equally "
+                    f"long 1-D times and values, got {t.shape} and {v.shape}")
             if not (np.all(np.isfinite(t)) and np.all(np.isfinite(v))):
-                raise ValueError(f"attack on {self.subsystem!r}: array times and values "
-                                 "must be finite (found NaN or inf)")
+                raise InvalidOptionError(f"attack on {self.subsystem!r}: array times and values "
+                                          "must be finite (found NaN or inf)")
             if t[0] != 0 or np.any(np.diff(t) <= 0):
-                raise ValueError(f"attack on {self.subsystem!r}: array times must start at "
-                                 "0 (relative to start) and increase strictly")
+                raise InvalidOptionError(
+                    f"attack on {self.subsystem!r}: array times must start at "
+                    "0 (relative to start) and increase strictly")
             object.__setattr__(self, "times", tuple(float(x) for x in t))
             object.__setattr__(self, "values", tuple(float(x) for x in v))
 
@@ -186,25 +189,26 @@ freq=1.0, duration=1.0, times=(), values=(), hold_last=False)
     """
     m = _PATTERN.match(text.strip())
     if m is None:
-        raise ValueError(f"attack {text!r}: expected ID:CHANNEL[INDEX]:KIND:PARAMS@START, "
-                         "e.g. s4:r[0]:step:1.0@1.0")
+        raise InvalidOptionError(f"attack {text!r}: expected ID:CHANNEL[INDEX]:KIND:PARAMS@START, "
+                                  "e.g. s4:r[0]:step:1.0@1.0")
     kind = m["kind"]
     try:
         params = [float(x) for x in m["params"].split(",") if x.strip()]
         start = float(m["start"])
     except ValueError:
-        raise ValueError(f"attack {text!r}: parameters and start time must be numbers"
-                         ) from None
+        raise InvalidOptionError(f"attack {text!r}: parameters and start time must be numbers"
+                                  ) from None
     need = {"step": 1, "ramp": 1, "sin": 2, "pulse": 2}
     if kind == "array":
-        raise ValueError(f"attack {text!r}: array attacks are given in Python or JSON, "
-                         "not on the command line")
+        raise InvalidOptionError(f"attack {text!r}: array attacks are given in Python or JSON, "
+                                  "not on the command line")
     if kind not in need:
-        raise ValueError(f"attack {text!r}: kind {kind!r}, must be one of step, ramp, sin, "
-                         "pulse")
+        raise InvalidOptionError(
+            f"attack {text!r}: kind {kind!r}, must be one of step, ramp, sin, "
+            "pulse")
     if len(params) != need[kind]:
-        raise ValueError(f"attack {text!r}: {kind} takes {need[kind]} parameter(s), got "
-                         f"{len(params)}")
+        raise InvalidOptionError(f"attack {text!r}: {kind} takes {need[kind]} parameter(s), got "
+                                  f"{len(params)}")
     freq = params[1] if kind == "sin" else 1.0
     duration = params[1] if kind == "pulse" else 1.0
     return Attack(m["id"], m["ch"], int(m["idx"]), kind, amplitude=params[0], start=start,
@@ -217,7 +221,7 @@ def validate_attacks(network: Network, attacks: Iterable[Attack],
 
     Raises
     ------
-    ValueError
+    InvalidOptionError
         Unknown subsystem id, a component index outside the channel, a start time
         outside ``[0, t_end)``.
 
@@ -227,22 +231,24 @@ def validate_attacks(network: Network, attacks: Iterable[Attack],
     >>> validate_attacks(radial_feeder(2), [parse_attack("s3:r[0]:step:1@0")])
     Traceback (most recent call last):
     ...
-    ValueError: attack s3:r[0]:step:1@0: unknown subsystem id 's3'; known ids: s1, s2
+    retro_lmi.exceptions.InvalidOptionError: attack s3:r[0]:step:1@0: unknown subsystem id ...
     """
     out = list(attacks)
     for a in out:
         if not isinstance(a, Attack):
             raise TypeError(f"attacks must be Attack objects, got {type(a).__name__}")
         if a.subsystem not in network.index:
-            raise ValueError(f"attack {a.label}: unknown subsystem id {a.subsystem!r}; known "
-                             f"ids: {', '.join(network.ids)}")
+            raise InvalidOptionError(
+                f"attack {a.label}: unknown subsystem id {a.subsystem!r}; known "
+                f"ids: {', '.join(network.ids)}")
         size = getattr(network[a.subsystem], _SIZE[a.channel])
         if a.index >= size:
-            raise ValueError(f"attack {a.label}: channel {a.channel} of {a.subsystem!r} has "
-                             f"{size} component(s), index {a.index} is out of range")
+            raise InvalidOptionError(
+                f"attack {a.label}: channel {a.channel} of {a.subsystem!r} has "
+                f"{size} component(s), index {a.index} is out of range")
         if t_end is not None and not a.start < t_end:
-            raise ValueError(f"attack {a.label}: start time {a.start:g} is outside the "
-                             f"horizon [0, {t_end:g})")
+            raise InvalidOptionError(f"attack {a.label}: start time {a.start:g} is outside the "
+                                      f"horizon [0, {t_end:g})")
     return out
 
 
