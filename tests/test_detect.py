@@ -14,14 +14,19 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from retro_lmi.attacks import Attack
+from retro_lmi.attacks import Attack, parse_attack
 from retro_lmi.detect import (
+    ALREADY_IN_ALARM,
+    DETECTED,
+    NO_ALARM,
     Cusum,
     NormalizedThreshold,
     WindowChi2,
+    attack_onset,
     calibrate_threshold,
     delay_at_false_alarm_rate,
     detection_times,
+    detections,
     false_alarms_per_hour,
     first_crossing,
     make_detector,
@@ -30,6 +35,7 @@ from retro_lmi.detect import (
     residual_dc_gain,
     residual_slices,
 )
+from retro_lmi.exceptions import BadInputError, InvalidOptionError
 from retro_lmi.generators import radial_feeder
 from retro_lmi.observers.designs import retrofit_design
 from retro_lmi.simulate import Simulator, disconnect, reconnect, simulate
@@ -81,6 +87,192 @@ def test_first_crossing_after_never_and_at_start() -> None:
     assert math.isnan(first_crossing(t, s, 5.0))
     assert math.isnan(first_crossing(t, s, 1.0, after=6.0))
     assert first_crossing(t, s + 10.0, 1.0) == 0.0
+
+
+# ------------------------------------------------------------ detection semantics
+def _series(t: list[float], s: list[float]) -> tuple[object, NormalizedThreshold]:
+    """A hand-made one-subsystem 'run' whose normalised statistic is ``s``."""
+    from types import SimpleNamespace
+
+    res = SimpleNamespace(t=np.asarray(t, dtype=float),
+                          residual=np.asarray(s, dtype=float)[:, None])
+    return res, NormalizedThreshold({"a": slice(0, 1)}, {"a": [1.0]}, threshold=1.0)
+
+
+def test_detections_alarm_after_quiet_start_is_a_detection() -> None:
+    res, det = _series([0, 1, 2, 3, 4, 5, 6], [0.0, 2.0, 0.0, 0.0, 0.5, 3.0, 3.0])
+    d = detections(res, det, start=4.0)["a"]          # type: ignore[arg-type]
+    # one false alarm before the start (up at 0.5 by interpolation), quiet at t = 3
+    assert (d.false_alarms, d.in_alarm_at_start, d.note) == (1, False, DETECTED)
+    assert_allclose(d.first_false_alarm, 0.5, rtol=0, atol=1e-15)
+    assert_allclose(d.time, 4.0 + 0.5 / 2.5, rtol=0, atol=1e-15)
+
+
+def test_detections_in_alarm_at_start_has_no_detection_time() -> None:
+    # the old answer was first_crossing(..., after=4) = 4.0: "detection delay 0 s"
+    res, det = _series([0, 1, 2, 3, 4, 5, 6], [0.0, 2.0, 0.0, 2.0, 2.0, 3.0, 0.0])
+    d = detections(res, det, start=4.0)["a"]          # type: ignore[arg-type]
+    assert d.in_alarm_at_start and d.note == ALREADY_IN_ALARM
+    assert math.isnan(d.time)
+    assert d.false_alarms == 2 and d.first_false_alarm == 0.5
+    assert math.isnan(detection_times(res, det, after=4.0)["a"])  # type: ignore[arg-type]
+    # in alarm at the start, quiet, then an alarm again: still no detection time
+    res, det = _series([0, 1, 2, 3, 4, 5, 6], [0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 3.0])
+    d = detections(res, det, start=4.0)["a"]          # type: ignore[arg-type]
+    assert d.in_alarm_at_start and math.isnan(d.time) and d.false_alarms == 1
+
+
+def test_detections_onset_after_start_moves_the_start_sample_before_the_attack() -> None:
+    # an up-crossing at the start sample that the attack cannot have caused (its onset
+    # is the next sample) is a false alarm, and the test is in alarm at the attack start
+    res, det = _series([0, 1, 2, 3, 4], [0.0, 0.0, 2.0, 3.0, 3.0])
+    plain = detections(res, det, start=2.0)["a"]      # type: ignore[arg-type]
+    assert plain.note == DETECTED and plain.false_alarms == 0 and plain.time == 2.0
+    d = detections(res, det, start=2.0, onset={"a": 3.0})["a"]  # type: ignore[arg-type]
+    assert d.in_alarm_at_start and math.isnan(d.time)
+    assert d.false_alarms == 1
+    assert_allclose(d.first_false_alarm, 1.5, rtol=0, atol=1e-15)
+    # never an alarm
+    res, det = _series([0, 1, 2], [0.0, 0.5, 0.9])
+    d = detections(res, det, start=1.0)["a"]          # type: ignore[arg-type]
+    assert d.note == NO_ALARM and math.isnan(d.time) and d.false_alarms == 0
+    assert math.isnan(d.first_false_alarm)
+
+
+def _scalar(a: float = 1.0, b: float = 2.0, c: float = 0.7) -> Network:
+    return Network([Subsystem("s", [[-a]], [[0.0]], [[0.0]], [[c]], B=[[b]])])
+
+
+@pytest.mark.parametrize("x0", [3.0, 6.0])
+def test_detection_with_initial_error_closed_form(x0: float) -> None:
+    """Zero observer, ``x_hat(0) = 0``: ``eps(t) = c x(t)``, with
+    ``x(t) = x0 e^{-a t} + (b/a)(1 - e^{-a (t - t_a)})`` after a unit step at ``t_a``.
+    The normalised statistic ``eps / gamma`` (``gamma = c b / a``) starts at
+    ``x0 a / b`` above the threshold: a false alarm at 0. It drops below ``thr`` at
+    ``ln(x0 a / (b thr)) / a``: before ``t_a`` (x0 = 3) the attack is detected at the
+    root of ``(a x0 / b) e^{-a t} + 1 - e^{-a (t - t_a)} = thr``; after ``t_a``
+    (x0 = 6) the test is already in alarm at the attack start."""
+    from scipy.optimize import brentq
+
+    a, b, c, t_a, thr, dt = 1.0, 2.0, 0.7, 2.0, 0.8, 1e-3
+    net = _scalar(a, b, c)
+    sim = Simulator(net, design="zero", dt=dt)
+    att = Attack("s", "r", 0, "step", 1.0, start=t_a)
+    res = sim.run(6.0, attacks=[att], x0=[x0])
+    det = NormalizedThreshold(residual_slices(net), {"s": [c * b / a]}, threshold=thr)
+    d = detections(res, det, start=t_a, onset=attack_onset(sim, res, att))["s"]
+    t_quiet = math.log(x0 * a / (b * thr)) / a
+    assert d.false_alarms == 1 and d.first_false_alarm == 0.0
+    if t_quiet < t_a:
+        def stat(t: float) -> float:
+            return (a * x0 / b) * math.exp(-a * t) + 1 - math.exp(-a * (t - t_a)) - thr
+
+        want = brentq(stat, t_a, 6.0, xtol=1e-14)
+        assert d.note == DETECTED and not d.in_alarm_at_start
+        assert abs(d.time - want) < dt ** 2 * 10      # linear interpolation error
+    else:
+        assert d.note == ALREADY_IN_ALARM and math.isnan(d.time)
+
+
+def test_attack_onset_through_the_state_or_straight_into_the_residual() -> None:
+    net = _scalar()
+    sim = Simulator(net, design="zero", dt=0.1)
+    for text, want in (("s:r[0]:step:1@1", 1.1), ("s:x[0]:step:1@1", 1.1),
+                       ("s:y[0]:step:1@1", 1.0), ("s:y[0]:ramp:1@1", 1.1),
+                       ("s:y[0]:pulse:1,0.5@0.95", 0.95), ("s:r[0]:step:1@0", 0.1)):
+        att = parse_attack(text)
+        res = sim.run(2.0, attacks=[att])
+        onset = attack_onset(sim, res, att)
+        assert onset == {"s": pytest.approx(want, abs=1e-12)}, text
+        # the residual before the onset does not see the attack at all
+        assert np.all(res.residual[res.t < onset["s"] - 1e-12] == 0.0), text
+        assert res.residual[np.searchsorted(res.t, onset["s"] - 1e-12), 0] != 0.0, text
+
+
+def test_noisy_run_in_alarm_before_the_attack_against_direct_count() -> None:
+    """Noise and a low threshold: the detector alarms before the attack. The false
+    alarms, the alarm state at the start and the detection time are recounted here
+    from the statistic ``|eps| / gamma`` with plain loops."""
+    net = _scalar(a=2.0, b=2.0, c=1.0)
+    sim = Simulator(net, design="zero", dt=0.01)
+    att = Attack("s", "r", 0, "step", 1.0, start=1.0)
+    gamma = residual_dc_gain(sim, att)
+    thr = 0.03
+    det = NormalizedThreshold(residual_slices(net), gamma, threshold=thr)
+    seen_in_alarm = seen_quiet = 0
+    for seed in range(12):
+        res = sim.run(3.0, attacks=[att], noise={"y": 0.03}, seed=seed)
+        onset = attack_onset(sim, res, att)["s"]
+        assert onset == pytest.approx(1.01, abs=1e-12)     # r attack: the next sample
+        s = np.abs(res.residual[:, 0]) / float(np.linalg.norm(gamma["s"]))
+        t = res.t
+        count, first, above = 0, math.nan, False
+        for k in range(t.size):
+            if t[k] >= onset:
+                break
+            if s[k] > thr and not above:
+                count += 1
+                if count == 1:
+                    first = t[k] if k == 0 else t[k - 1] + (thr - s[k - 1]) / (
+                        s[k] - s[k - 1]) * (t[k] - t[k - 1])
+            above = bool(s[k] > thr)
+        d = detections(res, det, start=1.0, onset={"s": onset})["s"]
+        assert d.false_alarms == count > 0, seed
+        assert_allclose(d.first_false_alarm, first, rtol=0, atol=1e-12)
+        assert d.in_alarm_at_start == above, seed
+        if above:
+            seen_in_alarm += 1
+            assert math.isnan(d.time) and d.note == ALREADY_IN_ALARM
+        else:
+            seen_quiet += 1
+            k = int(np.nonzero((s > thr) & (t >= onset))[0][0])
+            want = t[k] if t[k - 1] < onset else t[k - 1] + (thr - s[k - 1]) / (
+                s[k] - s[k - 1]) * (t[k] - t[k - 1])
+            assert_allclose(d.time, want, rtol=0, atol=1e-12)
+            assert d.time >= onset > 1.0          # never "delay 0" for an r attack
+    assert seen_in_alarm and seen_quiet           # both cases were exercised
+
+
+def test_healthy_subsystem_in_alarm_is_not_detected_at_the_attack_start() -> None:
+    # two decoupled scalar subsystems with noise: b's test alarms on noise only; its
+    # detection time is never the attack start (the old answer when in alarm)
+    net = Network([Subsystem(s, [[-1.0]], [[0.0]], [[0.0]], [[1.0]], B=[[1.0]])
+                   for s in ("a", "b")])
+    sim = Simulator(net, design="zero", dt=0.01)
+    att = Attack("a", "r", 0, "step", 1.0, start=1.0)
+    det = NormalizedThreshold(residual_slices(net), {"a": [1.0], "b": [1.0]},
+                              threshold=0.02)
+    found = 0
+    for seed in range(6):
+        res = sim.run(2.0, attacks=[att], noise={"y": 0.02}, seed=seed)
+        d = detections(res, det, start=1.0, onset=attack_onset(sim, res, att))["b"]
+        assert d.time != 1.0
+        stat_b = np.abs(res.residual[:, 1]) / 1.0
+        assert d.in_alarm_at_start == bool(stat_b[res.t < 1.01][-1] > 0.02)
+        found += d.in_alarm_at_start
+    assert found
+
+
+def test_dc_gain_of_a_defective_cascade_is_not_refused() -> None:
+    """A one-way cascade of four identical order-2 subsystems whose A has the
+    defective eigenvalue -0.002: the whole joint matrix's computed eigenvalues reach
+    about +0.008 (the old check refused), its strongly connected blocks are each A.
+    The DC gain of s0 (no incoming coupling) is ``-C A^{-1} B``."""
+    T = np.array([[1.0, 0.5], [0.3, 1.0]])
+    A = T @ np.array([[-0.002, 1.0], [0.0, -0.002]]) @ np.linalg.inv(T)
+    subs = [Subsystem(f"s{k}", A, [[0.2], [1.0]], [[1.0, 0.3]], [[1.0, 0.0]],
+                      B=[[0.0], [1.0]]) for k in range(4)]
+    net = Network(subs, {(f"s{k + 1}", f"s{k}"): [[1.0]] for k in range(3)})
+    sim = Simulator(net, design="zero")
+    F = sim._topology(frozenset(net.ids)).F
+    assert np.max(np.linalg.eigvals(F).real) > 0      # what the old check looked at
+    gamma = residual_dc_gain(sim, Attack("s0", "r", 0, "step"))
+    want = -(np.array([[1.0, 0.0]]) @ np.linalg.solve(A, np.array([[0.0], [1.0]])))
+    assert_allclose(gamma["s0"], want[0], rtol=1e-6, atol=0)
+    # a plainly unstable subsystem is still refused, with the retro_lmi class
+    bad = Network([Subsystem("u", [[0.5]], [[0.0]], [[0.0]], [[1.0]], B=[[1.0]])])
+    with pytest.raises(BadInputError, match=r"is not stable on this topology"):
+        residual_dc_gain(Simulator(bad, design="zero"), Attack("u", "r", 0, "step"))
 
 
 # ------------------------------------------------------ normalized test, closed form
@@ -160,7 +352,7 @@ def test_window_chi2_equals_rolling_sum(window: int) -> None:
 
 
 def test_window_chi2_rejects_empty_window() -> None:
-    with pytest.raises(ValueError, match=r"window == 0, must be >= 1"):
+    with pytest.raises(InvalidOptionError, match=r"window == 0, must be >= 1"):
         WindowChi2({"a": slice(0, 1)}, {"a": 1.0}, window=0)
 
 
@@ -222,7 +414,7 @@ def test_calibrate_threshold_is_smallest_meeting_the_target(target: float) -> No
 
 def test_calibrate_threshold_rejects_bad_target() -> None:
     for bad in (0.0, -1.0, math.nan):
-        with pytest.raises(ValueError, match=r"target_per_hour == .*, must be > 0"):
+        with pytest.raises(InvalidOptionError, match=r"target_per_hour == .*, must be > 0"):
             calibrate_threshold(np.ones((10, 1)), 0.1, bad)
 
 
@@ -299,7 +491,7 @@ def test_peak_deviation_is_max_abs_difference() -> None:
         assert_allclose(got[sid], want[sid], rtol=1e-15, atol=0)
     assert got["s2"] > got["s3"] > 0
     short = simulate(net, None, 2.0, design="zero")
-    with pytest.raises(ValueError, match=r"needs two runs on the same time grid"):
+    with pytest.raises(InvalidOptionError, match=r"needs two runs on the same time grid"):
         peak_deviation(attacked, short, ["s2"])
 
 
@@ -310,17 +502,17 @@ def test_noise_only_residuals_shape_and_warmup() -> None:
     assert np.std(out) == pytest.approx(0.01, rel=0.3)
     again = noise_only_residuals(sim, 1.0, {"y": 0.01}, runs=3, seed=1, warmup=0.5)
     assert_allclose(out, again, rtol=0, atol=0)
-    with pytest.raises(ValueError, match=r"runs == 0, must be >= 1"):
+    with pytest.raises(InvalidOptionError, match=r"runs == 0, must be >= 1"):
         noise_only_residuals(sim, 1.0, {"y": 0.01}, runs=0)
 
 
 def test_make_detector_errors() -> None:
     _, sim = _feeder_sim()
-    with pytest.raises(ValueError, match=r"the normalized test needs the attack"):
+    with pytest.raises(InvalidOptionError, match=r"the normalized test needs the attack"):
         make_detector("normalized", sim)
-    with pytest.raises(ValueError, match=r"the chi2 test needs a noise-only residual"):
+    with pytest.raises(InvalidOptionError, match=r"the chi2 test needs a noise-only residual"):
         make_detector("chi2", sim)
-    with pytest.raises(ValueError, match=r"test 'glr': use normalized, chi2 or cusum"):
+    with pytest.raises(InvalidOptionError, match=r"test 'glr': use normalized, chi2 or cusum"):
         make_detector("glr", sim, noise_residual=np.zeros((10, 3)))
 
 
@@ -365,3 +557,50 @@ def test_delay_at_false_alarm_rate(test: str) -> None:
         rate = _pooled_count(stat, out.threshold) / hours
         assert_allclose(out.achieved_per_hour, rate, rtol=1e-12, atol=0)
         assert rate <= 60.0
+
+
+def test_delay_at_false_alarm_rate_runs_in_alarm_have_no_delay() -> None:
+    """A target rate so high that the calibrated test often alarms before the attack:
+    those runs have delay nan (not 0) and are counted in ``in_alarm_at_start``; the
+    rest have the delay of a direct recount on the same seeded runs."""
+    net = _scalar(a=2.0, b=2.0, c=1.0)
+    sim = Simulator(net, design="zero", dt=0.01)
+    att = Attack("s", "r", 0, "step", 1.0, start=1.0)
+    noise = {"y": 0.05}
+    out = delay_at_false_alarm_rate(sim, att, test="normalized", noise=noise,
+                                    target_per_hour=80000.0, t_end=2.0,
+                                    calibration_seconds=200.0, runs=12, seed=4)
+    gamma = float(np.linalg.norm(residual_dc_gain(sim, att)["s"]))
+    rng = np.random.default_rng(4 + 1)            # the runs' seeds, as documented
+    in_alarm, delays = 0, []
+    for _ in range(12):
+        res = sim.run(2.0, attacks=[att], noise=noise, seed=int(rng.integers(1 << 62)))
+        s = np.abs(res.residual[:, 0]) / gamma
+        pre = res.t < 1.01                          # onset of an r attack: next sample
+        if s[pre][-1] > out.threshold:
+            in_alarm += 1
+            delays.append(math.nan)
+            continue
+        k = int(np.nonzero((s > out.threshold) & ~pre)[0][0])
+        t0, t1, s0, s1 = res.t[k - 1], res.t[k], s[k - 1], s[k]
+        t_det = t1 if t0 < 1.01 else t0 + (out.threshold - s0) / (s1 - s0) * (t1 - t0)
+        delays.append(t_det - 1.0)
+    assert out.in_alarm_at_start == in_alarm > 0
+    assert_allclose(out.delays, delays, rtol=0, atol=1e-12)
+    assert all(math.isnan(d) or d > 0 for d in out.delays)
+    assert out.detected_fraction == pytest.approx((12 - in_alarm) / 12)
+
+
+@pytest.mark.parametrize(("kwargs", "match"), [
+    ({"target_per_hour": -1.0}, r"target_per_hour == -1.0, must be a finite number > 0"),
+    ({"t_end": 0.0}, r"t_end == 0.0, must be a finite number > 0"),
+    ({"calibration_seconds": math.nan}, r"calibration_seconds == nan"),
+    ({"runs": 0}, r"runs == 0, must be >= 1"),
+    ({"t_end": 0.5}, r"start 1 is not before t_end == 0.5"),
+])
+def test_delay_at_false_alarm_rate_rejects_bad_arguments(kwargs: dict, match: str) -> None:
+    sim = Simulator(_scalar(), design="zero", dt=0.01)
+    args = {"test": "normalized", "noise": {"y": 0.01}, "target_per_hour": 10.0,
+            "t_end": 2.0, **kwargs}
+    with pytest.raises(InvalidOptionError, match=match):
+        delay_at_false_alarm_rate(sim, Attack("s", "r", 0, "step", 1.0, start=1.0), **args)
