@@ -12,6 +12,7 @@ import functools
 import itertools
 import math
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -26,8 +27,8 @@ from scipy.integrate import solve_ivp
 
 from retro_lmi.attacks import Attack
 from retro_lmi.detect import residual_dc_gain
-from retro_lmi.exceptions import DimensionError, FormatError
-from retro_lmi.generators import random_network
+from retro_lmi.exceptions import BadInputError, DimensionError, FormatError, InvalidOptionError
+from retro_lmi.generators import radial_feeder, random_network
 from retro_lmi.observers.designs import retrofit_design
 from retro_lmi.resilience import check_brute_force
 from retro_lmi.simulate import (
@@ -387,7 +388,7 @@ def test_dc_gain_refuses_unstable_joint_system() -> None:
     sim = Simulator(net, {k: [[2.0]] for k in net.ids}, design="conventional")
     att = Attack("s1", "r", 0, "step")
     assert np.all(np.isfinite(residual_dc_gain(sim, att)["s1"]))
-    with pytest.raises(ValueError, match=r"not stable on this topology"):
+    with pytest.raises(BadInputError, match=r"not stable on this topology"):
         residual_dc_gain(sim, att, connected=["s1", "s2"])
 
 
@@ -666,15 +667,16 @@ def sim3() -> Simulator:
     ({"noise": {"x": {"s9": 0.1}}}, r"noise for unknown subsystem id 's9'"),
     ({"restore_after": 0.0}, r"restore_after == 0.0, must be > 0"),
     ({"restore_after": math.nan}, r"restore_after == nan, must be > 0"),
+    ({"seed": -1}, r"seed == -1, must be an integer >= 0 or None"),
 ])
 def test_run_rejects_bad_input(sim3: Simulator, kwargs: dict, match: str) -> None:
-    with pytest.raises(ValueError, match=match):
+    with pytest.raises(InvalidOptionError, match=match):
         sim3.run(2.0, **kwargs)
 
 
 @pytest.mark.parametrize("t_end", [0.0, -1.0, math.nan, math.inf])
 def test_run_rejects_bad_horizon(sim3: Simulator, t_end: float) -> None:
-    with pytest.raises(ValueError, match=r"t_end == .*, must be a finite number > 0"):
+    with pytest.raises(InvalidOptionError, match=r"t_end == .*, must be a finite number > 0"):
         sim3.run(t_end)
 
 
@@ -688,12 +690,12 @@ def test_run_rejects_bad_horizon(sim3: Simulator, t_end: float) -> None:
     (lambda: Event("1", "disconnect", ("s1",)), r"time '1' must be a finite number"),
 ])
 def test_events_reject_bad_values(make: Any, match: str) -> None:
-    with pytest.raises(ValueError, match=match):
+    with pytest.raises(InvalidOptionError, match=match):
         make()
 
 
 def test_array_attack_with_nan_is_rejected_before_simulating() -> None:
-    with pytest.raises(ValueError, match=r"array times and values must be finite"):
+    with pytest.raises(InvalidOptionError, match=r"array times and values must be finite"):
         Attack("s1", "x", 0, "array", times=(0.0, 1.0), values=(1.0, math.nan))
 
 
@@ -705,13 +707,15 @@ def test_run_rejects_non_events(sim3: Simulator) -> None:
 def test_simulator_rejects_bad_construction() -> None:
     subs, cpl = _triangle()
     net = _subs_to_network(subs, cpl)
-    with pytest.raises(ValueError, match=r"design 'kalman': use retrofit"):
+    with pytest.raises(InvalidOptionError, match=r"design 'kalman': use retrofit"):
         Simulator(net, design="kalman")
-    with pytest.raises(ValueError, match=r"design 'retrofit' needs gains"):
+    with pytest.raises(InvalidOptionError, match=r"design 'retrofit' needs gains"):
         Simulator(net)
     for dt in (0.0, -0.1, math.nan, math.inf):
-        with pytest.raises(ValueError, match=r"dt == .*, must be a finite number > 0"):
+        with pytest.raises(InvalidOptionError, match=r"dt == .*, must be a finite number > 0"):
             Simulator(net, design="zero", dt=dt)
+    with pytest.raises(InvalidOptionError, match=r"dt == 1e-09 is below 1e-07 s"):
+        Simulator(net, design="zero", dt=1e-9)
     with pytest.raises(FormatError, match=r"missing gains for subsystem\(s\) s3"):
         Simulator(net, {"s1": [[1.0]], "s2": [[1.0]]}, design="conventional")
     with pytest.raises(DimensionError, match=r"'s2', key 'gains': expected shape \(1, 1\)"):
@@ -744,6 +748,7 @@ def _names(result: SimulationResult, key: str) -> list[str]:
 
 
 def test_to_npz_round_trip(result: SimulationResult, tmp_path: Path) -> None:
+    (tmp_path / "sub").mkdir()
     path = result.to_npz(tmp_path / "sub" / "run.npz")
     assert path == tmp_path / "sub" / "run.npz" and path.is_file()
     with np.load(path) as data:
@@ -808,6 +813,140 @@ def test_failed_export_keeps_the_old_file(result: SimulationResult, tmp_path: Pa
         getattr(result, method)(target)
     assert target.read_bytes() == b"old contents"
     assert sorted(os.listdir(tmp_path)) == [target.name]
+
+
+@pytest.mark.parametrize("method", ["to_npz", "to_csv"])
+def test_export_to_a_missing_folder_is_an_error(result: SimulationResult, tmp_path: Path,
+                                                method: str) -> None:
+    # the folder used to be created silently, so a mistyped path "succeeded"
+    target = tmp_path / "typo" / f"run.{method[3:]}"
+    with pytest.raises(FileNotFoundError, match=r"cannot write .*typo.*folder .*typo "
+                                                r"does not exist"):
+        getattr(result, method)(target)
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(("method", "writer", "suffix"), [
+    ("to_npz", "savez_compressed", ".npz"), ("to_csv", "savetxt", ".csv")])
+def test_export_errors_name_the_target_and_bugs_pass_unchanged(
+        result: SimulationResult, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        method: str, writer: str, suffix: str) -> None:
+    target = tmp_path / f"run{suffix}"
+
+    def full(path: Any, *args: Any, **kwargs: Any) -> None:
+        raise OSError(28, "No space left on device", str(path))
+
+    monkeypatch.setattr(np, writer, full)
+    with pytest.raises(OSError) as info:
+        getattr(result, method)(target)
+    assert str(info.value) == f"cannot write {target}: No space left on device"
+    assert info.value.errno == 28 and ".tmp" not in str(info.value)
+
+    def buggy(path: Any, *args: Any, **kwargs: Any) -> None:
+        Path(path).write_bytes(b"half")
+        raise IndexError("a bug in the writer")
+
+    monkeypatch.setattr(np, writer, buggy)
+    with pytest.raises(IndexError, match="a bug in the writer"):   # not turned into
+        getattr(result, method)(target)                            # an OSError
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_export_keeps_the_mode_of_an_existing_file(result: SimulationResult,
+                                                   tmp_path: Path) -> None:
+    target = tmp_path / "run.npz"
+    target.write_bytes(b"old")
+    target.chmod(0o640)
+    result.to_npz(target)
+    assert target.stat().st_mode & 0o777 == 0o640
+    fresh = result.to_csv(tmp_path / "new.csv")
+    umask = os.umask(0)
+    os.umask(umask)
+    assert fresh.stat().st_mode & 0o777 == 0o666 & ~umask    # not mkstemp's 0o600
+
+
+# ============================================================== resource guard
+def test_run_refuses_a_trajectory_over_the_limit_before_allocating() -> None:
+    """``dt = 1e-7`` over 1000 s: 1e10 steps. Refused at once with the estimate (at
+    least steps x states x 8 bytes), not a MemoryError after allocating."""
+    import time
+
+    net = radial_feeder(6)
+    sim = Simulator(net, design="zero", dt=1e-7)
+    start = time.process_time()
+    with pytest.raises(InvalidOptionError) as info:
+        sim.run(1000.0)
+    assert time.process_time() - start < 5.0
+    msg = str(info.value)
+    m = re.search(r"would need ~([\d,.]+) GiB for the trajectory \(steps x states; limit "
+                  r"MAX_TRAJECTORY_BYTES = 2 GiB\); increase dt or shorten t_end", msg)
+    assert m, msg
+    states = 2 * net.dims["n"]                       # plant + eq. 2 observer
+    assert float(m[1].replace(",", "")) >= 1e10 * states * 8 / 2**30
+
+
+def test_trajectory_size_bounds_the_memory_a_run_allocates(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """tracemalloc sees numpy's allocations: the peak of a run (cold caches: the
+    discretisations are computed inside) stays within the estimate, and the guard's
+    limit is exact: a run of exactly the estimate passes, one byte less is refused."""
+    import tracemalloc
+
+    import retro_lmi.simulate as simulate_mod
+    from retro_lmi.simulate import trajectory_size
+
+    net = radial_feeder(4)
+    sim = Simulator(net, retrofit_design(net).gains, design="retrofit", dt=1e-3)
+    att = [Attack("s2", "r", 0, "step", 1.0, start=3.3)]
+    kw: dict[str, Any] = {"attacks": att, "noise": {"y": 0.01}, "events":
+                          [disconnect(["s3"], 10.0)]}
+    size = trajectory_size(net, 20.0, 1e-3, design="retrofit", **kw)
+    tracemalloc.start()
+    try:
+        res = sim.run(20.0, seed=1, **kw)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert res.t.size <= size.steps
+    assert peak <= size.nbytes, (peak, size.nbytes)
+    monkeypatch.setattr(simulate_mod, "MAX_TRAJECTORY_BYTES", size.nbytes)
+    sim.run(20.0, **kw)
+    monkeypatch.setattr(simulate_mod, "MAX_TRAJECTORY_BYTES", size.nbytes - 1)
+    with pytest.raises(InvalidOptionError, match=r"increase dt or shorten t_end"):
+        sim.run(20.0, **kw)
+
+
+def _merge_times_reference(grid: np.ndarray, extra: list[float], t_end: float
+                           ) -> np.ndarray:
+    """The former sequential merge (kept here as the reference)."""
+    pts = np.concatenate([grid, np.asarray(extra, dtype=float)])
+    prio = np.concatenate([np.ones(grid.size), np.zeros(len(extra))])
+    order = np.lexsort((prio, pts))
+    pts = pts[order]
+    keep = [0]
+    for k in range(1, pts.size):
+        if pts[k] - pts[keep[-1]] > 1e-9:
+            keep.append(k)
+        elif prio[order[k]] == 0 and prio[order[keep[-1]]] == 1:
+            keep[-1] = k
+    out = pts[keep]
+    return out[out <= t_end + 1e-12]
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_merge_times_equals_the_sequential_merge(seed: int) -> None:
+    from retro_lmi.simulate import _merge_times
+
+    g = np.random.default_rng(seed)
+    dt, t_end = 0.01, 3.0
+    grid = np.arange(301) * dt
+    extra = list(g.uniform(0, t_end, 5))
+    extra += [float(grid[k]) + d for k, d in zip(g.integers(1, 300, 6),
+                                                 g.uniform(-8e-10, 8e-10, 6), strict=True)]
+    extra += [extra[0] + 5e-10, 0.7 + 0.45]          # near-duplicates, a decimal sum
+    got = _merge_times(grid, extra, t_end)
+    assert_allclose(got, _merge_times_reference(grid, extra, t_end), rtol=0, atol=0)
+    assert np.all(np.diff(got) > 1e-9)
 
 
 # ========================================================================= plots

@@ -50,19 +50,23 @@ import numpy as np
 import scipy.linalg as sla
 from numpy.typing import ArrayLike, NDArray
 
-from .attacks import Attack, attack_columns, validate_attacks
-from .io import check_gains
+from .attacks import TIME_TOL, Attack, attack_columns, validate_attacks
+from .exceptions import InvalidOptionError
+from .io import check_gains, check_output_path
 from .observers.realize import observer
 from .system import Network
 
 __all__ = [
+    "MAX_TRAJECTORY_BYTES",
     "Event",
     "SimulationResult",
     "Simulator",
+    "TrajectorySize",
     "disconnect",
     "reconnect",
     "set_reference",
     "simulate",
+    "trajectory_size",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -70,6 +74,16 @@ FloatArray = NDArray[np.float64]
 DROP_TOL = 1e-17
 #: exp(F h) is stepped as a sparse matrix when its density is below this.
 SPARSE_DENSITY = 0.3
+#: A run refuses to start when its stored trajectories (and the per-step arrays held
+#: with them) would need more memory than this (bytes; see
+#: :meth:`Simulator.trajectory_size`). Read at each run, so it can be changed.
+MAX_TRAJECTORY_BYTES = 2 * 1024**3
+#: The smallest step (s): event and attack times are matched to ``TIME_TOL`` (1e-9 s),
+#: so a step must be much longer than that.
+MIN_DT = 1e-7   # 100 TIME_TOL
+#: Rows per block when per-step arrays are formed from the stored states (bounds the
+#: temporaries of a long run to a few MB).
+ROW_BLOCK = 8192
 OBSERVER_KIND = {"retrofit": "retrofit", "zero": "eq2", "conventional": "eq2",
                  "naive": "eq2", "eq2": "eq2"}
 
@@ -86,12 +100,13 @@ class Event:
 
     def __post_init__(self) -> None:
         if self.kind not in ("disconnect", "reconnect", "reference"):
-            raise ValueError(f"event kind {self.kind!r}: use disconnect, reconnect or "
-                             "reference")
+            raise InvalidOptionError(f"event kind {self.kind!r}: use disconnect, reconnect or "
+                                      "reference")
         if not (isinstance(self.time, int | float) and math.isfinite(self.time)):
-            raise ValueError(f"{self.kind} event: time {self.time!r} must be a finite number")
+            raise InvalidOptionError(
+                f"{self.kind} event: time {self.time!r} must be a finite number")
         if self.time < 0:
-            raise ValueError(f"{self.kind} event at t = {self.time:g}: negative time")
+            raise InvalidOptionError(f"{self.kind} event at t = {self.time:g}: negative time")
 
 
 def disconnect(subsystems: Iterable[str], at: float) -> Event:
@@ -178,9 +193,17 @@ class SimulationResult:
         return out
 
     def to_npz(self, path: str | os.PathLike[str]) -> Path:
-        """Write all trajectories and the topology to an ``.npz`` file (atomically)."""
-        target = Path(path)
-        target.parent.mkdir(parents=True, exist_ok=True)
+        """Write all trajectories and the topology to an ``.npz`` file (atomically).
+
+        The folder must exist (it is not created: a missing folder is most often a
+        mistyped path); an existing file is replaced only once the new one is complete.
+
+        Raises
+        ------
+        OSError
+            The folder is missing or the file cannot be written; the message names
+            ``path``, never the temporary file.
+        """
         data: dict[str, Any] = dict(self.arrays())
         data["ids"] = np.array(self.ids)
         data["topology_times"] = np.array([t for t, _ in self.topology])
@@ -189,15 +212,8 @@ class SimulationResult:
         data["alarm_times"] = np.array(list(self.alarms.values()), dtype=float)
         for k, v in self.signal_names.items():
             data[f"names_{k}"] = np.array(v)
-        fd, tmp = tempfile.mkstemp(suffix=".npz", dir=target.parent)
-        os.close(fd)
-        try:
-            np.savez_compressed(tmp, **data)
-            os.replace(tmp, target)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-        return target
+        # the temporary name ends in .npz, else numpy appends it
+        return _write_atomic(path, ".npz", lambda tmp: np.savez_compressed(tmp, **data))
 
     def _columns(self) -> tuple[list[str], FloatArray]:
         names = ["t"]
@@ -211,19 +227,11 @@ class SimulationResult:
         return names, np.hstack(cols)
 
     def to_csv(self, path: str | os.PathLike[str]) -> Path:
-        """Write time, y, y_hat, residual, x, x_hat as CSV columns (atomically)."""
+        """Write time, y, y_hat, residual, x, x_hat as CSV columns (atomically; the
+        folder must exist, as for :meth:`to_npz`)."""
         names, data = self._columns()
-        target = Path(path)
-        target.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(suffix=".csv", dir=target.parent)
-        os.close(fd)
-        try:
-            np.savetxt(tmp, data, delimiter=",", header=",".join(names), comments="")
-            os.replace(tmp, target)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-        return target
+        return _write_atomic(path, ".csv", lambda tmp: np.savetxt(
+            tmp, data, delimiter=",", header=",".join(names), comments=""))
 
     def to_dataframe(self) -> Any:
         """The CSV columns as a pandas DataFrame (needs pandas)."""
@@ -235,6 +243,55 @@ class SimulationResult:
         return pd.DataFrame(data, columns=names)
 
 
+# ------------------------------------------------------------------------- files
+def _write_atomic(path: str | os.PathLike[str], suffix: str,
+                  write: Callable[[str], Any]) -> Path:
+    """``write(tmp)`` to a temporary file beside ``path``, then rename it over ``path``.
+
+    On any exception the temporary file is removed and the exception propagates: a
+    file error (``OSError``) is re-raised as the same class with a message naming
+    ``path`` (not the hidden temporary file); anything else (a bug, an interrupt) is
+    re-raised unchanged. Nothing is ever reported as written that was not.
+    """
+    target = check_output_path(path)
+    tmp: str | None = None
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=suffix,
+                                   dir=target.parent)
+        os.close(fd)
+        write(tmp)
+        os.chmod(tmp, _file_mode(target))
+        os.replace(tmp, target)
+    except BaseException as exc:
+        if tmp is not None:
+            Path(tmp).unlink(missing_ok=True)
+        if isinstance(exc, OSError):
+            reason = exc.strerror or str(exc) or type(exc).__name__
+            raise _os_error(exc, f"cannot write {target}: {reason}") from exc
+        raise
+    return target
+
+
+def _os_error(exc: OSError, message: str) -> OSError:
+    """An ``OSError`` of the class of ``exc`` (same ``errno``) whose text is ``message``."""
+    try:
+        new = type(exc)(message)
+    except TypeError:  # an OSError subclass with another constructor
+        new = OSError(message)
+    new.errno = exc.errno
+    return new
+
+
+def _file_mode(target: Path) -> int:
+    """Mode of the existing target, else 0o666 less the umask (mkstemp makes 0o600)."""
+    try:
+        return target.stat().st_mode & 0o777
+    except FileNotFoundError:
+        umask = os.umask(0)
+        os.umask(umask)
+        return 0o666 & ~umask
+
+
 # ------------------------------------------------------------------------- simulator
 def _topology_network(network: Network, connected: frozenset[str]) -> Network:
     cpl = {k: v for k, v in network.couplings.items() if k[0] in connected and k[1] in
@@ -243,20 +300,26 @@ def _topology_network(network: Network, connected: frozenset[str]) -> Network:
 
 
 def _merge_times(grid: FloatArray, extra: Sequence[float], t_end: float) -> FloatArray:
-    """The grid with the breakpoints inserted; a grid point within 1e-9 of a breakpoint
-    is replaced by the breakpoint's exact value (so that steps start exactly)."""
-    pts = np.concatenate([grid, np.asarray(extra, dtype=float)])
-    prio = np.concatenate([np.ones(grid.size), np.zeros(len(extra))])  # breakpoints first
-    order = np.lexsort((prio, pts))
-    pts = pts[order]
-    keep = [0]
-    for k in range(1, pts.size):
-        if pts[k] - pts[keep[-1]] > 1e-9:
-            keep.append(k)
-        elif prio[order[k]] == 0 and prio[order[keep[-1]]] == 1:
-            keep[-1] = k  # prefer the exact breakpoint value
-    out = pts[keep]
-    return out[out <= t_end + 1e-12]
+    """The grid with the breakpoints inserted and sorted.
+
+    A breakpoint within ``TIME_TOL`` of an earlier kept breakpoint is dropped, and a
+    grid point within ``TIME_TOL`` of a breakpoint is replaced by the breakpoint's
+    exact value (so that steps start exactly); times beyond ``t_end`` are dropped.
+    Vectorised over the grid (the breakpoints are few; the grid may be long).
+    """
+    kept: list[float] = []
+    for x in sorted(float(v) for v in extra):
+        if not kept or x - kept[-1] > TIME_TOL:
+            kept.append(x)
+    bps = np.asarray(kept, dtype=float)
+    if bps.size:
+        j = np.searchsorted(bps, grid)
+        below = np.clip(j - 1, 0, bps.size - 1)
+        above = np.clip(j, 0, bps.size - 1)
+        near = (np.abs(grid - bps[below]) <= TIME_TOL) | (np.abs(bps[above] - grid)
+                                                          <= TIME_TOL)
+        grid = np.sort(np.concatenate([grid[~near], bps]))
+    return grid[grid <= t_end + 1e-12]
 
 
 def _stepper(Phi: FloatArray) -> Any:
@@ -278,6 +341,79 @@ def _names(network: Network, size: str, prefix: str) -> list[str]:
     for s in network.subsystems:
         out += [f"{prefix}[{s.id}][{j}]" for j in range(getattr(s, size))]
     return out
+
+
+@dataclass(frozen=True)
+class TrajectorySize:
+    """Memory a run needs: ``steps`` time samples of ``width`` 8-byte values each.
+
+    ``width`` counts what is held per time sample: the time, the joint plant +
+    observer state, the input columns used, the measured / estimated / residual and
+    interconnection signals, and the per-sample work arrays (the noise draws, the
+    topology index, step lengths, attack waveforms). Arrays of a fixed size (the
+    discretised matrices) are not counted.
+    """
+
+    steps: int
+    width: int
+    #: Bytes that do not grow with the run: the row blocks the per-sample arrays are
+    #: formed in, and the matrix exponential of one discretisation.
+    fixed: int = 0
+
+    @property
+    def nbytes(self) -> int:
+        """``steps * width * 8 + fixed``."""
+        return self.steps * self.width * 8 + self.fixed
+
+    @staticmethod
+    def gib(nbytes: float) -> str:
+        """``nbytes`` in GiB for a message, e.g. ``"74.5 GiB"``, ``"2,682 GiB"``."""
+        g = nbytes / 1024**3
+        return f"{g:,.0f} GiB" if g >= 100 else f"{g:.3g} GiB"
+
+
+def trajectory_size(network: Network, t_end: float, dt: float, *, design: str = "retrofit",
+                    attacks: Sequence[Attack] = (), noise: Mapping[str, Any] | None = None,
+                    events: Sequence[Event] = ()) -> TrajectorySize:
+    """Upper bound on the memory of one :meth:`Simulator.run` (before it allocates).
+
+    Parameters
+    ----------
+    network : Network
+    t_end, dt : float
+        Horizon and step (s).
+    design : str
+        The observer (``retrofit`` has twice the observer states).
+    attacks, noise, events
+        As for :meth:`Simulator.run` (each attack and each noisy signal adds an input
+        column; breakpoints add time samples).
+
+    Returns
+    -------
+    TrajectorySize
+
+    Examples
+    --------
+    >>> from retro_lmi.generators import radial_feeder
+    >>> size = trajectory_size(radial_feeder(6), 10.0, 1e-9)
+    >>> size.steps, TrajectorySize.gib(size.nbytes)
+    (10000000002, '6,035 GiB')
+    """
+    d = network.dims
+    n, l_, q, m = d["n"], d["l"], d["q"], d["m"]
+    no = n * (2 if OBSERVER_KIND.get(design) == "retrofit" else 1)
+    steps = int(math.floor(t_end / dt + 1e-9)) + 2
+    steps += len(events) + sum(len(a.breakpoints()) for a in attacks)
+    noise = noise or {}
+    noisy = sum(size for key, size in (("y", l_), ("x", n)) if noise.get(key))
+    # time; joint state; input columns; the noise draw and its scaled copy; y, y_hat,
+    # residual, w, w_hat; work arrays of one value per sample (topology index, step
+    # lengths and their rounding, an attack waveform and its masks, row indices)
+    nu = m + len(attacks) + noisy
+    width = 1 + (n + no) + nu + 2 * noisy + 3 * l_ + 2 * q + 8
+    block = min(ROW_BLOCK, steps) * (2 * (n + no) + nu + 2 * max(l_, q))
+    fixed = 8 * (block + 8 * (n + no + nu) ** 2)
+    return TrajectorySize(steps, width, fixed)
 
 
 @dataclass
@@ -317,12 +453,15 @@ class Simulator:
     def __init__(self, network: Network, gains: Mapping[str, ArrayLike] | None = None, *,
                  design: str = "retrofit", dt: float = 0.01) -> None:
         if design not in OBSERVER_KIND:
-            raise ValueError(f"design {design!r}: use {', '.join(OBSERVER_KIND)}")
+            raise InvalidOptionError(f"design {design!r}: use {', '.join(OBSERVER_KIND)}")
         if not (isinstance(dt, int | float) and math.isfinite(dt) and dt > 0):
-            raise ValueError(f"dt == {dt!r}, must be a finite number > 0")
+            raise InvalidOptionError(f"dt == {dt!r}, must be a finite number > 0")
+        if dt < MIN_DT:
+            raise InvalidOptionError(f"dt == {dt!r} is below {MIN_DT:g} s, the smallest "
+                                     f"step (times are matched to {TIME_TOL:g} s)")
         if design == "zero" or gains is None:
             if design != "zero":
-                raise ValueError(f"design {design!r} needs gains")
+                raise InvalidOptionError(f"design {design!r} needs gains")
             gains = {s.id: np.zeros((s.n, s.l)) for s in network.subsystems}
         check_gains(network, gains)
         self.network = network
@@ -425,19 +564,20 @@ class Simulator:
             off = net.offsets["m"]
             for sid, val in r.items():
                 if sid not in net.index:
-                    raise ValueError(f"reference for unknown subsystem id {sid!r}")
+                    raise InvalidOptionError(f"reference for unknown subsystem id {sid!r}")
                 k = net.index[sid]
                 v = np.atleast_1d(np.asarray(val, dtype=float))
                 if v.shape != (off[k + 1] - off[k],):
-                    raise ValueError(f"reference of {sid!r}: expected {off[k + 1] - off[k]} "
-                                     f"value(s), got {v.shape}")
+                    raise InvalidOptionError(
+                        f"reference of {sid!r}: expected {off[k + 1] - off[k]} "
+                        f"value(s), got {v.shape}")
                 vec[off[k]:off[k + 1]] = v
         else:
             vec = np.asarray(r, dtype=float).ravel()
             if vec.shape != (self.m,):
-                raise ValueError(f"reference: expected {self.m} values, got {vec.shape}")
+                raise InvalidOptionError(f"reference: expected {self.m} values, got {vec.shape}")
         if not np.all(np.isfinite(vec)):
-            raise ValueError("reference: values must be finite (found NaN or inf)")
+            raise InvalidOptionError("reference: values must be finite (found NaN or inf)")
         return vec
 
     def _state(self, v: ArrayLike | None, size: int, name: str) -> FloatArray:
@@ -445,9 +585,9 @@ class Simulator:
             return np.zeros(size)
         a = np.asarray(v, dtype=float).ravel()
         if a.shape != (size,):
-            raise ValueError(f"{name}: expected {size} values, got {a.shape}")
+            raise InvalidOptionError(f"{name}: expected {size} values, got {a.shape}")
         if not np.all(np.isfinite(a)):
-            raise ValueError(f"{name}: values must be finite (found NaN or inf)")
+            raise InvalidOptionError(f"{name}: values must be finite (found NaN or inf)")
         return a
 
     def _noise_sigma(self, sigma: Any, size: str) -> FloatArray:
@@ -460,13 +600,13 @@ class Simulator:
             off = net.offsets[size]
             for sid, val in sigma.items():
                 if sid not in net.index:
-                    raise ValueError(f"noise for unknown subsystem id {sid!r}")
+                    raise InvalidOptionError(f"noise for unknown subsystem id {sid!r}")
                 k = net.index[sid]
                 out[off[k]:off[k + 1]] = float(val)
         else:
             out = np.full(total, float(sigma))
         if not (np.all(np.isfinite(out)) and np.all(out >= 0)):
-            raise ValueError("noise standard deviations must be finite and >= 0")
+            raise InvalidOptionError("noise standard deviations must be finite and >= 0")
         return out
 
     def run(
@@ -513,13 +653,16 @@ class Simulator:
 
         Raises
         ------
-        ValueError
+        InvalidOptionError
             Bad times, overlapping events (disconnecting a disconnected subsystem,
-            reconnecting a connected one), unknown ids, NaN in inputs.
+            reconnecting a connected one), unknown ids, NaN in inputs, a negative
+            seed; a run whose trajectories would need more than
+            :data:`MAX_TRAJECTORY_BYTES` (see :func:`trajectory_size`), before anything
+            is allocated.
         """
         net = self.network
         if not (isinstance(t_end, int | float) and math.isfinite(t_end) and t_end > 0):
-            raise ValueError(f"t_end == {t_end!r}, must be a finite number > 0")
+            raise InvalidOptionError(f"t_end == {t_end!r}, must be a finite number > 0")
         attacks = validate_attacks(net, attacks, t_end)
         r0 = self._reference_vector(reference)
         x = self._state(x0, self.n, "x0")
@@ -532,22 +675,37 @@ class Simulator:
         self._check_events(evs, t_end)
         if restore_after is not None and not (math.isfinite(restore_after)
                                               and restore_after > 0):
-            raise ValueError(f"restore_after == {restore_after!r}, must be > 0")
+            raise InvalidOptionError(f"restore_after == {restore_after!r}, must be > 0")
         noise = dict(noise or {})
         unknown = set(noise) - {"y", "x"}
         if unknown:
-            raise ValueError(f"noise keys {sorted(unknown)}: use 'y' and 'x'")
+            raise InvalidOptionError(f"noise keys {sorted(unknown)}: use 'y' and 'x'")
         sig_y = self._noise_sigma(noise.get("y"), "l")
         sig_x = self._noise_sigma(noise.get("x"), "n")
+        if seed is not None and not (isinstance(seed, int | np.integer) and seed >= 0):
+            raise InvalidOptionError(f"seed == {seed!r}, must be an integer >= 0 or None")
         rng = np.random.default_rng(seed)
+        # refuse before allocating anything of the run's length
+        size = trajectory_size(net, t_end, self.dt, design=self.design, attacks=attacks,
+                               noise={"y": float(np.max(sig_y, initial=0.0)),
+                                      "x": float(np.max(sig_x, initial=0.0))},
+                               events=evs)
+        limit = MAX_TRAJECTORY_BYTES
+        if size.nbytes > limit:
+            raise InvalidOptionError(
+                f"t_end == {t_end:g} with dt == {self.dt:g}: {size.steps:,} steps x "
+                f"{size.width} values would need ~{TrajectorySize.gib(size.nbytes)} for the "
+                f"trajectory (steps x states; limit MAX_TRAJECTORY_BYTES = "
+                f"{TrajectorySize.gib(limit)}); increase dt or shorten t_end")
 
         # time grid with every breakpoint
         K = int(math.floor(t_end / self.dt + 1e-9))
-        grid = list(np.arange(K + 1) * self.dt)
+        grid: FloatArray = np.arange(K + 1, dtype=float) * self.dt
         if grid[-1] < t_end - 1e-12:
-            grid.append(t_end)
+            grid = np.append(grid, t_end)
         extra = [e.time for e in evs] + [b for a in attacks for b in a.breakpoints()]
-        t = _merge_times(np.asarray(grid), [x for x in extra if x < t_end], t_end)
+        t = _merge_times(grid, [x for x in extra if x < t_end], t_end)
+        del grid
 
         # input columns actually used
         cols_att = attack_columns(net, attacks)
@@ -616,14 +774,16 @@ class Simulator:
                         h_all[j + 1] == h_all[k]:
                     j += 1
                 Phi, Gam = self._discrete(topos[topo_idx[k]], float(h_all[k]), cols)
-                Gu = U[k:j + 1] @ Gam.T
                 Phi = _stepper(Phi)
-                for i in range(k, j + 1):
-                    z = Phi @ z
-                    z += Gu[i - k]
-                    Z[i + 1] = z
-                    if (i & 15) == 0:
-                        _flush_subnormal(z)
+                for b in range(k, j + 1, ROW_BLOCK):   # input terms a block at a time
+                    stop = min(b + ROW_BLOCK, j + 1)
+                    Gu = U[b:stop] @ Gam.T
+                    for i in range(b, stop):
+                        z = Phi @ z
+                        z += Gu[i - b]
+                        Z[i + 1] = z
+                        if (i & 15) == 0:
+                            _flush_subnormal(z)
                 k = j + 1
             return self._result(t, Z, U, cols, topo_idx, topos, topology, alarms, attacks)
         ei = 0
@@ -683,24 +843,26 @@ class Simulator:
             if not isinstance(e, Event):
                 raise TypeError(f"events must be Event objects, got {type(e).__name__}")
             if e.time >= t_end:
-                raise ValueError(f"{e.kind} event at t = {e.time:g} is outside the horizon "
-                                 f"[0, {t_end:g})")
+                raise InvalidOptionError(
+                    f"{e.kind} event at t = {e.time:g} is outside the horizon "
+                    f"[0, {t_end:g})")
             for sid in list(e.subsystems) + list(e.reference):
                 if sid not in net.index:
-                    raise ValueError(f"{e.kind} event at t = {e.time:g}: unknown subsystem "
-                                     f"id {sid!r}; known ids: {', '.join(net.ids)}")
+                    raise InvalidOptionError(
+                        f"{e.kind} event at t = {e.time:g}: unknown subsystem "
+                        f"id {sid!r}; known ids: {', '.join(net.ids)}")
             if e.kind == "reference":
                 self._reference_vector({**self._ref_dict(np.zeros(self.m)), **e.reference})
                 continue
             if not e.subsystems:
-                raise ValueError(f"{e.kind} event at t = {e.time:g} names no subsystem")
+                raise InvalidOptionError(f"{e.kind} event at t = {e.time:g} names no subsystem")
             for sid in e.subsystems:
                 if e.kind == "disconnect" and sid not in connected:
-                    raise ValueError(f"overlapping events: {sid!r} is disconnected at "
-                                     f"t = {e.time:g} but is not connected then")
+                    raise InvalidOptionError(f"overlapping events: {sid!r} is disconnected at "
+                                              f"t = {e.time:g} but is not connected then")
                 if e.kind == "reconnect" and sid in connected:
-                    raise ValueError(f"overlapping events: {sid!r} is reconnected at "
-                                     f"t = {e.time:g} but is connected then")
+                    raise InvalidOptionError(f"overlapping events: {sid!r} is reconnected at "
+                                              f"t = {e.time:g} but is connected then")
             if e.kind == "disconnect":
                 connected -= set(e.subsystems)
             else:
@@ -722,11 +884,14 @@ class Simulator:
         for key, size in sizes.items():
             arr = np.zeros((t.size, size))
             for j, conn in enumerate(topos):
-                rows = topo_idx == j
-                if not np.any(rows):
+                rows = np.flatnonzero(topo_idx == j)
+                if not rows.size:
                     continue
                 tp = self._topology(conn)
-                arr[rows] = Z[rows] @ tp.Cz[key].T + U[rows] @ tp.Du[key][:, list(cols)].T
+                Cz, Du = tp.Cz[key].T, tp.Du[key][:, list(cols)].T
+                for b in range(0, rows.size, ROW_BLOCK):   # bounded temporaries
+                    r = rows[b:b + ROW_BLOCK]
+                    arr[r] = Z[r] @ Cz + U[r] @ Du
             out[key] = arr
         n = self.n
         net = self.network
