@@ -209,7 +209,8 @@ def test_simulate_delay_at_far(files: dict[str, Path]) -> None:
     assert set(far) == {"normalized", "chi2", "cusum"}
     for test, r in far.items():
         assert set(r) == {"threshold", "false_alarms_per_hour", "median_delay",
-                          "detected_fraction"}, test
+                          "detected_fraction", "runs_in_alarm_at_start"}, test
+        assert 0 <= r["runs_in_alarm_at_start"] <= 2
         assert r["false_alarms_per_hour"] <= 10.0
         assert r["threshold"] > 0
         assert r["median_delay"] is None or r["median_delay"] >= 0
@@ -222,6 +223,16 @@ def test_simulate_zero_design_needs_no_gains(files: dict[str, Path]) -> None:
     assert rc == 0, err
     e = json.loads(out)["designs"]["zero"]
     assert "detection_times" not in e and e["alarms"] == {}
+    assert e["detection_delay"] is None and e["detection_note"] == "no attack"
+
+
+def test_simulate_without_attack_says_so(files: dict[str, Path]) -> None:
+    # the design's line used to be empty
+    rc, out, err = invoke("simulate", files["system"], "--design", "zero", "--t-end", "1")
+    assert rc == 0, err
+    lines = out.splitlines()
+    assert lines[0].endswith("attacks: none")
+    assert re.fullmatch(r"  zero +no attack; no alarm \(.*\)", lines[1]), lines
 
 
 # ------------------------------------------------------------------- bad input
@@ -250,6 +261,35 @@ BAD = [
     (["--noise", "z=1"], r"--noise item 'z=1'"),
     (["--noise", "y=-1"], r"sigma must be a finite number >= 0"),
     (["--auto-disconnect"], r"--auto-disconnect needs an --attack"),
+    # options that do not apply: exit 2 naming both options (they were ignored)
+    (["--attack", "s4:r[0]:step:1@1", "--restore-after", "1"],
+     r"--restore-after applies to --auto-disconnect.*give --auto-disconnect or drop "
+     r"--restore-after"),
+    (["--attack", "s4:r[0]:step:1@1", "--noise", "y=0.01", "--runs", "3"],
+     r"--runs applies to the Monte Carlo of --far; give --far or drop --runs"),
+    (["--seed", "3"], r"--seed seeds the noise generator; give --noise or drop --seed"),
+    (["--threshold", "0.5"], r"--threshold applies to the detection test, which needs an "
+                             r"--attack"),
+    (["--noise", "y=0.01", "--far", "10"], r"--far needs an --attack"),
+    (["--attack", "s4:r[0]:step:1@1", "--noise", "y=0", "--far", "10"],
+     r"--far needs --noise with a standard deviation > 0"),
+    # values, checked at the boundary with the flag's name (not target_per_hour == -1.0)
+    (["--attack", "s4:r[0]:step:1@1", "--noise", "y=0.01", "--far", "-1"],
+     r"^retro-lmi: error: --far -1.0: must be a finite number > 0"),
+    (["--attack", "s4:r[0]:step:1@1", "--noise", "y=0.01", "--far", "nan"],
+     r"--far nan: must be a finite number > 0"),
+    (["--attack", "s4:r[0]:step:1@1", "--auto-disconnect", "--restore-after", "-1"],
+     r"^retro-lmi: error: --restore-after -1.0: must be a finite number > 0"),
+    (["--noise", "y=0.01", "--seed", "-1"], r"--seed -1: must be an integer >= 0"),
+    (["--dt", "5e-8", "--t-end", "1e-5"], r"--dt 5e-08: must be >= 1e-07 s"),
+    # resource guard: refused with the estimate before allocating (was an OOM kill)
+    (["--dt", "1e-9"], r"^retro-lmi: error: --dt 1e-09 with --t-end 10: .* would need "
+                       r"~[\d,]+ GiB for the trajectory \(steps x states; limit 2 GiB\); "
+                       r"increase --dt or shorten --t-end$"),
+    # a missing folder is an error (it was created silently)
+    (["-o", "typo/out.npz"], r"-o: cannot write typo/out.npz: folder typo does not exist"),
+    (["--plot", "typo/f.png"], r"--plot: cannot write typo/f.png: folder typo does not "
+                               r"exist"),
     (["-o", "out.txt"], r"-o out.txt: use a .npz or .csv file name"),
     (["--plot", "fig.jpg"], r"--plot fig.jpg: use a .png, .pdf or .svg file name"),
     (["--design", "kalman"], r"--design 'kalman': use retrofit"),
@@ -333,3 +373,133 @@ def test_json_has_no_nan(files: dict[str, Path]) -> None:
     assert e["detection_times"]["s4"] is None and e["detection_delay"] is None
     assert "NaN" not in out and not any(
         isinstance(v, float) and math.isnan(v) for v in e["peak_deviation_healthy"].values())
+
+
+# ------------------------------------------------------------ detection semantics
+def _normalised(res_npz: Path, gamma: dict[str, list[float]]) -> tuple[np.ndarray, ...]:
+    """Time and ``|eps_i| / ||gamma_i||`` per subsystem from the written trajectories."""
+    with np.load(res_npz) as data:
+        t, eps = data["t"], data["residual"]
+    ids = [f"s{k}" for k in range(1, 7)]
+    stat = np.stack([np.abs(eps[:, k]) / np.linalg.norm(gamma[sid])
+                     for k, sid in enumerate(ids)], axis=1)
+    return t, stat
+
+
+def _count_before(t: np.ndarray, s: np.ndarray, thr: float, before: float
+                  ) -> tuple[int, float | None, bool]:
+    """Up-crossings before ``before``, the first (interpolated), in alarm at the end."""
+    count, first, above = 0, None, False
+    for k in range(t.size):
+        if t[k] >= before:
+            break
+        now = bool(s[k] > thr)
+        if now and not above:
+            count += 1
+            if first is None:
+                first = float(t[k]) if k == 0 else float(
+                    t[k - 1] + (thr - s[k - 1]) / (s[k] - s[k - 1]) * (t[k] - t[k - 1]))
+        above = now
+    return count, first, above
+
+
+def test_simulate_noisy_run_already_in_alarm_has_no_delay(files: dict[str, Path],
+                                                          tmp_path: Path) -> None:
+    """Noise and a low threshold: every test alarms on noise before the attack at 1 s.
+    The old output was "detection delay at s4: 0 s" and detection times equal to the
+    attack start for the healthy subsystems. Recounted here from the trajectories."""
+    args = ["simulate", files["system"], files["gains"], "--attack", "s4:r[0]:step:1@1",
+            "--noise", "y=0.05", "--threshold", "0.3", "--t-end", "3"]
+    rc, out, err = invoke(*args, "-o", tmp_path / "run.npz", "--json")
+    assert rc == 0, err
+    e = json.loads(out)["designs"]["retrofit"]
+    t, stat = _normalised(tmp_path / "run.npz", e["gamma"])
+    onset = 1.01     # an r attack (D = 0) reaches the residuals one sample after 1 s
+    in_alarm = {}
+    for k, sid in enumerate(f"s{j}" for j in range(1, 7)):
+        count, first, above = _count_before(t, stat[:, k], 0.3, onset)
+        assert e["false_alarms"][sid]["count"] == count > 0, sid
+        assert_allclose(e["false_alarms"][sid]["first_time"], first, rtol=0, atol=1e-12)
+        in_alarm[sid] = above
+        if above:
+            assert e["detection_times"][sid] is None, sid
+            assert e["detection_notes"][sid] == "already in alarm at attack start"
+        else:
+            j = int(np.nonzero((stat[:, k] > 0.3) & (t >= onset))[0][0])
+            assert_allclose(e["detection_times"][sid], t[j] if t[j - 1] < onset else
+                            t[j - 1] + (0.3 - stat[j - 1, k]) / (stat[j, k] - stat[j - 1, k])
+                            * (t[j] - t[j - 1]), rtol=0, atol=1e-12)
+            assert e["detection_notes"][sid] == "detected"
+        assert e["detection_times"][sid] != 1.0, sid
+    assert in_alarm["s4"]                      # the case of the issue
+    assert e["detection_delay"] is None
+    assert e["detection_note"] == "already in alarm at attack start"
+    rc, text, err = invoke(*args)
+    assert rc == 0, err
+    line = text.splitlines()[1]
+    assert "detection delay at s4: none (already in alarm at attack start)" in line
+    assert " 0 s" not in line
+    assert f"s4 x{e['false_alarms']['s4']['count']} (first at " in line
+
+
+def test_simulate_quiet_run_reports_no_false_alarm_and_a_delay(files: dict[str, Path]
+                                                               ) -> None:
+    rc, out, err = invoke("simulate", files["system"], files["gains"], "--attack",
+                          "s4:r[0]:step:1@1", "--t-end", "10", "--json")
+    assert rc == 0, err
+    e = json.loads(out)["designs"]["retrofit"]
+    assert e["false_alarms"] == {f"s{k}": {"count": 0, "first_time": None}
+                                 for k in range(1, 7)}
+    assert e["detection_note"] == "detected" and e["detection_delay"] > 0
+    rc, out, err = invoke("simulate", files["system"], files["gains"], "--attack",
+                          "s4:r[0]:step:1.0@9.9", "--t-end", "10")
+    assert rc == 0, err
+    assert ("detection delay at s4: none (no alarm by 10 s); peak healthy deviation"
+            in out.splitlines()[1])
+    assert "false alarms before the attack: none" in out
+
+
+@pytest.mark.parametrize("noise", [[], ["--noise", "y=0.01"]])
+def test_simulate_attack_between_grid_points(files: dict[str, Path], tmp_path: Path,
+                                             noise: list[str]) -> None:
+    """An attack at 1.005 s (dt 0.01) adds a grid point: the attack-free reference run
+    used to lack it, and the command died with "peak_deviation needs two runs on the
+    same time grid" (exit 2). The healthy peak deviation is the plant's own step
+    response, closed form here; with noise it is the same (the reference run has the
+    same noise samples, and the system is linear)."""
+    rc, out, err = invoke("simulate", files["system"], "--design", "zero", "--attack",
+                          "s4:r[0]:step:1@1.005", "--t-end", "3", "-o", tmp_path / "r.npz",
+                          "--json", *noise)
+    assert rc == 0, err
+    e = json.loads(out)["designs"]["zero"]
+    A, B, C, ids = _plant(files["system"])
+    with np.load(tmp_path / "r.npz") as data:
+        t = data["t"]
+    assert np.any(np.isclose(t, 1.005, rtol=0, atol=1e-12))
+    x_ss = np.linalg.solve(-A, B[:, ids.index("s4")])
+    y = np.array([C @ (x_ss - sla.expm(A * (tt - 1.005)) @ x_ss) if tt >= 1.005 - 1e-12
+                  else np.zeros(len(ids)) for tt in t])
+    for k, sid in enumerate(ids):
+        if sid != "s4":
+            assert_allclose(e["peak_deviation_healthy"][sid], np.max(np.abs(y[:, k])),
+                            rtol=1e-9, atol=1e-12)
+
+
+def test_simulate_memory_estimate_covers_steps_times_states(files: dict[str, Path]
+                                                            ) -> None:
+    line = assert_bad_input(*invoke("simulate", files["system"], files["gains"],
+                                    "--attack", "s4:r[0]:step:1@1", "--dt", "1e-9"))
+    gib = float(re.search(r"would need ~([\d,.]+) GiB", line)[1].replace(",", ""))
+    steps, states = 10.0 / 1e-9, 12 + 24       # plant + retrofit observer (x_hat, chi)
+    # two runs are held at once: the attacked one and its attack-free reference
+    assert gib >= 2 * steps * states * 8 / 2**30
+    assert "2 run(s) x 10,000,000,00" in line
+
+
+def test_simulate_names_the_files_it_writes(files: dict[str, Path], tmp_path: Path) -> None:
+    rc, out, err = invoke("simulate", files["system"], files["gains"], "--design",
+                          "retrofit,zero", "--t-end", "1", "-o", tmp_path / "run.csv")
+    assert rc == 0, err
+    names = [tmp_path / "run_retrofit.csv", tmp_path / "run_zero.csv"]
+    assert f"  trajectories written to {names[0]}, {names[1]}" in out.splitlines()
+    assert sorted(tmp_path.iterdir()) == names
