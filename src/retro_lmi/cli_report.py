@@ -1,8 +1,23 @@
 """The ``retro-lmi report`` command: one self-contained HTML (or Markdown) report.
 
 Registered on :data:`retro_lmi.cli.app` when imported (``cli.py`` imports this module).
-Exit status: 0 report written, 2 bad input (one line on stderr). Design failures do not
-change the exit status: they are rows of the report.
+
+Exit status. The command's job is to write the report, so by default:
+
+* 0 the report was written (whatever the verdicts in it: they are in the report and in
+  the summary line, one status per design);
+* 2 bad input (one line on stderr: a missing file, an unknown example, a ``-o`` suffix
+  that is not ``.html``/``.htm``/``.md``/``.markdown`` or disagrees with ``--format``, a
+  missing output folder, a budget that is not > 0);
+* 4 internal error (a bug: one line, ``--debug`` for the traceback). A design whose
+  synthesis raises an expected retro_lmi failure is a ``failed`` row, not an error.
+
+With ``--strict`` the report is written and the status also says what it found:
+
+* 1 Assumption 1 fails, or a design is unstable on a checked sub-network, has ill-posed
+  sub-networks, or failed;
+* 3 otherwise, Assumption 1 or a design is undecided;
+* 0 otherwise (skipped designs, e.g. a naive design over its budget, do not count).
 """
 
 from __future__ import annotations
@@ -15,10 +30,21 @@ from typing import Annotated
 import typer
 
 from . import io as rio
-from .cli import EXIT_OK, ExampleOpt, _bad_input, _fail, _load_system, app
+from .cli import (
+    EXIT_NEGATIVE,
+    EXIT_OK,
+    EXIT_UNDECIDED,
+    ExampleOpt,
+    _check_output,
+    _errors,
+    _fail,
+    _load_system,
+    _positive,
+    app,
+)
 from .system import Network
 
-__all__ = ["report"]
+__all__ = ["report", "strict_exit_status"]
 
 GRIDS = ("cigre-lv",)
 
@@ -48,12 +74,36 @@ def _grid_network(grid: str) -> Network:
         from .grids import cigre_lv_five
     except ImportError:
         _fail("--grid needs pandapower (pip install 'retro_lmi[grids]')")
-    with _bad_input():
-        return cigre_lv_five().network
-    raise AssertionError("unreachable")
+    return cigre_lv_five().network
+
+
+def strict_exit_status(rep: object) -> int:
+    """Exit status of ``report --strict`` for a built report (see the module docs).
+
+    Parameters
+    ----------
+    rep : Report
+
+    Returns
+    -------
+    int
+        1 (a negative finding), 3 (undecided) or 0.
+    """
+    from .report import Report
+
+    assert isinstance(rep, Report)
+    designs = rep.designs
+    if rep.assumption1_verdict == "fails" or any(
+            d.status in ("unstable", "failed") or d.n_ill_posed for d in designs):
+        return EXIT_NEGATIVE
+    if rep.assumption1_verdict == "undecided" or any(d.status == "undecided"
+                                                     for d in designs):
+        return EXIT_UNDECIDED
+    return EXIT_OK
 
 
 @app.command("report")
+@_errors()
 def report(
     system: Annotated[Path | None, typer.Argument(
         help="System file (retro-lmi/system@1). With --example or --grid, a single "
@@ -65,16 +115,33 @@ def report(
     example: ExampleOpt = None,
     grid: Annotated[str | None, typer.Option("--grid", help="A bundled grid model "
                                              "instead of a file: cigre-lv.")] = None,
-    output: Annotated[Path | None, typer.Option("-o", "--output", help="Report file "
-                                                "(.html, or .md with --format md).")
-                      ] = None,
+    output: Annotated[Path | None, typer.Option("-o", "--output", help="Report file: "
+                                                ".html (or .htm) or .md (or .markdown); "
+                                                "its folder must exist.")] = None,
     fmt: Annotated[str | None, typer.Option("--format", help="html (one self-contained "
                                             "file) | md (Markdown plus PNG files in "
-                                            "<stem>_files/); default from the -o suffix.")
-                   ] = None,
+                                            "<stem>_files/); must agree with the -o "
+                                            "suffix (default: from it).")] = None,
+    budget: Annotated[float, typer.Option("--budget", help="Seconds (> 0) for the "
+                                          "Assumption 1 check and for verifying each "
+                                          "design; a verification predicted to take "
+                                          "longer is skipped, with the prediction.")
+                      ] = 60.0,
+    naive_budget: Annotated[float, typer.Option("--naive-budget", help="Seconds (> 0): "
+                                                "the naive design (2^N - 1 LMIs) runs only "
+                                                "when predicted to take at most this.")
+                            ] = 30.0,
+    strict: Annotated[bool, typer.Option("--strict", help="Exit 1 when Assumption 1 fails "
+                                         "or a design is unstable, ill-posed or failed; 3 "
+                                         "when one is undecided (the report is written "
+                                         "either way).")] = False,
 ) -> None:
-    """Write a report: Assumption 1, the four designs, spectra, residuals, provenance."""
-    from .report import build_report, write_report
+    """Write a report: Assumption 1, the four designs, spectra, residuals, provenance.
+
+    Exit status 0 when the report is written (with --strict: 1 when it finds an
+    unstable or failed design, 3 an undecided one), 2 bad input, 4 a bug.
+    """
+    from .report import ReportOptions, build_report, format_for_path, write_report
 
     try:
         import jinja2  # noqa: F401
@@ -88,26 +155,17 @@ def report(
               f"examples: {', '.join(rio.example_names())})")
     if output is None:
         _fail("-o/--output is needed, e.g. -o report.html")
-    fmt_given = fmt
-    if fmt is None:
-        fmt = "md" if output.suffix.lower() in (".md", ".markdown") else "html"
-    if fmt not in ("html", "md"):
-        _fail(f"--format {fmt!r}: use html or md")
-    if output.exists() and output.is_dir():
-        _fail(f"-o {output}: is a directory; give a file name")
+    _positive(budget, "--budget")
+    _positive(naive_budget, "--naive-budget")
+    _check_output(output, "-o")
+    out_format = format_for_path(output, fmt, path_name="-o", format_name="--format")
+    options = ReportOptions(naive_budget_s=naive_budget, budget_s=budget)
     net = _grid_network(grid) if grid is not None else _load_system(system, example)
-    command = _command_line(system, gains, example, grid, output, fmt_given)
-    with _bad_input():
-        H = rio.read_gains(gains, net) if gains is not None else None
-        rep = build_report(net, H, command=command)
-        written = write_report(rep, output, format=fmt)  # type: ignore[arg-type]
-    a1 = "holds" if rep.assumption1.holds else "fails"
-    failed = [d.name for d in rep.designs if d.status == "failed"]
+    command = _command_line(system, gains, example, grid, output, fmt)
+    H = rio.read_gains(gains, net) if gains is not None else None
+    rep = build_report(net, H, command=command, options=options)
+    written = write_report(rep, output, format=out_format)
     typer.echo(f"report of {rep.network['name']} (N = {net.N}) written to {written[0]}"
                + (f" (+{len(written) - 1} figure files)" if len(written) > 1 else ""))
-    typer.echo(f"  Assumption 1 {a1}; designs: "
-               + ", ".join(f"{d.name} {d.status}" for d in rep.designs)
-               + f"; {rep.seconds:.3g} s")
-    if failed:
-        typer.echo(f"  note: {', '.join(failed)} failed; the report shows why")
-    raise typer.Exit(EXIT_OK)
+    typer.echo(f"  {rep.summary()}; {rep.seconds:.3g} s")
+    raise typer.Exit(strict_exit_status(rep) if strict else EXIT_OK)
