@@ -133,6 +133,11 @@ def test_dom_has_sections_and_images_and_no_console_errors(rendered):
     assert len(re.findall(r"<img\b", dom)) == n_figures
     assert len(re.findall(r'<img[^>]+src="data:image/png;base64,', dom)) == n_figures
     assert _console_lines(err) == [], _console_lines(err)
+    # the summary line and each design's status sentence are in the rendered DOM
+    rep = rendered["report"]
+    assert re.search(r'<span id="summary">\s*' + re.escape(rep.summary()), dom)
+    for d in rep.designs:
+        assert re.search(rf'id="status-{d.name}">{re.escape(d.status_text)}<', dom), d.name
 
 
 def test_images_decode_in_the_browser(rendered):

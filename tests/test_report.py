@@ -11,9 +11,12 @@ here (``check_brute_force``), and the design rows with properties that must hold
 from __future__ import annotations
 
 import base64
+import itertools
+import json
 import math
 import os
 import re
+from dataclasses import dataclass
 from html.parser import HTMLParser
 from pathlib import Path
 from typing import Any
@@ -28,9 +31,16 @@ from retro_lmi.generators import radial_feeder
 from retro_lmi.io import example_names, load_example, write_gains, write_system
 from retro_lmi.observers.designs import retrofit_design
 from retro_lmi.report import (
+    EIG_SECONDS_PER_CUBE,
+    NAIVE_SECONDS_PER_ENTRY,
+    NAIVE_SECONDS_PER_LMI,
+    SECONDS_PER_SUBSET,
     SECTION_IDS,
+    STATUS_KINDS,
     Report,
+    ReportOptions,
     build_report,
+    predict_naive_seconds,
     render_report,
     write_report,
 )
@@ -125,6 +135,103 @@ def _subset_text(members: Any) -> str:
     return "none" if not members else "{" + ", ".join(members) + "}"
 
 
+# ------------------------------------------------- independent enumeration
+@dataclass
+class Expected:
+    """What an independent enumeration of all ``2^N - 1`` sub-networks says."""
+
+    status: str
+    text: str
+    n_unstable: int
+    n_ill_posed: int
+    n_well_posed: int
+    worst: float
+    unstable: list[tuple[str, ...]]
+
+
+def _blkdiag(mats: list[np.ndarray]) -> np.ndarray:
+    rows = sum(m.shape[0] for m in mats)
+    cols = sum(m.shape[1] for m in mats)
+    out = np.zeros((rows, cols))
+    r = c = 0
+    for m in mats:
+        out[r:r + m.shape[0], c:c + m.shape[1]] = m
+        r, c = r + m.shape[0], c + m.shape[1]
+    return out
+
+
+def independent_status(net: Any, gains: Any, kind: str) -> Expected:
+    """Status of an observer from the model equations, sub-network by sub-network.
+
+    For every subset ``I``: ``Phi = I - Z_I M_II`` (ill-posed when numerically
+    singular), ``A_cl = A_I + L_I M_II Phi^-1 W_I``, ``C_cl = C_I + E_I M_II Phi^-1 W_I``;
+    eq. 2 error matrix ``A_cl + H_I C_cl`` (``H = 0``: the plant), eq. 6 spectrum
+    ``spec A_cl U spec(A_i + H_i C_i)`` (the paper's theorem). Eigenvalues are taken on
+    the diagonal blocks of the strongly connected components of the coupling graph on
+    ``I`` (small blocks, no non-normal whole matrix). Asserts that no abscissa is near 0
+    and no ``Phi`` near singular, so that the expected answer is unambiguous.
+    """
+    import networkx as nx
+
+    subs = net.subsystems
+    index = {s.id: k for k, s in enumerate(subs)}
+    n_un = n_ill = n_ok = 0
+    worst = -math.inf
+    unstable = []
+    for size in range(1, net.N + 1):
+        for members in itertools.combinations(range(net.N), size):
+            ss = [subs[k] for k in members]
+            pos = {k: r for r, k in enumerate(members)}
+            p_off = np.cumsum([0] + [s.p for s in ss])
+            q_off = np.cumsum([0] + [s.q for s in ss])
+            M = np.zeros((p_off[-1], q_off[-1]))
+            for (to, frm), Mij in net.couplings.items():
+                i, j = index[to], index[frm]
+                if i in pos and j in pos:
+                    a, b = pos[i], pos[j]
+                    M[p_off[a]:p_off[a + 1], q_off[b]:q_off[b + 1]] = Mij
+            A, L, W, C, Z, E = (_blkdiag([getattr(s, x) for s in ss])
+                                for x in ("A", "L", "W", "C", "Z", "E"))
+            Phi = np.eye(Z.shape[0]) - Z @ M
+            if Phi.size:
+                cond = np.linalg.cond(Phi)
+                assert not 1e6 < cond < 1e12, (members, cond)
+                if cond >= 1e12:
+                    n_ill += 1
+                    continue
+            X = np.linalg.solve(Phi, W) if Phi.size else np.zeros((0, A.shape[0]))
+            Acl, Ccl = A + L @ M @ X, C + E @ M @ X
+            H = _blkdiag([np.asarray(gains[s.id], dtype=float) for s in ss]) \
+                if gains is not None else np.zeros((A.shape[0], C.shape[0]))
+            err = Acl + H @ Ccl if kind == "eq2" else Acl
+            n_off = np.cumsum([0] + [s.n for s in ss])
+            g = net.graph.subgraph(members)
+            alpha = -math.inf
+            for comp in nx.strongly_connected_components(g):
+                idx = np.concatenate([np.arange(n_off[pos[k]], n_off[pos[k] + 1])
+                                      for k in sorted(comp)])
+                if idx.size:
+                    alpha = max(alpha, float(np.linalg.eigvals(
+                        err[np.ix_(idx, idx)]).real.max()))
+            if kind == "retrofit":
+                for s in ss:
+                    loc = s.A + np.asarray(gains[s.id]) @ s.C
+                    alpha = max(alpha, float(np.linalg.eigvals(loc).real.max()))
+            assert abs(alpha) > 1e-6, (members, alpha)
+            n_ok += 1
+            worst = max(worst, alpha)
+            if alpha > 0:
+                n_un += 1
+                unstable.append(tuple(subs[k].id for k in members))
+    if n_un:
+        status, text = "unstable", f"unstable on {n_un:,} of {n_ok:,} sub-networks"
+    else:
+        status, text = "stable", f"stable on all {n_ok:,} checked sub-networks"
+    if n_ill:
+        text += f"; {n_ill:,} ill-posed sub-network{'s' if n_ill > 1 else ''} not checked"
+    return Expected(status, text, n_un, n_ill, n_ok, worst, unstable)
+
+
 # ------------------------------------------------------------------ structure
 @pytest.mark.parametrize("case", _cases())
 def test_html_is_self_contained_with_six_sections(case, html_files):
@@ -157,14 +264,31 @@ def test_html_is_self_contained_with_six_sections(case, html_files):
 
 @pytest.mark.parametrize("case", _cases())
 def test_every_design_has_a_row(case, reports, html_files):
+    """One status per design, the right one: the status sentence of every verified row
+    is the one an independent enumeration of the sub-networks gives, and the table, the
+    summary line and the JSON show the same sentence."""
     rep = reports[case]
+    net = _network(case)
     assert [d.name for d in rep.designs] == ["zero", "conventional", "naive", "retrofit"]
     page = Page(html_files[case].read_text(encoding="utf-8"))
-    for d in rep.designs:
+    as_json = json.loads(json.dumps(rep.to_dict()))
+    for k, d in enumerate(rep.designs):
         assert "design-" + d.name in page.ids()
-        assert d.status in ("ok", "failed", "skipped")
-        if d.status != "ok":
-            assert d.message
+        assert d.status in STATUS_KINDS
+        if d.status in ("failed", "skipped"):
+            assert d.message and d.status_text == f"{d.status}: {d.message}"
+        else:
+            kind = "retrofit" if d.name == "retrofit" else "eq2"
+            want = independent_status(net, d.gains, kind)
+            assert d.status == want.status, (d.name, want)
+            assert d.status_text == want.text, (d.name, want)
+            assert d.n_unstable == want.n_unstable
+            assert d.n_ill_posed == want.n_ill_posed
+        assert page.value(f"status-{d.name}") == d.status_text
+        assert f"{d.name}: {d.status_text}" in page.value("summary")
+        assert as_json["designs"][k]["status_text"] == d.status_text
+        assert as_json["designs"][k]["status"] == d.status
+    assert as_json["summary"] == rep.summary() == page.value("summary")
 
 
 # ------------------------------------------------- numbers versus independent checks
@@ -201,7 +325,7 @@ def test_design_rows_obey_the_retrofit_theorem(case, reports):
     rep = reports[case]
     plant = check_brute_force(_network(case))
     zero, retro = rep.design("zero"), rep.design("retrofit")
-    assert zero.ok and retro.ok
+    assert zero.status == retro.status == ("stable" if plant.n_unstable == 0 else "unstable")
     assert math.isclose(zero.worst_abscissa, plant.worst_abscissa, rel_tol=1e-9,
                         abs_tol=1e-12)
     H = retro.gains
@@ -218,8 +342,9 @@ def test_design_rows_obey_the_retrofit_theorem(case, reports):
 def test_failed_design_is_a_row_with_its_message(reports, html_files):
     naive = reports["illposed3"].design("naive")
     assert naive.status == "failed" and "ill-posed" in naive.message
+    assert naive.status_text.startswith("failed: IllPosedError: ")
     page = Page(html_files["illposed3"].read_text(encoding="utf-8"))
-    assert "IllPosedError" in page.value("designs-table")
+    assert page.value("status-naive") == naive.status_text
 
 
 def test_residual_section_has_detection_times(reports, html_files):
@@ -237,15 +362,233 @@ def test_residual_section_has_detection_times(reports, html_files):
     assert "no alarm" not in page.value("detection-table")
 
 
-def test_large_network_skips_naive_and_caps_spectra():
-    rep = build_report(radial_feeder(11, order=1))
+def test_fragile3_unstable_designs_are_not_ok(tmp_path):
+    """Finding 5: ``report --example fragile3`` said "ok" for the zero and retrofit
+    observers, which are unstable on one sub-network ({s1, s2}: A_cl has the eigenvalue
+    +1). Table, summary line and JSON now say so, with the count an independent
+    enumeration finds."""
+    net = load_example("fragile3")
+    out = tmp_path / "r.html"
+    rc, stdout, stderr = invoke("report", "--example", "fragile3", "-o", out)
+    assert rc == 0, (stdout, stderr)
+    rep = build_report(net)
+    page = Page(out.read_text(encoding="utf-8"))
+    as_json = json.loads(json.dumps(rep.to_dict()))
+    for name in ("zero", "retrofit", "conventional", "naive"):
+        row = rep.design(name)
+        want = independent_status(net, row.gains, "retrofit" if name == "retrofit" else "eq2")
+        if name in ("zero", "retrofit"):
+            assert want.unstable == [("s1", "s2")] and want.n_well_posed == 7
+            assert want.text == "unstable on 1 of 7 sub-networks"
+            assert row.worst_subset == ["s1", "s2"]
+            assert math.isclose(row.worst_abscissa, want.worst, rel_tol=1e-9)
+        else:
+            assert want.text == "stable on all 7 checked sub-networks"
+        assert row.status == want.status and row.status_text == want.text
+        assert page.value(f"status-{name}") == want.text
+        assert f"{name}: {want.text}" in stdout
+        assert f"{name}: {want.text}" in page.value("summary")
+        (js,) = [d for d in as_json["designs"] if d["design"] == name]
+        assert js["status"] == want.status and js["status_text"] == want.text
+        assert js["n_unstable"] == want.n_unstable
+    assert " ok" not in stdout and "ok;" not in stdout
+    assert "Assumption 1 fails" in stdout
+
+
+def test_ill_posed_sub_networks_are_named_in_the_status(reports, html_files):
+    """illposed3: two sub-networks have a singular I - Z M; no design is "stable" without
+    saying so."""
+    net = load_example("illposed3")
+    rep = reports["illposed3"]
+    for name in ("zero", "conventional", "retrofit"):
+        row = rep.design(name)
+        want = independent_status(net, row.gains, "retrofit" if name == "retrofit" else "eq2")
+        assert want.n_ill_posed == 2 and row.n_ill_posed == 2
+        assert row.status_text == want.text
+        assert row.status_text.endswith("; 2 ill-posed sub-networks not checked")
+    assert len(rep.verification["ill_posed_subsets"]) == 2
+
+
+def _raise(exc: BaseException) -> Any:
+    def f(*args: Any, **kwargs: Any) -> Any:
+        raise exc
+    return f
+
+
+@pytest.mark.parametrize("target", [
+    "retro_lmi.observers.designs.conventional_design",
+    "retro_lmi.observers.designs.retrofit_design",
+    "retro_lmi.verify.verify_gains",
+    "retro_lmi.report._error_eigs",
+    "retro_lmi.detect.residual_dc_gain",
+])
+def test_a_bug_propagates_instead_of_becoming_a_row(target, monkeypatch):
+    """Finding 9: six ``except Exception`` turned any bug (here an IndexError) into a
+    "failed" row or a note. Now it propagates."""
+    monkeypatch.setattr(target, _raise(IndexError("index 3 is out of bounds")))
+    with pytest.raises(IndexError, match="out of bounds"):
+        build_report(load_example("fragile3"))
+
+
+def test_a_bug_is_exit_4_and_writes_nothing(monkeypatch, tmp_path):
+    monkeypatch.setattr("retro_lmi.observers.designs.conventional_design",
+                        _raise(np.linalg.LinAlgError("Singular matrix")))
+    rc, stdout, stderr = invoke("report", "--example", "fragile3", "-o", tmp_path / "r.html")
+    assert rc == 4, (stdout, stderr)
+    assert "internal error: LinAlgError: Singular matrix" in stderr
+    assert not list(tmp_path.iterdir())
+
+
+def test_an_infeasible_design_is_a_failed_row(monkeypatch, tmp_path):
+    from retro_lmi.exceptions import InfeasibleError
+
+    monkeypatch.setattr("retro_lmi.observers.designs.conventional_design",
+                        _raise(InfeasibleError("structured LMI infeasible (CLARABEL)")))
+    rep = build_report(load_example("path6"))
+    conv = rep.design("conventional")
+    assert conv.status == "failed" and conv.gains is None
+    assert conv.status_text == "failed: InfeasibleError: structured LMI infeasible (CLARABEL)"
+    assert f"conventional: {conv.status_text}" in rep.summary()
+    assert "conventional" not in rep.residuals["designs"]
+    assert any(n.startswith("conventional: no gains (failed: ") for n in rep.spectra["notes"])
+    html = render_report(rep)
+    assert conv.status_text in Page(html).value("status-conventional")
+    # the report is written (exit 0); --strict says a design failed (exit 1)
+    rc, stdout, stderr = invoke("report", "--example", "path6", "-o", tmp_path / "a.html")
+    assert rc == 0 and "conventional: failed: InfeasibleError" in stdout, (stdout, stderr)
+    rc, stdout, stderr = invoke("report", "--example", "path6", "-o", tmp_path / "b.html",
+                                "--strict")
+    assert rc == 1 and (tmp_path / "b.html").is_file(), (stdout, stderr)
+
+
+def test_naive_skipped_with_its_predicted_time(monkeypatch):
+    """The naive design runs only where its predicted time fits the budget."""
+    net = load_example("path6")
+    monkeypatch.setattr("retro_lmi.observers.designs.naive_design",
+                        _raise(AssertionError("naive design run despite the budget")))
+    # the prediction, from an enumeration of the 63 LMIs and their sizes
+    squares = sum(sum(net.subsystems[k].n for k in sub) ** 2
+                  for r in range(1, 7) for sub in itertools.combinations(range(6), r))
+    predicted = NAIVE_SECONDS_PER_LMI * 63 + NAIVE_SECONDS_PER_ENTRY * squares
+    assert math.isclose(predict_naive_seconds(net), predicted, rel_tol=1e-12)
+    rep = build_report(net, options=ReportOptions(naive_budget_s=0.01))
     naive = rep.design("naive")
-    assert naive.status == "skipped" and "2,047 LMIs" in naive.message
+    assert naive.status == "skipped" and naive.gains is None
+    assert naive.status_text == (f"skipped: 2^N - 1 = 63 LMIs: predicted {predicted:.3g} s "
+                                 "> budget 0.01 s (raise the budget to run it)")
+    assert naive.predicted_seconds == predicted
+    assert rep.to_dict()["designs"][2]["status_text"] == naive.status_text
+
+
+def test_large_network_skips_naive_and_caps_spectra():
+    """N = 12: the naive design's 4,095 LMIs are predicted over 30 s; a complete graph
+    has 2,047 strongly connected sub-networks, more than the spectra plot."""
+    import networkx as nx
+
+    from retro_lmi.generators import random_network
+
+    rep = build_report(radial_feeder(12, order=1), options=ReportOptions(figure_budget_s=5))
+    naive = rep.design("naive")
+    assert naive.status == "skipped" and "4,095 LMIs: predicted 64.5 s > budget 30 s" \
+        in naive.message
+    net = random_network(nx.complete_graph(11), order=1, coupling=0.05, seed=3)
+    rep = build_report(net, options=ReportOptions(naive_budget_s=1))
     assert rep.spectra["capped"] and rep.spectra["subsets_plotted"] == 2000
+    assert rep.spectra["subsets_family"] == 2 ** 11 - 1
     assert any("capped" in n for n in rep.spectra["notes"])
     assert len(rep.residuals["rows"]) == 6
     html = render_report(rep)
     assert "2,047 LMIs" in html and "capped" in html
+
+
+def test_time_bounds_skip_with_the_prediction(monkeypatch):
+    """Tiny budgets: the verification, the spectra and the residuals are skipped with the
+    predicted time instead of run."""
+    net = load_example("path6")
+    monkeypatch.setattr("retro_lmi.verify.verify_gains",
+                        _raise(AssertionError("verification run despite the budget")))
+    rep = build_report(net, options=ReportOptions(budget_s=1e-4, figure_budget_s=1e-4,
+                                                  naive_budget_s=1e-4))
+    for row in rep.designs:
+        assert row.status == "skipped"
+    zero = rep.design("zero")
+    cubes = sum(float(sum(net.subsystems[k].n for k in sub)) ** 3
+                for r in range(1, 7) for sub in itertools.combinations(range(6), r))
+    assert zero.message.startswith("verification over 63 sub-networks: predicted ")
+    assert f"{SECONDS_PER_SUBSET * 63 + EIG_SECONDS_PER_CUBE * cubes:.3g} s > budget 0.0001 s" \
+        in zero.message
+    assert rep.residuals["rows"] == []
+    assert any("not simulated" in n for n in rep.residuals["notes"])
+    # spectra: the smallest sub-networks, as many as fit 0.1 ms (3e-5 s each and more)
+    assert 0 < rep.spectra["subsets_plotted"] <= 3 < rep.spectra["subsets_family"]
+    assert any(n.startswith("time bound") for n in rep.spectra["notes"])
+    assert "time bound" in render_report(rep)
+
+
+def test_unstable_plant_has_no_dc_gain_rows():
+    """An unstable full plant: every design's residual row says there is no DC gain
+    (decided before simulating), and the statuses agree with the enumeration."""
+    from retro_lmi.system import Network, Subsystem
+
+    net = Network([Subsystem("a", [[1.0]], [[0.0]], [[0.0]], [[1.0]], B=[[1.0]]),
+                   Subsystem("b", [[-1.0]], [[0.0]], [[0.0]], [[1.0]], B=[[1.0]])],
+                  name="unstable plant")
+    rep = build_report(net)
+    for row in rep.designs:
+        want = independent_status(net, row.gains,
+                                  "retrofit" if row.name == "retrofit" else "eq2")
+        assert row.status_text == want.text
+    assert rep.design("zero").status_text == "unstable on 2 of 3 sub-networks"
+    assert rep.design("conventional").status_text == "stable on all 3 checked sub-networks"
+    assert [r.subsystem for r in rep.residuals["rows"]] == ["a", "b"]
+    for r in rep.residuals["rows"]:
+        assert set(r.errors) == set(rep.residuals["designs"])
+        assert all(e == "no DC gain: the full network's plant is unstable (abscissa 1)"
+                   for e in r.errors.values())
+    render_report(rep)
+
+
+def test_no_dc_gain_answer_is_a_residual_error(monkeypatch):
+    """residual_dc_gain's own "no DC gain" answer (a BadInputError) is shown in the
+    row; the report is still built."""
+    from retro_lmi.exceptions import BadInputError
+
+    monkeypatch.setattr("retro_lmi.detect.residual_dc_gain", _raise(BadInputError(
+        "design 'zero': the joint plant + observer system cannot be shown stable")))
+    rep = build_report(load_example("fragile3"))
+    for r in rep.residuals["rows"]:
+        assert r.errors and all(e.startswith("BadInputError: design 'zero'")
+                                for e in r.errors.values())
+        assert all(v is None for v in r.delay.values())
+
+
+@pytest.mark.parametrize("field", ["naive_budget_s", "budget_s", "figure_budget_s"])
+@pytest.mark.parametrize("value", [0, -1.0, math.nan, math.inf, True, "30"])
+def test_report_options_are_validated(field, value):
+    from retro_lmi.exceptions import InvalidOptionError
+
+    with pytest.raises(InvalidOptionError, match=field):
+        ReportOptions(**{field: value})
+
+
+def test_strict_exit_status():
+    from dataclasses import replace
+
+    from retro_lmi.cli_report import strict_exit_status
+
+    net = load_example("path6")
+    rep = build_report(net, options=ReportOptions(naive_budget_s=1e-3))
+    assert [d.status for d in rep.designs] == ["stable", "stable", "skipped", "stable"]
+    assert strict_exit_status(rep) == 0  # a skipped design does not count
+    rows = [replace(d) for d in rep.designs]
+    rows[1].status, rows[1].n_undecided = "undecided", 2
+    assert rows[1].status_text == "undecided on 2 sub-networks"
+    assert strict_exit_status(replace(rep, designs=rows)) == 3
+    rows[3].status, rows[3].n_unstable = "unstable", 1
+    assert strict_exit_status(replace(rep, designs=rows)) == 1
+    rows = [replace(d) for d in rep.designs]
+    rows[0].n_ill_posed = 1
+    assert strict_exit_status(replace(rep, designs=rows)) == 1
 
 
 def test_given_gains_are_the_conventional_and_retrofit_gains():
@@ -314,6 +657,43 @@ def test_write_is_atomic(reports, tmp_path, monkeypatch):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["r.html"]
 
 
+@pytest.mark.parametrize("name,fmt,match", [
+    ("r.pdf", None, r"suffix '\.pdf'"),
+    ("r.md", "html", r"is a Markdown file name but format is html"),
+    ("r.html", "md", r"is an HTML file name but format is md"),
+    ("r", "html", r"no suffix"),
+])
+def test_suffix_and_format_must_agree(name, fmt, match, reports, tmp_path):
+    from retro_lmi.exceptions import InvalidOptionError
+
+    with pytest.raises(InvalidOptionError, match=match):
+        write_report(reports["fragile3"], tmp_path / name, format=fmt)
+    assert not list(tmp_path.iterdir())
+
+
+def test_suffixes_give_the_format(reports, tmp_path):
+    for name, head in (("a.htm", "<!DOCTYPE html>"), ("b.HTML", "<!DOCTYPE html>"),
+                       ("c.markdown", "# retro_lmi report"), ("d.md", "# retro_lmi report")):
+        write_report(reports["fragile3"], tmp_path / name)
+        assert (tmp_path / name).read_text(encoding="utf-8").startswith(head), name
+
+
+def test_write_errors_name_the_users_path(reports, tmp_path, monkeypatch):
+    with pytest.raises(FileNotFoundError, match=r"folder .*nope does not exist"):
+        write_report(reports["fragile3"], tmp_path / "nope" / "r.html")
+    assert not (tmp_path / "nope").exists()  # no silent mkdir
+
+    def full(*args: Any, **kwargs: Any) -> Any:
+        raise OSError(28, "No space left on device", str(tmp_path / ".r.html.x1y2.tmp"))
+
+    monkeypatch.setattr("tempfile.mkstemp", full)
+    with pytest.raises(OSError) as info:
+        write_report(reports["fragile3"], tmp_path / "r.html")
+    assert str(info.value) == (f"[Errno 28] cannot write {tmp_path / 'r.html'}: No space "
+                               "left on device")
+    assert ".tmp" not in str(info.value)
+
+
 def test_bad_format_and_bad_gains(reports, tmp_path):
     with pytest.raises(ValueError, match="format"):
         write_report(reports["fragile3"], tmp_path / "r.pdf", format="pdf")  # type: ignore
@@ -378,7 +758,21 @@ def test_cli_report_grid(tmp_path):
     (["--example", "path6", "{tmp}/short_gains.json", "-o", "{tmp}/r.html"],
      r"missing gains for subsystem"),
     (["--example", "path6", "{tmp}/bad.json", "-o", "{tmp}/r.html"], r"not valid JSON"),
-    (["--example", "path6", "-o", "{tmp}"], r"is a directory"),
+    (["--example", "path6", "-o", "{tmp}"], r"-o: cannot write .*: it is a folder"),
+    # finding 8: -o r.pdf wrote HTML, -o x.md --format html wrote HTML into x.md
+    (["--example", "path6", "-o", "{tmp}/r.pdf"],
+     r"-o .*r\.pdf: suffix '\.pdf'; a report is \.html"),
+    (["--example", "path6", "-o", "{tmp}/report"], r"-o .*report: no suffix"),
+    (["--example", "path6", "-o", "{tmp}/x.md", "--format", "html"],
+     r"-o .*x\.md is a Markdown file name but --format is html: give a \.html file or "
+     r"--format md"),
+    (["--example", "path6", "-o", "{tmp}/x.html", "--format", "md"],
+     r"-o .*x\.html is an HTML file name but --format is md"),
+    (["--example", "path6", "-o", "{tmp}/r.pdf", "--format", "html"], r"suffix '\.pdf'"),
+    (["--example", "path6", "-o", "{tmp}/missing/r.html"], r"folder .*missing does not exist"),
+    (["--example", "path6", "-o", "{tmp}/r.html", "--naive-budget", "0"],
+     r"--naive-budget 0.0: must be a finite number > 0"),
+    (["--example", "path6", "-o", "{tmp}/r.html", "--budget", "nan"], r"--budget nan"),
 ])
 def test_cli_report_bad_input(args, match, tmp_path):
     (tmp_path / "bad.json").write_text("{not json", encoding="utf-8")
