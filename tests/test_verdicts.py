@@ -329,3 +329,32 @@ def test_random_networks_are_mostly_decided():
         net = random_network(g, order=2, coupling=0.6, rng=rng)
         decided += check_exact(net).verdict != "undecided"
     assert decided == 30
+
+
+# ------------------------------------------------------------ finding 9 (traces)
+def test_certificate_fallback_is_recorded_in_the_notes(monkeypatch):
+    from retro_lmi import resilience
+
+    def broken(*a, **k):
+        raise RuntimeError("CLARABEL status NumericalError")
+
+    monkeypatch.setattr(resilience, "_lyapunov_clarabel", broken)
+    net = radial_feeder(4)
+    cert = resilience.lyapunov_certificate(net)
+    assert cert.holds  # the cvxpy route decided
+    assert any("re-solved through cvxpy" in n for n in cert.notes)
+    r = check_assumption1(net, method="certificate")
+    assert r.verdict == "holds"
+    assert any("re-solved through cvxpy" in n for n in r.notes)
+
+
+def test_corrupted_certificate_is_not_accepted(monkeypatch):
+    """A solver answer that fails the numpy re-check never becomes a "holds"."""
+    from retro_lmi import resilience
+
+    def bad(acl, sizes, eps):
+        return [np.eye(n) * 1e-3 for n in sizes], "optimal"
+
+    monkeypatch.setattr(resilience, "_lyapunov_clarabel", bad)
+    cert = resilience.lyapunov_certificate(radial_feeder(4))
+    assert not cert.holds and "re-check" in cert.reason

@@ -1120,6 +1120,7 @@ class DissipativityCertificate:
     solver: str
     seconds: float
     reason: str = ""
+    notes: list[str] = field(default_factory=list)
 
 
 def dissipativity_certificate(network: Network, *, solver: str | None = None,
@@ -1236,6 +1237,13 @@ def dissipativity_certificate(network: Network, *, solver: str | None = None,
                                         time.perf_counter() - t0,
                                         f"no dissipativity certificate: {exc}")
 
+    notes = []
+    if len(info.attempts) > 1:
+        notes.append("dissipativity certificate: solver attempts: " + "; ".join(info.attempts))
+    if info.status == "optimal_inaccurate":
+        notes.append(f"dissipativity certificate: {info.solver} returned an inaccurate "
+                     "solution; it was accepted only after the numpy re-check")
+
     def val(v: Any, shape: tuple[int, int]) -> NDArray[np.float64]:
         return np.zeros(shape) if v is None else np.asarray(v.value, dtype=float)
 
@@ -1258,15 +1266,16 @@ def dissipativity_certificate(network: Network, *, solver: str | None = None,
     qmin = min((min_eig_sym(q) for q in Qv if q.size), default=math.inf)
     pmin = min(min_eig_sym(p_) for p_ in Pv)
     mnorm2 = float(np.linalg.norm(M, 2)) ** 2 if M.size else 0.0
-    q_ok = qmin >= 0 or (-qmin) * mnorm2 < -coupling
-    ok = bool(local < 0 and coupling < 0 and pmin > 0 and q_ok)
+    # strict inequalities verified with at least half the margin they were solved for
+    q_ok = qmin >= 0 or (-qmin) * mnorm2 < -coupling - 0.5 * eps
+    ok = bool(local < -0.5 * eps and coupling < -0.5 * eps and pmin > 0.5 and q_ok)
     reason = "" if ok else (
         f"solver answer failed the numpy re-check (local max eig {local:.3g}, coupling max "
         f"eig {coupling:.3g}, min eig Q {qmin:.3g}, min eig P {pmin:.3g})")
     return DissipativityCertificate(ok, Pv if ok else [], Qv if ok else [],
                                     Sv if ok else [], Rv if ok else [], local, coupling,
                                     qmin, info.status, info.solver,
-                                    time.perf_counter() - t0, reason)
+                                    time.perf_counter() - t0, reason, notes)
 
 
 def _quick_subsets(network: Network) -> list[Subset]:
@@ -1458,6 +1467,7 @@ def check_assumption1(
             )
         reasons.append(f"Lyapunov: {cert.reason}")
     dcert = dissipativity_certificate(network, solver=solver)
+    notes.extend(dcert.notes)
     if dcert.holds:
         return Assumption1Report(
             holds=True, well_posed=True, worst_abscissa=0.0, worst_subset=[],
