@@ -66,7 +66,7 @@ nav:
   - API reference:
       - Overview: api/index.md
       - Model (system, io): api/model.md
-      - Assumption 1 (subsets, kernels, resilience, parallel): api/resilience.md
+      - Assumption 1 (numerics, subsets, kernels, resilience, parallel): api/resilience.md
       - LMI helpers (lmi): api/lmi.md
       - Observers (local, designs, realize): api/observers.md
       - Verification (verify): api/verify.md
