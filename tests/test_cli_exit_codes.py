@@ -522,3 +522,34 @@ def test_brute_force_size_limits_name_the_flag(tmp_path):
     assert "--method brute: 2,147,483,647 sub-networks for N = 31 (refused above N = 22)" \
         in line
     assert "max_" not in line and "method=" not in line
+
+
+def test_undecided_error_anywhere_is_exit_three(monkeypatch):
+    """An UndecidedError raised deep in a command (e.g. a residual DC gain whose
+    stability the arithmetic cannot decide) is exit 3 with one line, not bad input."""
+    from retro_lmi.exceptions import UndecidedError
+
+    def undecided(*args: Any, **kwargs: Any) -> Any:
+        raise UndecidedError("the abscissa lies in [-1e-17, 1e-15]; give a --margin")
+
+    monkeypatch.setattr(resilience, "check_assumption1", undecided)
+    rc, out, err = invoke("check", "--example", "path6", "-q")
+    assert rc == 3
+    assert err.strip().splitlines() == [
+        "retro-lmi: undecided: the abscissa lies in [-1e-17, 1e-15]; give a --margin"]
+
+
+def test_marginal_oscillator_check_exits_three(tmp_path):
+    from retro_lmi.io import write_system
+    from retro_lmi.system import Network, Subsystem
+
+    net = Network([Subsystem("o", [[0.0, 1.0], [-1.0, 0.0]], [[1.0], [0.0]], [[1.0, 0.0]],
+                             [[1.0, 0.0]])], {})
+    path = write_system(tmp_path / "osc.json", net)
+    rc, out, err = invoke("check", str(path), "-q", "--json")
+    assert rc == 3
+    import json
+
+    d = json.loads(out)
+    assert d["verdict"] == "undecided" and d["assumption1"] is False
+    assert d["undecided_subset"] == ["o"] and d["reason"] and d["advice"]

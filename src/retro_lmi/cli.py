@@ -35,7 +35,7 @@ from typing import Annotated, Any, NoReturn
 import typer
 
 from . import io as rio
-from .exceptions import RetroLMIError, SolverError, VerificationError
+from .exceptions import RetroLMIError, SolverError, UndecidedError, VerificationError
 from .numerics import DEFAULT_MARGIN, FAILS, HOLDS, UNDECIDED_TEXT
 from .system import Network
 
@@ -170,6 +170,7 @@ def _errors() -> Iterator[None]:
     harmless: the innermost block decides):
 
     * :data:`FAILED` (``SolverError``, ``VerificationError``): one line, exit 1;
+    * ``UndecidedError``: one line (why, and what to try), exit 3;
     * :data:`BAD_INPUT` (retro_lmi's own exceptions, ``OSError``): one line, exit 2;
     * ``KeyboardInterrupt`` / :class:`Terminated`: one line saying what was saved and
       the command to resume, exit 130 / 143;
@@ -185,6 +186,10 @@ def _errors() -> Iterator[None]:
     except FAILED as exc:
         typer.echo(f"retro-lmi: error: {_first_line(exc) or type(exc).__name__}", err=True)
         raise typer.Exit(EXIT_NEGATIVE) from None
+    except UndecidedError as exc:
+        typer.echo(f"retro-lmi: undecided: {_first_line(exc) or type(exc).__name__}",
+                   err=True)
+        raise typer.Exit(EXIT_UNDECIDED) from None
     except BAD_INPUT as exc:
         _fail(_first_line(exc) or type(exc).__name__)
     except (KeyboardInterrupt, Terminated) as exc:

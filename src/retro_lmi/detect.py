@@ -42,7 +42,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .attacks import TIME_TOL, Attack
-from .exceptions import BadInputError, InvalidOptionError
+from .exceptions import BadInputError, InvalidOptionError, UndecidedError
 from .numerics import STABLE, UNSTABLE, abscissa_bounds, classify
 from .simulate import SimulationResult, Simulator
 
@@ -128,7 +128,8 @@ def residual_dc_gain(sim: Simulator, attack: Attack,
         if code != STABLE:
             what = ("is not stable" if code == UNSTABLE else
                     "cannot be shown stable in floating point")
-            raise BadInputError(
+            kind = BadInputError if code == UNSTABLE else UndecidedError
+            raise kind(
                 f"design {sim.design!r}: the joint plant + observer system {what} on this "
                 f"topology (spectral abscissa in [{lower:.3g}, {upper:.3g}]): the residual "
                 "has no DC gain to normalise the test (are the plant and the gains "
