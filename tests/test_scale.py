@@ -33,7 +33,7 @@ import pytest
 from typer.testing import CliRunner
 
 from retro_lmi.cli import app
-from retro_lmi.exceptions import FormatError
+from retro_lmi.exceptions import FormatError, InaccurateSolutionWarning
 from retro_lmi.generators import (
     fragile_triangle,
     ill_posed_triangle,
@@ -161,7 +161,9 @@ def _chunk(net: Network, method: str) -> int:
 @pytest.fixture(scope="module")
 def cluster():
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+        # distributed's own start-up chatter (ports, deprecations), nothing of ours
+        warnings.filterwarnings("ignore", module=r"distributed(\.|$)")
+        warnings.filterwarnings("ignore", category=DeprecationWarning)
         cl = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                       host="127.0.0.1", dashboard_address=None)
     try:
@@ -599,7 +601,8 @@ def test_first_failure_on_network_that_holds(name):
 def lmi_runs(cluster):
     net = random_network(nx.path_graph(200), order=2, coupling=0.2, seed=5)
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+        # inaccurate solver statuses are re-verified by the code (and counted below)
+        warnings.simplefilter("ignore", InaccurateSolutionWarning)
         serial = local_gains(net, method="lmi", decay=0.5)
         par = local_gains(net, method="lmi", decay=0.5, jobs=2, chunk_size=50)
         dask = local_gains(net, method="lmi", decay=0.5, jobs=2, chunk_size=50,
@@ -685,7 +688,7 @@ def test_cli_dask_backends_match_serial(tmp_path, cluster):
     runner = CliRunner()
     outs = {}
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+        warnings.filterwarnings("ignore", module=r"distributed(\.|$)")
         for k, args in runs.items():
             res = runner.invoke(app, args)
             assert res.exit_code == 1, (k, res.output, res.exception)
