@@ -371,27 +371,162 @@ def test_design_decay_nan_is_bad_input():
     assert_bad_input(*invoke("design", "--example", "path6", "--decay", "nan"))
 
 
-@pytest.mark.parametrize("args", [["--method", "naive", "--decay", "50"],
-                                  ["--max-decay", "--max-gain", "-1"]])
-def test_design_infeasible_is_reported_without_traceback(args):
+@pytest.mark.parametrize("args,code", [(["--method", "naive", "--decay", "50"], 1),
+                                       (["--max-decay", "--max-gain", "-1"], 2)])
+def test_design_infeasible_is_reported_without_traceback(args, code):
     rc, so, se = invoke("design", "--example", "path6", *args)
-    assert rc in (1, 2)
+    assert rc == code, (rc, se)
     assert "Traceback" not in se and "Traceback" not in so
     lines = se.rstrip("\n").split("\n")
     assert lines[-1].startswith("retro-lmi: error: ")
 
 
 def test_design_max_decay_zero_gain_bound(tmp_path):
+    # --max-gain must be > 0 (a zero bound is the zero design): refused, naming the flag
     out = tmp_path / "g.json"
-    rc, so, se = invoke("design", "--example", "path6", "--max-decay", "--max-gain", "0",
-                        "-o", str(out))
-    if rc == 2:  # refusing a zero bound would be fine too
-        return
-    assert rc == 0, se
-    for H in read_gains(out).values():
-        assert np.linalg.norm(H, 2) <= 1e-6  # zero up to the solver's tolerance
+    line = assert_bad_input(*invoke("design", "--example", "path6", "--max-decay",
+                                    "--max-gain", "0", "-o", str(out)))
+    assert "--max-gain 0" in line and not out.exists()
 
 
 @pytest.mark.parametrize("extra", [["--lqr-q", "3"], ["--decay", "1"]])
 def test_design_max_decay_conflicting_options(extra):
     assert_bad_input(*invoke("design", "--example", "path6", "--max-decay", *extra))
+
+
+# ======================================= issue 10: verified before written, exit codes
+def _system_file(tmp_path: Path, net, name: str = "sys.json") -> Path:
+    p = tmp_path / name
+    write_system(p, net)
+    return p
+
+
+def _unseen(tmp_path: Path) -> Path:
+    from retro_lmi.system import Network, Subsystem
+
+    return _system_file(tmp_path, Network([Subsystem("s1", [[1.0]], [[0.0]], [[0.0]],
+                                                     [[0.0]])], name="unseen"))
+
+
+@pytest.mark.parametrize("args", [["--method", "conventional"], ["--method", "naive"],
+                                  ["--method", "conventional", "--decay", "0.5"],
+                                  ["--method", "naive", "--subsets", "full"],
+                                  ["--method", "retrofit"]])
+def test_design_unstable_unobservable_exits_1_nothing_written(tmp_path, args):
+    # the issue's repro: A = +1, C = 0; by hand no H changes e' = e (PBH rank 0 at 1)
+    out = tmp_path / "g.json"
+    rc, so, se = invoke("design", str(_unseen(tmp_path)), *args, "-o", str(out))
+    assert rc == 1, (rc, so, se)
+    assert "Traceback" not in se and "optimal" not in so
+    line = se.strip().splitlines()[-1]
+    assert line.startswith("retro-lmi: error: ")
+    assert "'s1'" in line and re.search(r"lambda = 1\b", line), line
+    assert not out.exists()
+
+
+def test_design_zero_on_unstable_network_says_it_promises_nothing(tmp_path):
+    rc, so, se = invoke("design", str(_unseen(tmp_path)), "--method", "zero", "--json")
+    assert rc == 0, se
+    d = json.loads(so)
+    assert d["verification"]["status"] == "none"
+    assert any("promises nothing" in n for n in d["notes"])
+
+
+def test_design_undecided_exits_3(tmp_path):
+    # +-i not seen by C: Re lambda is 0 only to within rounding: undecided, not a verdict
+    from retro_lmi.system import Network, Subsystem
+
+    net = Network([Subsystem("osc", [[0.0, 1.0], [-1.0, 0.0]], [[0.0], [0.0]],
+                             [[0.0, 0.0]], [[0.0, 0.0]])])
+    sysfile = _system_file(tmp_path, net)
+    out = tmp_path / "g.json"
+    for method in ("conventional", "naive", "retrofit"):
+        rc, so, se = invoke("design", str(sysfile), "--method", method, "-o", str(out))
+        assert rc == 3, (method, rc, so, se)
+        assert se.startswith("retro-lmi: undecided: ") and "'osc'" in se
+        assert "Traceback" not in se and not out.exists()
+
+
+def test_design_json_reports_verification(tmp_path):
+    rc, so, se = invoke("design", "--example", "path6", "--method", "naive", "--decay",
+                        "0.5", "--json")
+    assert rc == 0, se
+    d = json.loads(so)
+    ver = d["verification"]
+    assert ver["status"] == "stable" and ver["lmi_decay"] == 0.5
+    # independent: the worst eq. 2 error abscissa over all 63 sub-networks, from the raw JSON
+    own = max(absc(RAW.errors(sub, {k: np.array(v) for k, v in d["gains"].items()})[1])
+              for sub in SUBSETS)
+    np.testing.assert_allclose(ver["worst_abscissa"], own, rtol=1e-8)
+    assert own < -0.5
+    assert ver["blocks_checked"] == N6 * (N6 + 1) // 2  # connected sub-paths
+
+
+@pytest.mark.parametrize("args,flags", [
+    (["--method", "naive", "--subsets", "full", "--region", "disk=-3:1"],
+     ["--region", "--method naive --subsets full"]),
+    (["--method", "naive", "--region", "decay=1"], ["--region", "--method naive"]),
+    (["--method", "conventional", "--region", "decay=1"], ["--region", "--method conventional"]),
+    (["--method", "conventional", "--lqr-q", "3"], ["--lqr-q", "--method conventional"]),
+    (["--method", "naive", "--lqr-r", "2"], ["--lqr-r", "--method naive"]),
+    (["--method", "naive", "--max-decay"], ["--max-decay", "--method naive"]),
+    (["--method", "conventional", "--max-decay"], ["--max-decay", "--method conventional"]),
+    (["--method", "naive", "--form", "local"], ["--form", "--method naive"]),
+    (["--method", "retrofit", "--form", "local"], ["--form", "--method retrofit"]),
+    (["--method", "retrofit", "--subsets", "all"], ["--subsets", "--method retrofit"]),
+    (["--method", "conventional", "--max-subsystems", "5"],
+     ["--max-subsystems", "--method conventional"]),
+    (["--method", "naive", "--subsets", "strongly_connected", "--max-subsystems", "5"],
+     ["--max-subsystems", "--subsets strongly_connected"]),
+    (["--method", "naive", "--jobs", "2"], ["--jobs", "--method naive"]),
+    (["--method", "conventional", "--backend", "processes"],
+     ["--backend", "--method conventional"]),
+    (["--method", "zero", "--decay", "1"], ["--decay", "--method zero"]),
+    (["--method", "zero", "--max-gain", "3"], ["--max-gain", "--method zero"]),
+    (["--method", "conventional", "--form", "local", "--decay", "1"],
+     ["--decay", "--form local"]),
+    (["--method", "conventional", "--form", "local", "--max-gain", "2"],
+     ["--max-gain", "--form local"]),
+    (["--max-gain", "3"], ["--max-gain", "--lqr-q"]),  # retrofit's Riccati route
+])
+def test_design_inapplicable_options_name_both(args, flags):
+    line = assert_bad_input(*invoke("design", "--example", "path6", *args))
+    for f in flags:
+        assert f in line, (f, line)
+
+
+@pytest.mark.parametrize("args,flag", [
+    (["--method", "naive", "--decay", "-1"], "--decay -1"),
+    (["--method", "conventional", "--decay", "-0.5"], "--decay -0.5"),
+    (["--decay", "-1"], "--decay -1"),
+    (["--region", "decay=-1,sector=0.5"], "--region decay=-1"),
+    (["--method", "naive", "--max-subsystems", "-5"], "--max-subsystems -5"),
+    (["--method", "naive", "--max-subsystems", "0"], "--max-subsystems 0"),
+    (["--method", "naive", "--max-gain", "0"], "--max-gain 0"),
+    (["--method", "conventional", "--max-gain", "-2"], "--max-gain -2"),
+    (["--max-decay", "--max-gain", "inf"], "--max-gain inf"),
+])
+def test_design_values_validated_with_the_flag(args, flag):
+    line = assert_bad_input(*invoke("design", "--example", "path6", *args))
+    assert flag in line, line
+
+
+def test_design_decay_zero_means_stable(tmp_path):
+    g = design(tmp_path, "--method", "naive", "--decay", "0")
+    assert max(absc(RAW.errors(sub, g)[1]) for sub in SUBSETS) < 0
+
+
+def test_naive_forced_past_guard_refused_with_memory_estimate(tmp_path):
+    import time
+
+    sysfile = tmp_path / "feeder16.json"
+    write_system(sysfile, radial_feeder(16))
+    t = time.perf_counter()
+    line = assert_bad_input(*invoke("design", str(sysfile), "--method", "naive",
+                                    "--max-subsystems", "20"))
+    assert time.perf_counter() - t < 10  # refused up front, nothing built
+    # 2^14 ((32)^2 + 16 * 4) = 17,825,792 entries, 7 coefficients each, 600 bytes: 74.9 GB
+    m = re.search(r"about ([0-9.]+) GB", line)
+    assert m and "65,535 LMIs" in line, line
+    np.testing.assert_allclose(float(m.group(1)),
+                               2**14 * (32**2 + 16 * 4) * 7 * 600 / 1e9, rtol=1e-2)

@@ -25,7 +25,10 @@ import retro_lmi.observers.designs as rdesigns
 import retro_lmi.observers.local as rlocal
 from retro_lmi.exceptions import (
     InfeasibleError,
+    InvalidOptionError,
+    NotDetectableError,
     SolverError,
+    UndecidedError,
     UnstableDesignError,
     VerificationError,
 )
@@ -33,6 +36,7 @@ from retro_lmi.generators import radial_feeder, random_network
 from retro_lmi.observers.designs import (
     conventional_design,
     naive_design,
+    naive_memory_estimate,
     retrofit_design,
     zero_design,
 )
@@ -569,3 +573,322 @@ def test_interrupt_propagates(monkeypatch, exc):
     with pytest.raises(exc):
         rlmi.solve(prob, context="interrupt")
     assert len(calls) == 1
+
+
+# ============================================ issue 10: designs verified before return
+def unstable_unseen() -> Network:
+    """The issue's repro: one scalar subsystem, A = +1, C = 0 (unstable, unobservable)."""
+    return Network([Subsystem("s1", [[1.0]], [[0.0]], [[0.0]], [[0.0]])], name="unseen")
+
+
+@pytest.mark.parametrize("make", [lambda n: conventional_design(n),
+                                  lambda n: conventional_design(n, decay=0.5),
+                                  lambda n: naive_design(n),
+                                  lambda n: naive_design(n, decay=0.0),
+                                  lambda n: naive_design(n, subsets="full")],
+                         ids=["conventional", "conventional-decay", "naive",
+                              "naive-decay0", "naive-full"])
+def test_unstable_unobservable_mode_is_refused(make):
+    # by hand: PBH at lambda = 1: [A - 1; C] = [0; 0] has rank 0 < 1 (and no gain moves
+    # the error e' = (1 + H * 0) e = e). The old code returned gains, "optimal", decay -1.0078
+    with pytest.raises(NotDetectableError, match=r"lambda = 1 of subsystem 's1'.*not stable"):
+        make(unstable_unseen())
+
+
+def test_unseen_mode_named_through_the_coupling():
+    # s1 (measured, stable) drives s2 (A = 2, C = 0); nothing leaves s2, so its mode is
+    # seen by no measurement. By hand: A_cl = [[-1, 0], [0.5, 2]], C_cl = [[1, 0], [0, 0]];
+    # at lambda = 2 the second column of [A_cl - 2 I; C_cl] is zero: rank 1 < 2.
+    s1 = Subsystem("s1", [[-1.0]], [[0.0]], [[1.0]], [[1.0]])
+    s2 = Subsystem("s2", [[2.0]], [[1.0]], [[0.0]], [[0.0]])
+    net = Network([s1, s2], {("s2", "s1"): [[0.5]]})
+    Acl = plant_cl(net, (0, 1))[1]
+    np.testing.assert_allclose(Acl, [[-1.0, 0.0], [0.5, 2.0]])
+    pbh = np.vstack([Acl - 2 * np.eye(2), [[1.0, 0.0], [0.0, 0.0]]])
+    assert np.linalg.matrix_rank(pbh) == 1
+    for make in (conventional_design, naive_design):
+        with pytest.raises(NotDetectableError, match=r"lambda = 2 of subsystem 's2'"):
+            make(net)
+
+
+def test_detectable_but_not_by_block_diagonal_gains_is_unstable():
+    """s1 (A = 1, C = 0) drives s2 (measured): the full network is detectable (s2 sees s1
+    through the coupling), but a block-diagonal H cannot use y2 for e1, so e1' = e1 on
+    every sub-network holding s1: the design must raise naming {s1} and lambda = 1."""
+    s1 = Subsystem("s1", [[1.0]], [[0.0]], [[1.0]], [[0.0]])
+    s2 = Subsystem("s2", [[-1.0]], [[1.0]], [[0.0]], [[1.0]])
+    net = Network([s1, s2], {("s2", "s1"): [[1.0]]})
+    Acl = plant_cl(net, (0, 1))[1]
+    Ccl = plant_cl(net, (0, 1))[2]
+    assert np.linalg.matrix_rank(np.vstack([Acl - np.eye(2), Ccl])) == 2  # PBH: detectable
+    with pytest.raises(UnstableDesignError, match=r"\{s1\}.*lambda = 1\b"):
+        conventional_design(net)
+    # naive also covers the sub-network {s1} alone, which no measurement sees at all
+    with pytest.raises(NotDetectableError, match=r"sub-network \{s1\}.*lambda = 1 of "
+                       r"subsystem 's1'"):
+        naive_design(net)
+
+
+def jordan_cascade(N: int, lam: float = -0.002) -> Network:
+    """A one-way cascade s(k+1) <- s(k) of order-2 subsystems with a defective A_i
+    (double eigenvalue lam, one Jordan block, not triangular) and no useful measurement
+    (C = 0): every error matrix is the plant's, block triangular with abscissa exactly
+    lam."""
+    J = np.array([[lam + 1.0, -1.0], [1.0, lam - 1.0]])  # (J - lam)^2 = 0, J != lam I
+    assert np.allclose((J - lam * np.eye(2)) @ (J - lam * np.eye(2)), 0)
+    subs = [Subsystem(f"s{k}", J, [[1.0], [0.0]], [[1.0, 0.0]], [[0.0, 0.0]])
+            for k in range(N)]
+    cpl = {(f"s{k + 1}", f"s{k}"): [[1.0]] for k in range(N - 1)}
+    return Network(subs, cpl, name=f"jordan cascade N={N}")
+
+
+def test_cascade_design_is_checked_block_by_block():
+    net = jordan_cascade(8)
+    full = tuple(range(net.N))
+    err = eq2_error(net, full, {s.id: np.zeros((2, 1)) for s in net.subsystems})
+    # the whole non-normal matrix's computed eigenvalues are far from the exact -0.002
+    assert abscissa(err) > -0.002 + 1e-3
+    # local gains in eq. 2 (C = 0: the Riccati gains are 0); the old code took the
+    # whole matrix's eigenvalues and refused the design as unstable
+    d = conventional_design(net, method="local")
+    assert all(not np.any(H) for H in d.gains.values())
+    ver = d.verification
+    assert ver["status"] == "stable" and ver["blocks_checked"] == net.N
+    np.testing.assert_allclose(ver["worst_abscissa"], -0.002, rtol=1e-6)
+    assert ver["worst_abscissa_bound"] < 0
+    for s in net.subsystems:  # each diagonal block by hand: trace 2 lam, det lam^2
+        np.testing.assert_allclose([np.trace(s.A), np.linalg.det(s.A)], [-0.004, 4e-6],
+                                   atol=1e-12)
+
+
+def test_negative_decay_is_refused():
+    net = radial_feeder(2)
+    for make in (conventional_design, naive_design):
+        with pytest.raises(InvalidOptionError, match=r"decay == -1.*>= 0"):
+            make(net, decay=-1.0)
+
+
+def test_design_verification_matches_brute_force():
+    net = scalar_example()
+    d = naive_design(net, decay=0.5)
+    ver = d.verification
+    own = max(abscissa(eq2_error(net, sub, d.gains)) for sub in all_subsets(net.N))
+    assert own < -0.5
+    assert ver["status"] == "stable"
+    # the worst block over the strongly connected subsets is the worst subset
+    np.testing.assert_allclose(ver["worst_abscissa"], own, rtol=1e-9)
+    assert ver["worst_abscissa_bound"] >= own
+    assert ver["lmi_decay"] == 0.5 and "Lyapunov" in ver["certificate"]
+    c = conventional_design(net, decay=0.5)
+    np.testing.assert_allclose(c.verification["worst_abscissa"],
+                               abscissa(eq2_error(net, (0, 1, 2), c.gains)), rtol=1e-9)
+
+
+def test_zero_design_says_it_promises_nothing():
+    d = zero_design(unstable_unseen())
+    assert d.verification["status"] == "none"
+    assert any("promises nothing" in n for n in d.notes)
+
+
+def test_retrofit_local_loops_verified_by_the_policy(monkeypatch):
+    net = radial_feeder(3)
+    real = rdesigns.local_gains
+
+    def bad(network, **kw):
+        out = real(network, **kw)
+        s = network.subsystems[1]
+        g = out[s.id]
+        # A + H C = [[2, *], ...]: an unstable local loop with a known mode
+        H = np.linalg.lstsq(s.C.T, (np.diag([2.0, -1.0]) - s.A).T, rcond=None)[0].T
+        out[s.id] = type(g)(H=H, eigenvalues=np.linalg.eigvals(s.A + H @ s.C),
+                            abscissa=abscissa(s.A + H @ s.C), method="riccati")
+        return out
+
+    monkeypatch.setattr(rdesigns, "local_gains", bad)
+    with pytest.raises(UnstableDesignError, match=r"not Hurwitz for 's2'.*mode lambda"):
+        retrofit_design(net)
+
+    def undecided(network, **kw):
+        out = real(network, **kw)
+        s = network.subsystems[0]
+        # radial_feeder: A = [[-1, 0.5], [-0.5, -1]], C = [1, 0]; A + H C =
+        # [[-1 + h1, 0.5], [-0.5 + h2, -1]] with trace t and determinant t^2 / 4: a
+        # double, defective eigenvalue t / 2 = -1e-15. Its sign is far below what
+        # rounding decides (the old check took the abscissa given here and accepted it)
+        np.testing.assert_allclose(s.A, [[-1.0, 0.5], [-0.5, -1.0]])
+        t = -2e-15
+        h1 = 2.0 + t
+        h2 = (-(-1.0 + h1) - t * t / 4) / 0.5 + 0.5
+        H = np.array([[h1], [h2]])
+        M = s.A + H @ s.C
+        np.testing.assert_allclose([np.trace(M), np.linalg.det(M)], [t, 0.0], atol=1e-14)
+        out[s.id] = type(out[s.id])(H=H, eigenvalues=np.array([t / 2, t / 2], complex),
+                                    abscissa=t / 2, method="riccati")
+        return out
+
+    monkeypatch.setattr(rdesigns, "local_gains", undecided)
+    with pytest.raises(UndecidedError, match="'s1'"):
+        retrofit_design(net)
+
+
+# ---------------------------------------------------------------- naive memory guard
+def test_naive_memory_estimate_against_enumeration():
+    rng = np.random.default_rng(5)
+    net = random_network(nx.cycle_graph(6), order=[int(x) for x in rng.integers(1, 4, 6)],
+                         seed=3)
+    ns = [s.n for s in net.subsystems]
+    e = naive_memory_estimate(net, "all")
+    brute = sum(sum(ns[k] for k in sub) ** 2 for sub in all_subsets(net.N))
+    assert e["entries"] == brute and e["n_lmis"] == 2**6 - 1 and e["largest"] == sum(ns)
+    e2 = naive_memory_estimate(net, "strongly_connected")
+    sc = [sub for sub in all_subsets(net.N) if nx.is_strongly_connected(
+        net.graph.subgraph(sub))]
+    assert e2["n_lmis"] == len(sc) and e2["complete"]
+    assert e2["entries"] == sum(sum(ns[k] for k in sub) ** 2 for sub in sc)
+    w = 2 * max(s.n + s.l for s in net.subsystems) + 1
+    assert e["bytes"] == e["entries"] * w * rdesigns.NAIVE_BYTES_PER_COEFFICIENT
+    # counting stops once over a budget: a lower bound
+    e3 = naive_memory_estimate(net, "strongly_connected", stop_above=1.0)
+    assert not e3["complete"] and e3["n_lmis"] < len(sc)
+
+
+def test_naive_forced_past_its_guard_refuses_by_memory():
+    t = __import__("time").perf_counter()
+    with pytest.raises(InvalidOptionError, match=r"65,535 LMIs.*GB of memory"):
+        naive_design(radial_feeder(16), decay=0.1, max_subsystems=20,
+                     max_memory=8e9)  # 74.9 GB predicted
+    assert __import__("time").perf_counter() - t < 5.0  # refused before building anything
+    with pytest.raises(InvalidOptionError, match=r"at least .*GB"):
+        naive_design(radial_feeder(8), subsets="strongly_connected", max_memory=1e6)
+    d = naive_design(radial_feeder(3), decay=0.1, max_memory=1e9)
+    assert d.settings["memory_estimate_bytes"] < 1e9
+    for bad in (0, -5):
+        with pytest.raises(InvalidOptionError, match="max_subsystems"):
+            naive_design(radial_feeder(2), max_subsystems=bad)
+
+
+# ------------------------------------------------------------- fallbacks are recorded
+def test_design_resolve_after_failed_recheck_is_noted(monkeypatch):
+    net = scalar_example()
+    calls: list = []
+    monkeypatch.setattr(rdesigns, "solve", _corrupting_solve(calls, always=False))
+    d = naive_design(net, decay=2.0)
+    assert len(calls) == 2  # the corrupted answer, then the re-solve
+    assert _eq2_worst(net, d.gains) < -2.0
+    assert any("failed the numpy re-check" in n and "re-solved with SCS" in n
+               for n in d.notes), d.notes
+
+
+def test_bisection_solver_error_is_not_infeasible(monkeypatch):
+    """A bisection step where every solver errs is recorded as undecided and taken as
+    an unproved upper end of the bracket (the old code silently took it for
+    infeasibility)."""
+    net = scalar_example()
+    real = rlmi.solve
+    failed: list = []
+
+    def flaky(problem, **kw):
+        a = float(problem.param_dict["alpha"].value)
+        if 5.0 < a < 9.0:  # the unconstrained search goes 2, 4, 8, 16, ... (10.94)
+            failed.append(a)
+            raise SolverError("every solver failed (test)")
+        return real(problem, **kw)
+
+    monkeypatch.setattr(rdesigns, "solve", flaky)
+    d = conventional_design(net, max_gain=10.0)
+    assert failed
+    undecided = [n for n in d.notes if "undecided" in n]
+    assert undecided and any("not proved infeasible" in n for n in undecided), d.notes
+    assert any("a larger one may exist" in n for n in d.notes)
+    # what is returned is still verified
+    assert abscissa(eq2_error(net, (0, 1, 2), d.gains)) < -d.settings["decay"]
+    assert 4.0 <= d.settings["decay"] <= 5.0 + 1e-12
+
+
+def test_inaccurate_status_accepted_only_after_recheck(monkeypatch):
+    net = scalar_example()
+    real = rlmi.solve
+
+    def inaccurate(problem, **kw):
+        info = real(problem, **kw)
+        info.status = "optimal_inaccurate"
+        return info
+
+    monkeypatch.setattr(rdesigns, "solve", inaccurate)
+    d = naive_design(net, decay=1.0)
+    assert d.status == "optimal_inaccurate"
+    assert any("optimal_inaccurate" in n and "re-check" in n for n in d.notes)
+    calls: list = []
+
+    def inaccurate_and_wrong(problem, **kw):
+        info = inaccurate(problem, **kw)
+        calls.append(1)
+        _corrupt_Y(problem)
+        return info
+
+    monkeypatch.setattr(rdesigns, "solve", inaccurate_and_wrong)
+    with pytest.raises(VerificationError, match="numpy re-check"):
+        naive_design(net, decay=1.0)
+    assert len(calls) == 2
+
+
+def test_local_ladder_retries_are_noted(monkeypatch):
+    """First rung (eps): direct route, cvxpy route and both re-solves corrupted; the
+    tenfold margin then gives the verified answer, and the notes say so."""
+    A, C = np.array([[1.0, 0.3], [0.0, 0.5]]), np.array([[1.0, 1.0]])
+    _corrupt_direct(monkeypatch)
+    real = cp.Problem.solve
+    budget = {"bad": 3}  # cvxpy first answer + two re-solves of the first rung
+
+    def fake(self, *a, **kw):
+        out = real(self, *a, **kw)
+        if budget["bad"] > 0:
+            budget["bad"] -= 1
+            _corrupt_Y(self)
+        return out
+
+    monkeypatch.setattr(cp.Problem, "solve", fake)
+    g = lmi_gain(A, C, decay=2.0, subsystem="x")
+    assert abscissa(A + g.H @ C) < -2.0
+    text = " | ".join(g.notes)
+    assert "direct CLARABEL answer failed the numpy re-check" in text
+    assert "first solve (eps 0.001" in text and "retry 1 (eps 0.01" in text, text
+
+
+def test_max_decay_bisection_error_is_retried_and_noted(monkeypatch):
+    real = rlocal.LocalLMISynthesizer.solve
+    seen: list = []
+
+    def flaky(self, A, C, *, region=None, **kw):
+        # the first solve at each decay in (3, 6) errs; the retry ladder's solve works
+        if region is not None and region.decay is not None and 3.0 < region.decay < 6.0 \
+                and region.decay not in seen:
+            seen.append(region.decay)
+            raise SolverError("every solver failed (test)")
+        return real(self, A, C, region=region, **kw)
+
+    monkeypatch.setattr(rlocal.LocalLMISynthesizer, "solve", flaky)
+    # scalar closed form: A = 0, C = 1, ||P H|| <= 10 with P >= 1: decay up to 10
+    g = rlocal.max_decay_gain([[0.0]], [[1.0]], max_gain=10.0)
+    assert seen
+    assert any("bisection step at decay" in n for n in g.notes), g.notes
+    assert g.eigenvalues.real.max() < -9.8  # the ladder decided the steps: still maximal
+    # when the retry ladder fails too, the step is undecided and said so
+    seen.clear()
+
+    def ladder_fails(*a, **k):
+        raise SolverError("ladder failed (test)")
+
+    monkeypatch.setattr(rlocal, "lmi_gain", ladder_fails)
+    g2 = rlocal.max_decay_gain([[0.0]], [[1.0]], max_gain=10.0)
+    assert any("undecided" in n for n in g2.notes)
+    assert any("a faster one may exist" in n for n in g2.notes)
+    assert g2.eigenvalues.real.max() < 0
+
+
+def test_retrofit_design_collects_local_notes(monkeypatch):
+    _corrupt_direct(monkeypatch)
+    net = radial_feeder(2)
+    d = retrofit_design(net, method="lmi", decay=1.0)
+    assert any(n.startswith("'s1', 's2': the direct CLARABEL answer failed") for n in d.notes)
+    assert d.verification["status"] == "stable"
