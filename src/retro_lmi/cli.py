@@ -584,7 +584,7 @@ def design(
     unstable mode no measurement sees), 3 when the arithmetic cannot decide. Options
     that do not apply to the method are refused (exit 2), never ignored.
     """
-    from .exceptions import NotDetectableError, UndecidedError
+    from .exceptions import NotDetectableError
     from .observers.designs import (
         NAIVE_MAX_SUBSYSTEMS,
         conventional_design,
@@ -673,9 +673,7 @@ def design(
     except NotDetectableError as exc:  # no observer can exist: a negative answer
         typer.echo(f"retro-lmi: error: {_first_line(exc)}", err=True)
         raise typer.Exit(EXIT_NEGATIVE) from None
-    except UndecidedError as exc:
-        typer.echo(f"retro-lmi: undecided: {_first_line(exc)}; nothing written", err=True)
-        raise typer.Exit(EXIT_UNDECIDED) from None
+    # UnstableDesignError (exit 1) and UndecidedError (exit 3): _errors; nothing written
     if output is not None:
         rio.write_gains(output, d.gains, design=d.name, meta=d.summary())
     if json_out:

@@ -341,8 +341,17 @@ def _riccati_batched(network: Network, Q: Any, R: Any) -> dict[str, LocalGain]:
     """Riccati gains for all subsystems, batched by shape (detectability checked)."""
     groups: dict[tuple[int, int], list[int]] = {}
     for k, s in enumerate(network.subsystems):
-        check_detectable(s.A, s.C, subsystem=s.id)
         groups.setdefault((s.n, s.l), []).append(k)
+    # PBH only where A_i is not proved stable (one batched screen per shape), in order
+    todo: list[int] = []
+    for ks in groups.values():
+        for start in range(0, len(ks), 4096):
+            chunk = ks[start:start + 4096]
+            codes = hurwitz_codes(np.stack([network.subsystems[k].A for k in chunk]))
+            todo += [k for k, c in zip(chunk, codes, strict=True) if c != STABLE]
+    for k in sorted(todo):
+        s = network.subsystems[k]
+        check_detectable(s.A, s.C, subsystem=s.id)
     out: dict[str, LocalGain] = {}
     for ks in groups.values():
         subs = [network.subsystems[k] for k in ks]
@@ -619,6 +628,7 @@ def _verify_error_stability(network: Network, gains: dict[str, FloatArray],
         "blocks_checked": len(bb.blocks),
         "worst_abscissa": float(bb.value[k]) if k >= 0 else None,
         "worst_abscissa_bound": float(np.max(bb.upper)) if k >= 0 else None,
+        "achieved_decay": -float(np.max(bb.upper)) if k >= 0 else None,
         "worst_block": [network.ids[i] for i in bb.blocks[k]] if k >= 0 else None,
         "undecided_by_eigenvalues": int(und.size),
         "certificate": ("Lyapunov LMI (re-checked) and eigenvalue enclosure" if certified
