@@ -460,3 +460,32 @@ def test_theorem_on_realisation_spectrum():
             cost = np.abs(got[:, None] - want[None, :])
             r, c = linear_sum_assignment(cost)
             assert np.max(cost[r, c] / np.maximum(1, np.abs(want[c]))) < 1e-8
+
+
+# ====================================== issue 10: a design's own check agrees with verify
+def test_naive_and_conventional_design_checks_agree_with_verify_and_brute_force():
+    """The stability a design verified before returning its gains (strongly connected
+    blocks, numerics.abscissa_bounds) is the one verify and a brute force over all
+    subsets (eigenvalues of whole small matrices, built here) find."""
+    from retro_lmi.observers.designs import conventional_design, naive_design
+
+    small = [n for n in NETS if n.N <= 4][:3]
+    assert small
+    for net in small:
+        nv = naive_design(net, decay=0.2)
+        own = own_worst(net, nv.gains)["conventional"][0]  # eq. 2 over every subset
+        assert own < -0.2
+        np.testing.assert_allclose(nv.verification["worst_abscissa"], own, rtol=1e-8,
+                                   atol=1e-10)
+        assert nv.verification["worst_abscissa_bound"] >= own - 1e-12
+        rep = verify_gains(net, nv.gains, designs=("conventional",), method="brute")
+        np.testing.assert_allclose(rep["conventional"].worst_abscissa, own, rtol=1e-8,
+                                   atol=1e-10)
+        cv = conventional_design(net, decay=0.2)
+        full = tuple(range(net.N))
+        np.testing.assert_allclose(cv.verification["worst_abscissa"],
+                                   abscissa(ref_matrices(net, full, cv.gains)[1]),
+                                   rtol=1e-8, atol=1e-10)
+        rep = verify_gains(net, cv.gains, designs=("conventional",), method="brute")
+        np.testing.assert_allclose(rep["conventional"].full_abscissa,
+                                   cv.verification["worst_abscissa"], rtol=1e-8, atol=1e-10)
