@@ -311,7 +311,9 @@ def classify(lower: Any, upper: Any, margin: float = DEFAULT_MARGIN) -> NDArray[
 
 
 def _frob(stack: NDArray[Any]) -> FloatArray:
-    return np.asarray(np.sqrt(np.sum(np.abs(stack) ** 2, axis=(-2, -1))), dtype=float)
+    """Frobenius norms of a stack (``inf`` where the entries overflow when squared)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        return np.asarray(np.sqrt(np.sum(np.abs(stack) ** 2, axis=(-2, -1))), dtype=float)
 
 
 def abscissa_bounds(stack: FloatArray, scale: FloatArray | None = None, *,
