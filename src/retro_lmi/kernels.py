@@ -428,8 +428,15 @@ def component_masks(succ: IntArray, masks: IntArray) -> IntArray:
     n = succ.shape[0]
     masks = np.asarray(masks, dtype=np.int64)
     pos = np.arange(n, dtype=np.int64)
-    bit = np.int64(1) << pos
     member = ((masks[:, None] >> pos[None, :]) & 1).astype(bool)
+    pred = np.zeros(n, dtype=np.int64)
+    for v in range(n):
+        for u in range(n):
+            if (int(succ[v]) >> u) & 1:
+                pred[u] |= np.int64(1) << np.int64(v)
+    if np.array_equal(pred, succ):
+        return _components_undirected(succ, masks, member)
+    bit = np.int64(1) << pos
     reach = np.where(member, bit[None, :] | (succ[None, :] & masks[:, None]), 0)
     while True:
         new = reach.copy()
@@ -445,6 +452,39 @@ def component_masks(succ: IntArray, masks: IntArray) -> IntArray:
         back = (reach[:, u:u + 1] >> pos[None, :]) & 1   # v reachable from u
         comp |= (fwd & back) << np.int64(u)
     return comp
+
+
+def _components_undirected(adj: IntArray, masks: IntArray, member: NDArray[np.bool_]
+                           ) -> IntArray:
+    """:func:`component_masks` for symmetric coupling (strongly connected = connected):
+    minimum-label propagation along the edges with pointer jumping."""
+    n = adj.shape[0]
+    b = masks.shape[0]
+    if all(int(adj[v]) == ((1 << n) - 1) & ~(1 << v) for v in range(n)):
+        # complete graph: every subset is connected
+        return np.where(member, masks[:, None], 0)
+    edges = [(v, u) for v in range(n) for u in range(n) if (int(adj[v]) >> u) & 1]
+    # work on (n, b) arrays: every update touches one contiguous row per subsystem
+    mem = np.ascontiguousarray(member.T)
+    big = np.int8(n)                       # n <= 62: labels fit in int8
+    label = np.where(mem, np.arange(n, dtype=np.int8)[:, None], big)
+    cols = np.arange(b)[None, :]
+    ext = np.full((n + 1, b), big, dtype=np.int8)
+    while True:
+        new = label.copy()
+        for u, v in edges:
+            np.minimum(new[v], np.where(mem[u] & mem[v], label[u], big), out=new[v])
+        ext[:n] = new
+        new = np.where(mem, ext[new, cols], big)   # pointer jumping
+        if np.array_equal(new, label):
+            break
+        label = new
+    by_root = np.zeros((n + 1, b), dtype=np.int64)
+    every = np.arange(b)
+    bit = np.int64(1) << np.arange(n, dtype=np.int64)
+    for v in range(n):   # one entry per column for each v: no repeated index
+        by_root[label[v], every] |= np.where(mem[v], bit[v], 0)
+    return np.ascontiguousarray(np.where(mem, by_root[label, cols], 0).T)
 
 
 @dataclass(frozen=True)

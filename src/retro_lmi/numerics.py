@@ -356,22 +356,32 @@ def abscissa_bounds(stack: FloatArray, scale: FloatArray | None = None, *,
     norm = _frob(stack)
     sc = norm if scale is None else np.maximum(norm, np.asarray(scale, dtype=float))
     err = EIG_BACKWARD_FACTOR * d * EPS * sc
-    # tier 1: numerical abscissa (no eigenvector needed when it decides)
-    sym = (stack + np.swapaxes(stack, -1, -2)) / 2
-    upper = np.linalg.eigvalsh(sym)[:, -1] + 2 * err
-    easy = upper < -margin
     lam = np.empty((nb, d), dtype=complex)
+    value = np.full(nb, np.nan)
+    upper = np.full(nb, np.inf)
     rad = np.full(nb, np.inf)
     cond = np.ones(nb)
-    # tier 2 (small blocks, or blocks the screen decided): eigenvalues only, with
-    # Henrici's bound from the departure from normality
-    cheap = easy | (d <= HENRICI_MAX_DIM)
-    if np.any(cheap):
-        lam[cheap] = np.linalg.eigvals(stack[cheap])
-        rad[cheap] = _henrici(lam[cheap], norm[cheap], sc[cheap], err[cheap], d)
-    value = np.where(cheap, lam.real.max(axis=-1) if nb else 0.0, np.nan)
-    upper = np.where(cheap, np.minimum(upper, value + rad), upper)
-    decided = easy | (cheap & ((upper < -margin) | (value - rad >= -margin)))
+    decided = np.zeros(nb, dtype=bool)
+    if d <= HENRICI_MAX_DIM:
+        # small blocks: eigenvalues with Henrici's bound from the departure from
+        # normality decide most; the numerical abscissa helps the rest
+        lam[:] = np.linalg.eigvals(stack)
+        value[:] = lam.real.max(axis=-1)
+        rad[:] = _henrici(lam, norm, sc, err, d)
+        upper[:] = value + rad
+        decided = (upper < -margin) | (value - rad >= -margin)
+        rest = np.nonzero(~decided)[0]
+        if rest.size:
+            upper[rest] = np.minimum(upper[rest], _numerical_abscissa(stack[rest], err[rest]))
+            decided[rest] = upper[rest] < -margin
+    else:
+        # larger blocks: the numerical abscissa first (no eigenvector where it decides)
+        upper[:] = _numerical_abscissa(stack, err)
+        easy = upper < -margin
+        if np.any(easy):
+            lam[easy] = np.linalg.eigvals(stack[easy])
+            value[easy] = lam[easy].real.max(axis=-1)
+        decided = easy
     todo = np.nonzero(~decided)[0]
     # tier 3: Bauer-Fike with the computed eigenvectors, where still undecided
     if todo.size:
@@ -386,6 +396,12 @@ def abscissa_bounds(stack: FloatArray, scale: FloatArray | None = None, *,
     for t in np.nonzero(upper >= -margin)[0]:
         lower[t] = _component_lower(lam[t], float(rad[t]))
     return AbscissaBounds(value, lower, upper, cond)
+
+
+def _numerical_abscissa(stack: FloatArray, err: FloatArray) -> FloatArray:
+    """Rigorous upper bound ``lambda_max((A + A^T)/2) + 2 err`` on the abscissa."""
+    sym = (stack + np.swapaxes(stack, -1, -2)) / 2
+    return np.asarray(np.linalg.eigvalsh(sym)[:, -1] + 2 * err, dtype=float)
 
 
 def _bauer_fike(A: FloatArray, norm: FloatArray, sc: FloatArray, err: FloatArray, d: int
