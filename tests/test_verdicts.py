@@ -358,3 +358,19 @@ def test_corrupted_certificate_is_not_accepted(monkeypatch):
     monkeypatch.setattr(resilience, "_lyapunov_clarabel", bad)
     cert = resilience.lyapunov_certificate(radial_feeder(4))
     assert not cert.holds and "re-check" in cert.reason
+
+
+def test_pruned_eigenvalues_keep_the_worst_sub_network():
+    """The exact check skips eigenvalues of blocks proved stable far below the worst
+    abscissa; the worst value and sub-network still match a direct numpy loop over
+    every contiguous stretch of the feeder (its connected sub-networks)."""
+    net = radial_feeder(25)       # blocks up to 50 x 50: the numerical-abscissa route
+    r = check_exact(net)
+    vals = {tuple(range(i, j)): float(np.linalg.eigvals(
+        net.subnetwork(range(i, j)).A_cl).real.max())
+        for i in range(net.N) for j in range(i + 1, net.N + 1)}
+    # documented rule: largest abscissa rounded to 9 decimals, fewest members, first
+    top = max(round(a, 9) for a in vals.values())
+    arg = min((s for s, a in vals.items() if round(a, 9) == top), key=lambda s: (len(s), s))
+    np.testing.assert_allclose(r.worst_abscissa, vals[arg], rtol=1e-9, atol=1e-12)
+    assert r.worst_subset == [net.ids[k] for k in arg] and r.verdict == "holds"

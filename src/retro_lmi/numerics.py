@@ -61,6 +61,8 @@ __all__ = [
     "EPS",
     "EXACT_DET_MAX",
     "HENRICI_MAX_DIM",
+    "PRUNE_FIRST",
+    "PRUNE_SLACK",
     "FAILS",
     "HOLDS",
     "LMI_EPS",
@@ -317,7 +319,7 @@ def _frob(stack: NDArray[Any]) -> FloatArray:
 
 
 def abscissa_bounds(stack: FloatArray, scale: FloatArray | None = None, *,
-                    margin: float = DEFAULT_MARGIN) -> AbscissaBounds:
+                    margin: float = DEFAULT_MARGIN, prune: bool = False) -> AbscissaBounds:
     """Spectral abscissa of each matrix of a ``(b, d, d)`` stack, with an enclosure.
 
     Parameters
@@ -329,6 +331,11 @@ def abscissa_bounds(stack: FloatArray, scale: FloatArray | None = None, *,
     margin : float
         Blocks whose numerical abscissa is already below ``-margin`` (with room for the
         error) skip the eigenvector step.
+    prune : bool
+        Only the largest abscissa matters: blocks proved stable whose numerical
+        abscissa lies below the largest computed abscissa (by more than
+        :data:`PRUNE_SLACK` and the error) get no eigenvalues (``value`` NaN; their
+        verdict and ``upper`` are unaffected).
 
     Returns
     -------
@@ -377,11 +384,7 @@ def abscissa_bounds(stack: FloatArray, scale: FloatArray | None = None, *,
     else:
         # larger blocks: the numerical abscissa first (no eigenvector where it decides)
         upper[:] = _numerical_abscissa(stack, err)
-        easy = upper < -margin
-        if np.any(easy):
-            lam[easy] = np.linalg.eigvals(stack[easy])
-            value[easy] = lam[easy].real.max(axis=-1)
-        decided = easy
+        decided = upper < -margin
     todo = np.nonzero(~decided)[0]
     # tier 3: Bauer-Fike with the computed eigenvectors, where still undecided
     if todo.size:
@@ -391,11 +394,45 @@ def abscissa_bounds(stack: FloatArray, scale: FloatArray | None = None, *,
         upper[todo] = np.minimum(upper[todo], value[todo] + rbest)
         rad[todo] = rbest
         cond[todo] = c3
+    if d > HENRICI_MAX_DIM:
+        _screened_values(stack, decided, upper, lam, value, err, prune)
     # lower bounds where they can matter (not proved stable)
     lower = np.full(nb, -np.inf)
     for t in np.nonzero(upper >= -margin)[0]:
         lower[t] = _component_lower(lam[t], float(rad[t]))
     return AbscissaBounds(value, lower, upper, cond)
+
+
+#: ``prune``: blocks whose numerical abscissa is this much below the largest computed
+#: abscissa cannot tie with it (worst sub-networks are compared to 9 decimals).
+PRUNE_SLACK = 1e-9
+#: ``prune``: share of the screened blocks (those with the largest numerical abscissa)
+#: whose eigenvalues are computed first to find the largest abscissa.
+PRUNE_FIRST = 0.05
+
+
+def _screened_values(stack: FloatArray, screened: NDArray[np.bool_], upper: FloatArray,
+                     lam: NDArray[np.complex128], value: FloatArray, err: FloatArray,
+                     prune: bool) -> None:
+    """Eigenvalues of the blocks the numerical abscissa proved stable (in place); with
+    ``prune``, only of those that can attain the largest abscissa."""
+    idx = np.nonzero(screened)[0]
+    if idx.size == 0:
+        return
+    if not prune:
+        lam[idx] = np.linalg.eigvals(stack[idx])
+        value[idx] = lam[idx].real.max(axis=-1)
+        return
+    order = idx[np.argsort(-upper[idx], kind="stable")]
+    first = order[:max(1, int(math.ceil(PRUNE_FIRST * order.size)))]
+    lam[first] = np.linalg.eigvals(stack[first])
+    value[first] = lam[first].real.max(axis=-1)
+    best = float(np.nanmax(value))
+    rest = order[first.size:]
+    rest = rest[upper[rest] >= best - PRUNE_SLACK - err[rest]]
+    if rest.size:
+        lam[rest] = np.linalg.eigvals(stack[rest])
+        value[rest] = lam[rest].real.max(axis=-1)
 
 
 def _numerical_abscissa(stack: FloatArray, err: FloatArray) -> FloatArray:
