@@ -168,15 +168,14 @@ class ClosedLoopBatch:
     y_index: IntArray | None = None
     scale: FloatArray | None = None
 
-    def bounds(self, margin: float = 0.0, *, prune: bool = False) -> AbscissaBounds:
+    def bounds(self, margin: float = 0.0) -> AbscissaBounds:
         """Abscissa enclosures of ``A_cl`` for the well-posed rows (ill-posed rows:
-        value NaN, interval ``(-inf, inf)``); ``prune`` as for
-        :func:`~retro_lmi.numerics.abscissa_bounds`."""
-        return bounds_where(self.A_cl, self.well_posed, self.scale, margin, prune=prune)
+        value NaN, interval ``(-inf, inf)``)."""
+        return bounds_where(self.A_cl, self.well_posed, self.scale, margin)
 
 
 def bounds_where(stack: FloatArray, ok: NDArray[np.bool_], scale: FloatArray | None,
-                 margin: float, *, prune: bool = False) -> AbscissaBounds:
+                 margin: float) -> AbscissaBounds:
     """:func:`~retro_lmi.numerics.abscissa_bounds` on the rows ``ok`` of a stack; the
     other rows get value NaN and the interval ``(-inf, inf)``."""
     nb = stack.shape[0]
@@ -185,8 +184,7 @@ def bounds_where(stack: FloatArray, ok: NDArray[np.bool_], scale: FloatArray | N
     upper = np.full(nb, np.inf)
     cond = np.full(nb, np.inf)
     if np.any(ok):
-        b = abscissa_bounds(stack[ok], None if scale is None else scale[ok], margin=margin,
-                            prune=prune)
+        b = abscissa_bounds(stack[ok], None if scale is None else scale[ok], margin=margin)
         value[ok], lower[ok], upper[ok], cond[ok] = b.value, b.lower, b.upper, b.condition
         if scale is not None:
             # no information where the matrix could not be formed accurately
@@ -517,7 +515,7 @@ class ComponentValues:
 
 
 def evaluate_components(network: Network, masks: IntArray, *, margin: float = 0.0,
-                        rtol: float | None = None, prune: bool = False) -> ComponentValues:
+                        rtol: float | None = None) -> ComponentValues:
     """Abscissa enclosures of ``A_cl(C)`` for strongly connected subsets ``C``.
 
     Parameters
@@ -527,10 +525,6 @@ def evaluate_components(network: Network, masks: IntArray, *, margin: float = 0.
         Bitmasks of strongly connected subsets (duplicates allowed; 0 ignored).
     margin, rtol
         See :func:`~retro_lmi.numerics.classify` and :func:`closed_loop_batches`.
-    prune : bool
-        Only the largest abscissa is needed (see
-        :func:`~retro_lmi.numerics.abscissa_bounds`): components proved stable far
-        below it get value NaN.
 
     Returns
     -------
@@ -547,7 +541,7 @@ def evaluate_components(network: Network, masks: IntArray, *, margin: float = 0.
         # batches may be regrouped by signal totals: locate their rows by mask
         for batch in closed_loop_batches(network, {k: rows}, rtol=rtol):
             sel = np.searchsorted(uniq, rows_to_masks(batch.rows))
-            bd = batch.bounds(margin, prune=prune)
+            bd = batch.bounds(margin)
             value[sel], lower[sel], upper[sel] = bd.value, bd.lower, bd.upper
             ill[sel] = ~batch.well_posed
     code = classify_codes(lower, upper, margin)

@@ -19,9 +19,13 @@ Error radius of a block
     (or the larger formation scale the caller passes: ``||A|| + ||L|| ||M|| ||Phi^-1 W||``).
 Bounds on the abscissa
     *Numerical abscissa* (cheap, rigorous): ``alpha(A) <= lambda_max((A + A^T) / 2)``;
-    a block whose symmetric part is negative definite with room ``2 err`` is stable
-    without any eigenvector. *Bauer-Fike* (rigorous, a posteriori): with the computed
-    eigen decomposition ``V diag(lambda) V^-1`` and its residual
+    a block whose symmetric part is negative definite with room for the error is
+    stable without any eigenvector (on large blocks this is proved by a Cholesky
+    factorisation of ``bound I - (A + A^T) / 2``, far cheaper than eigenvalues).
+    *Henrici* (blocks up to :data:`HENRICI_MAX_DIM`, eigenvalues only): every
+    eigenvalue of the exact matrix is within ``max(theta, theta^(1/d))`` of a computed
+    one, ``theta = err sum_{k<d} dep^k``, ``dep`` the departure from normality.
+    *Bauer-Fike* (rigorous, a posteriori): with the computed eigen decomposition ``V diag(lambda) V^-1`` and its residual
     ``F = A - V diag(lambda) V^-1``, every eigenvalue of ``A`` lies within
     ``rho = kappa_F(V) (||F||_F + err)`` of a computed one, and every connected component
     of those discs holds at least one true eigenvalue. Hence
@@ -61,8 +65,6 @@ __all__ = [
     "EPS",
     "EXACT_DET_MAX",
     "HENRICI_MAX_DIM",
-    "PRUNE_FIRST",
-    "PRUNE_SLACK",
     "FAILS",
     "HOLDS",
     "LMI_EPS",
@@ -319,7 +321,7 @@ def _frob(stack: NDArray[Any]) -> FloatArray:
 
 
 def abscissa_bounds(stack: FloatArray, scale: FloatArray | None = None, *,
-                    margin: float = DEFAULT_MARGIN, prune: bool = False) -> AbscissaBounds:
+                    margin: float = DEFAULT_MARGIN) -> AbscissaBounds:
     """Spectral abscissa of each matrix of a ``(b, d, d)`` stack, with an enclosure.
 
     Parameters
@@ -331,11 +333,6 @@ def abscissa_bounds(stack: FloatArray, scale: FloatArray | None = None, *,
     margin : float
         Blocks whose numerical abscissa is already below ``-margin`` (with room for the
         error) skip the eigenvector step.
-    prune : bool
-        Only the largest abscissa matters: blocks proved stable whose numerical
-        abscissa lies below the largest computed abscissa (by more than
-        :data:`PRUNE_SLACK` and the error) get no eigenvalues (``value`` NaN; their
-        verdict and ``upper`` are unaffected).
 
     Returns
     -------
@@ -382,20 +379,25 @@ def abscissa_bounds(stack: FloatArray, scale: FloatArray | None = None, *,
             upper[rest] = np.minimum(upper[rest], _numerical_abscissa(stack[rest], err[rest]))
             decided[rest] = upper[rest] < -margin
     else:
-        # larger blocks: the numerical abscissa first (no eigenvector where it decides)
-        upper[:] = _numerical_abscissa(stack, err)
-        decided = upper < -margin
+        # larger blocks: a Cholesky factorisation proves the symmetric part below
+        # -margin (no eigenvector where it does), then the eigenvalues for the value
+        bound = -margin - 2 * err * (1 + d)
+        decided = _symmetric_part_below(stack, bound)
+        upper[decided] = bound[decided]
+        if np.any(decided):
+            lam[decided] = np.linalg.eigvals(stack[decided])
+            value[decided] = lam[decided].real.max(axis=-1)
     todo = np.nonzero(~decided)[0]
     # tier 3: Bauer-Fike with the computed eigenvectors, where still undecided
     if todo.size:
+        if d > HENRICI_MAX_DIM:   # the numerical abscissa still bounds these
+            upper[todo] = _numerical_abscissa(stack[todo], err[todo])
         lam3, rbest, c3 = _bauer_fike(stack[todo], norm[todo], sc[todo], err[todo], d)
         lam[todo] = lam3
         value[todo] = lam3.real.max(axis=-1)
         upper[todo] = np.minimum(upper[todo], value[todo] + rbest)
         rad[todo] = rbest
         cond[todo] = c3
-    if d > HENRICI_MAX_DIM:
-        _screened_values(stack, decided, upper, lam, value, err, prune)
     # lower bounds where they can matter (not proved stable)
     lower = np.full(nb, -np.inf)
     for t in np.nonzero(upper >= -margin)[0]:
@@ -403,36 +405,20 @@ def abscissa_bounds(stack: FloatArray, scale: FloatArray | None = None, *,
     return AbscissaBounds(value, lower, upper, cond)
 
 
-#: ``prune``: blocks whose numerical abscissa is this much below the largest computed
-#: abscissa cannot tie with it (worst sub-networks are compared to 9 decimals).
-PRUNE_SLACK = 1e-9
-#: ``prune``: share of the screened blocks (those with the largest numerical abscissa)
-#: whose eigenvalues are computed first to find the largest abscissa.
-PRUNE_FIRST = 0.05
+def _symmetric_part_below(stack: FloatArray, bound: FloatArray) -> NDArray[np.bool_]:
+    """Whether ``lambda_max((A + A^T)/2) < bound`` for each matrix, proved by a
+    successful Cholesky factorisation of ``bound I - (A + A^T)/2`` (the caller's bound
+    leaves room for the factorisation's backward error)."""
+    from scipy.linalg.lapack import dpotrf
 
-
-def _screened_values(stack: FloatArray, screened: NDArray[np.bool_], upper: FloatArray,
-                     lam: NDArray[np.complex128], value: FloatArray, err: FloatArray,
-                     prune: bool) -> None:
-    """Eigenvalues of the blocks the numerical abscissa proved stable (in place); with
-    ``prune``, only of those that can attain the largest abscissa."""
-    idx = np.nonzero(screened)[0]
-    if idx.size == 0:
-        return
-    if not prune:
-        lam[idx] = np.linalg.eigvals(stack[idx])
-        value[idx] = lam[idx].real.max(axis=-1)
-        return
-    order = idx[np.argsort(-upper[idx], kind="stable")]
-    first = order[:max(1, int(math.ceil(PRUNE_FIRST * order.size)))]
-    lam[first] = np.linalg.eigvals(stack[first])
-    value[first] = lam[first].real.max(axis=-1)
-    best = float(np.nanmax(value))
-    rest = order[first.size:]
-    rest = rest[upper[rest] >= best - PRUNE_SLACK - err[rest]]
-    if rest.size:
-        lam[rest] = np.linalg.eigvals(stack[rest])
-        value[rest] = lam[rest].real.max(axis=-1)
+    d = stack.shape[-1]
+    shifted = np.asarray(bound)[:, None, None] * np.eye(d)[None] \
+        - (stack + np.swapaxes(stack, -1, -2)) / 2
+    try:
+        np.linalg.cholesky(shifted)
+        return np.ones(stack.shape[0], dtype=bool)
+    except np.linalg.LinAlgError:
+        return np.array([dpotrf(m, lower=1, clean=0)[1] == 0 for m in shifted], dtype=bool)
 
 
 def _numerical_abscissa(stack: FloatArray, err: FloatArray) -> FloatArray:

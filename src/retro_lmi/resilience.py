@@ -258,7 +258,7 @@ def summarise_values(rows: NDArray[np.int64], alpha: NDArray[np.float64],
 
 def _summarise(batch: ClosedLoopBatch, margin: float) -> _Summary:
     """Summary of a batch whose rows are strongly connected (each is one block)."""
-    bd = batch.bounds(margin, prune=True)   # only the worst abscissa is reported
+    bd = batch.bounds(margin)
     return summarise_values(batch.rows, bd.value, batch.well_posed, bd.classify(margin),
                             bd.lower, bd.upper)
 
@@ -284,7 +284,7 @@ def _summarise_masks(network: Network, start: int, stop: int, margin: float,
         return total
     masks = np.arange(lo, hi, dtype=np.int64)
     comp = component_masks(adjacency_bitmasks(network), masks)
-    cv = evaluate_components(network, comp[comp != 0], margin=margin, rtol=rtol, prune=True)
+    cv = evaluate_components(network, comp[comp != 0], margin=margin, rtol=rtol)
     return summarise_mask_range(network, lo, hi, combine_components(comp, cv))
 
 
