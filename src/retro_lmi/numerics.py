@@ -25,7 +25,8 @@ Bounds on the abscissa
     *Henrici* (blocks up to :data:`HENRICI_MAX_DIM`, eigenvalues only): every
     eigenvalue of the exact matrix is within ``max(theta, theta^(1/d))`` of a computed
     one, ``theta = err sum_{k<d} dep^k``, ``dep`` the departure from normality.
-    *Bauer-Fike* (rigorous, a posteriori): with the computed eigen decomposition ``V diag(lambda) V^-1`` and its residual
+    *Bauer-Fike* (rigorous, a posteriori): with the computed eigen decomposition
+    ``V diag(lambda) V^-1`` and its residual
     ``F = A - V diag(lambda) V^-1``, every eigenvalue of ``A`` lies within
     ``rho = kappa_F(V) (||F||_F + err)`` of a computed one, and every connected component
     of those discs holds at least one true eigenvalue. Hence
