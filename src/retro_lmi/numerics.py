@@ -410,8 +410,6 @@ def _symmetric_part_below(stack: FloatArray, bound: FloatArray) -> NDArray[np.bo
     """Whether ``lambda_max((A + A^T)/2) < bound`` for each matrix, proved by a
     successful Cholesky factorisation of ``bound I - (A + A^T)/2`` (the caller's bound
     leaves room for the factorisation's backward error)."""
-    from scipy.linalg.lapack import dpotrf
-
     d = stack.shape[-1]
     shifted = np.asarray(bound)[:, None, None] * np.eye(d)[None] \
         - (stack + np.swapaxes(stack, -1, -2)) / 2
@@ -419,6 +417,8 @@ def _symmetric_part_below(stack: FloatArray, bound: FloatArray) -> NDArray[np.bo
         np.linalg.cholesky(shifted)
         return np.ones(stack.shape[0], dtype=bool)
     except np.linalg.LinAlgError:
+        from scipy.linalg.lapack import dpotrf  # per matrix: which ones factorise
+
         return np.array([dpotrf(m, lower=1, clean=0)[1] == 0 for m in shifted], dtype=bool)
 
 
