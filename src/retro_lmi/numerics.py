@@ -417,9 +417,15 @@ def _symmetric_part_below(stack: FloatArray, bound: FloatArray) -> NDArray[np.bo
         np.linalg.cholesky(shifted)
         return np.ones(stack.shape[0], dtype=bool)
     except np.linalg.LinAlgError:
-        from scipy.linalg.lapack import dpotrf  # per matrix: which ones factorise
+        return np.array([_factorises(m) for m in shifted], dtype=bool)
 
-        return np.array([dpotrf(m, lower=1, clean=0)[1] == 0 for m in shifted], dtype=bool)
+
+def _factorises(m: FloatArray) -> bool:
+    try:
+        np.linalg.cholesky(m)
+    except np.linalg.LinAlgError:
+        return False
+    return True
 
 
 def _numerical_abscissa(stack: FloatArray, err: FloatArray) -> FloatArray:
