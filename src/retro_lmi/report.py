@@ -55,10 +55,14 @@ Time bounds
 The report predicts the cost of each expensive step and skips it, with the predicted
 time in the reason, when it exceeds its budget: the naive design from the number and
 size of its LMIs (:data:`NAIVE_SECONDS_PER_LMI`, :data:`NAIVE_SECONDS_PER_ENTRY`),
-verification, spectra and residuals from the eigenvalue work ``sum d^3`` over the
-sub-networks (:data:`EIG_SECONDS_PER_CUBE`, :data:`SECONDS_PER_SUBSET`). The constants
-were measured on this project's reference machine (two shared cores); a machine twice
-as fast runs twice as much before it skips.
+the conventional design from the nonzeros of its LMI
+(:data:`CONVENTIONAL_SECONDS_PER_NNZ2`), verification, spectra and residuals from the
+eigenvalue work ``sum d^3`` over the sub-networks (:data:`EIG_SECONDS_PER_CUBE`,
+:data:`SECONDS_PER_SUBSET`). The constants were measured on this project's reference
+machine (two shared cores) and are documented where they are defined; a prediction can
+be off by a factor of about 2, and solver fallbacks (a re-solve by another solver) are
+not predicted. Cheap steps (the coupling-graph figure, the local retrofit gains) are not
+bounded.
 """
 
 from __future__ import annotations
@@ -108,6 +112,7 @@ __all__ = [
     "build_report",
     "design_status",
     "format_for_path",
+    "predict_conventional_seconds",
     "predict_naive_seconds",
     "render_report",
     "write_report",
@@ -157,13 +162,24 @@ DESIGN_FAILURES: tuple[type[Exception], ...] = (
 NAIVE_SECONDS_PER_LMI = 6e-3
 #: Naive design: seconds per entry ``d_I^2`` of the LMI matrices.
 NAIVE_SECONDS_PER_ENTRY = 2.5e-4
+#: Conventional design (one structured LMI over the full network, ~10 bisection solves):
+#: seconds per squared nonzero of the closed-loop pattern (``nnz = sum_i n_i^2 +
+#: sum_{j -> i} n_i n_j``). Measured on radial feeders of 10 .. 120 and complete graphs of
+#: 10 and 20 order-2 subsystems (0.14 s .. 28 s, fit 7e-6 within a factor of 2); solver
+#: fallbacks (CLARABEL failing, SCS re-solves) can take far longer and are not predicted.
+CONVENTIONAL_SECONDS_PER_NNZ2 = 1e-5
 #: Dense eigenvalue (or ``expm``, solve) work: seconds per ``d^3``. Measured 2.5e-9 ..
 #: 3.3e-9 for the batched verification of radial feeders (d up to 240) and the DC gains
 #: of 800 .. 1200 state joint systems.
 EIG_SECONDS_PER_CUBE = 3e-9
-#: Per sub-network overhead of the verification and the spectra (measured 2.6e-5).
-SECONDS_PER_SUBSET = 3e-5
-#: Simulation: seconds per step and squared joint state (dense upper bound).
+#: Per sub-network overhead of the verification and of each spectra panel (measured
+#: 4e-5 .. 5e-5 on complete graphs of 12 and 16 small subsystems).
+SECONDS_PER_SUBSET = 5e-5
+#: Residual DC gain (a dense solve with the joint plant + observer matrix): seconds per
+#: cubed joint state (measured 2.2e-10 .. 3e-10 for 600 .. 2,400 joint states).
+SOLVE_SECONDS_PER_CUBE = 3e-10
+#: Simulation: seconds per step and squared joint state (a dense bound: radial feeders
+#: of 100 .. 400 order-2 subsystems step at about half of it).
 RUN_SECONDS_PER_STEP_STATE2 = 2.5e-10
 
 
@@ -179,8 +195,9 @@ class ReportOptions:
         most this; otherwise its row says ``skipped: predicted X s > budget Y s``.
     budget_s : float
         Assumption 1 check (passed to
-        :func:`~retro_lmi.resilience.check_assumption1` as ``budget``) and the
-        verification of each design over the sub-networks.
+        :func:`~retro_lmi.resilience.check_assumption1` as ``budget``), the
+        conventional design's LMI (predicted by :func:`predict_conventional_seconds`)
+        and the verification of each design over the sub-networks, each.
     figure_budget_s : float
         Eigenvalue maps and residual simulations, each.
 
@@ -601,6 +618,23 @@ def predict_naive_seconds(network: Network) -> float:
         NAIVE_SECONDS_PER_ENTRY * squares
 
 
+def predict_conventional_seconds(network: Network) -> float:
+    """Predicted time (s) of the structured conventional LMI over the full network:
+    ``CONVENTIONAL_SECONDS_PER_NNZ2 * nnz^2`` with ``nnz`` the nonzeros of the
+    closed-loop pattern (diagonal blocks and coupling edges).
+
+    Examples
+    --------
+    >>> from retro_lmi.generators import radial_feeder
+    >>> round(predict_conventional_seconds(radial_feeder(3)), 4)  # nnz = 3*4 + 4*4 = 28
+    0.0078
+    """
+    ns = _states(network)
+    nnz = sum(n * n for n in ns) + sum(ns[i] * ns[j] for j, i in network.graph.edges()
+                                       if i != j)
+    return CONVENTIONAL_SECONDS_PER_NNZ2 * float(nnz) ** 2
+
+
 @dataclass
 class _FamilyCost:
     """Sub-networks of a verification family and their eigenvalue work ``sum d^3``
@@ -611,13 +645,19 @@ class _FamilyCost:
     complete: bool
 
     def seconds(self, factor: float) -> float:
-        """Predicted time with ``factor * d^3`` work per sub-network."""
+        """Predicted time with ``factor * EIG_SECONDS_PER_CUBE * d^3`` work per
+        sub-network."""
         return SECONDS_PER_SUBSET * self.count + EIG_SECONDS_PER_CUBE * factor * self.cubes
 
 
-#: Eigenvalue work per design relative to ``d^3``: the eq. 6 error matrix has ``2 d``
-#: states (``8 d^3``) and its spectrum is compared with the plant's (``d^3``).
-_VERIFY_FACTOR = {"zero": 1.0, "conventional": 1.0, "retrofit": 9.0}
+#: Verification work per design, in units of ``EIG_SECONDS_PER_CUBE * d^3``: the
+#: abscissa enclosures (eigenvectors, their condition, Bauer-Fike radii) cost several
+#: eigenvalue computations, the eq. 6 check adds the local blocks and the
+#: ``(e - chi, chi)`` form. Measured on radial feeders of 30 .. 90 order-2 subsystems
+#: (465 .. 4,095 sub-networks, 0.13 s .. 42 s, two shared cores): 1.4 .. 5.5 (zero),
+#: 2.9 .. 11 (conventional), 1.4 .. 7 (retrofit); the factors are near the middle, so
+#: a prediction can be off by a factor of 2 either way under load.
+_VERIFY_FACTOR = {"zero": 4.0, "conventional": 6.0, "retrofit": 6.0}
 
 
 def _family_cost(network: Network, method: str, limit: float) -> _FamilyCost:
@@ -631,7 +671,7 @@ def _family_cost(network: Network, method: str, limit: float) -> _FamilyCost:
         d = sum(ns[k] for k in subset)
         cost.count += 1
         cost.cubes += float(d) ** 3
-        if cost.count % 1024 == 0 and cost.seconds(1.0) > limit:
+        if cost.count % 1024 == 0 and cost.seconds(min(_VERIFY_FACTOR.values())) > limit:
             cost.complete = False
             break
     return cost
@@ -730,8 +770,14 @@ def _designs_section(network: Network, gains: Mapping[str, ArrayLike] | None,
     rows.append(zero)
 
     if given is None:
-        conv = DesignRow("conventional", "structured LMI on the full network, eq. 2")
-        _synthesise(conv, lambda: conventional_design(network, method="structured"))
+        conv = DesignRow("conventional", "structured LMI on the full network, eq. 2",
+                         predicted_seconds=predict_conventional_seconds(network))
+        assert conv.predicted_seconds is not None
+        if conv.predicted_seconds <= options.budget_s:
+            _synthesise(conv, lambda: conventional_design(network, method="structured"))
+        else:
+            conv.message = _over_budget(f"one LMI of {network.dims['n']:,} states",
+                                        conv.predicted_seconds, options.budget_s)
     else:
         conv = DesignRow("conventional", "given gains in eq. 2", gains=given, n_lmis=0,
                          n_riccati=0, notes=["gains read from the gains file"])
@@ -743,7 +789,8 @@ def _designs_section(network: Network, gains: Mapping[str, ArrayLike] | None,
     if naive.predicted_seconds <= options.naive_budget_s:
         _synthesise(naive, lambda: naive_design(network, subsets="all", max_subsystems=N))
     else:
-        naive.message = _over_budget(f"2^N - 1 = {total:,} LMIs", naive.predicted_seconds,
+        count = f"{total:,}" if total < 10 ** 9 else f"{float(total):.3g}"
+        naive.message = _over_budget(f"2^N - 1 = {count} LMIs", naive.predicted_seconds,
                                      options.naive_budget_s)
     rows.append(naive)
 
@@ -809,15 +856,15 @@ def _spectra_family(network: Network, n_work: float, budget: float
     spent, kept = 0.0, []
     for s in chosen:
         d = float(sum(ns[k] for k in s))
-        step = SECONDS_PER_SUBSET + EIG_SECONDS_PER_CUBE * n_work * d ** 3
+        step = (SECONDS_PER_SUBSET + EIG_SECONDS_PER_CUBE * d ** 3) * n_work
         if spent + step > budget:
             break
         spent += step
         kept.append(s)
     if len(kept) < len(chosen):
         rest = chosen[len(kept):]
-        big = sum(SECONDS_PER_SUBSET + EIG_SECONDS_PER_CUBE * n_work
-                  * float(sum(ns[k] for k in s)) ** 3 for s in rest)
+        big = sum((SECONDS_PER_SUBSET + EIG_SECONDS_PER_CUBE
+                   * float(sum(ns[k] for k in s)) ** 3) * n_work for s in rest)
         notes.append(f"time bound: the {len(rest):,} largest of {len(chosen):,} sub-networks "
                      f"left out (predicted {spent + big:.3g} s > budget {budget:.3g} s)")
     return kept, family_size, notes
@@ -975,19 +1022,17 @@ def _residuals_section(network: Network, rows: Sequence[DesignRow], budget: floa
         if r.gains is None:
             continue
         full = r.full_abscissa
-        if plant is None or full is None or not (math.isfinite(plant) and math.isfinite(full)):
-            notes.append(f"{r.name}: not simulated: its full-network error dynamics were not "
-                         "verified")
-            continue
         sims[r.name] = Simulator(network, r.gains, design=r.name, dt=DT_S)
-        if plant >= 0 or full >= 0:
+        # verified unstable: no DC gain; unknown (not verified: None, ill-posed: NaN):
+        # residual_dc_gain decides, block by block
+        if plant is not None and full is not None and (plant >= 0 or full >= 0):
             which = "plant is" if plant >= 0 else "error dynamics are"
             no_gain[r.name] = (f"no DC gain: the full network's {which} unstable "
                                f"(abscissa {max(plant, full):.4g})")
             continue
         nz = n_states * (3 if r.name == "retrofit" else 2)
-        # the DC gain (eigenvalues and a solve), the discretisation and the steps
-        per_attack += 2.5 * EIG_SECONDS_PER_CUBE * nz ** 3 + \
+        # the DC gain (a solve; its stability test is block by block) and the steps
+        per_attack += SOLVE_SECONDS_PER_CUBE * nz ** 3 + \
             RUN_SECONDS_PER_STEP_STATE2 * steps * nz ** 2
     candidates = [sid for sid in network.ids if _attack_for(network, sid) is not None]
     for sid in network.ids:
