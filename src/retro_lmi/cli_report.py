@@ -122,11 +122,11 @@ def report(
                                             "file) | md (Markdown plus PNG files in "
                                             "<stem>_files/); must agree with the -o "
                                             "suffix (default: from it).")] = None,
-    budget: Annotated[float, typer.Option("--budget", help="Seconds (> 0) for the "
-                                          "Assumption 1 check and for verifying each "
-                                          "design; a verification predicted to take "
-                                          "longer is skipped, with the prediction.")
-                      ] = 60.0,
+    budget: Annotated[float, typer.Option("--budget", help="Seconds (> 0), each: the "
+                                          "Assumption 1 check, the conventional design's "
+                                          "LMI, the verification of each design; a step "
+                                          "predicted to take longer is skipped, with the "
+                                          "prediction.")] = 60.0,
     naive_budget: Annotated[float, typer.Option("--naive-budget", help="Seconds (> 0): "
                                                 "the naive design (2^N - 1 LMIs) runs only "
                                                 "when predicted to take at most this.")
