@@ -31,6 +31,8 @@ from retro_lmi.generators import radial_feeder
 from retro_lmi.io import example_names, load_example, write_gains, write_system
 from retro_lmi.observers.designs import retrofit_design
 from retro_lmi.report import (
+    _VERIFY_FACTOR,
+    CONVENTIONAL_SECONDS_PER_NNZ2,
     EIG_SECONDS_PER_CUBE,
     NAIVE_SECONDS_PER_ENTRY,
     NAIVE_SECONDS_PER_LMI,
@@ -507,19 +509,27 @@ def test_time_bounds_skip_with_the_prediction(monkeypatch):
     net = load_example("path6")
     monkeypatch.setattr("retro_lmi.verify.verify_gains",
                         _raise(AssertionError("verification run despite the budget")))
-    rep = build_report(net, options=ReportOptions(budget_s=1e-4, figure_budget_s=1e-4,
+    rep = build_report(net, options=ReportOptions(budget_s=1e-4, figure_budget_s=3e-4,
                                                   naive_budget_s=1e-4))
     for row in rep.designs:
         assert row.status == "skipped"
+    # the conventional LMI: nonzeros of the closed-loop pattern, from the couplings
+    nnz = sum(s.n ** 2 for s in net.subsystems) + sum(
+        net[to].n * net[frm].n for (to, frm), M in net.couplings.items() if np.any(M))
+    assert nnz == 6 * 4 + 10 * 4
+    assert rep.design("conventional").message == (
+        f"one LMI of 12 states: predicted {CONVENTIONAL_SECONDS_PER_NNZ2 * nnz ** 2:.3g} s "
+        "> budget 0.0001 s (raise the budget to run it)")
     zero = rep.design("zero")
     cubes = sum(float(sum(net.subsystems[k].n for k in sub)) ** 3
                 for r in range(1, 7) for sub in itertools.combinations(range(6), r))
     assert zero.message.startswith("verification over 63 sub-networks: predicted ")
-    assert f"{SECONDS_PER_SUBSET * 63 + EIG_SECONDS_PER_CUBE * cubes:.3g} s > budget 0.0001 s" \
-        in zero.message
+    predicted = SECONDS_PER_SUBSET * 63 + EIG_SECONDS_PER_CUBE * _VERIFY_FACTOR["zero"] * cubes
+    assert f"{predicted:.3g} s > budget 0.0001 s" in zero.message
     assert rep.residuals["rows"] == []
-    assert any("not simulated" in n for n in rep.residuals["notes"])
-    # spectra: the smallest sub-networks, as many as fit 0.1 ms (3e-5 s each and more)
+    assert any(n.startswith("time bound: attacks on 0 of 6 subsystems; one attack on every "
+                            "design: predicted ") for n in rep.residuals["notes"])
+    # spectra: the smallest sub-networks, as many as fit 0.3 ms (5 panels x 5e-5 s each)
     assert 0 < rep.spectra["subsets_plotted"] <= 3 < rep.spectra["subsets_family"]
     assert any(n.startswith("time bound") for n in rep.spectra["notes"])
     assert "time bound" in render_report(rep)
