@@ -164,8 +164,8 @@ def lmi_tolerance(scale: float) -> float:
 
     Examples
     --------
-    >>> lmi_tolerance(1e3)
-    1e-06
+    >>> lmi_tolerance(1e3) == LMI_RTOL * 1e3
+    True
     """
     return LMI_RTOL * max(float(scale), 1.0)
 
@@ -243,8 +243,10 @@ def exact_det_is_zero(Z: FloatArray, M: FloatArray) -> bool | None:
 
     Examples
     --------
-    >>> exact_det_is_zero(np.ones((2, 2)) / 2, np.eye(2))
+    >>> exact_det_is_zero(np.eye(2) / 2, np.eye(2))
     False
+    >>> exact_det_is_zero(np.ones((2, 2)) / 2, np.eye(2))   # I - Z M = [[.5, -.5], [-.5, .5]]
+    True
     >>> exact_det_is_zero(np.array([[0.0, 1.0], [1.0, 0.0]]), np.array([[0.0, 1.0], [1.0, 0.0]]))
     True
     """
