@@ -699,8 +699,10 @@ def test_write_errors_name_the_users_path(reports, tmp_path, monkeypatch):
     monkeypatch.setattr("tempfile.mkstemp", full)
     with pytest.raises(OSError) as info:
         write_report(reports["fragile3"], tmp_path / "r.html")
-    assert str(info.value) == (f"[Errno 28] cannot write {tmp_path / 'r.html'}: No space "
-                               "left on device")
+    # the one writer of the package (retro_lmi.io.write_atomic): same class and errno,
+    # a message naming the user's path
+    assert str(info.value) == f"cannot write {tmp_path / 'r.html'}: No space left on device"
+    assert info.value.errno == 28
     assert ".tmp" not in str(info.value)
 
 

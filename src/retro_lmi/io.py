@@ -33,7 +33,7 @@ import json
 import math
 import os
 import tempfile
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -58,6 +58,7 @@ __all__ = [
     "read_system",
     "system_from_dict",
     "system_to_dict",
+    "write_atomic",
     "write_gains",
     "write_json_atomic",
     "write_system",
@@ -319,6 +320,57 @@ def check_output_path(path: str | os.PathLike[str]) -> Path:
     return target
 
 
+def write_atomic(path: str | os.PathLike[str], write: Callable[[str], Any], *,
+                 suffix: str = ".tmp") -> Path:
+    """``write(tmp)`` to a temporary file beside ``path``, then rename it over ``path``.
+
+    The one safe file writer of the package (JSON, trajectories, reports). The folder
+    must exist (:func:`check_output_path`). On any exception the temporary file is
+    removed and the exception propagates: a file error (``OSError``) is re-raised as
+    the same class and ``errno`` with a message naming ``path`` (never the hidden
+    temporary file); anything else (a bug, an interrupt) is re-raised unchanged, and an
+    existing file is left as it was.
+
+    Parameters
+    ----------
+    path : path-like
+    write : callable
+        Called with the temporary file's path; writes the content there.
+    suffix : str
+        Suffix of the temporary file (some writers choose the format by it).
+
+    Returns
+    -------
+    Path
+        The written path.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> d = pathlib.Path(tempfile.mkdtemp())
+    >>> write_atomic(d / "x.txt", lambda tmp: pathlib.Path(tmp).write_text("hi")).read_text()
+    'hi'
+    """
+    target = check_output_path(path)
+    tmp: str | None = None
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=suffix,
+                                   dir=target.parent)
+        os.close(fd)
+        write(tmp)
+        os.chmod(tmp, _file_mode(target))
+        os.replace(tmp, target)
+    except BaseException as exc:
+        if tmp is not None:
+            Path(tmp).unlink(missing_ok=True)
+        if isinstance(exc, OSError):
+            reason = exc.strerror or str(exc) or type(exc).__name__
+            raise _os_error(type(exc), exc.errno, f"cannot write {target}: {reason}"
+                            ) from None
+        raise
+    return target
+
+
 def write_json_atomic(path: str | os.PathLike[str], data: Any) -> Path:
     """Write JSON to ``path`` atomically (temporary file in the same folder, renamed).
 
@@ -348,25 +400,9 @@ def write_json_atomic(path: str | os.PathLike[str], data: Any) -> Path:
     >>> json.loads(write_json_atomic(d / "x.json", {"a": [1, 2]}).read_text())
     {'a': [1, 2]}
     """
-    target = check_output_path(path)
     text = json.dumps(data, indent=1, allow_nan=False)
-    tmp: str | None = None
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp",
-                                   dir=target.parent)
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text + "\n")
-        os.chmod(tmp, _file_mode(target))
-        os.replace(tmp, target)
-    except BaseException as exc:
-        if tmp is not None:
-            Path(tmp).unlink(missing_ok=True)
-        if isinstance(exc, OSError):
-            reason = exc.strerror or str(exc) or type(exc).__name__
-            raise _os_error(type(exc), exc.errno, f"cannot write {target}: {reason}"
-                            ) from None
-        raise
-    return target
+    return write_atomic(path, lambda tmp: Path(tmp).write_text(text + "\n",
+                                                               encoding="utf-8"))
 
 
 def _file_mode(target: Path) -> int:

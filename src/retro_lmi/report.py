@@ -74,7 +74,6 @@ import logging
 import math
 import os
 import platform
-import tempfile
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -1345,26 +1344,11 @@ def _os_error(exc: OSError, target: Path) -> OSError:
 
 
 def _write_atomic(target: Path, data: bytes) -> None:
-    """Write ``data`` to ``target`` via a temporary file in the same folder and
-    ``os.replace``; the folder must exist; errors name ``target``, never the temporary
-    file, and leave an existing file unchanged."""
-    from .io import _file_mode, check_output_path
+    """Write ``data`` to ``target`` with :func:`retro_lmi.io.write_atomic` (the folder
+    must exist; errors name ``target``; an existing file is left unchanged)."""
+    from .io import write_atomic
 
-    check_output_path(target)
-    tmp: str | None = None
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp",
-                                   dir=target.parent)
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.chmod(tmp, _file_mode(target))
-        os.replace(tmp, target)
-    except BaseException as exc:
-        if tmp is not None:
-            Path(tmp).unlink(missing_ok=True)
-        if isinstance(exc, OSError):
-            raise _os_error(exc, target) from None
-        raise
+    write_atomic(target, lambda tmp: Path(tmp).write_bytes(data))
 
 
 def write_report(report: Report, path: str | os.PathLike[str],

@@ -40,7 +40,6 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -52,7 +51,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .attacks import TIME_TOL, Attack, attack_columns, validate_attacks
 from .exceptions import InvalidOptionError
-from .io import check_gains, check_output_path
+from .io import check_gains, write_atomic
 from .observers.realize import observer
 from .system import Network
 
@@ -246,50 +245,8 @@ class SimulationResult:
 # ------------------------------------------------------------------------- files
 def _write_atomic(path: str | os.PathLike[str], suffix: str,
                   write: Callable[[str], Any]) -> Path:
-    """``write(tmp)`` to a temporary file beside ``path``, then rename it over ``path``.
-
-    On any exception the temporary file is removed and the exception propagates: a
-    file error (``OSError``) is re-raised as the same class with a message naming
-    ``path`` (not the hidden temporary file); anything else (a bug, an interrupt) is
-    re-raised unchanged. Nothing is ever reported as written that was not.
-    """
-    target = check_output_path(path)
-    tmp: str | None = None
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=suffix,
-                                   dir=target.parent)
-        os.close(fd)
-        write(tmp)
-        os.chmod(tmp, _file_mode(target))
-        os.replace(tmp, target)
-    except BaseException as exc:
-        if tmp is not None:
-            Path(tmp).unlink(missing_ok=True)
-        if isinstance(exc, OSError):
-            reason = exc.strerror or str(exc) or type(exc).__name__
-            raise _os_error(exc, f"cannot write {target}: {reason}") from exc
-        raise
-    return target
-
-
-def _os_error(exc: OSError, message: str) -> OSError:
-    """An ``OSError`` of the class of ``exc`` (same ``errno``) whose text is ``message``."""
-    try:
-        new = type(exc)(message)
-    except TypeError:  # an OSError subclass with another constructor
-        new = OSError(message)
-    new.errno = exc.errno
-    return new
-
-
-def _file_mode(target: Path) -> int:
-    """Mode of the existing target, else 0o666 less the umask (mkstemp makes 0o600)."""
-    try:
-        return target.stat().st_mode & 0o777
-    except FileNotFoundError:
-        umask = os.umask(0)
-        os.umask(umask)
-        return 0o666 & ~umask
+    """:func:`retro_lmi.io.write_atomic` (errors name ``path``; nothing half-written)."""
+    return write_atomic(path, write, suffix=suffix)
 
 
 # ------------------------------------------------------------------------- simulator
