@@ -374,3 +374,21 @@ def test_pruned_eigenvalues_keep_the_worst_sub_network():
     arg = min((s for s, a in vals.items() if round(a, 9) == top), key=lambda s: (len(s), s))
     np.testing.assert_allclose(r.worst_abscissa, vals[arg], rtol=1e-9, atol=1e-12)
     assert r.worst_subset == [net.ids[k] for k in arg] and r.verdict == "holds"
+
+
+def test_verify_budget_stops_and_is_undecided():
+    from retro_lmi.observers.designs import retrofit_design
+
+    # a star of 15: 2^14 + 14 connected sub-networks, chunks of 4096
+    net = random_network(nx.star_graph(14), order=1, coupling=0.1, seed=3)
+    H = retrofit_design(net).gains
+    t0 = time.perf_counter()
+    rep = verify_gains(net, H, method="exact", budget=0.01)
+    assert time.perf_counter() - t0 < 30
+    assert not rep.complete and rep.verdict == "undecided" and not rep.passed
+    assert 0 < rep["retrofit"].subsets_checked < 2**14 + 14
+    assert verify_gains(net, H, method="exact").verdict == "verified"
+    assert any("budget" in n for n in rep.notes)
+    assert rep.to_dict()["complete"] is False
+    with pytest.raises(InvalidOptionError, match="budget"):
+        verify_gains(net, H, budget=0)

@@ -712,6 +712,8 @@ def verify(
     backend: Annotated[str, typer.Option(help="auto | serial | processes | dask")] = "auto",
     scheduler: Annotated[str | None, typer.Option(help="Existing Dask scheduler "
                                                   "tcp://HOST:PORT.")] = None,
+    budget: Annotated[float, typer.Option(help="Seconds (> 0); past it the verification "
+                                          "stops, incomplete (exit 3).")] = 60.0,
     json_out: JsonOpt = False,
 ) -> None:
     """Verify the same gains as zero, eq. 2 (conventional) and eq. 6 (retrofit) on
@@ -726,12 +728,14 @@ def verify(
     if method not in ("auto", "exact", "brute"):
         _fail(f"--method {method!r}: use auto, exact or brute")
     _check_parallel(jobs, backend, scheduler)
+    if not (budget > 0 and math.isfinite(budget)):
+        _fail(f"--budget {budget}: must be a finite number of seconds > 0")
     net = _load_system(system, None)
     if method == "brute":
         _check_brute_size(net, verify_gains, "max_brute")
     H = rio.read_gains(gains, net)
     rep = verify_gains(net, H, method=method, jobs=jobs,  # type: ignore[arg-type]
-                       backend=backend, scheduler=scheduler)
+                       backend=backend, scheduler=scheduler, budget=budget)
     verdict = rep.verdict
     ill = rep.ill_posed_subsets
     if json_out:

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -178,6 +178,8 @@ class VerificationReport:
     notes : list of str
     ill_posed_subsets : list of list of str
         Ill-posed sub-networks (the strongly connected ones for ``exact``).
+    complete : bool
+        Every sub-network of the method was checked (False when the budget ran out).
     """
 
     results: dict[str, DesignVerification]
@@ -187,6 +189,7 @@ class VerificationReport:
     seconds: float
     notes: list[str] = field(default_factory=list)
     ill_posed_subsets: list[list[str]] = field(default_factory=list)
+    complete: bool = True
 
     def __getitem__(self, key: str) -> DesignVerification:
         return self.results[key]
@@ -196,7 +199,8 @@ class VerificationReport:
         """``"verified"``, ``"fails"`` or ``"undecided"`` for the retrofit design (or, when
         it was not verified, for every design asked for): fails when a sub-network is
         ill-posed, the error dynamics are unstable on one, or the eq. 6 structure check
-        fails; undecided when a sub-network could not be decided."""
+        fails; undecided when a sub-network could not be decided or the budget ran out
+        before every sub-network was checked."""
         designs = [self.results["retrofit"]] if "retrofit" in self.results else \
             list(self.results.values())
         if self.n_ill_posed or any(d.status == "unstable" for d in designs):
@@ -206,7 +210,7 @@ class VerificationReport:
             return FAILS
         if r is not None and not (r.retrofit_condition_max or 0.0) <= BLOCK_ZERO_RTOL:
             return FAILS
-        if any(d.status == "undecided" for d in designs):
+        if not self.complete or any(d.status == "undecided" for d in designs):
             return UNDECIDED_TEXT
         return "verified"
 
@@ -220,7 +224,8 @@ class VerificationReport:
         ``subsets_total``, ``n_ill_posed``, ``ill_posed_subsets``, ``seconds``,
         ``notes``."""
         d: dict[str, Any] = {k: v.to_dict() for k, v in self.results.items()}
-        d.update(verdict=self.verdict, method=self.method, subsets_total=self.subsets_total,
+        d.update(verdict=self.verdict, complete=self.complete, method=self.method,
+                 subsets_total=self.subsets_total,
                  n_ill_posed=self.n_ill_posed, ill_posed_subsets=self.ill_posed_subsets,
                  seconds=self.seconds, notes=self.notes)
         return d
@@ -245,6 +250,7 @@ def verify_gains(
     jobs: int = 1,
     backend: str = "auto",
     scheduler: str | None = None,
+    budget: float | None = None,
 ) -> VerificationReport:
     """Spectral abscissa of each observer's error dynamics on every sub-network.
 
@@ -266,6 +272,9 @@ def verify_gains(
     jobs, backend, scheduler
         Where the chunks run (see :mod:`retro_lmi.parallel`); results do not depend
         on it.
+    budget : float, optional
+        Seconds; the run stops after the chunk that exceeds it, and the report is then
+        incomplete (``complete`` False, verdict "undecided" unless a failure was found).
 
     Returns
     -------
@@ -308,14 +317,28 @@ def verify_gains(
     else:
         raise InvalidOptionError(f"method == {method!r}, must be auto, exact or brute")
 
+    if budget is not None and not (isinstance(budget, int | float) and budget > 0
+                                   and math.isfinite(budget)):
+        raise InvalidOptionError(f"budget == {budget!r}, must be a finite number of "
+                                 "seconds > 0")
     summaries = {d: _Summary() for d in wanted}
     theorem_err = 0.0
-    for _, part in map_chunks(network, _verify_chunk, tasks, jobs=jobs, backend=backend,
-                              scheduler=scheduler):
+    left_out: list[bool] = []
+
+    def within_budget(items: Iterable[Any]) -> Iterator[Any]:
+        for item in items:
+            if budget is not None and time.perf_counter() - t0 > budget:
+                left_out.append(True)   # a chunk remained when the budget ran out
+                return
+            yield item
+
+    for _, part in map_chunks(network, _verify_chunk, within_budget(tasks), jobs=jobs,
+                              backend=backend, scheduler=scheduler):
         sums, err = part
         theorem_err = max(theorem_err, err)
         for d in wanted:
             summaries[d].merge(sums[d])
+    complete = not left_out
     Hmats = _gain_blocks(network, Hblob)
     local = _local_bounds(network, Hmats, margin)
     full = _full_network_values(network, Hmats, local, wanted, margin, rtol)
@@ -346,12 +369,16 @@ def verify_gains(
         results[d] = res
     first = summaries[wanted[0]] if wanted else _Summary()
     notes = []
+    if not complete:
+        notes.append(f"the time budget of {budget:g} s ran out after {first.checked:,} "
+                     "sub-networks: the verification is incomplete (rerun with a larger "
+                     "--budget)")
     if first.n_ill_posed:
         notes.append(f"{first.n_ill_posed:,} ill-posed sub-networks: no observer can run "
                      "on them, so the verification fails")
     return VerificationReport(results, method, _subsets.total_subsets(network.N),
                               first.n_ill_posed, time.perf_counter() - t0, notes,
-                              [[ids[k] for k in sub] for sub in first.ill_posed])
+                              [[ids[k] for k in sub] for sub in first.ill_posed], complete)
 
 
 def _gain_blocks(network: Network, Hmats: Mapping[str, FloatArray]) -> list[FloatArray]:
