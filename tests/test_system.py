@@ -11,6 +11,7 @@ from __future__ import annotations
 import itertools
 import re
 
+import control
 import networkx as nx
 import numpy as np
 import pytest
@@ -19,6 +20,7 @@ from scipy.linalg import block_diag
 from retro_lmi.exceptions import DimensionError, IllPosedError
 from retro_lmi.generators import ill_posed_triangle, random_network
 from retro_lmi.kernels import closed_loop_batches
+from retro_lmi.subsets import all_subsets
 from retro_lmi.system import WELL_POSED_RTOL, Network, Subsystem
 
 RTOL = 1e-9
@@ -621,6 +623,130 @@ def test_acyclic_feedthrough_chain_is_well_posed_by_structure():
     assert sub.is_well_posed()
     phi = np.eye(n) - sub.Z @ sub.M
     assert np.isclose(np.linalg.det(phi), 1.0)
+
+
+def test_no_interconnection_signals_is_well_posed():
+    s = Subsystem("a", [[-2.0]], np.zeros((1, 0)), np.zeros((0, 1)), [[1.0]])
+    sub = Network([s]).subnetwork()
+    assert sub.is_well_posed()
+    np.testing.assert_array_equal(sub.A_cl, [[-2.0]])
+
+
+# ----------------------------------------------------------------------- to_statespace
+@pytest.mark.parametrize("seed", range(3))
+def test_to_statespace_dc_gain(seed):
+    rng = np.random.default_rng(5000 + seed)
+    net = _full_random_network(rng, _random_graph(rng, 3, True), [2, 1, 2], m=2)
+    for pos in ([0], [0, 2], [0, 1, 2]):
+        sub = net.subnetwork(pos)
+        ref = _hand_closed_loop(net, pos)
+        assert abs(np.linalg.det(ref["A_cl"])) > 1e-6
+        expected = -ref["C_cl"] @ np.linalg.solve(ref["A_cl"], ref["B_cl"]) + ref["D_cl"]
+        sys = sub.to_statespace()
+        assert isinstance(sys, control.StateSpace)
+        assert (sys.ninputs, sys.noutputs, sys.nstates) == (
+            expected.shape[1], expected.shape[0], ref["A_cl"].shape[0])
+        np.testing.assert_allclose(np.asarray(sys.dcgain()).reshape(expected.shape),
+                                   expected, rtol=1e-8, atol=1e-10)
+
+
+@pytest.mark.parametrize(("a", "b", "c"), [(2.0, 3.0, 0.5), (0.5, -1.0, 4.0)])
+def test_to_statespace_step_response_closed_form(a, b, c):
+    s = Subsystem("a", [[-a]], np.zeros((1, 0)), np.zeros((0, 1)), [[c]], B=[[b]])
+    sys = Network([s]).subnetwork().to_statespace()
+    T = np.linspace(0.0, 5.0, 51)
+    resp = control.step_response(sys, T=T)
+    y = np.squeeze(resp.outputs)
+    assert y.shape == T.shape
+    pick = [0, 1, 5, 10, 20, 50]  # t = 0, 0.1, 0.5, 1, 2, 5
+    T, y = T[pick], y[pick]
+    np.testing.assert_allclose(y, c * b / a * (1 - np.exp(-a * T)), rtol=1e-8, atol=1e-10)
+
+
+def test_to_statespace_without_references_adds_zero_input():
+    s = Subsystem("a", [[-1.0]], [[1.0]], [[1.0]], [[1.0]])
+    sys = Network([s]).subnetwork().to_statespace()
+    assert sys.ninputs == 1
+    np.testing.assert_array_equal(sys.B, [[0.0]])
+
+
+# ---------------------------------------------------------------------------- restrict
+@pytest.mark.parametrize("seed", range(3))
+def test_restrict_equals_subnetwork(seed):
+    rng = np.random.default_rng(6000 + seed)
+    net = _full_random_network(rng, _random_graph(rng, 5, True), [1, 2, 3, 1, 2],
+                               self_loops=True)
+    for pos in ([1], [0, 3], [1, 2, 4], [0, 1, 2, 3, 4]):
+        ids = [net.ids[k] for k in pos]
+        small = net.restrict(ids[::-1])
+        assert small.ids == tuple(ids)
+        assert set(small.couplings) == {k for k in net.couplings
+                                        if k[0] in ids and k[1] in ids}
+        ref = _hand_closed_loop(net, pos)
+        full = small.subnetwork()
+        for name in ("A_cl", "B_cl", "C_cl", "D_cl"):
+            np.testing.assert_allclose(getattr(full, name), ref[name], rtol=RTOL, atol=ATOL)
+
+
+# ------------------------------------------------------------------ kernels batch gather
+def _check_batches(net: Network, rtol_cl: float = 1e-9) -> int:
+    N = net.N
+    subsets = list(all_subsets(N))
+    seen: dict[tuple[int, ...], int] = {}
+    for batch in closed_loop_batches(net, subsets):
+        assert batch.A_cl.shape[0] == batch.rows.shape[0] == batch.rcond.shape[0]
+        for b, row in enumerate(batch.rows):
+            key = tuple(int(x) for x in row)
+            seen[key] = seen.get(key, 0) + 1
+            st = _hand_stack(net, list(key))
+            phi = np.eye(st["Z"].shape[0]) - st["Z"] @ st["M"]
+            expected_rcond = 1.0 / np.linalg.cond(phi) if phi.size else 1.0
+            np.testing.assert_allclose(batch.rcond[b], expected_rcond, rtol=1e-9, atol=1e-15)
+            assert bool(batch.well_posed[b]) is bool(expected_rcond > WELL_POSED_RTOL)
+            if batch.well_posed[b]:
+                ref = _hand_closed_loop(net, list(key))
+                np.testing.assert_allclose(batch.A_cl[b], ref["A_cl"], rtol=rtol_cl,
+                                           atol=1e-10)
+                np.testing.assert_allclose(batch.A_cl[b], net.subnetwork(key).A_cl,
+                                           rtol=rtol_cl, atol=1e-10)
+            else:
+                assert np.all(np.isnan(batch.A_cl[b]))
+    assert seen == dict.fromkeys(subsets, 1)
+    return len(seen)
+
+
+@pytest.mark.parametrize(("N", "seed"), [(4, 0), (5, 1), (6, 2), (6, 3)])
+@pytest.mark.parametrize("directed", [True, False])
+def test_closed_loop_batches_heterogeneous_with_algebraic_loops(N, seed, directed):
+    rng = np.random.default_rng(7000 + seed)
+    net = random_network(_random_graph(rng, N, directed), order=[1, 2, 3, 1, 2, 3][:N],
+                         inputs=2, outputs=2, coupling=0.5, algebraic=0.5, feedthrough=0.5,
+                         rng=rng)
+    assert net.has_algebraic_loops
+    assert _check_batches(net) == 2**N - 1
+
+
+@pytest.mark.parametrize("seed", range(2))
+def test_closed_loop_batches_without_algebraic_loops(seed):
+    rng = np.random.default_rng(7100 + seed)
+    net = random_network(_random_graph(rng, 5, True), order=[3, 1, 2, 2, 1], coupling=0.7,
+                         rng=rng)
+    assert not net.has_algebraic_loops
+    assert _check_batches(net) == 31
+    for batch in closed_loop_batches(net, list(all_subsets(5))):
+        np.testing.assert_array_equal(batch.rcond, 1.0)
+
+
+def test_closed_loop_batches_ill_posed_triangle():
+    net = ill_posed_triangle()
+    flags = {}
+    for batch in closed_loop_batches(net, list(all_subsets(3))):
+        for b, row in enumerate(batch.rows):
+            flags[tuple(int(x) for x in row)] = bool(batch.well_posed[b])
+    # det(I - Z M) on each subset, by hand: zero exactly on {s1, s2} and {s2, s3}
+    assert flags == {(0,): True, (1,): True, (2,): True, (0, 1): False, (0, 2): True,
+                     (1, 2): False, (0, 1, 2): True}
+    _check_batches(net)
 
 
 def test_closed_loop_batches_near_singular(rng):
