@@ -134,7 +134,10 @@ def test_cigre_json_summary():
     assert res.exit_code == 0, res.stderr
     d = json.loads(res.stdout)
     assert d["N"] == 5
-    assert 0 <= d["runpp_max_abs_diff_v"] < 1.0
+    # against the net as saved: the paper's model holds R1 at 230 V, the net has its
+    # transformer, so the levels differ by about a volt and the sensitivity by ~50 %
+    assert 0.5 < d["runpp_max_abs_diff_v"] < 5.0
+    assert d["validation"]["sensitivity_rel_error_fro"] > 0.2
     assert d["structural_certificate"]["holds"] is True
     assert [c["bus"] for c in d["customers"]] == [f"Bus R{k}" for k in (11, 15, 16, 17, 18)]
     assert [c["connection"] for c in d["customers"]] == [f"Bus R{k}"
@@ -171,7 +174,13 @@ def test_pandapower_json_net(files):
     vn = 12.66e3 / math.sqrt(3)
     assert math.isfinite(d["runpp_max_abs_diff_v"])
     assert d["runpp_max_abs_diff_v"] < 0.05 * vn
-    assert d["structural_certificate"]["holds"] is True
+    # the default model is the linearised AC power flow: no structural certificate
+    assert d["model"] == "ac"
+    assert d["structural_certificate"]["holds"] is False
+    assert d["validation"]["sensitivity_rel_error_fro"] < 1e-4
+    lin = json.loads(run("grid", str(files["case33"]), "--dg-buses", "6,12,17", "--json",
+                         "--model", "lindistflow").stdout)
+    assert lin["structural_certificate"]["holds"] is True
     # per-phase conversion of the case33bw loads, independently
     net = pn.case33bw()
     for c, b in zip(d["customers"], (6, 12, 17), strict=True):

@@ -141,7 +141,7 @@ def two_customer_net():
 
 
 def build_two(net, **kw):
-    args = {"root": "B0", "connections": ["B1", "B2"], "tau_s": list(TAU_2),
+    args = {"root": "B0", "connections": ["B1", "B2"], "tau_s": list(TAU_2), "model": "lindistflow",
             "kappa_var_per_v2": list(KAPPA_2), "v_ref_v": V0, "v_substation_v": V0}
     args.update(kw)
     return feeder_from_pandapower(net, ["C1", "C2"], **args)
@@ -325,7 +325,7 @@ def random_feeder(seed: int, *, n_bus: int | None = None, all_junctions_dg: bool
 
 def build_random(net, dg, tau, kappa):
     return feeder_from_pandapower(net, dg, tau_s=tau.tolist(), kappa_var_per_v2=kappa.tolist(),
-                                  v_ref_v=V0, v_substation_v=V0)
+                                  v_ref_v=V0, v_substation_v=V0, model="lindistflow")
 
 
 def _model_params(model, dg, tau, kappa):
@@ -461,7 +461,7 @@ def test_case33bw_without_dg_at_junction_is_rejected():
 def test_case33bw_closed_loop_matrix():
     """With a DG at the junction bus 5 the lumped model equals -(I + 2 K X)."""
     net = pn.case33bw()
-    model = feeder_from_pandapower(net, [5, 12, 17, 24, 29, 32], tau_s=1.0)
+    model = feeder_from_pandapower(net, [5, 12, 17, 24, 29, 32], tau_s=1.0, model="lindistflow")
     cf = ClosedForm(net, 0)
     k = np.array([c.kappa_var_per_v2 for c in model.customers])
     X = cf.X(model_bus_index(model))
@@ -548,24 +548,24 @@ def test_cigre_steady_state_closed_form(cigre):
 
 
 def test_cigre_against_runpp(cigre):
+    """The validation runs pandapower on the net as saved (the MV supply and the
+    transformer included), not on the feeder with R1 held: the paper's root-held model
+    then differs from it by about a volt, which the old root-held check hid."""
     net, model = cigre
     val = validate_against_runpp(model, net)
-    assert 0 <= val["max_abs_diff_v"] < 1.0
-    # independently: the residential feeder alone (R1..R18), slack at R1 = 230 V
-    sub = pn.create_cigre_network_lv()
-    keep = {_bus(sub, f"Bus R{k}") for k in range(1, 19)}
-    pp.toolbox.drop_buses(sub, [b for b in sub.bus.index if b not in keep])
-    assert len(sub.ext_grid) == 0 and len(sub.trafo) == 0
-    vbase = 400 / math.sqrt(3)
-    pp.create_ext_grid(sub, _bus(sub, "Bus R1"), vm_pu=V0 / vbase)
+    full = pn.create_cigre_network_lv()
     for b, q in zip(model_bus_index(model), model.q_g_nominal, strict=True):
-        pp.create_sgen(sub, b, p_mw=0.0, q_mvar=3 * q / 1e6)
-    pp.runpp(sub, calculate_voltage_angles=False, numba=False)
-    v_pp = sub.res_bus.vm_pu[model_bus_index(model)].to_numpy() * vbase
-    assert_allclose(model.v_nominal, v_pp, rtol=0, atol=1.0)
+        pp.create_sgen(full, b, p_mw=0.0, q_mvar=3 * q / 1e6)
+    pp.runpp(full, numba=False, tolerance_mva=1e-10)
+    vbase = 400 / math.sqrt(3)
+    v_pp = full.res_bus.vm_pu[model_bus_index(model)].to_numpy() * vbase
     per = val["per_customer"]
     assert_allclose([per[c.id][1] for c in model.customers], v_pp, rtol=1e-9, atol=1e-6)
     assert_allclose([per[c.id][0] for c in model.customers], model.v_nominal, rtol=1e-12)
+    assert_allclose(val["max_abs_diff_v"], np.max(np.abs(model.v_nominal - v_pp)), rtol=1e-9)
+    assert 0.5 < val["max_abs_diff_v"] < 5.0
+    # the root-held sensitivity misses the transformer's shared reactance
+    assert val["sensitivity_rel_error_fro"] > 0.2
 
 
 def test_cigre_tau_sequence():
@@ -577,7 +577,7 @@ def test_cigre_tau_sequence():
 # ============================================================ case33bw
 def test_case33bw_builds_and_holds():
     net = pn.case33bw()
-    model = feeder_from_pandapower(net, [5, 12, 17, 24, 29, 32])
+    model = feeder_from_pandapower(net, [5, 12, 17, 24, 29, 32], model="lindistflow")
     assert model.network.N == 6
     assert sorted(model.meta["dg_bus_index"].values()) == [5, 12, 17, 24, 29, 32]
     # the default rating is the load apparent power per phase, kappa at a 5 % deviation

@@ -78,6 +78,14 @@ class Customer:
         DG reactive rating [var] (informational).
     v_ref_v : float
         Nominal voltage reference ``vbar_k`` [V].
+    rho_seg, rho_branch : float
+        Voltage ratios of the segment and the branch (``v_end^2 = rho v_start^2 - ...``;
+        1 without transformers, ``1/n^2`` across an ``n:1`` transformer), with the
+        impedances referred to the segment's and the branch's far end.
+    hybrid : tuple of tuple of float, optional
+        The customer's map of its interconnection signals (4 x 6, see
+        :mod:`retro_lmi.grids.linearise`) when it is not LinDistFlow (the ``ac``
+        model); the impedances above are then informational.
     """
 
     id: str
@@ -94,6 +102,9 @@ class Customer:
     kappa_var_per_v2: float
     rating_var: float
     v_ref_v: float
+    rho_seg: float = 1.0
+    rho_branch: float = 1.0
+    hybrid: tuple[tuple[float, ...], ...] | None = None
 
     def __post_init__(self) -> None:
         for name in ("r_seg_ohm", "x_seg_ohm", "r_branch_ohm", "x_branch_ohm", "p_w",
@@ -106,21 +117,42 @@ class Customer:
                 raise BadInputError(f"customer {self.id!r}: {name} must be >= 0")
         if not (self.tau_s > 0 and self.kappa_var_per_v2 > 0):
             raise BadInputError(f"customer {self.id!r}: tau_s and kappa must be > 0")
+        if not (self.rho_seg > 0 and self.rho_branch > 0):
+            raise BadInputError(f"customer {self.id!r}: voltage ratios must be > 0")
+        if self.hybrid is not None:
+            h = np.asarray(self.hybrid, dtype=float)
+            if h.shape != (4, 6) or not np.all(np.isfinite(h)):
+                raise BadInputError(f"customer {self.id!r}: hybrid map must be a finite "
+                                    "4 x 6 matrix")
+
+    def hybrid_map(self) -> FloatArray:
+        """The 4 x 6 map ``(v'^2_k, P'_k, Q'_k, v_k^2)`` of ``(v'^2_parent, P'_children,
+        Q'_children, P_k, q_g, q_c)`` (deviations, per-phase SI)."""
+        if self.hybrid is not None:
+            return np.asarray(self.hybrid, dtype=float)
+        from .linearise import lindistflow_hybrid
+
+        return lindistflow_hybrid(self.rho_seg, self.r_seg_ohm, self.x_seg_ohm,
+                                  self.rho_branch, self.r_branch_ohm, self.x_branch_ohm)
 
 
 def _subsystem(c: Customer) -> Subsystem:
+    """Subsystem ``k`` from its hybrid map ``H`` (rows ``v'^2_k, P'_k, Q'_k, v_k^2``,
+    columns ``v'^2_parent, P'_ch, Q'_ch, P_k, q_g, q_c``):
+    ``tau q' = -q + kappa (vbar^2 - v_k^2)``, ``w = H[:3] (v, r, q)``.
+
+    In LinDistFlow (no transformer) ``A = -(1 + 2 kappa (X' + X)) / tau``,
+    ``L = kappa/tau (-1, 2R', 2X')``, ``B = kappa/tau (1, -2(R' + R), 2(X' + X))``.
+    """
     tau, kap = c.tau_s, c.kappa_var_per_v2
-    Rs, Xs, Rb, Xb = c.r_seg_ohm, c.x_seg_ohm, c.r_branch_ohm, c.x_branch_ohm
-    # q' = -(1 + 2 kappa (X'+X)) / tau q + kappa/tau (-v'^2_parent + 2R' P'_ch + 2X' Q'_ch)
-    #      + kappa/tau (vbar^2 - 2 (R' + R) P + 2 (X' + X) q_c)
-    A = [[-(1.0 + 2.0 * kap * (Xs + Xb)) / tau]]
-    L = [[-kap / tau, 2 * Rs * kap / tau, 2 * Xs * kap / tau]]
-    B = [[kap / tau, -2 * (Rs + Rb) * kap / tau, 2 * (Xs + Xb) * kap / tau]]
-    # w = (v'^2_k, P'_k, Q'_k), P'_k = P'_ch - P, Q'_k = Q'_ch - q_g + q_c,
-    # v'^2_k = v'^2_parent - 2 R' P'_k - 2 X' Q'_k
-    W = [[2 * Xs], [0.0], [-1.0]]
-    Z = [[1.0, -2 * Rs, -2 * Xs], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
-    U = [[0.0, 2 * Rs, -2 * Xs], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0]]
+    H = c.hybrid_map()
+    g = kap / tau
+    A = [[-(1.0 + kap * H[3, 4]) / tau]]
+    L = [[-g * H[3, 0], -g * H[3, 1], -g * H[3, 2]]]
+    B = [[g, -g * H[3, 3], -g * H[3, 5]]]
+    W = H[:3, 4:5]
+    Z = H[:3, 0:3]
+    U = np.column_stack([np.zeros(3), H[:3, 3], H[:3, 5]])
     return Subsystem(c.id, A, L, W, [[1.0]], B=B, Z=Z, U=U)
 
 
@@ -151,6 +183,11 @@ class FeederModel:
         Steady-state customer voltages [V].
     notes : list of str
         Modelling assumptions.
+    warnings : list of str
+        What the user should look at (for example a DG whose nominal reactive output
+        exceeds its rating).
+    meta : dict
+        ``model`` ("lindistflow" or "ac"), ``root``, ``dg_bus_index`` and more.
     """
 
     network: Network
@@ -160,6 +197,35 @@ class FeederModel:
     v_nominal: FloatArray = field(default_factory=lambda: np.zeros(0))
     notes: list[str] = field(default_factory=list)
     meta: dict[str, Any] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def kind(self) -> str:
+        """``"lindistflow"`` or ``"ac"`` (a customer with an explicit hybrid map)."""
+        return "ac" if any(c.hybrid is not None for c in self.customers) else "lindistflow"
+
+    def sensitivity(self) -> FloatArray:
+        """The model's ``S = d(v^2)/dq_g`` [V^2/var], read back from the network.
+
+        Every DG obeys ``tau q' = -q + kappa (vbar^2 - v^2)``, so the full network's
+        closed loop is ``A_cl = -T^-1 (I + K S)`` and ``S = K^-1 (-T A_cl - I)``; this is
+        how a script recovers it from the written system file (``kappa_i = tau_i
+        B_i[0, 0]``).
+        """
+        tau = np.array([c.tau_s for c in self.customers])
+        kap = np.array([c.kappa_var_per_v2 for c in self.customers])
+        a_cl = self.network.subnetwork().A_cl
+        return np.asarray((-tau[:, None] * a_cl - np.eye(len(tau))) / kap[:, None],
+                          dtype=float)
+
+    def reference_sensitivities(self) -> tuple[FloatArray, FloatArray]:
+        """``d(v^2)/dP`` and ``d(v^2)/dq_c`` (N x N) of the network, like
+        :meth:`sensitivity` (``B_cl = T^-1 K (E_vbar - d(v^2)/dr)``)."""
+        tau = np.array([c.tau_s for c in self.customers])
+        kap = np.array([c.kappa_var_per_v2 for c in self.customers])
+        b_cl = self.network.subnetwork().B_cl
+        dv = -(tau / kap)[:, None] * b_cl
+        return np.asarray(dv[:, 1::3], dtype=float), np.asarray(dv[:, 2::3], dtype=float)
 
     @property
     def ids(self) -> list[str]:
@@ -183,15 +249,20 @@ class FeederModel:
 
         For a sub-network ``I`` the disconnected subsystems' signals are held at their
         nominal values, so ``Sigma_I`` splits into islands that are feeders of their
-        own. On an island LinDistFlow gives ``v_k^2 = 2 sum_j X_kj q_g,j + ...`` with
-        ``X_kj = sum_e x_e [e on path k][e on path j]`` (the shared path reactance,
-        paths from the island's upstream cut), a positive semidefinite matrix, so the
-        island's state matrix is ``-T^{-1} (I + 2 K X) = -T^{-1} K (K^{-1} + 2 X)``:
-        a positive diagonal times a positive definite matrix, whose eigenvalues are
-        real and positive. Hence every ``A_cl(I)`` is Hurwitz. ``I - Z_I M_II`` is
-        unit triangular after ordering (voltages flow downstream, powers upstream, no
-        cycle), so every ``Sigma_I`` is well-posed. Conditions: a tree, ``tau_k > 0``,
-        ``kappa_k > 0``, reactances ``>= 0``.
+        own. On an island LinDistFlow gives ``v_k^2 = 2 sum_j S_kj q_g,j + ...``. Refer
+        every impedance through the transformers' ratios to one voltage base
+        (``b_k^2`` = the product of the ratios ``rho`` on the path of ``k``): then
+        ``S = diag(b^2) X``, ``X_kj = sum_e x_e [e on path k][e on path j]`` the shared
+        referred path reactance (the transformer's reactance, upstream of every
+        customer, included), a positive semidefinite matrix. The island's state matrix
+        is ``-T^-1 (I + K diag(b^2) 2X) = -T^-1 D (D^-1 + 2X)`` with ``D = K diag(b^2)``
+        positive diagonal and ``D^-1 + 2X`` positive definite: its eigenvalues are real
+        and negative. Hence every ``A_cl(I)`` is Hurwitz. ``I - Z_I M_II`` is unit
+        triangular after ordering (voltages flow downstream, powers upstream, no
+        cycle), so every ``Sigma_I`` is well-posed. Conditions: LinDistFlow, a tree,
+        ``tau_k > 0``, ``kappa_k > 0``, reactances ``>= 0``, ratios ``> 0``. The ``ac``
+        model has losses and charging in its maps: the argument does not apply; use
+        ``retro-lmi check`` (the general certificates and the exact check).
 
         Returns
         -------
@@ -199,38 +270,63 @@ class FeederModel:
             ``holds`` (bool), ``conditions`` (name -> bool), ``argument`` (str).
         """
         cond = {
+            "LinDistFlow model": self.kind == "lindistflow",
             "radial (tree of customers)": all(
                 c.parent is None or c.parent in self.ids for c in self.customers),
             "tau_k > 0": all(c.tau_s > 0 for c in self.customers),
             "kappa_k > 0": all(c.kappa_var_per_v2 > 0 for c in self.customers),
             "reactances >= 0": all(c.x_seg_ohm >= 0 and c.x_branch_ohm >= 0
                                    for c in self.customers),
+            "voltage ratios > 0": all(c.rho_seg > 0 and c.rho_branch > 0
+                                      for c in self.customers),
         }
         return {"holds": all(cond.values()), "conditions": cond,
-                "argument": "island state matrix -T^-1 K (K^-1 + 2 X), X = shared path "
-                            "reactance (PSD): real negative spectrum; I - Z M unit "
-                            "triangular (well-posed)"}
+                "argument": "island state matrix -T^-1 D (D^-1 + 2 X), D = K diag(b^2) "
+                            "positive diagonal, X = shared referred path reactance (PSD, "
+                            "the transformer's included): real negative spectrum; I - Z M "
+                            "unit triangular (well-posed)"}
 
     def squared_voltages(self, q_g: FloatArray, *, p_w: FloatArray | None = None,
                          qc_var: FloatArray | None = None) -> FloatArray:
-        """Absolute squared customer voltages ``v_k^2`` for DG powers ``q_g``."""
-        p = np.array([c.p_w for c in self.customers]) if p_w is None else p_w
-        qc = np.array([c.qc_var for c in self.customers]) if qc_var is None else qc_var
+        """Absolute squared customer voltages ``v_k^2`` for DG powers ``q_g``.
+
+        LinDistFlow: the customers' own injections only (add
+        ``meta["background_v2"]`` for the other loads). ``ac``: the linearisation
+        at the operating point, everything included (``background_v2`` is 0).
+        """
+        p0 = np.array([c.p_w for c in self.customers])
+        qc0 = np.array([c.qc_var for c in self.customers])
+        p = p0 if p_w is None else np.asarray(p_w, dtype=float)
+        qc = qc0 if qc_var is None else np.asarray(qc_var, dtype=float)
+        if self.kind == "ac":
+            s_p, s_qc = self.reference_sensitivities()
+            return np.asarray(self.v_nominal**2 + self.sensitivity() @ (
+                np.asarray(q_g, dtype=float) - self.q_g_nominal) + s_p @ (p - p0)
+                + s_qc @ (qc - qc0), dtype=float)
         return _customer_v2(self.customers, self.v_substation_v, p, np.asarray(q_g) - qc)
 
     def voltages_from_simulation(self, result: Any) -> FloatArray:
         """Absolute customer voltages ``(K, N)`` [V] along a simulation of the network.
 
-        Uses each subsystem's own signals, ``v_k^2 = v'^2_k + 2 R_k P_k
-        + 2 X_k (q_g,k - q_c,k)``, in deviations: ``dv_k^2 = dw_k[0] + 2 X_k dq_g,k``
-        (references ``P_k``, ``q_c,k`` at nominal), so it is also defined for
-        disconnected (islanded) subsystems.
+        Uses each subsystem's own signals, ``v_k^2 = rho_b v'^2_k + 2 R_k P_k
+        + 2 X_k (q_g,k - q_c,k)``, in deviations: ``dv_k^2 = rho_b dw_k[0] + 2 X_k
+        dq_g,k`` (references ``P_k``, ``q_c,k`` at nominal), so it is also defined for
+        disconnected (islanded) subsystems. For the ``ac`` model the same comes from the
+        hybrid map: the inputs are ``Z^-1 (w - W q)``.
         """
         w = np.asarray(result.w)
         x = np.asarray(result.x)
-        dv2 = np.column_stack([w[:, 3 * k] + 2 * c.x_branch_ohm * x[:, k]
-                               for k, c in enumerate(self.customers)])
-        return self.voltages_from_deviation(dv2)
+        cols = []
+        for k, c in enumerate(self.customers):
+            if c.hybrid is None:
+                cols.append(c.rho_branch * w[:, 3 * k] + 2 * c.x_branch_ohm * x[:, k])
+                continue
+            # v_k^2 = H[3] (v, r, q) with the inputs from the outputs: v = Z^-1 (w - W q)
+            H = c.hybrid_map()
+            a = np.linalg.solve(H[:3, 0:3].T, H[3, 0:3])
+            b = H[3, 4] - a @ H[:3, 4]
+            cols.append(w[:, 3 * k:3 * k + 3] @ a + b * x[:, k])
+        return self.voltages_from_deviation(np.column_stack(cols))
 
     def voltages_from_deviation(self, dv2: FloatArray) -> FloatArray:
         """Absolute voltages from squared-voltage deviations (``(K, N)`` or ``(N,)``)."""
@@ -264,8 +360,8 @@ def _customer_v2(customers: Sequence[Customer], v0: float, p: FloatArray,
     v2 = np.zeros(len(ids))
     for i, c in enumerate(customers):  # parents come first (ordered)
         up = v0**2 if c.parent is None else vp2[idx[c.parent]]
-        vp2[i] = up - 2 * (c.r_seg_ohm * P[i] + c.x_seg_ohm * Q[i])
-        v2[i] = vp2[i] + 2 * (c.r_branch_ohm * p[i] + c.x_branch_ohm * qnet[i])
+        vp2[i] = c.rho_seg * up - 2 * (c.r_seg_ohm * P[i] + c.x_seg_ohm * Q[i])
+        v2[i] = c.rho_branch * vp2[i] + 2 * (c.r_branch_ohm * p[i] + c.x_branch_ohm * qnet[i])
     return v2
 
 

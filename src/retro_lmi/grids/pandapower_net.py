@@ -1,31 +1,79 @@
-"""Build the paper's inverter network from a radial pandapower net.
+"""Build the paper's inverter network from a pandapower net as it is saved.
 
 Units: pandapower gives three-phase powers in MW / Mvar and bus voltages in p.u. of the
 line-to-line ``vn_kv``; the model is per phase (``P_phase = 1e6 * p_mw / 3`` W, phase
 voltage ``1000 * vn_kv / sqrt(3)`` V per p.u., i.e. 230.94 V on a 0.4 kV bus).
 
-Only lines are followed from the root (transformers are left out: the root bus is held
-at the substation voltage). Loads on DG buses are the customers' loads; loads on other
-feeder buses shift the operating point (a constant squared-voltage offset per
-customer) but not the deviation dynamics.
+The network is the one pandapower's power flow solves (:mod:`.operation`): the supply
+(``ext_grid``) is the root, transformers and switches as pandapower models them, other
+generation kept. Each customer's map of the paper's interconnection signals comes from
+pandapower's bus-branch model (:mod:`.linearise`): LinDistFlow with the transformers'
+ratios (``model="lindistflow"``, the paper's model), or the AC power flow linearised at
+the operating point (``model="ac"``, the default: it matches ``runpp``, see
+:func:`validate_against_runpp`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
-import networkx as nx
 import numpy as np
+from numpy.typing import NDArray
 
 from ..exceptions import BadInputError
-from .lindistflow import Customer, FeederModel, build_feeder_model, sweep_voltages
+from ..system import Network
+from .lindistflow import (
+    Customer,
+    FeederModel,
+    _couplings,
+    _customer_v2,
+    _subsystem,
+    build_feeder_model,
+)
+from .linearise import (
+    _branch_stamps,
+    ac_hybrid,
+    lindistflow_path,
+    power_base,
+    territories,
+    to_si,
+    voltage_bases,
+)
+from .operation import (
+    PpcTree,
+    bus_name,
+    element_label,
+    operated_net,
+    ppc_bus_names,
+    ppc_tree,
+    supply_component,
+    transformer_lv_impedance,
+)
 
 __all__ = ["cigre_lv_five", "feeder_from_pandapower", "validate_against_runpp"]
 
+FloatArray = NDArray[np.float64]
+
 CIGRE_CUSTOMERS = ("Bus R11", "Bus R15", "Bus R16", "Bus R17", "Bus R18")
 CIGRE_CONNECTIONS = ("Bus R3", "Bus R4", "Bus R6", "Bus R9", "Bus R10")
+
+
+def pp_create_sgen(net: Any, bus: int, **kw: Any) -> int:
+    """``pandapower.create_sgen`` (imported on use)."""
+    import pandapower as pp
+
+    return int(pp.create_sgen(net, int(bus), **kw))
+
+
+def pp_create_ext_grid(net: Any, bus: int, **kw: Any) -> int:
+    """``pandapower.create_ext_grid`` (imported on use)."""
+    import pandapower as pp
+
+    return int(pp.create_ext_grid(net, int(bus), **kw))
 
 
 def _bus_index(net: Any, key: str | int) -> int:
@@ -41,60 +89,57 @@ def _bus_index(net: Any, key: str | int) -> int:
     return int(hits[0])
 
 
-def _bus_name(net: Any, b: int) -> str:
-    name = net.bus.name.get(b)
-    if name is None or (isinstance(name, float) and math.isnan(name)) or name == "":
-        return f"bus {b}"
-    return str(name)
-
-
-def _line_graph(net: Any) -> nx.Graph:
-    g = nx.Graph()
-    g.add_nodes_from(int(b) for b in net.bus.index)
-    for _, ln in net.line.iterrows():
-        if not bool(ln.get("in_service", True)):
-            continue
-        a, b = int(ln.from_bus), int(ln.to_bus)
-        par = float(ln.get("parallel", 1) or 1)
-        r = float(ln.r_ohm_per_km) * float(ln.length_km) / par
-        x = float(ln.x_ohm_per_km) * float(ln.length_km) / par
-        if g.has_edge(a, b):
-            raise BadInputError(f"lines in parallel between {_bus_name(net, a)} and "
-                                f"{_bus_name(net, b)}: the net is not radial")
-        g.add_edge(a, b, r=r, x=x)
-    return g
-
-
-def _feeder_tree(net: Any, root: int) -> nx.Graph:
-    g = _line_graph(net)
-    comp = g.subgraph(nx.node_connected_component(g, root)).copy()
-    if not nx.is_tree(comp):
-        cyc = nx.find_cycle(comp)
-        raise BadInputError(f"the feeder rooted at {_bus_name(net, root)} is not radial: lines "
-                            f"form a loop through {_bus_name(net, cyc[0][0])}")
-    return comp
-
-
-def _path_z(tree: nx.Graph, path: Sequence[int]) -> tuple[float, float]:
-    r = sum(tree.edges[a, b]["r"] for a, b in zip(path[:-1], path[1:], strict=True))
-    x = sum(tree.edges[a, b]["x"] for a, b in zip(path[:-1], path[1:], strict=True))
-    return float(r), float(x)
-
-
-def _loads_per_phase(net: Any) -> dict[int, complex]:
-    out: dict[int, complex] = {}
-    for _, ld in net.load.iterrows():
-        if not bool(ld.get("in_service", True)):
-            continue
-        sc = float(ld.get("scaling", 1.0))
-        s = complex(float(ld.p_mw), float(ld.q_mvar)) * sc * 1e6 / 3.0
-        out[int(ld.bus)] = out.get(int(ld.bus), 0) + s
-    return out
+def _dg_set(op: Any, dg_buses: Sequence[str | int] | None,
+            dg_params: Sequence[Mapping[str, Any]] | None, dg_from_sgen: bool,
+            notes: list[str]) -> tuple[list[int], dict[str, list[Any]]]:
+    """The DG buses and the per-DG values given by a parameter file or the sgen table."""
+    work = op.net
+    given: dict[str, list[Any]] = {}
+    if dg_params is not None:
+        if dg_buses or dg_from_sgen:
+            raise BadInputError("give the DG buses once: a DG parameter file, --dg-buses or "
+                                "--dg-from-sgen")
+        rows = list(dg_params)
+        dgs = [_bus_index(work, r["bus"]) for r in rows]
+        for key in ("id", "tau_s", "kappa_var_per_v2", "rating_var", "p_w", "v_ref_v"):
+            if any(key in r for r in rows):
+                given[key] = [r.get(key) for r in rows]
+        return dgs, given
+    if dg_from_sgen:
+        if dg_buses:
+            raise BadInputError("give the DG buses once: --dg-buses or --dg-from-sgen")
+        sg = work.sgen[work.sgen.in_service.astype(bool)] if len(work.sgen) else work.sgen
+        if not len(sg):
+            raise BadInputError("--dg-from-sgen: the net has no in-service sgen")
+        by_bus: dict[int, list[int]] = {}
+        for idx, row in sg.iterrows():
+            by_bus.setdefault(int(row.bus), []).append(int(idx))
+        dgs = sorted(by_bus)
+        p, rating = [], []
+        for b in dgs:
+            rows = work.sgen.loc[by_bus[b]]
+            sc = rows.scaling.astype(float) if "scaling" in rows.columns else 1.0
+            p.append(float((rows.p_mw.astype(float) * sc).sum()) * 1e6 / 3)
+            sn = rows.sn_mva.astype(float) if "sn_mva" in rows.columns else None
+            if sn is not None and np.all(np.isfinite(sn.to_numpy())) and float(sn.sum()) > 0:
+                rating.append(float(sn.sum()) * 1e6 / 3)
+            else:
+                rating.append(max(abs(p[-1]), 1e-9))
+            work.sgen.loc[by_bus[b], "in_service"] = False
+        given["p_w"] = p
+        given["rating_var"] = rating
+        notes.append(f"DGs at the {len(dgs)} buses of the in-service sgens (--dg-from-sgen): "
+                     "their active power kept, their reactive power given to the droop, "
+                     "rating = sgen sn_mva per phase (|P| where sn_mva is missing)")
+        return dgs, given
+    if not dg_buses:
+        raise BadInputError("at least one DG bus is needed")
+    return [_bus_index(work, b) for b in dg_buses], given
 
 
 def feeder_from_pandapower(
     net: Any,
-    dg_buses: Sequence[str | int],
+    dg_buses: Sequence[str | int] | None = None,
     *,
     root: str | int | None = None,
     connections: Sequence[str | int] | None = None,
@@ -102,204 +147,454 @@ def feeder_from_pandapower(
     tau_s: float | Sequence[float] = 1.0,
     rating_var: float | Sequence[float] | None = None,
     kappa_var_per_v2: float | Sequence[float] | None = None,
-    v_ref_v: float | None = None,
+    p_dg_w: float | Sequence[float] | None = None,
+    v_ref_v: float | Sequence[float] | None = None,
     v_substation_v: float | None = None,
     deviation_at_rating: float = 0.05,
     name: str | None = None,
+    model: str = "ac",
+    dg_from_sgen: bool = False,
+    asymmetric: str = "refuse",
+    dg_params: Sequence[Mapping[str, Any]] | None = None,
 ) -> FeederModel:
-    """The paper's inverter network on a radial pandapower feeder.
+    """The paper's inverter network on a pandapower net as it is saved.
+
+    The whole path from the supply is modelled: the ``ext_grid`` is the root, the
+    transformers on the way are pandapower's own (impedance and ratio from
+    ``vk_percent``, ``vkr_percent``, ``sn_mva`` and the tap position, three-winding
+    ones as pandapower's star), switches are applied as pandapower applies them
+    (``pandapower.topology``: open line switches cut, closed bus-bus switches fuse),
+    and the other loads and generation (``sgen``, ``gen``) stay at their set-points in
+    the operating point. Every DG ``k`` obeys ``tau_k q_k' = -q_k + kappa_k (vbar_k^2 -
+    v_k^2)`` with ``v_k`` its bus's phase voltage.
 
     Parameters
     ----------
     net : pandapower net
-    dg_buses : sequence of bus names or indices
-        Customers with a DG inverter, in the order of the subsystems.
+        Not changed (a working copy is used).
+    dg_buses : sequence of bus names or indices, optional
+        Customers with a DG inverter (or ``dg_params``, or ``dg_from_sgen``).
     root : bus name or index, optional
-        Substation bus (default: the bus of the first ext_grid).
+        Hold this bus at a fixed voltage instead of modelling the supply (the paper's
+        convention: what is upstream of the root, its transformer included, is left
+        out). Default: the ``ext_grid`` supplying the DG buses.
     connections : sequence of bus names or indices, optional
-        Connection point of each customer on the feeder (default: the deepest bus on
-        the customer's path from the root that another customer's path shares, or the
-        customer bus itself when it lies on another customer's path).
+        Connection point of each customer (default: the deepest bus of its supply path
+        that another customer's path shares, or the DG bus itself when it lies on
+        another customer's path).
     ids : sequence of str, optional
-        Subsystem ids (default ``dg1, dg2, ...``).
-    tau_s : float or sequence
-        Inverter time constants (default 1 s).
-    rating_var : float or sequence, optional
-        DG reactive ratings per phase [var] (default: the customer's load apparent power
-        per phase).
-    kappa_var_per_v2 : float or sequence, optional
-        Droop gains (default ``rating / (2 v_ref * deviation_at_rating * v_ref)``: rated
-        output at a ``deviation_at_rating`` voltage deviation).
-    v_ref_v, v_substation_v : float, optional
-        Voltage reference and substation voltage (phase, V); default the root bus's
-        nominal phase voltage ``1000 vn_kv / sqrt(3)``.
+        Subsystem ids (default ``dg1, dg2, ...`` in the order of the DG buses).
+    tau_s, rating_var, kappa_var_per_v2, p_dg_w, v_ref_v : float or sequence, optional
+        Inverter time constants [s]; reactive ratings per phase [var] (default: the
+        customer's load apparent power per phase); droop gains [var/V^2] (default
+        ``rating / (2 v_ref * deviation_at_rating * v_ref)``); DG active power per
+        phase [W] (default 0); voltage references [V] (default the DG bus's nominal
+        phase voltage).
+    v_substation_v : float, optional
+        Voltage of a given ``root`` [V] (default its nominal phase voltage); with the
+        ``ext_grid`` as root, its ``vm_pu`` as saved.
     deviation_at_rating : float
-        See ``kappa_var_per_v2``.
     name : str, optional
+    model : {"ac", "lindistflow"}
+        ``ac``: the AC power flow linearised at the operating point (default; it matches
+        pandapower's power flow, see ``validate_against_runpp``); ``lindistflow``: the
+        paper's LinDistFlow (losses neglected), with transformer ratios.
+    dg_from_sgen : bool
+        Put the DGs at the in-service ``sgen`` buses (their active power kept, their
+        reactive power given to the droop).
+    asymmetric : {"refuse", "average"}
+        Asymmetric loads/sgens: refuse, or replace each by its balanced sum (noted).
+    dg_params : sequence of dict, optional
+        Per-DG parameters (see :func:`retro_lmi.grids.params.read_dg_params`).
 
     Returns
     -------
     FeederModel
+        ``notes`` say what was modelled and how, ``warnings`` what to look at (a DG
+        whose nominal reactive output exceeds its rating).
 
     Raises
     ------
     BadInputError
-        Unknown buses, a net that is not radial, a DG bus that is not on the feeder,
-        a connection point that is not on the customer's path, or a layout the paper's
-        lumped model cannot represent: every line must belong to one customer's
-        segment (carrying that customer and those below it) or branch (carrying that
-        customer only), so the DG paths may branch only at connection points.
+        Unknown buses, elements the model cannot represent, asymmetric elements, a net
+        meshed in operation, a DG bus with no path to the supply, a layout the lumped
+        model cannot represent (every line must belong to one customer's segment or
+        branch), a power flow that does not converge. Each message names the element.
 
     Notes
     -----
-    The subsystems are ordered from the substation outwards (parents before
-    children), which can differ from the order of ``dg_buses``; ``ids`` are assigned in
-    the order of ``dg_buses`` and ``model.meta["dg_bus_index"]`` maps ids to buses.
+    The subsystems are ordered from the supply outwards (parents before children),
+    which can differ from the order of ``dg_buses``; ``ids`` are assigned in the order
+    of ``dg_buses`` and ``model.meta["dg_bus_index"]`` maps ids to buses.
     """
-    if not dg_buses:
-        raise BadInputError("at least one DG bus is needed")
-    if root is None:
-        if len(net.ext_grid) == 0:
-            raise BadInputError("the net has no ext_grid: give root=")
-        r = int(net.ext_grid.bus.iloc[0])
-    else:
-        r = _bus_index(net, root)
-    tree = _feeder_tree(net, r)
-    v_nom = float(net.bus.vn_kv[r]) * 1000 / math.sqrt(3)
-    v_ref_v = v_nom if v_ref_v is None else float(v_ref_v)
-    v_substation_v = v_nom if v_substation_v is None else float(v_substation_v)
-    dgs = [_bus_index(net, b) for b in dg_buses]
+    if model not in ("ac", "lindistflow"):
+        raise BadInputError(f"model must be 'ac' or 'lindistflow', not {model!r}")
+    op = operated_net(net, asymmetric=asymmetric)
+    work = op.net
+    notes = list(op.notes)
+    dgs, given = _dg_set(op, dg_buses, dg_params, dg_from_sgen, notes)
     if len(set(dgs)) != len(dgs):
         raise BadInputError("a DG bus is given twice")
-    for b in dgs:
-        if b not in tree:
-            raise BadInputError(f"DG bus {_bus_name(net, b)} is not on the feeder rooted at "
-                                f"{_bus_name(net, r)} (no line path)")
-        if b == r:
-            raise BadInputError(f"DG bus {_bus_name(net, b)} is the substation bus")
-    paths = {b: nx.shortest_path(tree, r, b) for b in dgs}
-    if connections is not None:
-        if len(connections) != len(dgs):
-            raise BadInputError(f"connections: expected {len(dgs)} buses, got {len(connections)}")
-        conn = [_bus_index(net, c) for c in connections]
-        for b, c in zip(dgs, conn, strict=True):
-            if c not in paths[b]:
-                raise BadInputError(f"connection point {_bus_name(net, c)} is not on the path "
-                                    f"from {_bus_name(net, r)} to {_bus_name(net, b)}")
-    else:
-        conn = []
-        for b in dgs:
-            others = [set(paths[o]) for o in dgs if o != b]
-            shared = [v for v in paths[b] if any(v in s for s in others)]
-            conn.append(shared[-1] if shared else paths[b][1])
+    nodes = [op.node(b) for b in dgs]
+    if len(set(nodes)) != len(nodes):
+        raise BadInputError("two DG buses are joined by closed bus-bus switches (one bus "
+                            "in operation): give one of them")
     n = len(dgs)
-    names = list(ids) if ids is not None else [f"dg{k + 1}" for k in range(n)]
+    ids = given.get("id") if ids is None and "id" in given else ids
+    names = [str(i) if i is not None else f"dg{k + 1}" for k, i in enumerate(ids)] \
+        if ids is not None else [f"dg{k + 1}" for k in range(n)]
     if len(names) != n or len(set(names)) != n:
         raise BadInputError("ids must be unique, one per DG bus")
-    depth = {c: len(nx.shortest_path(tree, r, c)) for c in conn}
-    order = sorted(range(n), key=lambda k: (depth[conn[k]], k))
-    loads = _loads_per_phase(net)
-    vec = _per_customer(tau_s, n, "tau_s")
-    s_load = [abs(loads.get(b, 0)) for b in dgs]
-    rating = _per_customer(rating_var, n, "rating_var") if rating_var is not None else s_load
-    if kappa_var_per_v2 is not None:
+    r_given = root is not None
+    r, _ = supply_component(op, dgs, None if root is None else _bus_index(work, root))
+    for b in dgs:
+        if op.node(b) == op.node(r):
+            raise BadInputError(f"DG bus {bus_name(work, b)} is the substation bus")
+    grids = work.ext_grid[work.ext_grid.in_service.astype(bool)]
+    v_base_root = float(work.bus.vn_kv[r]) * 1000 / math.sqrt(3)
+    if r_given:
+        v_sub = v_base_root if v_substation_v is None else float(v_substation_v)
+        work.ext_grid["in_service"] = False
+        pp_create_ext_grid(work, r, vm_pu=v_sub / v_base_root)
+        notes.append(f"root {bus_name(work, r)} held at {v_sub:g} V (what is upstream of "
+                     "it, its transformer included, is left out)")
+    else:
+        eg_idx = grids.index[grids.bus.map(op.node) == op.node(r)][0]
+        if v_substation_v is not None:
+            work.ext_grid.loc[eg_idx, "vm_pu"] = float(v_substation_v) / v_base_root
+        vm = float(work.ext_grid.vm_pu[eg_idx])
+        v_sub = vm * v_base_root
+        notes.append(f"supply: ext_grid at {bus_name(work, r)}, {vm:g} p.u. ({v_sub:.2f} V "
+                     "phase" + (", given" if v_substation_v is not None else "")
+                     + "); the whole path from it is modelled")
+    _check_generators(work, dgs, model, notes)
+    # per-DG parameters
+    vec_tau = _pick(given, "tau_s", tau_s, n)
+    p_dg = _pick(given, "p_w", 0.0 if p_dg_w is None else p_dg_w, n)
+    vbase_dg = [float(work.bus.vn_kv[b]) * 1000 / math.sqrt(3) for b in dgs]
+    if r_given and v_ref_v is None and "v_ref_v" not in given:
+        vref = [v_sub if abs(vb - v_base_root) < 1e-9 * vb else vb for vb in vbase_dg]
+    else:
+        vref = _pick(given, "v_ref_v", vbase_dg if v_ref_v is None else v_ref_v, n)
+    loads = _loads_per_phase(work, op)
+    s_load = [abs(loads.get(op.node(b), 0)) for b in dgs]
+    rating = _pick(given, "rating_var", s_load if rating_var is None else rating_var, n)
+    kap_given = given.get("kappa_var_per_v2")
+    if kappa_var_per_v2 is not None and kap_given is None:
         kap = _per_customer(kappa_var_per_v2, n, "kappa_var_per_v2")
     else:
-        dv2 = 2 * v_ref_v * (deviation_at_rating * v_ref_v)
-        kap = [rt / dv2 for rt in rating]
+        kap = [(float(kap_given[k]) if kap_given is not None and kap_given[k] is not None
+                else rating[k] / (2 * vref[k] * deviation_at_rating * vref[k]))
+               for k in range(n)]
+    for k, b in enumerate(dgs):
+        if not kap[k] > 0:
+            raise BadInputError(f"customer at {bus_name(work, b)}: droop gain must be > 0 "
+                                "(a DG without load gets no default rating: give rating_var "
+                                "or kappa_var_per_v2, e.g. in --dg-params)")
+    # the DGs as sgens, q = 0 for now; the power flow builds pandapower's ppc
+    dg_sgen = [pp_create_sgen(work, b, p_mw=3 * p_dg[k] / 1e6, q_mvar=0.0,
+                              name=f"retro_lmi DG {names[k]}") for k, b in enumerate(dgs)]
+    _runpp(work, "the net with the DGs at q = 0")
+    tree = ppc_tree(work, r)
+    lay = _layout(work, tree, dgs, connections)
+    vb2 = voltage_bases(tree) ** 2
+    s_pu = power_base(tree)
     customers: list[Customer] = []
+    for k in lay.order:
+        u, c, d = lay.u[k], lay.conn[k], lay.d[k]
+        rs, r_s, x_s = lindistflow_path(tree, u, c)
+        rb, r_b, x_b = lindistflow_path(tree, c, d)
+        ld = loads.get(op.node(dgs[k]), 0)
+        parent = lay.parent[k]
+        customers.append(Customer(
+            names[k], bus_name(work, dgs[k]), lay.names[c],
+            None if parent is None else names[parent],
+            r_s * vb2[c] / s_pu, x_s * vb2[c] / s_pu, r_b * vb2[d] / s_pu, x_b * vb2[d] / s_pu,
+            p_dg[k] - ld.real, ld.imag, float(vec_tau[k]), float(kap[k]), float(rating[k]),
+            float(vref[k]), rho_seg=rs * vb2[c] / vb2[u], rho_branch=rb * vb2[d] / vb2[c]))
+    notes += _element_notes(work, tree, lay, model)
+    dg_index = {names[k]: dgs[k] for k in range(n)}
+    if model == "lindistflow":
+        v2_full = _lindistflow_sweep(tree, v_sub**2 / vb2[tree.root])
+        d_order = [lay.d[k] for k in lay.order]
+        p = np.array([c.p_w for c in customers])
+        qc = np.array([c.qc_var for c in customers])
+        bg = v2_full[d_order] * vb2[d_order] - _customer_v2(customers, v_sub, p, -qc)
+        fm = build_feeder_model(customers, v_substation_v=v_sub,
+                                name=name or "pandapower feeder", notes=notes,
+                                background_v2=bg.tolist())
+    else:
+        fm = _ac_model(work, tree, lay, customers, dg_sgen, v_sub, name, notes)
+    fm.meta.update({"model": model, "root": bus_name(work, r), "root_index": r,
+                    "root_held": r_given, "dg_buses": [c.bus for c in customers],
+                    "dg_bus_index": dg_index, "asymmetric": asymmetric,
+                    "replaced_sgens": _replaced_sgens(net, work),
+                    "p_dg_w": {names[k]: float(p_dg[k]) for k in range(n)},
+                    "background_loads": {}})
+    fm.warnings += _rating_warnings(fm)
+    return fm
+
+
+def _replaced_sgens(net: Any, work: Any) -> list[int]:
+    """sgens of the user's net that the working copy switched off (they became DGs)."""
+    if not len(net.sgen):
+        return []
+    was = net.sgen.in_service.astype(bool)
+    now = work.sgen.in_service.reindex(net.sgen.index).astype(bool)
+    return [int(i) for i in net.sgen.index[was & ~now]]
+
+
+def _rating_warnings(fm: FeederModel) -> list[str]:
+    out = []
+    for c, q in zip(fm.customers, fm.q_g_nominal, strict=True):
+        if c.rating_var > 0 and abs(q) > c.rating_var:
+            out.append(f"{c.id} at {c.bus}: nominal reactive output {q:.1f} var per phase is "
+                       f"{abs(q) / c.rating_var:.2f} x its rating {c.rating_var:.1f} var: the "
+                       "inverter would saturate; raise rating_var or lower kappa "
+                       "(--dg-params)")
+    return out
+
+
+def _pick(given: Mapping[str, list[Any]], key: str, default: Any, n: int) -> list[float]:
+    base = _per_customer(default, n, key)
+    vals = given.get(key)
+    if vals is None:
+        return base
+    return [float(v) if v is not None else base[k] for k, v in enumerate(vals)]
+
+
+def _check_generators(work: Any, dgs: Sequence[int], model: str, notes: list[str]) -> None:
+    if len(work.gen):
+        live = work.gen[work.gen.in_service.astype(bool)]
+        for idx, g in live.iterrows():
+            if int(g.bus) in dgs:
+                raise BadInputError(f"{element_label(work, 'gen', int(idx))} holds the voltage "
+                                    "of a DG bus: a droop DG there has no effect; choose "
+                                    "another bus or set the gen out of service")
+        if len(live) and model == "lindistflow":
+            idx = int(live.index[0])
+            raise BadInputError(f"{element_label(work, 'gen', idx)} holds its bus voltage, "
+                                "which LinDistFlow cannot represent: use --model ac")
+        if len(live):
+            notes.append(f"{len(live)} gen(s) hold their bus voltage at vm_pu (PV buses of "
+                         "the power flow)")
+    if len(work.sgen):
+        live = work.sgen[work.sgen.in_service.astype(bool)]
+        if len(live):
+            p = float((live.p_mw * live.get("scaling", 1.0)).sum())
+            q = float((live.q_mvar * live.get("scaling", 1.0)).sum())
+            notes.append(f"{len(live)} sgen(s) kept at their set-points in the operating "
+                         f"point ({p:.4g} MW, {q:.4g} Mvar in total, three-phase)")
+
+
+def _runpp(work: Any, what: str) -> None:
+    import pandapower as pp
+
+    try:
+        pp.runpp(work, numba=False, tolerance_mva=1e-10, max_iteration=50)
+    except pp.LoadflowNotConverged:
+        raise BadInputError(f"pandapower's power flow of {what} did not converge; check the "
+                            "loads and the DG parameters") from None
+
+
+def _loads_per_phase(work: Any, op: Any) -> dict[int, complex]:
+    out: dict[int, complex] = {}
+    for _, ld in work.load.iterrows():
+        if not bool(ld.get("in_service", True)):
+            continue
+        sc = float(ld.get("scaling", 1.0))
+        s = complex(float(ld.p_mw), float(ld.q_mvar)) * sc * 1e6 / 3.0
+        b = op.node(int(ld.bus))
+        out[b] = out.get(b, 0) + s
+    return out
+
+
+def _lindistflow_sweep(tree: PpcTree, v2_root: float) -> FloatArray:
+    """Squared voltages [p.u.] of every ppc bus of the tree in LinDistFlow (all loads,
+    sgens and shunts at 1 p.u.; transformer ratios included)."""
+    from pandapower.pypower.idx_brch import BR_R, BR_X, F_BUS, TAP
+    from pandapower.pypower.idx_bus import BS, GS, PD, QD
+
+    bus, br = tree.ppc["bus"], tree.ppc["branch"]
+    base = float(tree.ppc["baseMVA"])
+    P = (bus[:, PD].real + bus[:, GS].real) / base
+    Q = (bus[:, QD].real - bus[:, BS].real) / base
+    for b in reversed(tree.order[1:]):
+        P[tree.parent[b]] += P[b]
+        Q[tree.parent[b]] += Q[b]
+    v2 = np.zeros(bus.shape[0])
+    v2[tree.root] = v2_root
+    for b in tree.order[1:]:
+        up, row = tree.parent[b], tree.branch_of[b]
+        t = float(br[row, TAP].real) or 1.0
+        alpha, beta = (1 / t**2, 1.0) if int(br[row, F_BUS].real) == up else (t**2, t**2)
+        v2[b] = alpha * v2[up] - 2 * beta * (br[row, BR_R].real * P[b] + br[row, BR_X].real * Q[b])
+    return v2
+
+
+@dataclass
+class _Layout:
+    order: list[int]
+    parent: dict[int, int | None]
+    u: dict[int, int]
+    conn: list[int]
+    d: list[int]
+    names: dict[int, str]
+
+
+def _layout(work: Any, tree: PpcTree, dgs: Sequence[int],
+            connections: Sequence[str | int] | None) -> _Layout:
+    """Connection points, the customer tree, and the lumping check (on ppc buses)."""
+    names = ppc_bus_names(work, tree)
+    root = tree.root
+    d = [tree.ppc_bus(b) for b in dgs]
+    for k, b in enumerate(d):
+        if b != root and b not in tree.parent:
+            raise BadInputError(f"DG bus {bus_name(work, dgs[k])} is not on the feeder "
+                                f"supplied from {names.get(root, root)} (no path in "
+                                "pandapower's model)")
+    paths = {k: tree.path(root, d[k]) for k in range(len(d))}
+    if connections is not None:
+        if len(connections) != len(dgs):
+            raise BadInputError(f"connections: expected {len(dgs)} buses, got "
+                                f"{len(connections)}")
+        conn = [tree.ppc_bus(_bus_index(work, c)) for c in connections]
+        for k, c in enumerate(conn):
+            if c not in paths[k]:
+                raise BadInputError(f"connection point {names.get(c, c)} is not on the path "
+                                    f"from {names.get(root, root)} to {bus_name(work, dgs[k])}")
+    else:
+        conn = []
+        for k in range(len(d)):
+            others = [set(paths[o]) for o in range(len(d)) if o != k]
+            shared = [v for v in paths[k] if any(v in s for s in others)]
+            conn.append(shared[-1] if shared else paths[k][1])
+    depth = {k: len(tree.path(root, conn[k])) for k in range(len(d))}
+    order = sorted(range(len(d)), key=lambda k: (depth[k], k))
+    parent: dict[int, int | None] = {}
     placed: list[int] = []
-    parents: dict[int, int | None] = {}
-    lines_of: dict[int, tuple[list[int], list[int]]] = {}
     for k in order:
-        cpath = nx.shortest_path(tree, r, conn[k])
-        parent = None
-        best = -1
+        cpath = set(tree.path(root, conn[k]))
+        best, par = -1, None
         for j in placed:
-            if conn[j] in cpath and depth[conn[j]] > best:
-                parent, best = j, depth[conn[j]]
-        start = r if parent is None else conn[parent]
-        seg = nx.shortest_path(tree, start, conn[k])
-        br = nx.shortest_path(tree, conn[k], dgs[k])
-        rs, xs = _path_z(tree, seg)
-        rb, xb = _path_z(tree, br)
-        ld = loads.get(dgs[k], 0)
-        if kap[k] <= 0:
-            raise BadInputError(f"customer at {_bus_name(net, dgs[k])}: droop gain must be > 0 "
-                                "(a DG without load gets no default rating: give rating_var)")
-        customers.append(Customer(names[k], _bus_name(net, dgs[k]), _bus_name(net, conn[k]),
-                                  None if parent is None else names[parent], rs, xs, rb, xb,
-                                  -ld.real, ld.imag, float(vec[k]), float(kap[k]),
-                                  float(rating[k]), float(v_ref_v)))
+            if conn[j] in cpath and depth[j] > best:
+                par, best = j, depth[j]
+        parent[k] = par
         placed.append(k)
-        parents[k] = parent
-        lines_of[k] = (seg, br)
-    _check_lumping(net, tree, r, dgs, parents, lines_of)
-    # loads that are not customers: a constant offset of each customer's v^2
-    other: dict[Any, complex] = {b: -s for b, s in loads.items()
-                                 if b in tree and b not in dgs and b != r}
-    bg: list[float] = [0.0] * n
-    if other:
-        lines = [(a, b, d["r"], d["x"]) for a, b, d in tree.edges(data=True)]
-        v = sweep_voltages(list(tree.nodes), lines, r, v_substation_v, other)
-        bg = [float(v[dgs[k]] ** 2 - v_substation_v**2) for k in order]
-    notes = [
-        f"root {_bus_name(net, r)} held at {v_substation_v:g} V (transformers left out)",
-        "per-phase quantities: P = 1e6 p_mw / 3, Q = 1e6 q_mvar / 3",
-        "LinDistFlow (losses neglected); deviation model around the nominal operating point",
-        f"DG reactive rating = {'given' if rating_var is not None else 'load apparent power'}"
-        f" per phase; kappa = rating / (2 * {v_ref_v:g} V * {deviation_at_rating * v_ref_v:g} "
-        "V) unless given; DG active power 0",
-    ]
-    model = build_feeder_model(customers, v_substation_v=v_substation_v,
-                               name=name or "pandapower feeder", notes=notes, background_v2=bg)
-    model.meta.update({"root": _bus_name(net, r), "root_index": r,
-                       "dg_buses": [c.bus for c in customers],
-                       "dg_bus_index": {names[k]: dgs[k] for k in range(n)},
-                       "background_loads": {_bus_name(net, b): [-s.real, -s.imag]
-                                            for b, s in other.items()}})
-    return model
+    u = {k: root if parent[k] is None else conn[parent[k]] for k in order}  # type: ignore[index]
+    lay = _Layout(order, parent, u, conn, d, names)
+    _check_lumping(work, tree, lay, dgs)
+    return lay
 
 
-def _check_lumping(net: Any, tree: nx.Graph, root: int, dgs: Sequence[int],
-                   parents: dict[int, int | None],
-                   lines_of: dict[int, tuple[list[int], list[int]]]) -> None:
-    """Every line must carry exactly what the paper's model says it carries.
+def _check_lumping(work: Any, tree: PpcTree, lay: _Layout, dgs: Sequence[int]) -> None:
+    """Every branch must carry exactly what the paper's model says it carries.
 
-    A line on customer ``k``'s segment carries the injections of ``k`` and of every
-    customer below ``k`` in the customer tree; a line on ``k``'s branch carries ``k``'s
-    injection only. Otherwise (the DG paths branch at a bus that is no customer's
-    connection point, or a branch passes another connection point) the lumped model
-    would be wrong, so the layout is rejected.
+    A branch on customer ``k``'s segment carries the injections of ``k`` and of every
+    customer below ``k`` in the customer tree; a branch on ``k``'s branch carries
+    ``k``'s injection only. Otherwise (the DG paths branch at a bus that is no
+    customer's connection point, or a branch passes another connection point) the
+    lumped model would be wrong, so the layout is rejected.
     """
-    below: dict[int, set[int]] = {k: {k} for k in parents}
-    for k in reversed(list(parents)):  # children were placed after their parents
-        p = parents[k]
+    below: dict[int, set[int]] = {k: {k} for k in lay.order}
+    for k in reversed(lay.order):
+        p = lay.parent[k]
         if p is not None:
             below[p] |= below[k]
-    # DGs downstream of every bus
     down: dict[int, set[int]] = {}
-    bfs_parent = dict(nx.bfs_predecessors(tree, root))
-    for k, b in enumerate(dgs):
-        v = b
-        while True:
+    for k, b in enumerate(lay.d):
+        for v in tree.path(tree.root, b):
             down.setdefault(v, set()).add(k)
-            if v == root:
-                break
-            v = bfs_parent[v]
-    for k, (seg, br) in lines_of.items():
-        for path, want, what in ((seg, below[k], "segment"), (br, {k}, "branch")):
-            for u, v in zip(path[:-1], path[1:], strict=True):
-                child = v if bfs_parent.get(v) == u else u
-                got = down.get(child, set())
+    for k in lay.order:
+        for path, want, what in ((tree.path(lay.u[k], lay.conn[k]), below[k], "segment"),
+                                 (tree.path(lay.conn[k], lay.d[k]), {k}, "branch")):
+            for a, b in zip(path[:-1], path[1:], strict=True):
+                got = down.get(b, set())
                 if got != want:
-                    others = sorted(_bus_name(net, dgs[j]) for j in got - want)
+                    others = sorted(bus_name(work, dgs[j]) for j in got - want)
                     raise BadInputError(
-                        f"the line {_bus_name(net, u)} - {_bus_name(net, v)} on the {what} "
-                        f"of the customer at {_bus_name(net, dgs[k])} also carries the power "
+                        f"the line {lay.names.get(a, a)} - {lay.names.get(b, b)} on the {what}"
+                        f" of the customer at {bus_name(work, dgs[k])} also carries the power "
                         f"of {', '.join(others) or 'no other customer'}: the DG paths branch "
                         "at a bus that is no customer's connection point; put a DG there or "
                         "give connection points at the branching buses")
+
+
+def _element_notes(work: Any, tree: PpcTree, lay: _Layout, model: str) -> list[str]:
+    """Which transformers are on the DGs' supply paths, as modelled."""
+    lo, hi = work._pd2ppc_lookups["branch"].get("trafo", (0, 0))
+    on_path = {tree.branch_of[b] for k in lay.order for b in tree.path(tree.root, lay.d[k])[1:]}
+    out = []
+    for row in sorted(on_path):
+        if lo <= row < hi:
+            idx = int(work.trafo.index[row - lo])
+            z = transformer_lv_impedance(work, idx)
+            out.append(f"{element_label(work, 'trafo', idx)} on the supply path: "
+                       f"{z['r_ohm']:.4g} + j{z['x_ohm']:.4g} ohm referred to "
+                       f"{z['vn_lv_kv']:g} kV, ratio {z['ratio']:.4g} at its tap position")
+    if "trafo3w" in work._pd2ppc_lookups["branch"]:
+        out.append("three-winding transformers as pandapower's star equivalent")
+    if model == "lindistflow":
+        out.append("LinDistFlow (losses, line charging and magnetising branches neglected; "
+                   "loads at their nominal power); deviation model around the operating point")
+    else:
+        out.append("AC power flow linearised at the operating point (pandapower's model: "
+                   "losses, line charging, magnetising branches, voltage-dependent loads); "
+                   "deviation model around it")
+    out.append("per-phase quantities: P = 1e6 p_mw / 3, Q = 1e6 q_mvar / 3; voltages in "
+               "phase volts of each DG bus")
+    return out
+
+
+def _ac_model(work: Any, tree: PpcTree, lay: _Layout, lin: list[Customer], dg_sgen: list[int],
+              v_sub: float, name: str | None, notes: list[str]) -> FeederModel:
+    """The AC operating point of the droops (Newton on ``q`` with runpp) and the
+    linearised model there."""
+    from pandapower.pypower.idx_bus import BUS_TYPE, PV, VM
+
+    n = len(lin)
+    kap = np.array([c.kappa_var_per_v2 for c in lin])
+    vbar2 = np.array([c.v_ref_v**2 for c in lin])
+    vb = voltage_bases(tree)
+    d_order = [lay.d[k] for k in lay.order]
+    sgen_of = [dg_sgen[k] for k in lay.order]
+    q = np.zeros(n)
+    scale = max(float(np.max(np.abs(kap * vbar2))), 1.0)
+
+    def build() -> FeederModel:
+        stamps = _branch_stamps(tree)
+        pv = {int(b) for b in np.flatnonzero(tree.ppc["bus"][:, BUS_TYPE].real == PV)}
+        ports = {c.id: (lay.u[k], lay.conn[k], lay.d[k]) for k, c in zip(lay.order, lin,
+                                                                          strict=True)}
+        terr = territories(tree, ports)
+        cs = []
+        for c in lin:
+            u, cc, d = ports[c.id]
+            buses, entry = terr[c.id]
+            H = ac_hybrid(tree, buses, u, cc, d, entry, pv, stamps)
+            H = to_si(H, vb[u] ** 2, vb[cc] ** 2, vb[d] ** 2, power_base(tree))
+            cs.append(dataclasses.replace(c, hybrid=tuple(map(tuple, H.tolist()))))
+        v = tree.ppc["bus"][d_order, VM].real * vb[d_order]
+        net = Network(tuple(_subsystem(c) for c in cs), _couplings(cs),
+                      name=name or "pandapower feeder")
+        return FeederModel(net, cs, float(v_sub), q.copy(), np.asarray(v, dtype=float),
+                           list(notes))
+
+    for it in range(40):
+        for s, qk in zip(sgen_of, q, strict=True):
+            work.sgen.loc[s, "q_mvar"] = 3 * qk / 1e6
+        _runpp(work, "the net with the DGs at their droop operating point")
+        tree.ppc = work._ppc
+        fm = build()
+        resid = q - kap * (vbar2 - fm.v_nominal**2)
+        if np.max(np.abs(resid)) <= 1e-10 * scale:
+            fm.notes.append(f"AC operating point of the droops: {it} Newton step(s), "
+                            f"residual {np.max(np.abs(resid)):.2e} var")
+            return fm
+        J = np.eye(n) + kap[:, None] * fm.sensitivity()
+        q = q - np.linalg.solve(J, resid)
+    raise BadInputError("the AC operating point of the DG droops did not converge in 40 "
+                        "Newton steps; check kappa (--dg-params) or use --model lindistflow")
 
 
 def _per_customer(value: float | Sequence[float] | None, n: int, name: str) -> list[float]:
@@ -313,21 +608,27 @@ def _per_customer(value: float | Sequence[float] | None, n: int, name: str) -> l
     return vals
 
 
-def cigre_lv_five(*, tau_s: float | Sequence[float] = 1.0) -> FeederModel:
+def cigre_lv_five(*, tau_s: float | Sequence[float] = 1.0,
+                  transformer: bool = False) -> FeederModel:
     """The paper's example: the CIGRE LV residential feeder with five customers.
 
     Customers R11, R15, R16, R17, R18 (subsystems ``dg1`` ... ``dg5``) joined to the
-    feeder at R3, R4, R6, R9, R10; substation voltage 230 V at R1 (the MV/LV
-    transformer is left out). The paper gives no inverter parameters; the defaults
-    are ``tau_k = 1 s``, a DG reactive rating per phase equal to the customer's load
-    apparent power per phase, ``kappa_k = rating / (2 * 230 V * 11.5 V)`` (rated output
-    at a 5 % voltage deviation) and DG active power 0. Line data: pandapower's
-    ``create_cigre_network_lv()`` (Strunz et al., CIGRE TF C6.04.02).
+    feeder at R3, R4, R6, R9, R10; LinDistFlow. By default, as in the paper, the
+    substation bus R1 is held at 230 V (the MV/LV transformer is left out); with
+    ``transformer=True`` the supply is the net's ``ext_grid`` on the 20 kV side and the
+    transformer (pandapower's data) is modelled. The paper gives no inverter
+    parameters; the defaults are ``tau_k = 1 s``, a DG reactive rating per phase equal
+    to the customer's load apparent power per phase, ``kappa_k = rating / (2 * 230 V *
+    11.5 V)`` (rated output at a 5 % voltage deviation), voltage reference 230 V and DG
+    active power 0. Line data: pandapower's ``create_cigre_network_lv()`` (Strunz et
+    al., CIGRE TF C6.04.02).
 
     Parameters
     ----------
     tau_s : float or sequence of float
         Inverter time constants.
+    transformer : bool
+        Model the MV/LV transformer and the supply instead of holding R1.
 
     Returns
     -------
@@ -342,54 +643,93 @@ def cigre_lv_five(*, tau_s: float | Sequence[float] = 1.0) -> FeederModel:
     import pandapower.networks as pn
 
     net = pn.create_cigre_network_lv()
-    model = feeder_from_pandapower(net, list(CIGRE_CUSTOMERS), root="Bus R1",
+    held = {} if transformer else {"root": "Bus R1", "v_substation_v": 230.0}
+    model = feeder_from_pandapower(net, list(CIGRE_CUSTOMERS),
                                    connections=list(CIGRE_CONNECTIONS),
                                    ids=[f"dg{k}" for k in range(1, 6)], tau_s=tau_s,
-                                   v_ref_v=230.0, v_substation_v=230.0,
-                                   name="CIGRE LV residential feeder, five customers")
+                                   v_ref_v=230.0, model="lindistflow",
+                                   name="CIGRE LV residential feeder, five customers"
+                                   + (" (with its transformer)" if transformer else ""),
+                                   **held)  # type: ignore[arg-type]
     model.meta["source"] = "pandapower.networks.create_cigre_network_lv()"
     return model
 
 
 def validate_against_runpp(model: FeederModel, net: Any, *,
-                           q_g: Sequence[float] | None = None) -> dict[str, Any]:
-    """Compare the model's LinDistFlow customer voltages with ``pandapower.runpp``.
+                           q_g: Sequence[float] | None = None,
+                           step: float = 1e-2) -> dict[str, Any]:
+    """Compare the model with pandapower's AC power flow on the net as saved.
 
-    The feeder (the line-connected component of the model's root) is copied into a new
-    net with an ext_grid at the root at the substation voltage, the loads on it, and
-    the DGs as static generators injecting ``q_g`` (default: the nominal steady state).
+    The net as saved (its supply, transformers, switches, loads and other generation;
+    the model's balanced replacement of asymmetric elements and the sgens that became
+    DGs applied) gets the DGs as static generators at ``(P_k, q_g,k)`` (default: the
+    model's nominal steady state); ``runpp`` gives the voltage levels, and central
+    finite differences of ``runpp`` (``q_g,j +- step * rating_j``) the sensitivity
+    ``S_runpp = d(v^2)/dq_g``, compared with the model's :meth:`FeederModel.sensitivity`.
+
+    Parameters
+    ----------
+    model : FeederModel
+    net : pandapower net
+        The net the model was built from (not changed).
+    q_g : sequence of float, optional
+    step : float
+        Finite-difference step relative to each DG's rating.
 
     Returns
     -------
     dict
-        ``max_abs_diff_v``, ``per_customer`` ``{id: (lindistflow V, runpp V)}``.
+        ``max_abs_diff_v``; ``per_customer`` ``{id: (model V, runpp V)}``; ``per_dg``
+        (``id``, ``bus``, ``v_model_v``, ``v_runpp_v``, ``v_diff_v``,
+        ``sensitivity_rel_error``: column ``j`` of ``S``, relative in the 2-norm);
+        ``sensitivity_rel_error_fro`` (``||S - S_runpp||_F / ||S_runpp||_F``);
+        ``sensitivity_model``, ``sensitivity_runpp`` (lists, V^2/var);
+        ``reference`` (what runpp was run on).
     """
-    import pandapower as pp
-    from pandapower.toolbox import select_subnet
+    from pandapower.pypower.idx_bus import VM
 
-    root = int(model.meta["root_index"])
-    tree = _feeder_tree(net, root)
-    buses = sorted(tree.nodes)
-    sub = select_subnet(net, buses, include_switch_buses=False, include_results=False,
-                           keep_everything_else=False)
-    for tbl in ("ext_grid", "sgen", "trafo", "gen", "storage", "shunt"):
-        if tbl in sub and len(sub[tbl]):
-            sub[tbl] = sub[tbl].iloc[0:0]
-    vbase = float(net.bus.vn_kv[root]) * 1000 / math.sqrt(3)
-    pp.create_ext_grid(sub, root, vm_pu=model.v_substation_v / vbase)
-    qg = model.q_g_nominal if q_g is None else np.asarray(q_g, dtype=float)
-    for c, q in zip(model.customers, qg, strict=True):
-        pp.create_sgen(sub, int(model.meta["dg_bus_index"][c.id]), p_mw=0.0,
-                       q_mvar=3 * q / 1e6)
-    pp.runpp(sub, calculate_voltage_angles=False, numba=False)
-    ours = model.squared_voltages(qg) + model.meta.get("background_v2", 0.0)
-    out = {}
-    worst = 0.0
-    for c, v2 in zip(model.customers, ours, strict=True):
-        b = int(model.meta["dg_bus_index"][c.id])
-        v_pp = float(sub.res_bus.vm_pu[b]) * vbase
-        v_ld = math.sqrt(v2)
-        out[c.id] = (v_ld, v_pp)
-        worst = max(worst, abs(v_ld - v_pp))
-    return {"max_abs_diff_v": worst, "per_customer": out}
+    op = operated_net(net, asymmetric=str(model.meta.get("asymmetric", "refuse")))
+    work = op.net
+    for i in model.meta.get("replaced_sgens", []):
+        work.sgen.loc[int(i), "in_service"] = False
+    qg = np.asarray(model.q_g_nominal if q_g is None else q_g, dtype=float)
+    index = model.meta["dg_bus_index"]
+    buses = [int(index[c.id]) for c in model.customers]
+    p_dg = model.meta.get("p_dg_w", {})
+    sg = [pp_create_sgen(work, b, p_mw=3 * float(p_dg.get(c.id, 0.0)) / 1e6, q_mvar=0.0,
+                         name=f"retro_lmi DG {c.id}")
+          for b, c in zip(buses, model.customers, strict=True)]
+    vb = np.array([float(work.bus.vn_kv[b]) * 1000 / math.sqrt(3) for b in buses])
+    def v2(qv: FloatArray) -> FloatArray:
+        for s, qk in zip(sg, qv, strict=True):
+            work.sgen.loc[s, "q_mvar"] = 3 * qk / 1e6
+        _runpp(work, "the net as saved with the DGs")
+        lookup = np.asarray(work._pd2ppc_lookups["bus"])
+        vm = work._ppc["bus"][lookup[buses], VM].real
+        return np.asarray((vm * vb) ** 2, dtype=float)
 
+    v0 = np.sqrt(v2(qg))
+    n = len(buses)
+    S_fd = np.zeros((n, n))
+    for j, c in enumerate(model.customers):
+        h = step * max(c.rating_var, 1e-3 * abs(qg[j]), 1.0)
+        e = np.zeros(n)
+        e[j] = h
+        S_fd[:, j] = (v2(qg + e) - v2(qg - e)) / (2 * h)
+    S = model.sensitivity()
+    col = np.linalg.norm(S - S_fd, axis=0) / np.maximum(np.linalg.norm(S_fd, axis=0), 1e-300)
+    fro = float(np.linalg.norm(S - S_fd) / max(float(np.linalg.norm(S_fd)), 1e-300))
+    ours = np.sqrt(np.maximum(model.squared_voltages(qg)
+                              + np.asarray(model.meta.get("background_v2", 0.0)), 0.0))
+    per_dg = [{"id": c.id, "bus": c.bus, "v_model_v": float(ours[k]),
+               "v_runpp_v": float(v0[k]), "v_diff_v": float(ours[k] - v0[k]),
+               "sensitivity_rel_error": float(col[k])}
+              for k, c in enumerate(model.customers)]
+    return {"max_abs_diff_v": float(np.max(np.abs(ours - v0))),
+            "per_customer": {c.id: (float(ours[k]), float(v0[k]))
+                             for k, c in enumerate(model.customers)},
+            "per_dg": per_dg, "sensitivity_rel_error_fro": fro,
+            "sensitivity_model": S.tolist(), "sensitivity_runpp": S_fd.tolist(),
+            "reference": "pandapower runpp on the net as saved (supply, transformers, "
+                         "switches, other generation) with the DGs as sgens; S by central "
+                         f"differences, step {step:g} x rating"}
