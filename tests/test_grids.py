@@ -444,18 +444,43 @@ def _junction_without_connection_net():
     return net, bus
 
 
-def test_junction_without_connection_point_is_rejected():
-    """DG paths that branch at a bus that is no customer's connection point cannot be
-    lumped into the paper's chain of segments: the builder refuses them."""
+def _shared_x(net, root, buses):
+    g = nx.Graph()
+    for _, ln in net.line[net.line.in_service].iterrows():
+        g.add_edge(int(ln.from_bus), int(ln.to_bus),
+                   x=float(ln.x_ohm_per_km) * float(ln.length_km))
+    paths = [set(map(frozenset, nx.utils.pairwise(nx.shortest_path(g, root, b))))
+             for b in buses]
+    return np.array([[sum(g.edges[tuple(e)]["x"] for e in a & b) for b in paths]
+                     for a in paths])
+
+
+def test_junction_without_connection_point_gets_ports():
+    """DG paths that branch at a bus that is no customer's connection point: the customer
+    owning the branching bus gets a second port (its children attach at two buses), and
+    the model is still LinDistFlow's closed form -(I + 2 K X). With the connection
+    points given explicitly the paper's single-port layout is kept, and refused."""
     net, bus = _junction_without_connection_net()
-    with pytest.raises(ValueError, match="branch at a bus that is no customer's connection"):
-        feeder_from_pandapower(net, ["a1", "b1", "a2", "b2"], tau_s=1.0,
-                               kappa_var_per_v2=[0.01] * 4, v_ref_v=V0, v_substation_v=V0)
+    dgs = ["a1", "b1", "a2", "b2"]
+    model = feeder_from_pandapower(net, dgs, tau_s=1.0, kappa_var_per_v2=[0.01] * 4,
+                                   v_ref_v=V0, v_substation_v=V0, model="lindistflow")
+    assert max(c.ports for c in model.customers) == 2
+    X = _shared_x(net, bus["B0"], [bus[c.bus] for c in model.customers])
+    assert_allclose(model.network.subnetwork().A_cl, -(np.eye(4) + 0.02 * X), rtol=1e-10)
+    assert check_exact(model.network).holds == check_brute_force(model.network).holds
+    with pytest.raises(ValueError, match="branch at .* which is no customer's connection"):
+        feeder_from_pandapower(net, dgs, connections=["J1", "J1", "J2", "J2"],
+                               kappa_var_per_v2=[0.01] * 4, model="lindistflow")
 
 
-def test_case33bw_without_dg_at_junction_is_rejected():
-    with pytest.raises(ValueError, match="also carries the power of"):
-        feeder_from_pandapower(pn.case33bw(), [6, 12, 17, 24, 29, 32], tau_s=1.0)
+def test_case33bw_without_dg_at_junction_is_accepted():
+    net = pn.case33bw()
+    dgs = [6, 12, 17, 24, 29, 32]
+    model = feeder_from_pandapower(net, dgs, tau_s=1.0, model="lindistflow")
+    k = np.array([c.kappa_var_per_v2 for c in model.customers])
+    X = _shared_x(net, 0, [model.meta["dg_bus_index"][c.id] for c in model.customers])
+    assert_allclose(model.network.subnetwork().A_cl, -(np.eye(6) + 2 * k[:, None] * X),
+                    rtol=1e-10)
 
 
 def test_case33bw_closed_loop_matrix():

@@ -12,5 +12,5 @@ from .lindistflow import sweep_voltages as sweep_voltages
 from .operation import transformer_lv_impedance as transformer_lv_impedance
 from .pandapower_net import cigre_lv_five as cigre_lv_five
 from .pandapower_net import feeder_from_pandapower as feeder_from_pandapower
-from .pandapower_net import validate_against_runpp as validate_against_runpp
 from .params import read_dg_params as read_dg_params
+from .validate import validate_against_runpp as validate_against_runpp

@@ -83,9 +83,15 @@ class Customer:
         1 without transformers, ``1/n^2`` across an ``n:1`` transformer), with the
         impedances referred to the segment's and the branch's far end.
     hybrid : tuple of tuple of float, optional
-        The customer's map of its interconnection signals (4 x 6, see
-        :mod:`retro_lmi.grids.linearise`) when it is not LinDistFlow (the ``ac``
-        model); the impedances above are then informational.
+        The customer's map of its interconnection signals (``(ports + 3) x (2 ports +
+        4)``, see :func:`retro_lmi.grids.linearise.port_hybrid`) when it is given
+        explicitly (the ``ac`` model, or several ports); the impedances above are then
+        informational.
+    ports : int
+        Buses of the customer's part of the feeder where its children attach (1 in the
+        paper's layout: the connection point).
+    attach : int
+        Which of its parent's ports the customer hangs from.
     """
 
     id: str
@@ -105,6 +111,8 @@ class Customer:
     rho_seg: float = 1.0
     rho_branch: float = 1.0
     hybrid: tuple[tuple[float, ...], ...] | None = None
+    ports: int = 1
+    attach: int = 0
 
     def __post_init__(self) -> None:
         for name in ("r_seg_ohm", "x_seg_ohm", "r_branch_ohm", "x_branch_ohm", "p_w",
@@ -119,17 +127,23 @@ class Customer:
             raise BadInputError(f"customer {self.id!r}: tau_s and kappa must be > 0")
         if not (self.rho_seg > 0 and self.rho_branch > 0):
             raise BadInputError(f"customer {self.id!r}: voltage ratios must be > 0")
+        if self.ports < 1 or self.attach < 0:
+            raise BadInputError(f"customer {self.id!r}: ports >= 1 and attach >= 0")
         if self.hybrid is not None:
             h = np.asarray(self.hybrid, dtype=float)
-            if h.shape != (4, 6) or not np.all(np.isfinite(h)):
+            shape = (self.ports + 3, 2 * self.ports + 4)
+            if h.shape != shape or not np.all(np.isfinite(h)):
                 raise BadInputError(f"customer {self.id!r}: hybrid map must be a finite "
-                                    "4 x 6 matrix")
+                                    f"{shape[0]} x {shape[1]} matrix")
+
 
     def hybrid_map(self) -> FloatArray:
         """The 4 x 6 map ``(v'^2_k, P'_k, Q'_k, v_k^2)`` of ``(v'^2_parent, P'_children,
         Q'_children, P_k, q_g, q_c)`` (deviations, per-phase SI)."""
         if self.hybrid is not None:
             return np.asarray(self.hybrid, dtype=float)
+        if self.ports != 1:
+            raise BadInputError(f"customer {self.id!r}: several ports need a hybrid map")
         from .linearise import lindistflow_hybrid
 
         return lindistflow_hybrid(self.rho_seg, self.r_seg_ohm, self.x_seg_ohm,
@@ -137,9 +151,9 @@ class Customer:
 
 
 def _subsystem(c: Customer) -> Subsystem:
-    """Subsystem ``k`` from its hybrid map ``H`` (rows ``v'^2_k, P'_k, Q'_k, v_k^2``,
-    columns ``v'^2_parent, P'_ch, Q'_ch, P_k, q_g, q_c``):
-    ``tau q' = -q + kappa (vbar^2 - v_k^2)``, ``w = H[:3] (v, r, q)``.
+    """Subsystem ``k`` from its hybrid map ``H`` (rows ``w = (v'^2_k, P'_k, Q'_k, ...)``
+    then ``v_k^2``; columns ``v = (v'^2_parent, P'_ch, Q'_ch, ...)`` then ``(P_k, q_g,
+    q_c)``): ``tau q' = -q + kappa (vbar^2 - v_k^2)``, ``w = H[:-1] (v, r, q)``.
 
     In LinDistFlow (no transformer) ``A = -(1 + 2 kappa (X' + X)) / tau``,
     ``L = kappa/tau (-1, 2R', 2X')``, ``B = kappa/tau (1, -2(R' + R), 2(X' + X))``.
@@ -147,22 +161,32 @@ def _subsystem(c: Customer) -> Subsystem:
     tau, kap = c.tau_s, c.kappa_var_per_v2
     H = c.hybrid_map()
     g = kap / tau
-    A = [[-(1.0 + kap * H[3, 4]) / tau]]
-    L = [[-g * H[3, 0], -g * H[3, 1], -g * H[3, 2]]]
-    B = [[g, -g * H[3, 3], -g * H[3, 5]]]
-    W = H[:3, 4:5]
-    Z = H[:3, 0:3]
-    U = np.column_stack([np.zeros(3), H[:3, 3], H[:3, 5]])
+    nv = H.shape[1] - 3
+    A = [[-(1.0 + kap * H[-1, nv + 1]) / tau]]
+    L = [[-g * h for h in H[-1, :nv]]]
+    B = [[g, -g * H[-1, nv], -g * H[-1, nv + 2]]]
+    W = H[:-1, nv + 1:nv + 2]
+    Z = H[:-1, :nv]
+    U = np.column_stack([np.zeros(H.shape[0] - 1), H[:-1, nv], H[:-1, nv + 2]])
     return Subsystem(c.id, A, L, W, [[1.0]], B=B, Z=Z, U=U)
 
 
 def _couplings(customers: Sequence[Customer]) -> dict[tuple[str, str], list[list[float]]]:
+    by = {c.id: c for c in customers}
     cpl: dict[tuple[str, str], list[list[float]]] = {}
     for c in customers:
-        if c.parent is not None:
-            # the child receives the parent's v'^2; the parent receives the child's S'
-            cpl[(c.id, c.parent)] = [[1.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]
-            cpl[(c.parent, c.id)] = [[0.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+        if c.parent is None:
+            continue
+        par = by[c.parent]
+        a = c.attach
+        # the child receives the voltage of its port; the parent receives the child's S'
+        down = np.zeros((2 * c.ports + 1, par.ports + 2))
+        down[0, 0 if a == 0 else 2 + a] = 1.0
+        up = np.zeros((2 * par.ports + 1, c.ports + 2))
+        up[1 + 2 * a, 1] = 1.0
+        up[2 + 2 * a, 2] = 1.0
+        cpl[(c.id, c.parent)] = down.tolist()
+        cpl[(c.parent, c.id)] = up.tolist()
     return cpl
 
 
@@ -201,8 +225,8 @@ class FeederModel:
 
     @property
     def kind(self) -> str:
-        """``"lindistflow"`` or ``"ac"`` (a customer with an explicit hybrid map)."""
-        return "ac" if any(c.hybrid is not None for c in self.customers) else "lindistflow"
+        """``"lindistflow"`` or ``"ac"``."""
+        return str(self.meta.get("model", "lindistflow"))
 
     def sensitivity(self) -> FloatArray:
         """The model's ``S = d(v^2)/dq_g`` [V^2/var], read back from the network.
@@ -298,7 +322,7 @@ class FeederModel:
         qc0 = np.array([c.qc_var for c in self.customers])
         p = p0 if p_w is None else np.asarray(p_w, dtype=float)
         qc = qc0 if qc_var is None else np.asarray(qc_var, dtype=float)
-        if self.kind == "ac":
+        if any(c.hybrid is not None for c in self.customers):  # linear about nominal
             s_p, s_qc = self.reference_sensitivities()
             return np.asarray(self.v_nominal**2 + self.sensitivity() @ (
                 np.asarray(q_g, dtype=float) - self.q_g_nominal) + s_p @ (p - p0)
@@ -311,21 +335,27 @@ class FeederModel:
         Uses each subsystem's own signals, ``v_k^2 = rho_b v'^2_k + 2 R_k P_k
         + 2 X_k (q_g,k - q_c,k)``, in deviations: ``dv_k^2 = rho_b dw_k[0] + 2 X_k
         dq_g,k`` (references ``P_k``, ``q_c,k`` at nominal), so it is also defined for
-        disconnected (islanded) subsystems. For the ``ac`` model the same comes from the
-        hybrid map: the inputs are ``Z^-1 (w - W q)``.
+        disconnected (islanded) subsystems. With explicit hybrid maps (the ``ac`` model,
+        or customers with several ports) the same comes from the maps with the inputs
+        ``v = M w`` of the full network.
         """
         w = np.asarray(result.w)
         x = np.asarray(result.x)
+        if all(c.hybrid is None for c in self.customers):
+            dv2 = np.column_stack([c.rho_branch * w[:, 3 * k] + 2 * c.x_branch_ohm * x[:, k]
+                                   for k, c in enumerate(self.customers)])
+            return self.voltages_from_deviation(dv2)
+        # v_k^2 = H[-1] (v, r, q) with the inputs v = M w (the full network connected;
+        # references at nominal)
+        st = self.network.stacked
+        v = w @ np.asarray(st["M"]).T
+        off = self.network.offsets
         cols = []
         for k, c in enumerate(self.customers):
-            if c.hybrid is None:
-                cols.append(c.rho_branch * w[:, 3 * k] + 2 * c.x_branch_ohm * x[:, k])
-                continue
-            # v_k^2 = H[3] (v, r, q) with the inputs from the outputs: v = Z^-1 (w - W q)
             H = c.hybrid_map()
-            a = np.linalg.solve(H[:3, 0:3].T, H[3, 0:3])
-            b = H[3, 4] - a @ H[:3, 4]
-            cols.append(w[:, 3 * k:3 * k + 3] @ a + b * x[:, k])
+            nv = H.shape[1] - 3
+            vk = v[:, off["p"][k]:off["p"][k + 1]]
+            cols.append(vk @ H[-1, :nv] + H[-1, nv + 1] * x[:, k])
         return self.voltages_from_deviation(np.column_stack(cols))
 
     def voltages_from_deviation(self, dv2: FloatArray) -> FloatArray:

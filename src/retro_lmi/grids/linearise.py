@@ -39,7 +39,8 @@ from numpy.typing import NDArray
 
 from .operation import PpcTree
 
-__all__ = ["ac_hybrid", "lindistflow_hybrid", "lindistflow_path", "to_si", "voltage_bases"]
+__all__ = ["ac_hybrid", "lindistflow_hybrid", "lindistflow_path", "port_hybrid", "port_to_si",
+           "to_si", "voltage_bases"]
 
 FloatArray = NDArray[np.float64]
 
@@ -138,20 +139,116 @@ def ac_hybrid(tree: PpcTree, territory: Sequence[int], u: int, c: int, d: int,
     stamps : optional
         ``branch_vectors`` of the ppc (computed when not given).
     """
+    return port_hybrid(tree, territory, u, [c], d, entry, pv, stamps, model="ac")
+
+
+def _layout_of_map(m: int) -> tuple[list[int], list[int]]:
+    """Row indices of the port voltages and column indices of the port powers."""
+    rows = [0] + [2 + a for a in range(1, m)]
+    return rows, [1 + 2 * a for a in range(m)]
+
+
+def port_hybrid(tree: PpcTree, territory: Sequence[int], u: int, ports: Sequence[int],
+                d: int, entry: int | None, pv: set[int],
+                stamps: tuple[Any, Any, Any, Any] | None = None, *, model: str = "ac"
+                ) -> FloatArray:
+    """A customer's map with ``m`` ports where its children attach (per unit).
+
+    Rows ``(v^2_port0, P'_k, Q'_k, v^2_port1, ..., v^2_d)``; columns ``(v^2_u,
+    P_port0, Q_port0, P_port1, Q_port1, ..., P_k, q_g, q_c)``. With one port this is the
+    paper's ``(v'^2_k, P'_k, Q'_k, v_k^2)`` of ``(v'^2_parent, P'_ch, Q'_ch, P_k, q_g,
+    q_c)``. A port at ``u`` passes its children's power through (``v^2_port = v^2_u``).
+    ``model``: ``"ac"`` (the territory's AC power flow linearised) or
+    ``"lindistflow"``.
+    """
+    m = len(ports)
+    n_out, n_in = m + 3, 2 * m + 4
+    rows, pcols = _layout_of_map(m)
+    H = np.zeros((n_out, n_in))
+    iP, iq, iqc = n_in - 3, n_in - 2, n_in - 1
+    through = [a for a, b in enumerate(ports) if b == u]
+    for a in through:
+        H[rows[a], 0] = 1.0
+        H[1, pcols[a]] += 1.0
+        H[2, pcols[a] + 1] += 1.0
+    if entry is None:  # the customer is a bus of its parent: u == d
+        H[1, iP] -= 1.0
+        H[2, iq] -= 1.0
+        H[2, iqc] += 1.0
+        H[-1, 0] = 1.0
+        return H
+    inner = [a for a in range(m) if a not in through]
+    if model == "lindistflow":
+        return _lindistflow_ports(tree, u, ports, d, inner, H)
+    return _ac_ports(tree, territory, u, ports, d, entry, pv, stamps, inner, H)
+
+
+def _lindistflow_ports(tree: PpcTree, u: int, ports: Sequence[int], d: int,
+                       inner: Sequence[int], H: FloatArray) -> FloatArray:
+    from pandapower.pypower.idx_brch import BR_R, BR_X, F_BUS, TAP
+
+    br = tree.ppc["branch"]
+    m = len(ports)
+    rows, pcols = _layout_of_map(m)
+    n_in = H.shape[1]
+    iP, iq, iqc = n_in - 3, n_in - 2, n_in - 1
+    for a in inner:  # lossless: everything drawn in the territory enters at u
+        H[1, pcols[a]] += 1.0
+        H[2, pcols[a] + 1] += 1.0
+    H[1, iP] -= 1.0
+    H[2, iq] -= 1.0
+    H[2, iqc] += 1.0
+    sinks = {pcols[a]: ports[a] for a in inner}
+
+    def row_for(b: int) -> FloatArray:
+        out = np.zeros(n_in)
+        path = tree.path(u, b)
+        rho = 1.0
+        gam: list[tuple[float, int]] = []
+        for up, down in zip(path[:-1], path[1:], strict=True):
+            row = tree.branch_of[down]
+            t = float(br[row, TAP].real) or 1.0
+            alpha, beta = (1 / t**2, 1.0) if int(br[row, F_BUS].real) == up else (t**2, t**2)
+            rho *= alpha
+            gam = [(g * alpha, e) for g, e in gam] + [(beta, down)]
+        out[0] = rho
+        for g, down in gam:
+            row = tree.branch_of[down]
+            r, x = float(br[row, BR_R].real), float(br[row, BR_X].real)
+            for col, sink in sinks.items():
+                if down in tree.path(u, sink):
+                    out[col] -= 2 * g * r
+                    out[col + 1] -= 2 * g * x
+            if down in tree.path(u, d):
+                out[iP] += 2 * g * r
+                out[iq] += 2 * g * x
+                out[iqc] -= 2 * g * x
+        return out
+
+    for a in inner:
+        H[rows[a]] = row_for(ports[a])
+    H[-1] = row_for(d)
+    return H
+
+
+def _ac_ports(tree: PpcTree, territory: Sequence[int], u: int, ports: Sequence[int], d: int,
+              entry: int, pv: set[int], stamps: tuple[Any, Any, Any, Any] | None,
+              inner: Sequence[int], H: FloatArray) -> FloatArray:
     from pandapower.pypower.idx_brch import F_BUS
     from pandapower.pypower.idx_bus import BS, CID_P, CID_Q, CZD_P, CZD_Q, GS, PD, QD, VA, VM
 
-    H = np.zeros((4, 6))
-    if entry is None:  # u == c == d: the customer is a bus of its parent
-        return lindistflow_hybrid(1.0, 0.0, 0.0, 1.0, 0.0, 0.0)
     ppc = tree.ppc
     bus, br = ppc["bus"], ppc["branch"]
     base = float(ppc["baseMVA"])
+    m = len(ports)
+    rows, pcols = _layout_of_map(m)
+    n_in = H.shape[1]
+    iP, iq, iqc = n_in - 3, n_in - 2, n_in - 1
     Ytt, Yff, Yft, Ytf = _branch_stamps(tree) if stamps is None else stamps
     nodes = [u] + [b for b in territory if b != u]
     loc = {b: i for i, b in enumerate(nodes)}
-    m = len(nodes)
-    Y = np.zeros((m, m), dtype=complex)
+    nb = len(nodes)
+    Y = np.zeros((nb, nb), dtype=complex)
     for b in nodes[1:]:
         row = tree.branch_of[b]
         f = int(br[row, F_BUS].real)
@@ -173,32 +270,29 @@ def ac_hybrid(tree: PpcTree, territory: Sequence[int], u: int, c: int, d: int,
         dp = bus[b, PD].real * (bus[b, CID_P].real + 2 * bus[b, CZD_P].real * Vm[i])
         dq = bus[b, QD].real * (bus[b, CID_Q].real + 2 * bus[b, CZD_Q].real * Vm[i])
         dS_dVm[i, i] += (dp + 1j * dq) / base
-    inner = list(range(1, m))
+    idx = list(range(1, nb))
     held = [loc[b] for b in nodes[1:] if b in pv]
-    free = [i for i in inner if i not in held]
-    Jx = np.block([[dS_dVa[np.ix_(inner, inner)].real, dS_dVm[np.ix_(inner, free)].real],
-                   [dS_dVa[np.ix_(free, inner)].imag, dS_dVm[np.ix_(free, free)].imag]])
-    # inputs: v'^2_u, P_ch, Q_ch, P_k, q_g, q_c -> complex mismatch columns
-    ports = np.zeros((m, 6), dtype=complex)
-    ports[:, 0] = dS_dVm[:, 0] / (2 * Vm[0])
-    through = c == u  # children drawn at u pass through this customer's accounting
-    if not through:
-        ports[loc[c], 1] += 1.0
-        ports[loc[c], 2] += 1j
-    ports[loc[d], 3] -= 1.0
-    ports[loc[d], 4] -= 1j
-    ports[loc[d], 5] += 1j
-    Jin = np.vstack([ports[inner].real, ports[free].imag])
-    sol = -np.linalg.solve(Jx, Jin)  # (dVa_inner, dVm_free) per input
-    n_in = len(inner)
-    dVa = np.zeros((m, 6))
-    dVm = np.zeros((m, 6))
-    dVa[inner] = sol[:n_in]
-    dVm[free] = sol[n_in:]
+    free = [i for i in idx if i not in held]
+    Jx = np.block([[dS_dVa[np.ix_(idx, idx)].real, dS_dVm[np.ix_(idx, free)].real],
+                   [dS_dVa[np.ix_(free, idx)].imag, dS_dVm[np.ix_(free, free)].imag]])
+    inputs = np.zeros((nb, n_in), dtype=complex)
+    inputs[:, 0] = dS_dVm[:, 0] / (2 * Vm[0])
+    for a in inner:
+        inputs[loc[ports[a]], pcols[a]] += 1.0
+        inputs[loc[ports[a]], pcols[a] + 1] += 1j
+    inputs[loc[d], iP] -= 1.0
+    inputs[loc[d], iq] -= 1j
+    inputs[loc[d], iqc] += 1j
+    Jin = np.vstack([inputs[idx].real, inputs[free].imag])
+    sol = -np.linalg.solve(Jx, Jin)  # (dVa, dVm of the free buses) per input
+    dVa = np.zeros((nb, n_in))
+    dVm = np.zeros((nb, n_in))
+    dVa[idx] = sol[:len(idx)]
+    dVm[free] = sol[len(idx):]
     dVm[0, 0] = 1 / (2 * Vm[0])
-    H[0] = 2 * Vm[loc[c]] * dVm[loc[c]]
-    H[3] = 2 * Vm[loc[d]] * dVm[loc[d]]
-    # power entering the territory at u through the entry branch
+    for a in inner:
+        H[rows[a]] = 2 * Vm[loc[ports[a]]] * dVm[loc[ports[a]]]
+    H[-1] = 2 * Vm[loc[d]] * dVm[loc[d]]
     row = tree.branch_of[entry]
     e = loc[entry]
     if int(br[row, F_BUS].real) == u:
@@ -208,17 +302,22 @@ def ac_hybrid(tree: PpcTree, territory: Sequence[int], u: int, c: int, d: int,
     i_u = y_uu * V[0] + y_ue * V[e]
     dS = (Vn[0] * np.conj(i_u) + V[0] * np.conj(y_uu * Vn[0])) * dVm[0] \
         + V[0] * np.conj(y_ue * 1j * V[e]) * dVa[e] + V[0] * np.conj(y_ue * Vn[e]) * dVm[e]
-    H[1] = dS.real
-    H[2] = dS.imag
-    if through:
-        H[0] = [1, 0, 0, 0, 0, 0]
-        H[1, 1] += 1.0
-        H[2, 2] += 1.0
+    H[1] += dS.real
+    H[2] += dS.imag
     return H
 
 
-def territories(tree: PpcTree, ports: Mapping[str, tuple[int, int, int]]
-                ) -> dict[str, tuple[list[int], int | None]]:
+def port_to_si(H: FloatArray, vb2: FloatArray, u: int, ports: Sequence[int], d: int,
+               s: float) -> FloatArray:
+    """Per-unit port map to per-phase SI (``vb2``: squared phase-voltage bases)."""
+    m = len(ports)
+    out_scale = np.array([vb2[ports[0]], s, s] + [vb2[b] for b in ports[1:]] + [vb2[d]])
+    in_scale = np.array([vb2[u]] + [s] * (2 * m + 3))
+    return np.asarray(H * out_scale[:, None] / in_scale[None, :], dtype=float)
+
+
+def territories(tree: PpcTree, ports: Mapping[Any, tuple[int, int, int]]
+                ) -> dict[Any, tuple[list[int], int | None]]:
     """Each customer's buses and entry bus.
 
     Parameters
@@ -231,7 +330,7 @@ def territories(tree: PpcTree, ports: Mapping[str, tuple[int, int, int]]
     dict
         ``{id: (territory buses, entry bus or None)}``.
     """
-    entry: dict[str, int | None] = {}
+    entry: dict[Any, int | None] = {}
     for k, (u, c, d) in ports.items():
         if u != c:
             entry[k] = tree.path(u, c)[1]
@@ -240,7 +339,7 @@ def territories(tree: PpcTree, ports: Mapping[str, tuple[int, int, int]]
         else:
             entry[k] = None
     stops = {e for e in entry.values() if e is not None}
-    out: dict[str, tuple[list[int], int | None]] = {}
+    out: dict[Any, tuple[list[int], int | None]] = {}
     for k, e in entry.items():
         if e is None:
             out[k] = ([], None)

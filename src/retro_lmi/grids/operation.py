@@ -25,7 +25,7 @@ import numpy as np
 from ..exceptions import BadInputError
 
 __all__ = ["OperatedNet", "PpcTree", "bus_label", "element_label", "operated_net", "ppc_tree",
-           "transformer_lv_impedance"]
+           "run_power_flow", "transformer_lv_impedance"]
 
 # elements pandapower can hold that the feeder models cannot represent
 UNSUPPORTED = {
@@ -48,6 +48,20 @@ def bus_label(net: Any, b: int) -> str:
     """``"bus 3 'Bus R3'"`` (index and name) for messages."""
     name = _name(net.bus, int(b))
     return f"bus {int(b)}" + (f" {name!r}" if name else "")
+
+
+def bus_index(net: Any, key: str | int) -> int:
+    """The index of a bus given by name or index (BadInputError if unknown or ambiguous)."""
+    if isinstance(key, int | np.integer):
+        if int(key) not in net.bus.index:
+            raise BadInputError(f"bus index {key} is not in the net")
+        return int(key)
+    hits = net.bus.index[net.bus.name == key].tolist()
+    if not hits:
+        raise BadInputError(f"no bus named {key!r} in the net")
+    if len(hits) > 1:
+        raise BadInputError(f"bus name {key!r} is not unique")
+    return int(hits[0])
 
 
 def bus_name(net: Any, b: int) -> str:
@@ -75,9 +89,12 @@ def transformer_lv_impedance(net: Any, index: int) -> dict[str, float]:
     ``|Z| = vk/100 * vn_lv^2 / sn``, ``R = vkr/100 * vn_lv^2 / sn``,
     ``X = sqrt(|Z|^2 - R^2)`` [ohm, per phase, wye equivalent], divided by ``parallel``;
     the no-load ratio ``n = vn_hv (1 + dt_hv) / (vn_lv (1 + dt_lv))`` with
-    ``dt = (tap_pos - tap_neutral) * tap_step_percent / 100`` on the tap side. This is
+    ``dt = (tap_pos - tap_neutral) * tap_step_percent / 100`` on the tap side (as in
+    pandapower: only with a ``tap_changer_type``; a tap on the LV side refers the
+    impedance to the tapped LV voltage, ``R, X`` times ``(1 + dt)^2``). This is
     pandapower's model of the transformer's series branch (its magnetising branch, from
-    ``pfe_kw`` and ``i0_percent``, is a shunt and is not part of this impedance).
+    ``pfe_kw`` and ``i0_percent``, is a shunt and is not part of this impedance; tap
+    dependency tables are not applied here).
 
     Parameters
     ----------
@@ -117,11 +134,16 @@ def transformer_lv_impedance(net: Any, index: int) -> dict[str, float]:
     pos = float(t.get("tap_pos", float("nan")))
     neutral = float(t.get("tap_neutral", float("nan")))
     dt = 0.0
-    if all(math.isfinite(v) for v in (step, pos, neutral)):
+    kind = t.get("tap_changer_type", "Ratio")  # pandapower >= 3: no type, no tap changer
+    has_tap = kind is not None and not (isinstance(kind, float) and math.isnan(kind)) \
+        and str(kind) != ""
+    if has_tap and all(math.isfinite(v) for v in (step, pos, neutral)):
         dt = (pos - neutral) * step / 100
     side = t.get("tap_side")
     hv = vhv * (1 + dt) if side == "hv" else vhv
     lv = vlv * (1 + dt) if side == "lv" else vlv
+    if side == "lv":  # pandapower refers the impedance to the tapped LV voltage
+        r, x = r * (1 + dt) ** 2, x * (1 + dt) ** 2
     return {"r_ohm": r / par, "x_ohm": x / par, "ratio": hv / lv, "vn_lv_kv": vlv}
 
 
@@ -490,3 +512,14 @@ def pp_buses_of(tree: PpcTree, ppc_buses: Iterable[int], net: Any) -> list[int]:
     want = set(ppc_buses)
     return [int(b) for b in net.bus.index if b < len(tree.lookup)
             and int(tree.lookup[int(b)]) in want]
+
+
+def run_power_flow(work: Any, what: str) -> None:
+    """``pandapower.runpp`` with a tight tolerance; a failure is the user's input."""
+    import pandapower as pp
+
+    try:
+        pp.runpp(work, numba=False, tolerance_mva=1e-10, max_iteration=50)
+    except pp.LoadflowNotConverged:
+        raise BadInputError(f"pandapower's power flow of {what} did not converge; check the "
+                            "loads and the DG parameters") from None

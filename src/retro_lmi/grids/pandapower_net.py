@@ -18,7 +18,6 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -26,6 +25,7 @@ from numpy.typing import NDArray
 
 from ..exceptions import BadInputError
 from ..system import Network
+from .layout import Layout, PortLayout, customer_layout, port_layout
 from .lindistflow import (
     Customer,
     FeederModel,
@@ -36,57 +36,31 @@ from .lindistflow import (
 )
 from .linearise import (
     _branch_stamps,
-    ac_hybrid,
     lindistflow_path,
+    port_hybrid,
+    port_to_si,
     power_base,
     territories,
-    to_si,
     voltage_bases,
 )
 from .operation import (
     PpcTree,
+    bus_index,
     bus_name,
     element_label,
     operated_net,
-    ppc_bus_names,
     ppc_tree,
+    run_power_flow,
     supply_component,
     transformer_lv_impedance,
 )
 
-__all__ = ["cigre_lv_five", "feeder_from_pandapower", "validate_against_runpp"]
+__all__ = ["cigre_lv_five", "feeder_from_pandapower"]
 
 FloatArray = NDArray[np.float64]
 
 CIGRE_CUSTOMERS = ("Bus R11", "Bus R15", "Bus R16", "Bus R17", "Bus R18")
 CIGRE_CONNECTIONS = ("Bus R3", "Bus R4", "Bus R6", "Bus R9", "Bus R10")
-
-
-def pp_create_sgen(net: Any, bus: int, **kw: Any) -> int:
-    """``pandapower.create_sgen`` (imported on use)."""
-    import pandapower as pp
-
-    return int(pp.create_sgen(net, int(bus), **kw))
-
-
-def pp_create_ext_grid(net: Any, bus: int, **kw: Any) -> int:
-    """``pandapower.create_ext_grid`` (imported on use)."""
-    import pandapower as pp
-
-    return int(pp.create_ext_grid(net, int(bus), **kw))
-
-
-def _bus_index(net: Any, key: str | int) -> int:
-    if isinstance(key, int | np.integer):
-        if int(key) not in net.bus.index:
-            raise BadInputError(f"bus index {key} is not in the net")
-        return int(key)
-    hits = net.bus.index[net.bus.name == key].tolist()
-    if not hits:
-        raise BadInputError(f"no bus named {key!r} in the net")
-    if len(hits) > 1:
-        raise BadInputError(f"bus name {key!r} is not unique")
-    return int(hits[0])
 
 
 def _dg_set(op: Any, dg_buses: Sequence[str | int] | None,
@@ -100,7 +74,7 @@ def _dg_set(op: Any, dg_buses: Sequence[str | int] | None,
             raise BadInputError("give the DG buses once: a DG parameter file, --dg-buses or "
                                 "--dg-from-sgen")
         rows = list(dg_params)
-        dgs = [_bus_index(work, r["bus"]) for r in rows]
+        dgs = [bus_index(work, r["bus"]) for r in rows]
         for key in ("id", "tau_s", "kappa_var_per_v2", "rating_var", "p_w", "v_ref_v"):
             if any(key in r for r in rows):
                 given[key] = [r.get(key) for r in rows]
@@ -134,7 +108,7 @@ def _dg_set(op: Any, dg_buses: Sequence[str | int] | None,
         return dgs, given
     if not dg_buses:
         raise BadInputError("at least one DG bus is needed")
-    return [_bus_index(work, b) for b in dg_buses], given
+    return [bus_index(work, b) for b in dg_buses], given
 
 
 def feeder_from_pandapower(
@@ -227,6 +201,8 @@ def feeder_from_pandapower(
     which can differ from the order of ``dg_buses``; ``ids`` are assigned in the order
     of ``dg_buses`` and ``model.meta["dg_bus_index"]`` maps ids to buses.
     """
+    import pandapower as pp
+
     if model not in ("ac", "lindistflow"):
         raise BadInputError(f"model must be 'ac' or 'lindistflow', not {model!r}")
     op = operated_net(net, asymmetric=asymmetric)
@@ -246,7 +222,7 @@ def feeder_from_pandapower(
     if len(names) != n or len(set(names)) != n:
         raise BadInputError("ids must be unique, one per DG bus")
     r_given = root is not None
-    r, _ = supply_component(op, dgs, None if root is None else _bus_index(work, root))
+    r, _ = supply_component(op, dgs, None if root is None else bus_index(work, root))
     for b in dgs:
         if op.node(b) == op.node(r):
             raise BadInputError(f"DG bus {bus_name(work, b)} is the substation bus")
@@ -255,7 +231,7 @@ def feeder_from_pandapower(
     if r_given:
         v_sub = v_base_root if v_substation_v is None else float(v_substation_v)
         work.ext_grid["in_service"] = False
-        pp_create_ext_grid(work, r, vm_pu=v_sub / v_base_root)
+        pp.create_ext_grid(work, r, vm_pu=v_sub / v_base_root)
         notes.append(f"root {bus_name(work, r)} held at {v_sub:g} V (what is upstream of "
                      "it, its transformer included, is left out)")
     else:
@@ -292,39 +268,56 @@ def feeder_from_pandapower(
                                 "(a DG without load gets no default rating: give rating_var "
                                 "or kappa_var_per_v2, e.g. in --dg-params)")
     # the DGs as sgens, q = 0 for now; the power flow builds pandapower's ppc
-    dg_sgen = [pp_create_sgen(work, b, p_mw=3 * p_dg[k] / 1e6, q_mvar=0.0,
+    dg_sgen = [pp.create_sgen(work, b, p_mw=3 * p_dg[k] / 1e6, q_mvar=0.0,
                               name=f"retro_lmi DG {names[k]}") for k, b in enumerate(dgs)]
-    _runpp(work, "the net with the DGs at q = 0")
+    run_power_flow(work, "the net with the DGs at q = 0")
     tree = ppc_tree(work, r)
-    lay = _layout(work, tree, dgs, connections)
+    explicit = connections is not None
+    if explicit:  # the paper's layout, connection points given
+        plan = _explicit_plan(tree, customer_layout(work, tree, dgs, connections))
+    else:
+        plan = port_layout(work, tree, dgs)
     vb2 = voltage_bases(tree) ** 2
     s_pu = power_base(tree)
     customers: list[Customer] = []
-    for k in lay.order:
-        u, c, d = lay.u[k], lay.conn[k], lay.d[k]
-        rs, r_s, x_s = lindistflow_path(tree, u, c)
-        rb, r_b, x_b = lindistflow_path(tree, c, d)
+    for k in plan.order:
+        u, c, d = plan.u[k], plan.ports[k][0], plan.d[k]
+        if explicit:
+            rs, r_s, x_s = lindistflow_path(tree, u, c)
+            rb, r_b, x_b = lindistflow_path(tree, c, d)
+        else:  # informational: the whole path from the attachment to the DG
+            rs, r_s, x_s = lindistflow_path(tree, u, d)
+            rb, r_b, x_b, c = 1.0, 0.0, 0.0, d
         ld = loads.get(op.node(dgs[k]), 0)
-        parent = lay.parent[k]
+        parent = plan.parent[k]
         customers.append(Customer(
-            names[k], bus_name(work, dgs[k]), lay.names[c],
+            names[k], bus_name(work, dgs[k]), plan.names[plan.ports[k][0]],
             None if parent is None else names[parent],
             r_s * vb2[c] / s_pu, x_s * vb2[c] / s_pu, r_b * vb2[d] / s_pu, x_b * vb2[d] / s_pu,
             p_dg[k] - ld.real, ld.imag, float(vec_tau[k]), float(kap[k]), float(rating[k]),
-            float(vref[k]), rho_seg=rs * vb2[c] / vb2[u], rho_branch=rb * vb2[d] / vb2[c]))
-    notes += _element_notes(work, tree, lay, model)
+            float(vref[k]), rho_seg=rs * vb2[c] / vb2[u], rho_branch=rb * vb2[d] / vb2[c],
+            ports=len(plan.ports[k]), attach=plan.attach[k]))
+    notes += _element_notes(work, tree, plan, model)
     dg_index = {names[k]: dgs[k] for k in range(n)}
-    if model == "lindistflow":
+    d_order = [plan.d[k] for k in plan.order]
+    if model == "lindistflow" and explicit:
         v2_full = _lindistflow_sweep(tree, v_sub**2 / vb2[tree.root])
-        d_order = [lay.d[k] for k in lay.order]
         p = np.array([c.p_w for c in customers])
         qc = np.array([c.qc_var for c in customers])
         bg = v2_full[d_order] * vb2[d_order] - _customer_v2(customers, v_sub, p, -qc)
         fm = build_feeder_model(customers, v_substation_v=v_sub,
                                 name=name or "pandapower feeder", notes=notes,
                                 background_v2=bg.tolist())
+    elif model == "lindistflow":
+        cs = _with_maps(tree, plan, customers, set(), "lindistflow")
+        v2_0 = _lindistflow_sweep(tree, v_sub**2 / vb2[tree.root])[d_order] * vb2[d_order]
+        fm = _steady_state(cs, v_sub, v2_0, name, notes)
     else:
-        fm = _ac_model(work, tree, lay, customers, dg_sgen, v_sub, name, notes)
+        fm = _ac_model(work, tree, plan, customers, dg_sgen, v_sub, name, notes)
+    if not explicit and any(c.ports > 1 for c in fm.customers):
+        fm.notes.append("customers with several ports (DG paths that branch inside a "
+                        "customer's part of the feeder): " + ", ".join(
+                            f"{c.id} ({c.ports})" for c in fm.customers if c.ports > 1))
     fm.meta.update({"model": model, "root": bus_name(work, r), "root_index": r,
                     "root_held": r_given, "dg_buses": [c.bus for c in customers],
                     "dg_bus_index": dg_index, "asymmetric": asymmetric,
@@ -387,16 +380,6 @@ def _check_generators(work: Any, dgs: Sequence[int], model: str, notes: list[str
                          f"point ({p:.4g} MW, {q:.4g} Mvar in total, three-phase)")
 
 
-def _runpp(work: Any, what: str) -> None:
-    import pandapower as pp
-
-    try:
-        pp.runpp(work, numba=False, tolerance_mva=1e-10, max_iteration=50)
-    except pp.LoadflowNotConverged:
-        raise BadInputError(f"pandapower's power flow of {what} did not converge; check the "
-                            "loads and the DG parameters") from None
-
-
 def _loads_per_phase(work: Any, op: Any) -> dict[int, complex]:
     out: dict[int, complex] = {}
     for _, ld in work.load.iterrows():
@@ -432,95 +415,7 @@ def _lindistflow_sweep(tree: PpcTree, v2_root: float) -> FloatArray:
     return v2
 
 
-@dataclass
-class _Layout:
-    order: list[int]
-    parent: dict[int, int | None]
-    u: dict[int, int]
-    conn: list[int]
-    d: list[int]
-    names: dict[int, str]
-
-
-def _layout(work: Any, tree: PpcTree, dgs: Sequence[int],
-            connections: Sequence[str | int] | None) -> _Layout:
-    """Connection points, the customer tree, and the lumping check (on ppc buses)."""
-    names = ppc_bus_names(work, tree)
-    root = tree.root
-    d = [tree.ppc_bus(b) for b in dgs]
-    for k, b in enumerate(d):
-        if b != root and b not in tree.parent:
-            raise BadInputError(f"DG bus {bus_name(work, dgs[k])} is not on the feeder "
-                                f"supplied from {names.get(root, root)} (no path in "
-                                "pandapower's model)")
-    paths = {k: tree.path(root, d[k]) for k in range(len(d))}
-    if connections is not None:
-        if len(connections) != len(dgs):
-            raise BadInputError(f"connections: expected {len(dgs)} buses, got "
-                                f"{len(connections)}")
-        conn = [tree.ppc_bus(_bus_index(work, c)) for c in connections]
-        for k, c in enumerate(conn):
-            if c not in paths[k]:
-                raise BadInputError(f"connection point {names.get(c, c)} is not on the path "
-                                    f"from {names.get(root, root)} to {bus_name(work, dgs[k])}")
-    else:
-        conn = []
-        for k in range(len(d)):
-            others = [set(paths[o]) for o in range(len(d)) if o != k]
-            shared = [v for v in paths[k] if any(v in s for s in others)]
-            conn.append(shared[-1] if shared else paths[k][1])
-    depth = {k: len(tree.path(root, conn[k])) for k in range(len(d))}
-    order = sorted(range(len(d)), key=lambda k: (depth[k], k))
-    parent: dict[int, int | None] = {}
-    placed: list[int] = []
-    for k in order:
-        cpath = set(tree.path(root, conn[k]))
-        best, par = -1, None
-        for j in placed:
-            if conn[j] in cpath and depth[j] > best:
-                par, best = j, depth[j]
-        parent[k] = par
-        placed.append(k)
-    u = {k: root if parent[k] is None else conn[parent[k]] for k in order}  # type: ignore[index]
-    lay = _Layout(order, parent, u, conn, d, names)
-    _check_lumping(work, tree, lay, dgs)
-    return lay
-
-
-def _check_lumping(work: Any, tree: PpcTree, lay: _Layout, dgs: Sequence[int]) -> None:
-    """Every branch must carry exactly what the paper's model says it carries.
-
-    A branch on customer ``k``'s segment carries the injections of ``k`` and of every
-    customer below ``k`` in the customer tree; a branch on ``k``'s branch carries
-    ``k``'s injection only. Otherwise (the DG paths branch at a bus that is no
-    customer's connection point, or a branch passes another connection point) the
-    lumped model would be wrong, so the layout is rejected.
-    """
-    below: dict[int, set[int]] = {k: {k} for k in lay.order}
-    for k in reversed(lay.order):
-        p = lay.parent[k]
-        if p is not None:
-            below[p] |= below[k]
-    down: dict[int, set[int]] = {}
-    for k, b in enumerate(lay.d):
-        for v in tree.path(tree.root, b):
-            down.setdefault(v, set()).add(k)
-    for k in lay.order:
-        for path, want, what in ((tree.path(lay.u[k], lay.conn[k]), below[k], "segment"),
-                                 (tree.path(lay.conn[k], lay.d[k]), {k}, "branch")):
-            for a, b in zip(path[:-1], path[1:], strict=True):
-                got = down.get(b, set())
-                if got != want:
-                    others = sorted(bus_name(work, dgs[j]) for j in got - want)
-                    raise BadInputError(
-                        f"the line {lay.names.get(a, a)} - {lay.names.get(b, b)} on the {what}"
-                        f" of the customer at {bus_name(work, dgs[k])} also carries the power "
-                        f"of {', '.join(others) or 'no other customer'}: the DG paths branch "
-                        "at a bus that is no customer's connection point; put a DG there or "
-                        "give connection points at the branching buses")
-
-
-def _element_notes(work: Any, tree: PpcTree, lay: _Layout, model: str) -> list[str]:
+def _element_notes(work: Any, tree: PpcTree, lay: PortLayout, model: str) -> list[str]:
     """Which transformers are on the DGs' supply paths, as modelled."""
     lo, hi = work._pd2ppc_lookups["branch"].get("trafo", (0, 0))
     on_path = {tree.branch_of[b] for k in lay.order for b in tree.path(tree.root, lay.d[k])[1:]}
@@ -546,8 +441,50 @@ def _element_notes(work: Any, tree: PpcTree, lay: _Layout, model: str) -> list[s
     return out
 
 
-def _ac_model(work: Any, tree: PpcTree, lay: _Layout, lin: list[Customer], dg_sgen: list[int],
-              v_sub: float, name: str | None, notes: list[str]) -> FeederModel:
+def _explicit_plan(tree: PpcTree, lay: Layout) -> PortLayout:
+    """The paper's single-port layout as a :class:`PortLayout`."""
+    ports = {k: [lay.conn[k]] for k in lay.order}
+    terr = territories(tree, {k: (lay.u[k], lay.conn[k], lay.d[k]) for k in lay.order})
+    return PortLayout(lay.order, lay.parent, lay.u, ports, {k: 0 for k in lay.order},
+                      {k: terr[k][0] for k in lay.order}, {k: terr[k][1] for k in lay.order},
+                      lay.d, lay.names)
+
+
+def _with_maps(tree: PpcTree, plan: PortLayout, lin: list[Customer], pv: set[int],
+               model: str) -> list[Customer]:
+    """The customers with their port maps (per-phase SI) at the ppc's operating point."""
+    stamps = _branch_stamps(tree)
+    vb2 = voltage_bases(tree) ** 2
+    out = []
+    for k, c in zip(plan.order, lin, strict=True):
+        H = port_hybrid(tree, plan.territory[k], plan.u[k], plan.ports[k], plan.d[k],
+                        plan.entry[k], pv, stamps, model=model)
+        H = port_to_si(H, vb2, plan.u[k], plan.ports[k], plan.d[k], power_base(tree))
+        out.append(dataclasses.replace(c, hybrid=tuple(map(tuple, H.tolist()))))
+    return out
+
+
+def _steady_state(cs: list[Customer], v_sub: float, v2_0: FloatArray, name: str | None,
+                  notes: list[str]) -> FeederModel:
+    """LinDistFlow's droop steady state ``(I + K S) q = K (vbar^2 - v^2(0))``."""
+    net = Network(tuple(_subsystem(c) for c in cs), _couplings(cs),
+                  name=name or "pandapower feeder")
+    n = len(cs)
+    fm = FeederModel(net, cs, float(v_sub), np.zeros(n), np.zeros(n), list(notes))
+    kap = np.array([c.kappa_var_per_v2 for c in cs])
+    vbar2 = np.array([c.v_ref_v**2 for c in cs])
+    S = fm.sensitivity()
+    fm.q_g_nominal = np.asarray(np.linalg.solve(np.eye(n) + kap[:, None] * S,
+                                                kap * (vbar2 - v2_0)), dtype=float)
+    q = fm.q_g_nominal
+    fm.v_nominal = np.asarray(np.sqrt(np.maximum(v2_0 + S @ q, 0.0)), dtype=float)
+    fm.meta["background_v2"] = np.zeros(n)
+    return fm
+
+
+def _ac_model(work: Any, tree: PpcTree, plan: PortLayout, lin: list[Customer],
+              dg_sgen: list[int], v_sub: float, name: str | None,
+              notes: list[str]) -> FeederModel:
     """The AC operating point of the droops (Newton on ``q`` with runpp) and the
     linearised model there."""
     from pandapower.pypower.idx_bus import BUS_TYPE, PV, VM
@@ -556,34 +493,26 @@ def _ac_model(work: Any, tree: PpcTree, lay: _Layout, lin: list[Customer], dg_sg
     kap = np.array([c.kappa_var_per_v2 for c in lin])
     vbar2 = np.array([c.v_ref_v**2 for c in lin])
     vb = voltage_bases(tree)
-    d_order = [lay.d[k] for k in lay.order]
-    sgen_of = [dg_sgen[k] for k in lay.order]
+    d_order = [plan.d[k] for k in plan.order]
+    sgen_of = [dg_sgen[k] for k in plan.order]
     q = np.zeros(n)
     scale = max(float(np.max(np.abs(kap * vbar2))), 1.0)
 
     def build() -> FeederModel:
-        stamps = _branch_stamps(tree)
         pv = {int(b) for b in np.flatnonzero(tree.ppc["bus"][:, BUS_TYPE].real == PV)}
-        ports = {c.id: (lay.u[k], lay.conn[k], lay.d[k]) for k, c in zip(lay.order, lin,
-                                                                          strict=True)}
-        terr = territories(tree, ports)
-        cs = []
-        for c in lin:
-            u, cc, d = ports[c.id]
-            buses, entry = terr[c.id]
-            H = ac_hybrid(tree, buses, u, cc, d, entry, pv, stamps)
-            H = to_si(H, vb[u] ** 2, vb[cc] ** 2, vb[d] ** 2, power_base(tree))
-            cs.append(dataclasses.replace(c, hybrid=tuple(map(tuple, H.tolist()))))
+        cs = _with_maps(tree, plan, lin, pv, "ac")
         v = tree.ppc["bus"][d_order, VM].real * vb[d_order]
         net = Network(tuple(_subsystem(c) for c in cs), _couplings(cs),
                       name=name or "pandapower feeder")
-        return FeederModel(net, cs, float(v_sub), q.copy(), np.asarray(v, dtype=float),
-                           list(notes))
+        fm = FeederModel(net, cs, float(v_sub), q.copy(), np.asarray(v, dtype=float),
+                         list(notes))
+        fm.meta["background_v2"] = np.zeros(n)
+        return fm
 
     for it in range(40):
         for s, qk in zip(sgen_of, q, strict=True):
             work.sgen.loc[s, "q_mvar"] = 3 * qk / 1e6
-        _runpp(work, "the net with the DGs at their droop operating point")
+        run_power_flow(work, "the net with the DGs at their droop operating point")
         tree.ppc = work._ppc
         fm = build()
         resid = q - kap * (vbar2 - fm.v_nominal**2)
@@ -655,81 +584,3 @@ def cigre_lv_five(*, tau_s: float | Sequence[float] = 1.0,
     return model
 
 
-def validate_against_runpp(model: FeederModel, net: Any, *,
-                           q_g: Sequence[float] | None = None,
-                           step: float = 1e-2) -> dict[str, Any]:
-    """Compare the model with pandapower's AC power flow on the net as saved.
-
-    The net as saved (its supply, transformers, switches, loads and other generation;
-    the model's balanced replacement of asymmetric elements and the sgens that became
-    DGs applied) gets the DGs as static generators at ``(P_k, q_g,k)`` (default: the
-    model's nominal steady state); ``runpp`` gives the voltage levels, and central
-    finite differences of ``runpp`` (``q_g,j +- step * rating_j``) the sensitivity
-    ``S_runpp = d(v^2)/dq_g``, compared with the model's :meth:`FeederModel.sensitivity`.
-
-    Parameters
-    ----------
-    model : FeederModel
-    net : pandapower net
-        The net the model was built from (not changed).
-    q_g : sequence of float, optional
-    step : float
-        Finite-difference step relative to each DG's rating.
-
-    Returns
-    -------
-    dict
-        ``max_abs_diff_v``; ``per_customer`` ``{id: (model V, runpp V)}``; ``per_dg``
-        (``id``, ``bus``, ``v_model_v``, ``v_runpp_v``, ``v_diff_v``,
-        ``sensitivity_rel_error``: column ``j`` of ``S``, relative in the 2-norm);
-        ``sensitivity_rel_error_fro`` (``||S - S_runpp||_F / ||S_runpp||_F``);
-        ``sensitivity_model``, ``sensitivity_runpp`` (lists, V^2/var);
-        ``reference`` (what runpp was run on).
-    """
-    from pandapower.pypower.idx_bus import VM
-
-    op = operated_net(net, asymmetric=str(model.meta.get("asymmetric", "refuse")))
-    work = op.net
-    for i in model.meta.get("replaced_sgens", []):
-        work.sgen.loc[int(i), "in_service"] = False
-    qg = np.asarray(model.q_g_nominal if q_g is None else q_g, dtype=float)
-    index = model.meta["dg_bus_index"]
-    buses = [int(index[c.id]) for c in model.customers]
-    p_dg = model.meta.get("p_dg_w", {})
-    sg = [pp_create_sgen(work, b, p_mw=3 * float(p_dg.get(c.id, 0.0)) / 1e6, q_mvar=0.0,
-                         name=f"retro_lmi DG {c.id}")
-          for b, c in zip(buses, model.customers, strict=True)]
-    vb = np.array([float(work.bus.vn_kv[b]) * 1000 / math.sqrt(3) for b in buses])
-    def v2(qv: FloatArray) -> FloatArray:
-        for s, qk in zip(sg, qv, strict=True):
-            work.sgen.loc[s, "q_mvar"] = 3 * qk / 1e6
-        _runpp(work, "the net as saved with the DGs")
-        lookup = np.asarray(work._pd2ppc_lookups["bus"])
-        vm = work._ppc["bus"][lookup[buses], VM].real
-        return np.asarray((vm * vb) ** 2, dtype=float)
-
-    v0 = np.sqrt(v2(qg))
-    n = len(buses)
-    S_fd = np.zeros((n, n))
-    for j, c in enumerate(model.customers):
-        h = step * max(c.rating_var, 1e-3 * abs(qg[j]), 1.0)
-        e = np.zeros(n)
-        e[j] = h
-        S_fd[:, j] = (v2(qg + e) - v2(qg - e)) / (2 * h)
-    S = model.sensitivity()
-    col = np.linalg.norm(S - S_fd, axis=0) / np.maximum(np.linalg.norm(S_fd, axis=0), 1e-300)
-    fro = float(np.linalg.norm(S - S_fd) / max(float(np.linalg.norm(S_fd)), 1e-300))
-    ours = np.sqrt(np.maximum(model.squared_voltages(qg)
-                              + np.asarray(model.meta.get("background_v2", 0.0)), 0.0))
-    per_dg = [{"id": c.id, "bus": c.bus, "v_model_v": float(ours[k]),
-               "v_runpp_v": float(v0[k]), "v_diff_v": float(ours[k] - v0[k]),
-               "sensitivity_rel_error": float(col[k])}
-              for k, c in enumerate(model.customers)]
-    return {"max_abs_diff_v": float(np.max(np.abs(ours - v0))),
-            "per_customer": {c.id: (float(ours[k]), float(v0[k]))
-                             for k, c in enumerate(model.customers)},
-            "per_dg": per_dg, "sensitivity_rel_error_fro": fro,
-            "sensitivity_model": S.tolist(), "sensitivity_runpp": S_fd.tolist(),
-            "reference": "pandapower runpp on the net as saved (supply, transformers, "
-                         "switches, other generation) with the DGs as sgens; S by central "
-                         f"differences, step {step:g} x rating"}
