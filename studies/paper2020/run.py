@@ -20,6 +20,12 @@ Observer gains
     LQR on the dual (Riccati), per subsystem, with the weights stated in ``WEIGHTS``
     (the paper: "LQR under certain weights"). The same gains are used in eq. 2
     (conventional) and eq. 6 (retrofit), as in the paper.
+The transformer (beyond the paper)
+    Every number above uses the paper's root-held model. One extra row repeats the
+    detection times on ``cigre_lv_five(transformer=True)`` (the MV/LV transformer
+    modelled, the 20 kV ``ext_grid`` as the supply; same inverter parameters, LQR
+    weights, attack and threshold) and compares both models' d(v^2)/dq_g with
+    finite-difference ``pandapower.runpp`` on the net as saved.
 """
 
 from __future__ import annotations
@@ -204,6 +210,50 @@ def detection_study(model: FeederModel, gains: dict[str, Any], dt: float, out: P
     ax.legend(fontsize=8)
     out_d["files"] = _save(fig, out, "fig_normalised_residual" + tag.replace(" ", "_"))
     return out_d
+
+
+def _validation_summary(check: dict[str, Any]) -> dict[str, Any]:
+    return {"sensitivity_rel_error_fro": check["sensitivity_rel_error_fro"],
+            "max_abs_diff_v": check["max_abs_diff_v"],
+            "per_dg": {d["id"]: {"sensitivity_rel_error": d["sensitivity_rel_error"],
+                                 "v_diff_v": d["v_diff_v"]} for d in check["per_dg"]}}
+
+
+def _plant_poles(model: FeederModel) -> list[float]:
+    """Eigenvalues of the full network's closed loop A_cl = -T^-1 (I + K S), slowest
+    first (real: K S is similar to a symmetric matrix)."""
+    return sorted(np.linalg.eigvals(model.network.subnetwork().A_cl).real.tolist(), reverse=True)
+
+
+def transformer_study(model: FeederModel, dt: float, out: Path) -> dict[str, Any]:
+    """Beyond the paper: the detection times with the MV/LV transformer modelled.
+
+    The same procedure as :func:`detection_study` (LQR gains with ``WEIGHTS``, attack
+    a_bar = 1 on vbar_4^2 at t_a = 1, threshold 0.95) on ``cigre_lv_five(
+    transformer=True)``; both models (``model``, the paper's root-held one, and the one
+    with the transformer) checked against finite-difference ``runpp`` on the CIGRE LV
+    net as pandapower ships it.
+    """
+    import pandapower.networks as pn
+
+    from retro_lmi.grids import validate_against_runpp
+
+    m_t = cigre_lv_five(transformer=True)
+    design_t = retrofit_design(m_t.network, Q=WEIGHTS["Q"], R=WEIGHTS["R"])
+    det = detection_study(m_t, design_t.gains, dt, out, " transformer")
+    ex = check_exact(m_t.network)
+    net = pn.create_cigre_network_lv()
+    return {"model": "cigre_lv_five(transformer=True)", "model_notes": "; ".join(m_t.notes),
+            "v_nominal": m_t.v_nominal.tolist(),
+            "local_poles": [g.abscissa for g in design_t.local.values()],
+            "exact_holds": ex.holds, "worst_abscissa": ex.worst_abscissa,
+            "plant_poles": {"root_held": _plant_poles(model),
+                            "transformer_modelled": _plant_poles(m_t)},
+            "t_detect": {d: det[d]["t_detect"] for d in ("zero", "retrofit", "conventional")},
+            "detection": det,
+            "validation_vs_runpp": {
+                "transformer_modelled": _validation_summary(validate_against_runpp(m_t, net)),
+                "root_held": _validation_summary(validate_against_runpp(model, net))}}
 
 
 def closed_loop_study(model: FeederModel, gains: dict[str, Any], dt: float,
@@ -466,6 +516,34 @@ def claims_table(r: dict[str, Any]) -> str:
                  f"fastest: {best}; DC gains gamma (var per V^2): {gam}. The noiseless "
                  "normalised threshold hides the residual amplitude, which sets the "
                  "signal-to-noise ratio under noise"))
+    tr = r.get("transformer_modelled")
+    if tr:
+        val = tr["validation_vs_runpp"]
+        held, modelled = val["root_held"], val["transformer_modelled"]
+        names = {"zero": "H_i = 0", "retrofit": "retrofit", "conventional": "eq. 2"}
+        poles = tr["plant_poles"]
+        change = max(abs(tr["t_detect"][d] - det[d]["t_detect"]) for d in names)
+        rows.append((
+            "(beyond the paper) detection times with the CIGRE feeder's MV/LV transformer "
+            "modelled",
+            "t: " + ", ".join(f"{names[d]} {_fmt(det[d]['t_detect'])} -> "
+                              f"{_fmt(tr['t_detect'][d])}" for d in names)
+            + " (root-held -> transformer); d(v^2)/dq_g against runpp on the net as saved: "
+            f"root-held {100 * held['sensitivity_rel_error_fro']:.1f} % "
+            f"({_fmt(held['max_abs_diff_v'])} V), transformer modelled "
+            f"{100 * modelled['sensitivity_rel_error_fro']:.1f} % "
+            f"({_fmt(modelled['max_abs_diff_v'])} V)",
+            "our finding (not a claim of the paper)",
+            "the paper leaves the transformer out and holds R1 at 230 V; every row above "
+            "keeps that root-held model. Modelling the transformer (the 20 kV ext_grid as "
+            "the supply; same inverter parameters, LQR weights, attack and threshold) "
+            "corrects the sensitivity, but the detection times change by at most "
+            f"{change:.2f} s: the transformer adds the same reactance to every customer's "
+            "path (a rank-one term of S), which moves mainly the fastest plant pole ("
+            f"{poles['root_held'][-1]:.3f} -> {poles['transformer_modelled'][-1]:.3f} /s), "
+            f"while the slowest moves only from {poles['root_held'][0]:.3f} to "
+            f"{poles['transformer_modelled'][0]:.3f} /s (tau = 1 s and the droop gains set "
+            "it)"))
     lines = [f"# Claims of the paper and what this study finds ({r['mode']} run)", "",
              "| claim | our number | verdict | why |", "|---|---|---|---|"]
     for c in rows:
@@ -527,6 +605,7 @@ def main(argv: list[str] | None = None) -> int:
         g_cal = retrofit_design(m_cal.network, Q=cal["lqr_Q"], R=1.0).gains
         r["detection_calibrated"] = detection_study(m_cal, g_cal, dt, out, " calibrated")
     r["noise"] = noise_study(model, gains, 0.01, quick=args.quick, seed=args.seed)
+    r["transformer_modelled"] = transformer_study(model, dt, out)
     r["seconds"] = time.perf_counter() - t0
     text = json.dumps(r, indent=1, default=float)
     tmp = out / "results.json.tmp"
