@@ -5,11 +5,13 @@ line naming the element (and the way out); and the options that make such nets u
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 pp = pytest.importorskip("pandapower")
@@ -17,6 +19,8 @@ pn = pytest.importorskip("pandapower.networks")
 
 from grid_helpers import (  # noqa: E402
     assert_bad_input,
+    check_against_runpp,
+    customer_buses,
     dg_active_power,
     grid_json,
     mentions,
@@ -25,7 +29,15 @@ from grid_helpers import (  # noqa: E402
 
 
 @pytest.fixture(scope="module")
-def nets(tmp_path_factory) -> dict[str, Path]:
+def base() -> dict[str, object]:
+    """Each shipped net created once (pandapower's constructors are slow)."""
+    return {"ieee": pn.ieee_european_lv_asymmetric(), "case33": pn.case33bw(),
+            "synth": pn.create_synthetic_voltage_control_lv_network(),
+            "dickert": pn.create_dickert_lv_network()}
+
+
+@pytest.fixture(scope="module")
+def nets(tmp_path_factory, base) -> dict[str, Path]:
     d = tmp_path_factory.mktemp("refusals")
     out: dict[str, Path] = {}
 
@@ -33,31 +45,29 @@ def nets(tmp_path_factory) -> dict[str, Path]:
         out[key] = d / f"{key}.json"
         pp.to_json(net, str(out[key]))
 
-    save("ieee", pn.ieee_european_lv_asymmetric())
-    save("case33", pn.case33bw())
-    mesh = pn.case33bw()
+    for key in ("ieee", "case33", "synth", "dickert"):
+        save(key, base[key])
+    mesh = copy.deepcopy(base["case33"])
     mesh.line["in_service"] = True  # the five tie lines in operation
     save("mesh", mesh)
-    cut = pn.case33bw()
+    cut = copy.deepcopy(base["case33"])
     far = cut.line.index[(cut.line.from_bus == 16) & (cut.line.to_bus == 17)]
     cut.line.loc[far, "in_service"] = False  # bus 17 loses its only line
     cut.bus.loc[17, "name"] = "far_end"
     save("cut", cut)
-    save("synth", pn.create_synthetic_voltage_control_lv_network())
-    save("dickert", pn.create_dickert_lv_network())
     return out
 
 
-def _ieee_dg_buses() -> list[int]:
+def _ieee_dg_buses(base) -> list[int]:
     """Three buses that carry asymmetric loads: those of LOAD1, LOAD28, LOAD55."""
-    al = pn.ieee_european_lv_asymmetric().asymmetric_load
+    al = base["ieee"].asymmetric_load
     return [int(al.bus.iloc[k]) for k in (0, 27, 54)]
 
 
 # ------------------------------------------------------------------ asymmetric loads
-def test_asymmetric_loads_refused_by_default(nets):
-    al = pn.ieee_european_lv_asymmetric().asymmetric_load
-    dgs = ",".join(map(str, _ieee_dg_buses()))
+def test_asymmetric_loads_refused_by_default(nets, base):
+    al = base["ieee"].asymmetric_load
+    dgs = ",".join(map(str, _ieee_dg_buses(base)))
     msg = assert_bad_input(run("grid", nets["ieee"], "--dg-buses", dgs))
     assert "--asymmetric" in msg, msg
     assert "asymmetric" in msg.replace("--asymmetric", ""), msg
@@ -66,8 +76,8 @@ def test_asymmetric_loads_refused_by_default(nets):
     assert named or by_index, msg
 
 
-def test_asymmetric_average_accepted(nets):
-    dgs = _ieee_dg_buses()
+def test_asymmetric_average_accepted(nets, base):
+    dgs = _ieee_dg_buses(base)
     summary = grid_json(run("grid", nets["ieee"], "--dg-buses", ",".join(map(str, dgs)),
                             "--asymmetric", "average", "--json"))
     assert summary["N"] == 3
@@ -104,7 +114,7 @@ def test_dg_params_negative_tau(nets, tmp_path):
     assert mentions(msg, "12") or "-0.5" in msg, msg
 
 
-def test_dg_params_applied(nets, tmp_path):
+def test_dg_params_applied(nets, base, tmp_path):
     """The file's per-DG values reach the customers (bus by index or name)."""
     f = tmp_path / "dg.csv"
     f.write_text("bus,id,tau_s,rating_var,p_w\n6,pv6,0.5,40000,10000\n12,pv12,2.0,25000,0\n")
@@ -113,7 +123,7 @@ def test_dg_params_applied(nets, tmp_path):
     assert set(got) == {"pv6", "pv12"}
     assert got["pv6"]["tau_s"] == 0.5 and got["pv12"]["tau_s"] == 2.0
     assert got["pv6"]["rating_var"] == 40000 and got["pv12"]["rating_var"] == 25000
-    net = pn.case33bw()
+    net = base["case33"]
     for cid, b, p_dg in (("pv6", 6, 10000.0), ("pv12", 12, 0.0)):
         assert dg_active_power(got[cid]) == p_dg
         if "p_dg_w" in got[cid]:  # then p_w is the customer's net injection
@@ -128,13 +138,33 @@ def test_unknown_model(nets):
 
 
 # ------------------------------------------------------------------ --dg-from-sgen
-def test_dg_from_sgen(nets):
-    net = pn.create_synthetic_voltage_control_lv_network()
+def test_dg_from_sgen(nets, base):
+    net = base["synth"]
     n_sgen = int(net.sgen.in_service.astype(bool).sum())
     summary = grid_json(run("grid", nets["synth"], "--dg-from-sgen", "--json"))
     assert summary["N"] == n_sgen == 5
     assert len(summary["customers"]) == n_sgen
     assert math.isfinite(summary["validation"]["sensitivity_rel_error_fro"])
+
+
+def test_dg_from_sgen_matches_runpp(nets, base, tmp_path):
+    """The sgens become the DGs (at their active power): runpp on the net as saved with
+    each PV sgen replaced by a DG at (p_dg, q_g_nominal) agrees with the model."""
+    net = base["synth"]
+    live = net.sgen[net.sgen.in_service.astype(bool)]
+    out = tmp_path / "sys.json"
+    summary = grid_json(run("grid", nets["synth"], "--dg-from-sgen", "-o", out, "--json"))
+    bus_of = customer_buses(net, summary, [int(b) for b in live.bus])
+    for c in summary["customers"]:
+        sg = live[live.bus == bus_of[c["id"]]]
+        p_sgen = 1e6 * float((sg.p_mw * sg.scaling).sum()) / 3
+        assert math.isclose(dg_active_power(c), p_sgen, rel_tol=1e-9), (c, p_sgen)
+    replaced = pp.from_json(str(nets["synth"]))
+    replaced.sgen.loc[live.index, "in_service"] = False
+    chk = check_against_runpp(replaced, summary, json.loads(out.read_text()),
+                              [int(b) for b in live.bus])
+    assert chk["err"] < 0.10, (chk["err"], chk["S_model"], chk["S_fd"])
+    np.testing.assert_allclose(chk["v_nominal"], chk["v_runpp"], rtol=0, atol=0.05)
 
 
 # ------------------------------------------------------------------ rating warning

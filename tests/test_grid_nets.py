@@ -23,6 +23,7 @@ from grid_helpers import (  # noqa: E402
     assert_bad_input,
     bus_labels,
     check_against_runpp,
+    closed_loop,
     grid_json,
     mentions,
     resolve_bus,
@@ -147,6 +148,23 @@ def test_nominal_voltages_match_runpp(ac_case):
     assert summary["runpp_max_abs_diff_v"] < 0.05
 
 
+def test_nominal_point_is_droop_equilibrium(ac_case):
+    """q_g_nominal is the steady state of the droops on the AC power flow:
+    q_i = kappa_i (v_ref_i^2 - v_i^2) with v_i from runpp (computed here) and kappa_i
+    from the system file."""
+    name, summary, doc, chk, _ = ac_case
+    ids, _, b00 = closed_loop(doc)
+    cust = {c["id"]: c for c in summary["customers"]}
+    if any("v_ref_v" not in c for c in cust.values()):
+        pytest.skip("the summary gives no v_ref_v")
+    kap = b00 * np.array([cust[i]["tau_s"] for i in ids])
+    vref = np.array([cust[i]["v_ref_v"] for i in ids])
+    q_pred = kap * (vref**2 - chk["v_runpp"] ** 2)
+    rating = np.array([cust[i]["rating_var"] for i in ids])
+    np.testing.assert_allclose(chk["q_g"], q_pred, rtol=1e-6, atol=1e-4 * rating.max(),
+                               err_msg=name)
+
+
 def test_rating_warning_iff_exceeded(ac_case):
     """A warning naming the DG exactly when |q_g_nominal| > rating_var."""
     name, summary, _, _, _ = ac_case
@@ -217,11 +235,12 @@ def _switch_net(*, loop_closed: bool | None, island: bool):
 SWITCH_DGS = ["LV3", "LV5", "LV6"]
 
 
-@pytest.mark.parametrize("loop_closed", [None, False], ids=["chain", "open-loop"])
-def test_switches_followed(loop_closed, tmp_path):
-    """A DG behind a closed bus-bus switch is accepted; an open loop switch makes the
-    net radial; the model still matches runpp on it."""
-    net = _switch_net(loop_closed=loop_closed, island=False)
+def test_switches_followed(tmp_path):
+    """Switches as pandapower applies them: the DG LV5 behind the closed bus-bus switch
+    is accepted, the open loop switch makes the net radial, the open spur switch leaves
+    LV_island (no DG) isolated without stopping the command; the model still matches
+    runpp on the net as saved."""
+    net = _switch_net(loop_closed=False, island=True)
     path = tmp_path / "sw.json"
     pp.to_json(net, str(path))
     out = tmp_path / "sw.sys.json"
@@ -254,12 +273,3 @@ def test_dg_behind_open_switch_refused(tmp_path):
     pp.to_json(net, str(path))
     msg = assert_bad_input(run("grid", path, "--dg-buses", "LV3,LV_island"))
     assert "LV_island" in msg, msg
-
-
-def test_open_switch_does_not_refuse_other_dgs(tmp_path):
-    """An isolated bus that carries no DG does not stop the command."""
-    net = _switch_net(loop_closed=None, island=True)
-    path = tmp_path / "island.json"
-    pp.to_json(net, str(path))
-    res = run("grid", path, "--dg-buses", ",".join(SWITCH_DGS), "--json")
-    assert grid_json(res)["N"] == 3
