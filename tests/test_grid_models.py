@@ -208,3 +208,34 @@ def test_branching_without_dg_uses_ports():
     ac = feeder_from_pandapower(net, dgs, kappa_var_per_v2=1e-6)
     assert validate_against_runpp(ac, net)["sensitivity_rel_error_fro"] < 1e-5
     assert check_exact(ac.network).holds
+
+
+def test_three_winding_transformer_supply():
+    """110 kV supply, a three-winding transformer 110/20/10 kV (pandapower's star), DGs on
+    the 20 kV and on the 10 kV side: accepted from the ext_grid, the ac model matches
+    runpp, LinDistFlow within a few percent, Assumption 1 decided."""
+    net = pp.create_empty_network()
+    hv = pp.create_bus(net, 110.0, name="HV")
+    mv = pp.create_bus(net, 20.0, name="MV")
+    lv = pp.create_bus(net, 10.0, name="LV10")
+    pp.create_ext_grid(net, hv, vm_pu=1.0)
+    pp.create_transformer3w_from_parameters(
+        net, hv, mv, lv, vn_hv_kv=110, vn_mv_kv=20, vn_lv_kv=10, sn_hv_mva=40,
+        sn_mv_mva=25, sn_lv_mva=15, vk_hv_percent=10.1, vk_mv_percent=10.0,
+        vk_lv_percent=10.2, vkr_hv_percent=0.3, vkr_mv_percent=0.3, vkr_lv_percent=0.3,
+        pfe_kw=20, i0_percent=0.1)
+    m1 = pp.create_bus(net, 20.0, name="M1")
+    l1 = pp.create_bus(net, 10.0, name="L1")
+    pp.create_line_from_parameters(net, mv, m1, length_km=3, r_ohm_per_km=0.2,
+                                   x_ohm_per_km=0.12, c_nf_per_km=200, max_i_ka=0.4)
+    pp.create_line_from_parameters(net, lv, l1, length_km=2, r_ohm_per_km=0.2,
+                                   x_ohm_per_km=0.1, c_nf_per_km=250, max_i_ka=0.4)
+    pp.create_load(net, m1, p_mw=2.0, q_mvar=0.6)
+    pp.create_load(net, l1, p_mw=1.5, q_mvar=0.5)
+    ac = feeder_from_pandapower(net, ["M1", "L1"])
+    assert any("three-winding" in n for n in ac.notes)
+    assert validate_against_runpp(ac, net)["sensitivity_rel_error_fro"] < 1e-5
+    lin = feeder_from_pandapower(net, ["M1", "L1"], model="lindistflow")
+    assert validate_against_runpp(lin, net)["sensitivity_rel_error_fro"] < 0.1
+    assert lin.structural_certificate()["holds"]
+    assert check_exact(ac.network).holds and check_exact(lin.network).holds

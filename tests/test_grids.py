@@ -141,7 +141,8 @@ def two_customer_net():
 
 
 def build_two(net, **kw):
-    args = {"root": "B0", "connections": ["B1", "B2"], "tau_s": list(TAU_2), "model": "lindistflow",
+    args = {"root": "B0", "connections": ["B1", "B2"], "tau_s": list(TAU_2),
+            "model": "lindistflow",
             "kappa_var_per_v2": list(KAPPA_2), "v_ref_v": V0, "v_substation_v": V0}
     args.update(kw)
     return feeder_from_pandapower(net, ["C1", "C2"], **args)

@@ -1288,9 +1288,9 @@ def _print_grid(fm: Any, val: dict[str, Any], cert: dict[str, Any],
     typer.echo("  against pandapower runpp on the net as saved "
                "(d(v^2)/dq_g relative error per DG; voltage level):")
     for row in val["per_dg"]:
-        typer.echo(f"    {row['id']}: {100 * row['sensitivity_rel_error']:.2f} %, "
+        typer.echo(f"    {row['id']}: {100 * row['sensitivity_rel_error']:.3g} %, "
                    f"{row['v_diff_v']:+.3f} V")
-    typer.echo(f"    total (Frobenius): {100 * val['sensitivity_rel_error_fro']:.2f} %; "
+    typer.echo(f"    total (Frobenius): {100 * val['sensitivity_rel_error_fro']:.3g} %; "
                f"largest voltage difference {val['max_abs_diff_v']:.3f} V")
     if cert["holds"]:
         typer.echo("  structural certificate (radial LinDistFlow feeder): Assumption 1 holds")

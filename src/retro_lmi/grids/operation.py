@@ -375,31 +375,44 @@ def _below_root(op: OperatedNet, r: int, grids: Any) -> set[int]:
 
 
 def _no_path_message(op: OperatedNet, b: int, supplies: Sequence[int]) -> str:
-    """Name what separates bus ``b`` from the supply (open switches, out-of-service)."""
+    """Name what separates bus ``b`` from the supply: the fewest open switches and
+    out-of-service elements whose closing would reconnect it."""
     import pandapower.topology as top
 
     net = op.net
     full = top.create_nxgraph(net, respect_switches=False, include_out_of_service=True)
-    cut: list[str] = []
-    for s in supplies:
+    live = top.create_nxgraph(net, respect_switches=True, include_out_of_service=False)
+    g = nx.Graph()
+    for u, v, key in full.edges(keys=True):
+        etype, idx = str(key[0]), int(key[1])
+        if live.has_edge(u, v, key):
+            cut: str | None = None
+        elif "in_service" in net[etype].columns and not bool(
+                net[etype].in_service.get(idx, True)):
+            cut = f"out-of-service {element_label(net, etype, idx)}"
+        else:
+            sw = net.switch[(net.switch.et == etype[0]) & (net.switch.element == idx)
+                            & ~net.switch.closed.astype(bool)] if etype in ("line",
+                                                                           "trafo") else []
+            opened = [int(i) for i in getattr(sw, "index", [])]
+            if etype == "switch":
+                opened = [idx]
+            cut = (f"open {element_label(net, 'switch', opened[0])}" if opened
+                   else f"{element_label(net, etype, idx)}")
+        w = 1.0 if cut else 1e-6
+        if not g.has_edge(u, v) or g.edges[u, v]["weight"] > w:
+            g.add_edge(u, v, weight=w, cut=cut)
+    best: list[str] | None = None
+    for s_bus in supplies:
         try:
-            path = nx.shortest_path(full, int(b), int(s))
+            path = nx.shortest_path(g, int(b), int(s_bus), weight="weight")
         except (nx.NetworkXNoPath, nx.NodeNotFound):
             continue
-        for u, v in zip(path[:-1], path[1:], strict=True):
-            for key in full.get_edge_data(u, v, default={}):
-                etype, idx = str(key[0]), int(key[1])
-                if "in_service" in net[etype].columns and not bool(
-                        net[etype].in_service.get(idx, True)):
-                    cut.append(f"out-of-service {element_label(net, etype, idx)}")
-                if etype == "line" and len(net.switch):
-                    sw = net.switch[(net.switch.et == "l") & (net.switch.element == idx)
-                                    & ~net.switch.closed.astype(bool)]
-                    cut += [f"open {element_label(net, 'switch', int(i))}" for i in sw.index]
-                if etype == "switch" and not bool(net.switch.closed.get(idx, True)):
-                    cut.append(f"open {element_label(net, 'switch', idx)}")
-        break
-    why = f" (cut by {', '.join(dict.fromkeys(cut))})" if cut else ""
+        cuts = [g.edges[a, c]["cut"] for a, c in zip(path[:-1], path[1:], strict=True)
+                if g.edges[a, c]["cut"]]
+        if best is None or len(cuts) < len(best):
+            best = cuts
+    why = f" (switching in {', '.join(dict.fromkeys(best))} would reconnect it)" if best else ""
     return (f"DG bus {bus_label(net, b)} is not on the feeder supplied from "
             f"{bus_label(net, supplies[0])}: no path with the switches as saved{why}; close a "
             "switch or choose another DG bus")
@@ -504,6 +517,8 @@ def ppc_bus_names(net: Any, tree: PpcTree) -> dict[int, str]:
     for b in sorted(int(i) for i in net.bus.index):
         if b < len(tree.lookup):
             out.setdefault(int(tree.lookup[b]), bus_name(net, b))
+    for b in tree.order:  # pandapower's own buses: transformer star points, open ends
+        out.setdefault(b, f"auxiliary bus {b} of pandapower's model")
     return out
 
 

@@ -267,6 +267,12 @@ def feeder_from_pandapower(
             raise BadInputError(f"customer at {bus_name(work, b)}: droop gain must be > 0 "
                                 "(a DG without load gets no default rating: give rating_var "
                                 "or kappa_var_per_v2, e.g. in --dg-params)")
+    src = ("given" if rating_var is not None else "from --dg-params" if "rating_var" in given
+           and dg_params is not None else "sgen sn_mva" if dg_from_sgen
+           else "load apparent power")
+    notes.append(f"DG reactive rating = {src} per phase; kappa = rating / (2 v_ref * "
+                 f"{deviation_at_rating:g} v_ref) unless given; DG active power "
+                 + ("given" if p_dg_w is not None or "p_w" in given else "0"))
     # the DGs as sgens, q = 0 for now; the power flow builds pandapower's ppc
     dg_sgen = [pp.create_sgen(work, b, p_mw=3 * p_dg[k] / 1e6, q_mvar=0.0,
                               name=f"retro_lmi DG {names[k]}") for k, b in enumerate(dgs)]
@@ -424,9 +430,12 @@ def _element_notes(work: Any, tree: PpcTree, lay: PortLayout, model: str) -> lis
         if lo <= row < hi:
             idx = int(work.trafo.index[row - lo])
             z = transformer_lv_impedance(work, idx)
+            table = bool(work.trafo.get("tap_dependency_table", {}).get(idx, False))
             out.append(f"{element_label(work, 'trafo', idx)} on the supply path: "
                        f"{z['r_ohm']:.4g} + j{z['x_ohm']:.4g} ohm referred to "
-                       f"{z['vn_lv_kv']:g} kV, ratio {z['ratio']:.4g} at its tap position")
+                       f"{z['vn_lv_kv']:g} kV, ratio {z['ratio']:.4g} at its tap position"
+                       + (" (its tap dependency table, applied by pandapower in the model, "
+                          "is not in these figures)" if table else ""))
     if "trafo3w" in work._pd2ppc_lookups["branch"]:
         out.append("three-winding transformers as pandapower's star equivalent")
     if model == "lindistflow":
