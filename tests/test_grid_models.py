@@ -239,3 +239,32 @@ def test_three_winding_transformer_supply():
     assert validate_against_runpp(lin, net)["sensitivity_rel_error_fro"] < 0.1
     assert lin.structural_certificate()["holds"]
     assert check_exact(ac.network).holds and check_exact(lin.network).holds
+
+
+@pytest.mark.parametrize("case", ["gen", "shunt", "zip_p", "zip_q"])
+def test_ac_model_follows_pandapower_elements(case):
+    """A PV generator on a lateral, a shunt, voltage-dependent loads (pandapower applies
+    the loads' ZIP fractions to the bus's whole injection, the DG's included): the ac
+    model is pandapower's linearisation (finite differences of runpp agree)."""
+    net, _, _ = lv_feeder_with_transformer()
+    bus = {str(n): int(i) for i, n in net.bus.name.items()}
+    if case == "gen":
+        x = pp.create_bus(net, 0.4, name="X")
+        pp.create_line_from_parameters(net, bus["A1"], x, length_km=0.1, r_ohm_per_km=0.3,
+                                       x_ohm_per_km=0.08, c_nf_per_km=300, max_i_ka=1)
+        pp.create_gen(net, x, p_mw=0.01, vm_pu=1.0)
+    elif case == "shunt":
+        pp.create_shunt(net, bus["B1"], q_mvar=-0.005, p_mw=0.001)
+    elif case == "zip_p":
+        net.load["const_z_p_percent"] = 30.0
+        net.load["const_i_p_percent"] = 20.0
+    else:
+        net.load["const_i_q_percent"] = 40.0
+        net.load["const_z_q_percent"] = 10.0
+    m = feeder_from_pandapower(net, ["A1", "A2", "B1"], kappa_var_per_v2=0.02)
+    val = validate_against_runpp(m, net)
+    assert val["sensitivity_rel_error_fro"] < 1e-5
+    assert val["max_abs_diff_v"] < 1e-6
+    if case == "gen":
+        with pytest.raises(BadInputError, match="gen 0 .*use --model ac"):
+            feeder_from_pandapower(net, ["A1", "A2", "B1"], model="lindistflow")

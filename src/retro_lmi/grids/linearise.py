@@ -280,9 +280,15 @@ def _ac_ports(tree: PpcTree, territory: Sequence[int], u: int, ports: Sequence[i
     for a in inner:
         inputs[loc[ports[a]], pcols[a]] += 1.0
         inputs[loc[ports[a]], pcols[a] + 1] += 1j
-    inputs[loc[d], iP] -= 1.0
-    inputs[loc[d], iq] -= 1j
-    inputs[loc[d], iqc] += 1j
+    # pandapower applies the ZIP fractions of the loads at a bus to the bus's whole PQ
+    # injection (sgens included, see build_bus._calc_pq_elements_and_add_on_ppc), so the
+    # customer's injections at d are voltage dependent in the same way
+    vd = Vm[loc[d]]
+    zip_p = 1 + bus[d, CID_P].real * (vd - 1) + bus[d, CZD_P].real * (vd**2 - 1)
+    zip_q = 1 + bus[d, CID_Q].real * (vd - 1) + bus[d, CZD_Q].real * (vd**2 - 1)
+    inputs[loc[d], iP] -= zip_p
+    inputs[loc[d], iq] -= 1j * zip_q
+    inputs[loc[d], iqc] += 1j * zip_q
     Jin = np.vstack([inputs[idx].real, inputs[free].imag])
     sol = -np.linalg.solve(Jx, Jin)  # (dVa, dVm of the free buses) per input
     dVa = np.zeros((nb, n_in))
