@@ -63,7 +63,7 @@ def _dg_buses(net, k):
 def _row(name, make, kind, model, root=None):
     from retro_lmi.grids import feeder_from_pandapower, validate_against_runpp
 
-    net = make()
+    net = make()  # some pandapower generators are random (Kerber): validate on the same net
     kw = {"model": model, "root": root}
     if kind == "sgen":
         kw["dg_from_sgen"] = True
@@ -75,7 +75,7 @@ def _row(name, make, kind, model, root=None):
     t0 = time.perf_counter()
     m = feeder_from_pandapower(net, dgs, **kw)
     t1 = time.perf_counter()
-    v = validate_against_runpp(m, make())
+    v = validate_against_runpp(m, net)
     t2 = time.perf_counter()
     return {"net": name, "model": model + (" (root held)" if root is not None else ""),
             "N": m.network.N, "ports_max": max(c.ports for c in m.customers),
