@@ -32,9 +32,9 @@ class Layout:
     names: dict[int, str]
 
 
-def customer_layout(work: Any, tree: PpcTree, dgs: Sequence[int],
-            connections: Sequence[str | int] | None) -> Layout:
-    """Connection points, the customer tree, and the lumping check (on ppc buses)."""
+def _dg_ppc_buses(work: Any, tree: PpcTree, dgs: Sequence[int]
+                  ) -> tuple[dict[int, str], int, list[int]]:
+    """ppc bus names, the root and the DGs' ppc buses (each must be on the tree)."""
     names = ppc_bus_names(work, tree)
     root = tree.root
     d = [tree.ppc_bus(b) for b in dgs]
@@ -43,6 +43,13 @@ def customer_layout(work: Any, tree: PpcTree, dgs: Sequence[int],
             raise BadInputError(f"DG bus {bus_name(work, dgs[k])} is not on the feeder "
                                 f"supplied from {names.get(root, root)} (no path in "
                                 "pandapower's model)")
+    return names, root, d
+
+
+def customer_layout(work: Any, tree: PpcTree, dgs: Sequence[int],
+            connections: Sequence[str | int] | None) -> Layout:
+    """Connection points, the customer tree, and the lumping check (on ppc buses)."""
+    names, root, d = _dg_ppc_buses(work, tree, dgs)
     paths = {k: tree.path(root, d[k]) for k in range(len(d))}
     if connections is not None:
         if len(connections) != len(dgs):
@@ -143,14 +150,7 @@ class PortLayout:
 
 def port_layout(work: Any, tree: PpcTree, dgs: Sequence[int]) -> PortLayout:
     """The customer tree of :class:`PortLayout` (any radial layout of the DGs)."""
-    names = ppc_bus_names(work, tree)
-    root = tree.root
-    d = [tree.ppc_bus(b) for b in dgs]
-    for k, b in enumerate(d):
-        if b != root and b not in tree.parent:
-            raise BadInputError(f"DG bus {bus_name(work, dgs[k])} is not on the feeder "
-                                f"supplied from {names.get(root, root)} (no path in "
-                                "pandapower's model)")
+    names, root, d = _dg_ppc_buses(work, tree, dgs)
     below: dict[int, set[int]] = {}
     depth: dict[int, int] = {}
     for k, b in enumerate(d):
