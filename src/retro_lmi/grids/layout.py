@@ -47,7 +47,7 @@ def _dg_ppc_buses(work: Any, tree: PpcTree, dgs: Sequence[int]
 
 
 def customer_layout(work: Any, tree: PpcTree, dgs: Sequence[int],
-            connections: Sequence[str | int] | None) -> Layout:
+                    connections: Sequence[str | int] | None) -> Layout:
     """Connection points, the customer tree, and the lumping check (on ppc buses)."""
     names, root, d = _dg_ppc_buses(work, tree, dgs)
     paths = {k: tree.path(root, d[k]) for k in range(len(d))}

@@ -11,6 +11,9 @@ One row (CSV) or object (JSON: a list, or ``{"dgs": [...]}``) per DG:
 ``p_w``                   DG active power [W] per phase (default 0)
 ``v_ref_v``               voltage reference [V], phase (default: the bus's nominal)
 ========================  ========================================================
+
+Column names are case-insensitive; ``tau``, ``kappa``, ``rating``, ``P`` (or ``p_dg_w``),
+``v_ref`` and ``name`` are accepted for the long names.
 """
 
 from __future__ import annotations
@@ -27,6 +30,9 @@ from ..exceptions import BadInputError
 __all__ = ["DG_PARAM_KEYS", "read_dg_params"]
 
 DG_PARAM_KEYS = ("bus", "id", "tau_s", "kappa_var_per_v2", "rating_var", "p_w", "v_ref_v")
+# short names accepted for the columns (case-insensitive)
+ALIASES = {"tau": "tau_s", "kappa": "kappa_var_per_v2", "rating": "rating_var", "p": "p_w",
+           "p_dg_w": "p_w", "v_ref": "v_ref_v", "name": "id"}
 _POSITIVE = ("tau_s", "kappa_var_per_v2", "rating_var")
 
 
@@ -45,6 +51,8 @@ def _value(raw: Any, key: str, where: str) -> float | None:
 
 
 def _row(raw: Mapping[str, Any], where: str) -> dict[str, Any]:
+    raw = {ALIASES.get(str(k).strip().lower(), str(k).strip().lower()): v
+           for k, v in raw.items()}
     unknown = sorted(set(raw) - set(DG_PARAM_KEYS))
     if unknown:
         raise BadInputError(f"{where}: unknown column(s) {', '.join(map(repr, unknown))} "
