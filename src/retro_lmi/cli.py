@@ -1261,6 +1261,7 @@ def _grid_summary(fm: Any, val: dict[str, Any], cert: dict[str, Any],
                        "kappa_var_per_v2": c.kappa_var_per_v2, "rating_var": c.rating_var,
                        "p_w": c.p_w, "qc_var": c.qc_var,
                        "p_dg_w": fm.meta.get("p_dg_w", {}).get(c.id, 0.0),
+                       "ports": fm.meta.get("ports", {}).get(c.id, [c.connection]),
                        "v_ref_v": c.v_ref_v} for c in fm.customers],
         "q_g_nominal_var": fm.q_g_nominal.tolist(),
         "v_nominal_v": fm.v_nominal.tolist(),
@@ -1283,8 +1284,11 @@ def _print_grid(fm: Any, val: dict[str, Any], cert: dict[str, Any],
     typer.echo(f"{fm.network.name}: {fm.network.N} customers with DG inverters "
                f"({fm.meta.get('model')} model)")
     for c, v, q in zip(fm.customers, fm.v_nominal, fm.q_g_nominal, strict=True):
-        typer.echo(f"  {c.id}: {c.bus} at {c.connection} (upstream {c.parent or 'supply'})"
-                   f", nominal voltage {v:.2f} V, q_g {q:.1f} var (rating {c.rating_var:.1f})")
+        ports = fm.meta.get("ports", {}).get(c.id, [])
+        more = f", children at {', '.join(ports)}" if len(ports) > 1 else ""
+        typer.echo(f"  {c.id}: {c.bus} at {c.connection} (upstream {c.parent or 'supply'}"
+                   f"{more}), nominal voltage {v:.2f} V, q_g {q:.1f} var (rating "
+                   f"{c.rating_var:.1f})")
     typer.echo("  against pandapower runpp on the net as saved "
                "(d(v^2)/dq_g relative error per DG; voltage level):")
     for row in val["per_dg"]:
@@ -1296,7 +1300,9 @@ def _print_grid(fm: Any, val: dict[str, Any], cert: dict[str, Any],
         typer.echo("  structural certificate (radial LinDistFlow feeder): Assumption 1 holds")
     else:
         failed = [k for k, ok in cert["conditions"].items() if not ok]
-        typer.echo(f"  structural certificate: does not apply ({', '.join(failed)}); "
+        why = ("the argument needs the LinDistFlow model" if failed == ["LinDistFlow model"]
+               else "fails: " + ", ".join(failed))
+        typer.echo(f"  structural certificate: does not apply ({why}); "
                    "decide Assumption 1 with: retro-lmi check SYSTEM.json")
     for w in fm.warnings:
         typer.echo(f"  warning: {w}")

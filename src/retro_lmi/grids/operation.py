@@ -231,9 +231,9 @@ def operated_net(net: Any, *, asymmetric: str = "refuse") -> OperatedNet:
             idx = int(live.index[0])
             raise BadInputError(
                 f"{element_label(work, table, idx)} is unbalanced ({len(live)} such "
-                f"elements); the model is balanced per phase: pass --asymmetric average "
-                f"(asymmetric='average') to replace each by a balanced {kind} with the sum "
-                "of its phases, or convert them yourself")
+                f"element{'s' if len(live) > 1 else ''}); the model is balanced per phase: "
+                "pass --asymmetric average (asymmetric='average') to replace each by a "
+                f"balanced {kind} with the sum of its phases, or convert them yourself")
         for idx, row in live.iterrows():
             p = sum(float(row.get(f"p_{ph}_mw", 0.0)) for ph in "abc")
             q = sum(float(row.get(f"q_{ph}_mvar", 0.0)) for ph in "abc")
@@ -339,7 +339,7 @@ def supply_component(op: OperatedNet, dg_buses: Sequence[int], root: int | None
             if op.node(b) not in feeder:
                 if nx.has_path(op.graph, op.node(b), op.node(r)):
                     raise BadInputError(
-                        f"DG bus {bus_label(net, b)} is not on the feeder rooted at "
+                        f"DG {bus_label(net, b)} is not on the feeder rooted at "
                         f"{bus_label(net, r)}: its path from the root goes back towards the "
                         "supply (ext_grid); give a root upstream of it, or no root to model "
                         "the whole path from the supply")
@@ -391,11 +391,12 @@ def _no_path_message(op: OperatedNet, b: int, supplies: Sequence[int]) -> str:
                 net[etype].in_service.get(idx, True)):
             cut = f"out-of-service {element_label(net, etype, idx)}"
         else:
-            sw = net.switch[(net.switch.et == etype[0]) & (net.switch.element == idx)
-                            & ~net.switch.closed.astype(bool)] if etype in ("line",
-                                                                           "trafo") else []
-            opened = [int(i) for i in getattr(sw, "index", [])]
-            if etype == "switch":
+            opened: list[int] = []
+            if etype in ("line", "trafo") and len(net.switch):
+                sw = net.switch[(net.switch.et == etype[0]) & (net.switch.element == idx)
+                                & ~net.switch.closed.astype(bool)]
+                opened = [int(i) for i in sw.index]
+            elif etype == "switch":
                 opened = [idx]
             cut = (f"open {element_label(net, 'switch', opened[0])}" if opened
                    else f"{element_label(net, etype, idx)}")
@@ -413,7 +414,7 @@ def _no_path_message(op: OperatedNet, b: int, supplies: Sequence[int]) -> str:
         if best is None or len(cuts) < len(best):
             best = cuts
     why = f" (switching in {', '.join(dict.fromkeys(best))} would reconnect it)" if best else ""
-    return (f"DG bus {bus_label(net, b)} is not on the feeder supplied from "
+    return (f"DG {bus_label(net, b)} is not on the feeder supplied from "
             f"{bus_label(net, supplies[0])}: no path with the switches as saved{why}; close a "
             "switch or choose another DG bus")
 

@@ -75,7 +75,7 @@ def _dg_set(op: Any, dg_buses: Sequence[str | int] | None,
                                 "--dg-from-sgen")
         rows = list(dg_params)
         dgs = [bus_index(work, r["bus"]) for r in rows]
-        for key in ("id", "tau_s", "kappa_var_per_v2", "rating_var", "p_w", "v_ref_v"):
+        for key in ("id", "tau_s", "kappa_var_per_v2", "rating_var", "p_dg_w", "v_ref_v"):
             if any(key in r for r in rows):
                 given[key] = [r.get(key) for r in rows]
         return dgs, given
@@ -100,7 +100,7 @@ def _dg_set(op: Any, dg_buses: Sequence[str | int] | None,
             else:
                 rating.append(max(abs(p[-1]), 1e-9))
             work.sgen.loc[by_bus[b], "in_service"] = False
-        given["p_w"] = p
+        given["p_dg_w"] = p
         given["rating_var"] = rating
         notes.append(f"DGs at the {len(dgs)} buses of the in-service sgens (--dg-from-sgen): "
                      "their active power kept, their reactive power given to the droop, "
@@ -246,7 +246,7 @@ def feeder_from_pandapower(
     _check_generators(work, dgs, model, notes)
     # per-DG parameters
     vec_tau = _pick(given, "tau_s", tau_s, n)
-    p_dg = _pick(given, "p_w", 0.0 if p_dg_w is None else p_dg_w, n)
+    p_dg = _pick(given, "p_dg_w", 0.0 if p_dg_w is None else p_dg_w, n)
     vbase_dg = [float(work.bus.vn_kv[b]) * 1000 / math.sqrt(3) for b in dgs]
     if r_given and v_ref_v is None and "v_ref_v" not in given:
         vref = [v_sub if abs(vb - v_base_root) < 1e-9 * vb else vb for vb in vbase_dg]
@@ -272,7 +272,7 @@ def feeder_from_pandapower(
            else "load apparent power")
     notes.append(f"DG reactive rating = {src} per phase; kappa = rating / (2 v_ref * "
                  f"{deviation_at_rating:g} v_ref) unless given; DG active power "
-                 + ("given" if p_dg_w is not None or "p_w" in given else "0"))
+                 + ("given" if p_dg_w is not None or "p_dg_w" in given else "0"))
     # the DGs as sgens, q = 0 for now; the power flow builds pandapower's ppc
     dg_sgen = [pp.create_sgen(work, b, p_mw=3 * p_dg[k] / 1e6, q_mvar=0.0,
                               name=f"retro_lmi DG {names[k]}") for k, b in enumerate(dgs)]
@@ -296,8 +296,9 @@ def feeder_from_pandapower(
             rb, r_b, x_b, c = 1.0, 0.0, 0.0, d
         ld = loads.get(op.node(dgs[k]), 0)
         parent = plan.parent[k]
+        where = plan.ports[k][0] if explicit else plan.u[k]
         customers.append(Customer(
-            names[k], bus_name(work, dgs[k]), plan.names[plan.ports[k][0]],
+            names[k], bus_name(work, dgs[k]), plan.names[where],
             None if parent is None else names[parent],
             r_s * vb2[c] / s_pu, x_s * vb2[c] / s_pu, r_b * vb2[d] / s_pu, x_b * vb2[d] / s_pu,
             p_dg[k] - ld.real, ld.imag, float(vec_tau[k]), float(kap[k]), float(rating[k]),
@@ -329,6 +330,8 @@ def feeder_from_pandapower(
                     "dg_bus_index": dg_index, "asymmetric": asymmetric,
                     "replaced_sgens": _replaced_sgens(net, work),
                     "p_dg_w": {names[k]: float(p_dg[k]) for k in range(n)},
+                    "ports": {names[k]: [plan.names[b] for b in plan.ports[k]]
+                              for k in plan.order},
                     "background_loads": {}})
     fm.warnings += _rating_warnings(fm)
     return fm

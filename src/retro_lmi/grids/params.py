@@ -8,11 +8,11 @@ One row (CSV) or object (JSON: a list, or ``{"dgs": [...]}``) per DG:
 ``tau_s``                 inverter time constant [s] (default: the command's ``--tau``)
 ``kappa_var_per_v2``      droop gain [var / V^2] per phase, or
 ``rating_var``            reactive rating [var] per phase (kappa then follows from it)
-``p_w``                   DG active power [W] per phase (default 0)
+``p_dg_w``                DG active power [W] per phase (default 0; ``p_w`` or ``P``)
 ``v_ref_v``               voltage reference [V], phase (default: the bus's nominal)
 ========================  ========================================================
 
-Column names are case-insensitive; ``tau``, ``kappa``, ``rating``, ``P`` (or ``p_dg_w``),
+Column names are case-insensitive; ``tau``, ``kappa``, ``rating``, ``P`` (or ``p_w``),
 ``v_ref`` and ``name`` are accepted for the long names.
 """
 
@@ -29,10 +29,10 @@ from ..exceptions import BadInputError
 
 __all__ = ["DG_PARAM_KEYS", "read_dg_params"]
 
-DG_PARAM_KEYS = ("bus", "id", "tau_s", "kappa_var_per_v2", "rating_var", "p_w", "v_ref_v")
+DG_PARAM_KEYS = ("bus", "id", "tau_s", "kappa_var_per_v2", "rating_var", "p_dg_w", "v_ref_v")
 # short names accepted for the columns (case-insensitive)
-ALIASES = {"tau": "tau_s", "kappa": "kappa_var_per_v2", "rating": "rating_var", "p": "p_w",
-           "p_dg_w": "p_w", "v_ref": "v_ref_v", "name": "id"}
+ALIASES = {"tau": "tau_s", "kappa": "kappa_var_per_v2", "rating": "rating_var",
+           "p": "p_dg_w", "p_w": "p_dg_w", "v_ref": "v_ref_v", "name": "id"}
 _POSITIVE = ("tau_s", "kappa_var_per_v2", "rating_var")
 
 
