@@ -268,3 +268,12 @@ def test_ac_model_follows_pandapower_elements(case):
     if case == "gen":
         with pytest.raises(BadInputError, match="gen 0 .*use --model ac"):
             feeder_from_pandapower(net, ["A1", "A2", "B1"], model="lindistflow")
+
+
+def test_open_bus_bus_switch_named_in_refusal():
+    """An open breaker (bus-bus switch) between the supply and the DGs: refused with the
+    switch named (this once crashed)."""
+    net = pn.create_cigre_network_lv()
+    net.switch.loc[0, "closed"] = False  # S1, the residential feeder's breaker
+    with pytest.raises(BadInputError, match=r"not on the feeder .*switch 0 'S1'"):
+        feeder_from_pandapower(net, ["Bus R11", "Bus R15"])
