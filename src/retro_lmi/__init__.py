@@ -8,6 +8,19 @@ disconnection pattern.
 
 from __future__ import annotations
 
+from . import api as api
+from .api import (
+    check as check,
+)
+from .api import (
+    cigre_lv_five as cigre_lv_five,
+)
+from .api import (
+    design as design,
+)
+from .api import (
+    grid_from_pandapower as grid_from_pandapower,
+)
 from .exceptions import (
     BadInputError as BadInputError,
 )
@@ -85,3 +98,13 @@ from .system import (
 )
 
 __version__ = "0.1.0"
+
+__all__ = [
+    "Assumption1Report", "BadInputError", "DimensionError", "FormatError", "IllPosedError",
+    "InaccurateSolutionWarning", "InfeasibleError", "InvalidOptionError", "Network",
+    "NotDetectableError", "RetroLMIError", "SolverError", "SubNetwork", "Subsystem",
+    "VerificationError", "api", "check", "check_assumption1", "check_brute_force",
+    "check_exact", "cigre_lv_five", "design", "grid_from_pandapower", "load_example",
+    "lyapunov_certificate", "read_gains", "read_system", "strongly_connected_subsets",
+    "write_gains", "write_system",
+]

@@ -1,6 +1,6 @@
 """The ``retro-lmi`` command line.
 
-Exit status, every command (DESIGN.md section 6):
+Exit status, every command:
 
 * 0 (:data:`EXIT_OK`) yes: Assumption 1 holds, the gains are verified, the file is written;
 * 1 (:data:`EXIT_NEGATIVE`) no: Assumption 1 fails, a design is not stable where it
@@ -16,363 +16,52 @@ Exit status, every command (DESIGN.md section 6):
 * 130 / 143: interrupted (Ctrl-C / SIGTERM): one line saying what was saved and how to
   resume.
 
-Every command runs inside :func:`_errors` (as a decorator or a ``with`` block), the one
-place that maps exceptions to these statuses.
+Every command runs inside :func:`~retro_lmi.cli_common._errors` (as a decorator or a
+``with`` block), the one place that maps exceptions to these statuses; the shared
+machinery is :mod:`retro_lmi.cli_common`.
 """
 
 from __future__ import annotations
 
 import json
 import math
-import shlex
-import sys
-import traceback
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
-from typing import Annotated, Any, NoReturn
+from typing import Annotated, Any
 
 import typer
 
 from . import io as rio
-from .exceptions import RetroLMIError, SolverError, UndecidedError, VerificationError
-from .numerics import DEFAULT_MARGIN, FAILS, HOLDS, UNDECIDED_TEXT
-from .system import Network
-
-try:  # typer >= 0.2x runs on its own copy of click
-    from typer._click import core as _click_core
-    from typer._click import exceptions as _click_exceptions
-    from typer._click.globals import get_current_context as _current_context
-except ImportError:  # pragma: no cover - older typer runs on click itself
-    from click import core as _click_core  # type: ignore[no-redef]
-    from click import exceptions as _click_exceptions  # type: ignore[no-redef]
-    from click.globals import get_current_context as _current_context  # type: ignore[no-redef]
-
-app = typer.Typer(
-    add_completion=False,
-    no_args_is_help=True,
-    pretty_exceptions_enable=False,
-    help="Disconnection-aware attack detection: Assumption 1 checks and observer designs.\n\n"
-         "Exit status: 0 yes, 1 no, 2 bad input, 3 undecided, 4 internal error (a bug; "
-         "--debug prints the traceback).",
+from .cli_common import (  # noqa: F401 - re-exported for scripts and tests
+    EXIT_BAD_INPUT,
+    EXIT_INTERNAL,
+    EXIT_NEGATIVE,
+    EXIT_OF_VERDICT,
+    EXIT_OK,
+    EXIT_UNDECIDED,
+    ExampleOpt,
+    JsonOpt,
+    QuietOpt,
+    SystemArg,
+    Terminated,
+    _bad_input,
+    _check_brute_size,
+    _check_output,
+    _check_parallel,
+    _errors,
+    _fail,
+    _first_line,
+    _fmt_num,
+    _fmt_subset,
+    _human,
+    _load_system,
+    _positive,
+    _print_json,
+    _progress,
+    _progress_columns,
+    app,
 )
-
-#: Yes: holds, verified, written.
-EXIT_OK = 0
-#: No: fails, not stable where it promised, no verified solver answer.
-EXIT_NEGATIVE = 1
-#: Bad input: one line naming the thing, no traceback.
-EXIT_BAD_INPUT = 2
-#: Undecided: the reason and what to try.
-EXIT_UNDECIDED = 3
-#: Internal error (a bug): one line, the traceback with ``--debug``.
-EXIT_INTERNAL = 4
-#: Exit status of each verdict (``check``: holds / fails / undecided; ``verify``:
-#: verified / fails / undecided).
-EXIT_OF_VERDICT = {HOLDS: EXIT_OK, "verified": EXIT_OK, FAILS: EXIT_NEGATIVE,
-                   UNDECIDED_TEXT: EXIT_UNDECIDED}
-#: Failures that are a negative answer (exit status 1): checked before BAD_INPUT.
-FAILED: tuple[type[Exception], ...] = (SolverError, VerificationError)
-#: The user's errors (exit status 2): retro_lmi's own exceptions and file errors. A plain
-#: ``ValueError`` (``LinAlgError``, broadcasting) is a bug, not bad input.
-BAD_INPUT: tuple[type[Exception], ...] = (RetroLMIError, OSError)
-
-
-class Terminated(SystemExit):
-    """SIGTERM, raised by the handler :func:`main` installs (status ``128 + SIGTERM``),
-    so that ``finally`` blocks run (checkpoints are saved)."""
-
-
-def _first_line(exc: BaseException) -> str:
-    text = str(exc).strip()
-    return text.splitlines()[0] if text else ""
-
-
-def _fail(message: str) -> NoReturn:
-    """One line ``retro-lmi: error: MESSAGE`` on stderr, exit status 2."""
-    typer.echo(f"retro-lmi: error: {message}", err=True)
-    raise typer.Exit(EXIT_BAD_INPUT)
-
-
-def _debug() -> bool:
-    """``--debug`` was given (on the root command)."""
-    ctx = _current_context(silent=True)
-    return bool(ctx is not None and ctx.find_root().params.get("debug"))
-
-
-def _internal_error(exc: BaseException) -> NoReturn:
-    what = type(exc).__name__ + (f": {_first_line(exc)}" if _first_line(exc) else "")
-    if _debug():
-        typer.echo("".join(traceback.format_exception(exc)).rstrip("\n"), err=True)
-        typer.echo(f"retro-lmi: internal error: {what} (a bug; please report it with "
-                   "the traceback above)", err=True)
-    else:
-        typer.echo(f"retro-lmi: internal error: {what} (a bug; rerun with --debug for "
-                   "the traceback)", err=True)
-    raise typer.Exit(EXIT_INTERNAL)
-
-
-def _command_line(ctx: Any) -> str:
-    """The current command as it could be typed again (the options given, not the
-    defaults)."""
-    ParameterSource = _click_core.ParameterSource
-
-    words = ["retro-lmi", ctx.info_name or ctx.command.name or ""]
-    args: list[str] = []
-    for param in ctx.command.params:
-        name = param.name or ""
-        value = ctx.params.get(name)
-        if ctx.get_parameter_source(name) in (None, ParameterSource.DEFAULT) or value is None:
-            continue
-        if getattr(param, "param_type_name", "") == "argument":
-            args += [str(v) for v in value] if isinstance(value, list | tuple) else [str(value)]
-            continue
-        flag = max(param.opts, key=len)
-        if getattr(param, "is_flag", False):
-            if value:
-                words.append(flag)
-            elif param.secondary_opts:
-                words.append(param.secondary_opts[0])
-        elif isinstance(value, list | tuple):
-            for v in value:
-                words += [flag, str(v)]
-        else:
-            words += [flag, str(value)]
-    return shlex.join(words[:2] + args + words[2:])
-
-
-def _interrupted(exc: BaseException) -> NoReturn:
-    """One line: what was saved and the command that resumes (or reruns) the run."""
-    import signal
-
-    code = exc.code if isinstance(exc, Terminated) and isinstance(exc.code, int) else (
-        128 + signal.SIGINT)
-    ctx = _current_context(silent=True)
-    params = ctx.params if ctx is not None else {}
-    checkpoint = params.get("checkpoint")
-    again = _command_line(ctx) if ctx is not None else "retro-lmi"
-    if checkpoint is not None and Path(checkpoint).is_file():
-        msg = f"interrupted; progress saved in {checkpoint}; resume with: {again}"
-    elif "checkpoint" in params:
-        msg = (f"interrupted; nothing was saved; rerun with --checkpoint FILE to make it "
-               f"resumable: {again}")
-    else:
-        msg = f"interrupted; nothing was written; rerun with: {again}"
-    typer.echo(f"retro-lmi: {msg}", err=True)
-    raise typer.Exit(code)
-
-
-@contextmanager
-def _errors() -> Iterator[None]:
-    """The one map from exceptions to exit statuses, used by every command.
-
-    Use as a decorator under ``@app.command()`` or as a ``with`` block (nesting is
-    harmless: the innermost block decides):
-
-    * :data:`FAILED` (``SolverError``, ``VerificationError``): one line, exit 1;
-    * ``UndecidedError``: one line (why, and what to try), exit 3;
-    * :data:`BAD_INPUT` (retro_lmi's own exceptions, ``OSError``): one line, exit 2;
-    * ``KeyboardInterrupt`` / :class:`Terminated`: one line saying what was saved and
-      the command to resume, exit 130 / 143;
-    * anything else is a bug: one line ``retro-lmi: internal error: TYPE: MESSAGE``,
-      exit 4 (with ``--debug``, the traceback first).
-
-    ``typer.Exit`` and click's own usage errors pass through unchanged.
-    """
-    try:
-        yield
-    except (typer.Exit, typer.Abort, _click_exceptions.ClickException):
-        raise
-    except FAILED as exc:
-        typer.echo(f"retro-lmi: error: {_first_line(exc) or type(exc).__name__}", err=True)
-        raise typer.Exit(EXIT_NEGATIVE) from None
-    except UndecidedError as exc:
-        typer.echo(f"retro-lmi: undecided: {_first_line(exc) or type(exc).__name__}",
-                   err=True)
-        raise typer.Exit(EXIT_UNDECIDED) from None
-    except BAD_INPUT as exc:
-        _fail(_first_line(exc) or type(exc).__name__)
-    except (KeyboardInterrupt, Terminated) as exc:
-        _interrupted(exc)
-    except Exception as exc:  # noqa: BLE001 - everything else is a bug: exit 4
-        _internal_error(exc)
-
-
-#: The former name of :func:`_errors` (same mapping).
-_bad_input = _errors
-
-
-@app.callback()
-def _root(
-    debug: Annotated[bool, typer.Option("--debug", help="On an internal error (exit "
-                                        "status 4), print the traceback.")] = False,
-) -> None:
-    """Disconnection-aware attack detection: Assumption 1 checks and observer designs.
-
-    Exit status: 0 yes, 1 no, 2 bad input, 3 undecided, 4 internal error (a bug).
-    """
-
-
-def _load_system(system: Path | None, example: str | None) -> Network:
-    if (system is None) == (example is None):
-        _fail("give either SYSTEM.json or --example NAME "
-              f"(bundled: {', '.join(rio.example_names())})")
-    with _bad_input():
-        if example is not None:
-            return rio.load_example(example)
-        assert system is not None
-        return rio.read_system(system)
-    raise AssertionError("unreachable")
-
-
-def _human(x: float) -> str:
-    """A rate or a count for people: two significant digits and k / M / G.
-
-    >>> [_human(v) for v in (0.25, 7, 42.7, 999.7, 1234.5678, 98765, 2.5e6)]
-    ['0.25', '7.0', '43', '1.0k', '1.2k', '99k', '2.5M']
-    """
-    r = float(f"{x:.2g}")
-    for unit, scale in (("G", 1e9), ("M", 1e6), ("k", 1e3)):
-        if abs(r) >= scale:
-            v = r / scale
-            return f"{v:.1f}{unit}" if abs(v) < 10 else f"{v:.0f}{unit}"
-    if abs(r) < 1:
-        return f"{r:.2g}"
-    return f"{r:.1f}" if abs(r) < 10 else f"{r:.0f}"
-
-
-def _progress_columns() -> list[Any]:
-    """Columns of the CLI progress bars: description, bar, ``done/total`` (total when
-    known), the rate rounded (``1.2k/s``), elapsed time and ETA (when the total is
-    known)."""
-    from rich.progress import (
-        BarColumn,
-        ProgressColumn,
-        SpinnerColumn,
-        Task,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
-    from rich.text import Text
-
-    class Count(ProgressColumn):
-        def render(self, task: Task) -> Text:
-            done = f"{int(task.completed):,}"
-            if task.total is not None:
-                done += f"/{int(task.total):,}"
-            return Text(done, style="progress.download")
-
-    class Rate(ProgressColumn):
-        def render(self, task: Task) -> Text:
-            speed = task.finished_speed or task.speed
-            return Text("" if speed is None else f"{_human(speed)}/s",
-                        style="progress.data.speed")
-
-    return [SpinnerColumn(), TextColumn("{task.description}"), BarColumn(), Count(),
-            Rate(), TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn()]
-
-
-class _Bar:
-    """A running progress bar: ``bar(n)`` advances it by ``n``; ``bar.set_total(t)``
-    gives the total once it is known (then the bar shows ``done/total`` and an ETA)."""
-
-    def __init__(self, progress: Any, task: Any) -> None:
-        self._progress, self._task = progress, task
-
-    def __call__(self, n: int) -> None:
-        self._progress.advance(self._task, n)
-
-    def set_total(self, total: int) -> None:
-        self._progress.update(self._task, total=total)
-
-
-@contextmanager
-def _progress(enabled: bool, description: str, total: int | None = None
-              ) -> Iterator[_Bar | None]:
-    """A rich progress bar on stderr (see :func:`_progress_columns`); None when
-    disabled or when stderr is not a terminal."""
-    if not enabled or not sys.stderr.isatty():
-        yield None
-        return
-    from rich.console import Console
-    from rich.progress import Progress
-
-    console = Console(stderr=True)
-    with Progress(*_progress_columns(), console=console, transient=True) as prog:
-        yield _Bar(prog, prog.add_task(description, total=total))
-
-
-def _print_json(obj: Any) -> None:
-    typer.echo(json.dumps(obj, indent=1, allow_nan=False))
-
-
-def _fmt_subset(s: list[str] | None, *, most: int = 10) -> str:
-    """``{s1, s2}``; a sub-network of more than ``most`` members is shortened (the JSON
-    output lists every member).
-
-    >>> _fmt_subset([f"s{k}" for k in range(1, 64)])
-    '{s1, s2, s3, s4, s5, ..., s63} (63 subsystems)'
-    """
-    if not s:
-        return "none"
-    if len(s) <= most:
-        return "{" + ", ".join(s) + "}"
-    return "{" + ", ".join(s[:5]) + f", ..., {s[-1]}}} ({len(s)} subsystems)"
-
-
-SystemArg = Annotated[Path | None, typer.Argument(help="System file (retro-lmi/system@1 JSON).",
-                                                   show_default=False)]
-ExampleOpt = Annotated[str | None, typer.Option("--example", help="Use a bundled example "
-                                                "system by name instead of a file.")]
-JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout.")]
-QuietOpt = Annotated[bool, typer.Option("--quiet", "-q", help="No progress output.")]
-
-
-def _check_parallel(jobs: int, backend: str, scheduler: str | None) -> None:
-    """``--jobs``, ``--backend``, ``--scheduler``: values and combinations."""
-    if jobs < 1:
-        _fail(f"--jobs {jobs}: must be >= 1")
-    if backend not in ("auto", "serial", "processes", "dask"):
-        _fail(f"--backend {backend!r}: use auto, serial, processes or dask")
-    if scheduler is not None and backend not in ("auto", "dask"):
-        _fail(f"--scheduler needs --backend dask (or auto), not --backend {backend}")
-    if backend == "serial" and jobs > 1:
-        _fail(f"--jobs {jobs} does not apply with --backend serial (one process); "
-              "drop one of them")
-
-
-def _check_output(path: Path | None, flag: str) -> None:
-    """An output file named by ``flag``: its folder must exist (no silent mkdir), and it
-    must not be a folder. Checked before any work is done."""
-    if path is None:
-        return
-    try:
-        rio.check_output_path(path)
-    except OSError as exc:
-        _fail(f"{flag}: {exc}")
-
-
-def _positive(value: float | None, flag: str) -> None:
-    if value is not None and not (math.isfinite(value) and value > 0):
-        _fail(f"{flag} {value}: must be a finite number > 0")
-
-
-def _check_brute_size(net: Network, func: Any, limit_name: str) -> None:
-    """``--method brute``: refuse a network above the library's size limit (the default
-    of ``func``'s ``limit_name``) with the flag's name, before any work is done."""
-    import inspect
-
-    from .subsets import total_subsets
-
-    limit = inspect.signature(func).parameters[limit_name].default
-    if net.N > limit:
-        _fail(f"--method brute: {total_subsets(net.N):,} sub-networks for N = {net.N} "
-              f"(refused above N = {limit}); use --method exact or --method auto")
-
-
-def _fmt_num(x: float | None, spec: str = ".6g") -> str:
-    return "n/a" if x is None or not math.isfinite(x) else format(x, spec)
+from .numerics import DEFAULT_MARGIN, UNDECIDED_TEXT
+from .system import Network
 
 
 @app.command()

@@ -1,6 +1,7 @@
 """The ``retro-lmi report`` command: one self-contained HTML (or Markdown) report.
 
-Registered on :data:`retro_lmi.cli.app` when imported (``cli.py`` imports this module).
+Registered on :data:`retro_lmi.cli_common.app` when imported (``cli.py`` imports this
+module; it imports only :mod:`retro_lmi.cli_common`, never ``cli``).
 
 Exit status. The command's job is to write the report, so by default:
 
@@ -30,7 +31,7 @@ from typing import Annotated
 import typer
 
 from . import io as rio
-from .cli import (
+from .cli_common import (
     EXIT_NEGATIVE,
     EXIT_OK,
     EXIT_UNDECIDED,

@@ -275,6 +275,74 @@ class Subsystem:
         """
         return {k: getattr(self, k) for k in MATRIX_NAMES}
 
+    @classmethod
+    def from_statespace(cls, id: str, sys: Any, n_v: int, n_w: int) -> Subsystem:  # noqa: A002
+        """A subsystem from a python-control (or any ``A, B, C, D``) state-space model.
+
+        The first ``n_v`` inputs of ``sys`` are the interconnection inputs ``v`` and the
+        rest the references ``r``; the first ``n_w`` outputs are the interconnection
+        outputs ``w`` and the rest the measurements ``y``. So ``B = [L B]``,
+        ``C = [W; C]`` and ``D = [[Z, U], [E, D]]``.
+
+        Parameters
+        ----------
+        id : str
+        sys : control.StateSpace or object with ``A``, ``B``, ``C``, ``D``
+            Continuous time.
+        n_v, n_w : int
+            Numbers of interconnection inputs and outputs.
+
+        Returns
+        -------
+        Subsystem
+
+        Raises
+        ------
+        BadInputError
+            A discrete-time system, or ``n_v``/``n_w`` outside the input/output counts.
+
+        Examples
+        --------
+        >>> import control
+        >>> g = control.ss([[-1.0]], [[1.0, 2.0]], [[1.0], [3.0]], [[0.0, 0.0], [0.0, 0.5]])
+        >>> s = Subsystem.from_statespace("s", g, n_v=1, n_w=1)
+        >>> s.p, s.m, s.q, s.l, float(s.D[0, 0])
+        (1, 1, 1, 1, 0.5)
+        """
+        dt = getattr(sys, "dt", 0)
+        if dt not in (0, None) and dt is not False:
+            raise BadInputError(f"subsystem {id!r}: a continuous-time system is needed "
+                                f"(dt = {dt})")
+        A, B, C, D = (np.atleast_2d(np.asarray(getattr(sys, k), dtype=float))
+                      for k in "ABCD")
+        n_in, n_out = B.shape[1], C.shape[0]
+        if not (0 <= int(n_v) <= n_in and 0 <= int(n_w) <= n_out):
+            raise BadInputError(f"subsystem {id!r}: n_v = {n_v} and n_w = {n_w} must lie in "
+                                f"0..{n_in} (inputs) and 0..{n_out} (outputs)")
+        v, w = int(n_v), int(n_w)
+        return cls(id, A, B[:, :v], C[:w, :], C[w:, :], B=B[:, v:], Z=D[:w, :v],
+                   U=D[:w, v:], E=D[w:, :v], D=D[w:, v:], m=n_in - v)
+
+    def to_statespace(self) -> Any:
+        """The open subsystem as a :class:`control.StateSpace` from ``(v, r)`` to ``(w, y)``.
+
+        The inverse of :meth:`from_statespace` (``n_v = p``, ``n_w = q``).
+
+        Returns
+        -------
+        control.StateSpace
+        """
+        import control
+
+        B = np.hstack([self.L, self.B])
+        C = np.vstack([self.W, self.C])
+        D = np.block([[self.Z, self.U], [self.E, self.D]])
+        if B.shape[1] == 0:
+            B, D = np.zeros((self.n, 1)), np.zeros((C.shape[0], 1))
+        if C.shape[0] == 0:
+            C, D = np.zeros((1, self.n)), np.zeros((1, B.shape[1]))
+        return control.ss(self.A, B, C, D, name=self.id)
+
 
 def _normalise_couplings(
     couplings: Mapping[tuple[str, str], ArrayLike] | Iterable[tuple[str, str, ArrayLike]],
