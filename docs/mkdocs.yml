@@ -63,6 +63,7 @@ nav:
   - File formats: formats.md
   - Command line: cli.md
   - Theory: theory.md
+  - Architecture: architecture.md
   - API reference:
       - Overview: api/index.md
       - Model (system, io): api/model.md
