@@ -798,10 +798,6 @@ def _parse_noise(text: str | None) -> dict[str, float]:
     return out
 
 
-def _json_float(x: float) -> float | None:
-    return float(x) if math.isfinite(x) else None
-
-
 @app.command()
 @_errors()
 def simulate(
@@ -854,20 +850,14 @@ def simulate(
     Detection: alarms before the attack starts are false alarms (counted per subsystem);
     a test already in alarm at the attack start has no detection delay (null), never 0.
     """
+    from contextlib import ExitStack
+
     from .attacks import parse_attack, validate_attacks
-    from .detect import (
-        NormalizedThreshold,
-        attack_onset,
-        delay_at_false_alarm_rate,
-        detections,
-        peak_deviation,
-        residual_dc_gain,
-        residual_slices,
-    )
+    from .compare import compare_designs
+    from .plotting import save_figure
     from .simulate import (
         MAX_TRAJECTORY_BYTES,
         MIN_DT,
-        Simulator,
         TrajectorySize,
         trajectory_size,
     )
@@ -968,83 +958,38 @@ def simulate(
         _fail(f"--dt {dt:g}: must be >= {MIN_DT:g} s (event and attack times are matched "
               "to 1e-9 s)")
 
-    results: dict[str, Any] = {}
     report: dict[str, Any] = {"system": net.name, "t_end": t_end, "dt": dt,
                               "attacks": [a.label for a in attacks], "designs": {}}
-    slices = residual_slices(net)
     first = attacks[0] if attacks else None
-    # alarms before the earliest attack start are false alarms
-    quiet_until = min((a.start for a in attacks), default=0.0)
-    # the attack-free reference run has the same time grid (and so the same noise
-    # samples): the attacks with zero amplitude
-    silent = [_zero_attack(a) for a in attacks]
-    keep = bool(outputs) or plot is not None
-    for d in designs:
-        sim = Simulator(net, H, design=d, dt=dt)
-        own: dict[str, Any] = {}
-        if first is not None:
-            gamma = residual_dc_gain(sim, first)
-            # each local test is normalised by the DC gain of an attack of the same
-            # kind on its own subsystem (what O_i can know at design time)
-            own = {sid: residual_dc_gain(sim, _same_kind(first, sid, net))[sid]
-                   if _same_kind(first, sid, net) is not None else gamma[sid]
-                   for sid in net.ids}
-        scale = 1.0 / abs(first.amplitude) if first is not None and first.amplitude else 1.0
-        on_step = None
-        if auto_disconnect and first is not None:
-            on_step = NormalizedThreshold(slices, own, thr, scale).online(dt)
-        res = sim.run(t_end, attacks=attacks, events=evs, noise=noise_d, seed=seed_v,
-                      on_step=on_step, restore_after=restore_after)
-        entry: dict[str, Any] = {"topology": [[t, list(c)] for t, c in res.topology],
-                                 "alarms": res.alarms}
-        if first is None:
-            entry["detection_delay"] = None
-            entry["detection_note"] = "no attack"
-        else:
-            det = NormalizedThreshold(slices, own, thr, scale)
-            found = detections(res, det, start=first.start,
-                               onset=attack_onset(sim, res, first),
-                               false_alarms_before=(quiet_until if quiet_until < first.start
-                                                    else None))
-            entry["detection_times"] = {k: _json_float(v.time) for k, v in found.items()}
-            entry["detection_notes"] = {k: v.note for k, v in found.items()}
-            entry["gamma"] = {k: v.tolist() for k, v in own.items()}
-            mine = found[first.subsystem]
-            entry["detection_delay"] = _json_float(mine.time - first.start)
-            entry["detection_note"] = mine.note
-            entry["false_alarms"] = {k: {"count": v.false_alarms,
-                                         "first_time": _json_float(v.first_false_alarm)}
-                                     for k, v in found.items()}
-            nominal = sim.run(t_end, attacks=silent, events=evs, noise=noise_d, seed=seed_v)
-            healthy = [sid for sid in net.ids if sid not in {a.subsystem for a in attacks}]
-            entry["peak_deviation_healthy"] = dict(peak_deviation(res, nominal, healthy))
-            del nominal
-            entry["residual_final"] = {sid: res.residual_of(sid)[-1].tolist()
-                                       for sid in net.ids}
-            if far is not None:
-                entry["delay_at_far"] = {}
-                with _progress(not quiet, f"Monte Carlo {d}", 3) as prog:
-                    for test in ("normalized", "chi2", "cusum"):
-                        r = delay_at_false_alarm_rate(
-                            sim, first, test=test, noise=noise_d, target_per_hour=far,
-                            t_end=t_end, runs=n_runs, seed=seed_v)
-                        entry["delay_at_far"][test] = {
-                            "threshold": r.threshold,
-                            "false_alarms_per_hour": r.achieved_per_hour,
-                            "median_delay": _json_float(r.median_delay),
-                            "detected_fraction": r.detected_fraction,
-                            "runs_in_alarm_at_start": r.in_alarm_at_start}
-                        if prog is not None:
-                            prog(1)
-        results[d] = (res if keep else None, own)
-        report["designs"][d] = entry
-        del res
+    with ExitStack() as bars:
+        shown: dict[str, Any] = {}
+
+        def tick(d: str, done: int, total: int) -> None:
+            if done == 0:
+                bars.close()
+                shown[d] = bars.enter_context(_progress(not quiet, f"Monte Carlo {d}", total))
+            elif shown.get(d) is not None:
+                shown[d](1)
+            if done == total:
+                bars.close()
+
+        comparison = compare_designs(
+            net, H, designs, attacks=[attacks], t_end=t_end, dt=dt, noise=noise_d, far=far,
+            runs=n_runs, seed=seed_v, threshold=thr, events=evs,
+            auto_disconnect=auto_disconnect, restore_after=restore_after,
+            keep_results=bool(outputs) or plot is not None, progress=tick)
+    results = {row.design: row for row in comparison.rows}
+    for row in comparison.rows:
+        report["designs"][row.design] = row.to_dict()
     if plot is not None:
-        _simulation_figure(results, report, plot, thr, first)
+        fig = comparison.plot("residuals")
+        with _bad_input():
+            save_figure(fig, plot)
         report["plot"] = str(plot)
     if outputs:
         for d, target in zip(results, outputs, strict=True):
-            res_d = results[d][0]
+            res_d = results[d].result
+            assert res_d is not None  # kept: keep_results
             (res_d.to_npz if target.suffix == ".npz" else res_d.to_csv)(target)
             report["designs"][d]["output"] = str(target)
     if json_out:
@@ -1086,44 +1031,6 @@ def _detection_line(entry: dict[str, Any], first: Any, t_end: float) -> str:
     if entry["alarms"]:
         line += "; alarms " + ", ".join(f"{k}@{v:.3g}" for k, v in entry["alarms"].items())
     return line
-
-
-def _simulation_figure(results: dict[str, Any], report: dict[str, Any], plot: Path,
-                       threshold: float, first: Any) -> None:
-    from matplotlib.figure import Figure
-
-    from .plotting import plot_residuals, save_figure
-
-    fig = Figure(figsize=(7.5, 3.2 * len(results)), layout="constrained")
-    axes = fig.subplots(len(results), 1, squeeze=False)[:, 0]
-    for ax, (d, (res, own)) in zip(axes, results.items(), strict=True):
-        scale = 1.0 / abs(first.amplitude) if first is not None and first.amplitude else 1.0
-        plot_residuals(res, gamma=own or None, scale=scale,
-                       threshold=threshold if own else None,
-                       detections={k: v for k, v in report["designs"][d].get(
-                           "detection_times", {}).items() if v is not None},
-                       ax=ax, title=f"{d} observer")
-    with _bad_input():
-        save_figure(fig, plot)
-
-
-def _same_kind(a: Any, sid: str, net: Network) -> Any:
-    """The attack ``a`` moved to subsystem ``sid`` (None if that channel is too small)."""
-    from .attacks import Attack
-
-    size = {"x": "n", "w": "q", "y": "l", "r": "m"}[a.channel]
-    if a.index >= getattr(net[sid], size):
-        return None
-    return Attack(sid, a.channel, a.index, a.kind, a.amplitude, a.start, a.freq,
-                  a.duration, a.times, a.values, a.hold_last)
-
-
-def _zero_attack(a: Any) -> Any:
-    """The attack ``a`` with a zero signal (same breakpoints and input column, so a run
-    with it has the same time grid and the same noise samples as one with ``a``)."""
-    import dataclasses
-
-    return dataclasses.replace(a, amplitude=0.0, values=tuple(0.0 for _ in a.values))
 
 
 def _pandapower_net(path: Path) -> Any:

@@ -1,0 +1,602 @@
+"""Compare observer designs on the same attacks: detection delay, false alarms, the
+peak deviation of the healthy subsystems and, with noise, the delay at a false-alarm
+rate.
+
+For each design and each attack scenario, :func:`compare_designs` does what
+``retro-lmi simulate`` does (the command is a thin caller of it):
+
+1. **Normalisation** (per subsystem). Each local test ``i`` divides its residual by
+   ``gamma_i``, the DC gain of an attack of the same kind (channel, component) on its
+   own subsystem ``i`` (what ``O_i`` can know at design time); where subsystem ``i``
+   has no such component, the DC gain of the scenario's attack is used. The
+   statistic is ``|a| ||eps_i|| / ||gamma_i||`` against the threshold (default 0.95),
+   ``a`` the attack's amplitude.
+2. **The run** with the attacks (and the events and noise), and the detections of
+   every local test (:func:`retro_lmi.detect.detections`): alarms before the earliest
+   attack start are false alarms; a test in alarm at the attack start has no
+   detection time.
+3. **The nominal run**: the same run with every attack of zero amplitude (the same
+   time grid, so the same noise samples); the peak ``|y_i - y_i^nominal|`` of each
+   subsystem not attacked is its deviation (:func:`retro_lmi.detect.peak_deviation`).
+4. With ``far`` (and noise), the Monte Carlo delay of the normalised, chi-squared
+   and CUSUM tests at a threshold calibrated for ``far`` false alarms per hour
+   (:func:`retro_lmi.detect.delay_at_false_alarm_rate`, on the scenario's first
+   attack).
+
+A scenario is one attack or several at once; the first is measured and normalises.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import html
+import math
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .attacks import Attack, parse_attack, validate_attacks
+from .detect import (
+    DelayAtFalseAlarmRate,
+    LocalDetection,
+    NormalizedThreshold,
+    attack_onset,
+    delay_at_false_alarm_rate,
+    detections,
+    peak_deviation,
+    residual_dc_gain,
+    residual_slices,
+)
+from .exceptions import InvalidOptionError
+from .simulate import Event, SimulationResult, Simulator
+from .system import Network
+
+__all__ = ["ATTACK_START_S", "FAR_TESTS", "Comparison", "ComparisonRow", "compare_designs",
+           "default_attacks"]
+
+FloatArray = NDArray[np.float64]
+#: Start of the default attacks (s).
+ATTACK_START_S = 1.0
+#: The tests whose delay at a false-alarm rate is measured (in this order).
+FAR_TESTS = ("normalized", "chi2", "cusum")
+Gains = Mapping[str, ArrayLike]
+
+
+def _json_float(x: float) -> float | None:
+    """``x``, or None when it is not finite (JSON has no nan)."""
+    return float(x) if math.isfinite(x) else None
+
+
+@dataclass
+class ComparisonRow:
+    """One design under one attack scenario.
+
+    Attributes
+    ----------
+    design : str
+    attacks : tuple of Attack
+        The scenario (empty: no attack); the first is the one measured.
+    topology, alarms
+        As in :class:`~retro_lmi.simulate.SimulationResult`.
+    gamma : dict
+        ``{id: gamma_i}``: each local test's normalisation (empty without an attack).
+    detections : dict
+        ``{id: LocalDetection}`` of every local test (empty without an attack).
+    peak_deviation_healthy : dict
+        ``{id: max_t |y_i - y_i^nominal|}`` of the subsystems not attacked.
+    residual_final : dict
+        ``{id: residual at t_end}``.
+    delay_at_far : dict
+        ``{test: DelayAtFalseAlarmRate}`` (with ``far``).
+    result : SimulationResult or None
+        The run's trajectories (``keep_results=True``).
+    """
+
+    design: str
+    attacks: tuple[Attack, ...]
+    topology: list[tuple[float, tuple[str, ...]]]
+    alarms: dict[str, float]
+    gamma: dict[str, FloatArray] = field(default_factory=dict)
+    detections: dict[str, LocalDetection] = field(default_factory=dict)
+    peak_deviation_healthy: dict[str, float] = field(default_factory=dict)
+    residual_final: dict[str, list[float]] = field(default_factory=dict)
+    delay_at_far: dict[str, DelayAtFalseAlarmRate] = field(default_factory=dict)
+    result: SimulationResult | None = field(default=None, repr=False)
+
+    @property
+    def attack(self) -> Attack | None:
+        """The measured attack (the scenario's first; None without an attack)."""
+        return self.attacks[0] if self.attacks else None
+
+    @property
+    def attacked(self) -> str | None:
+        """The measured attack's subsystem."""
+        return None if self.attack is None else self.attack.subsystem
+
+    @property
+    def detection_time(self) -> float:
+        """Detection time of the attacked subsystem's test (``nan``: none)."""
+        return math.nan if self.attacked is None else self.detections[self.attacked].time
+
+    @property
+    def detection_delay(self) -> float:
+        """``detection_time - start`` (``nan``: no alarm, or in alarm at the start)."""
+        a = self.attack
+        return math.nan if a is None else self.detections[a.subsystem].time - a.start
+
+    @property
+    def detection_note(self) -> str:
+        """``detected``, ``no alarm``, ``already in alarm at attack start`` or
+        ``no attack``."""
+        return "no attack" if self.attacked is None else self.detections[self.attacked].note
+
+    @property
+    def false_alarms(self) -> int:
+        """False alarms (up-crossings before the attack) summed over the local tests."""
+        return sum(d.false_alarms for d in self.detections.values())
+
+    def to_dict(self) -> dict[str, Any]:
+        """The design's entry of ``retro-lmi simulate --json`` (JSON-safe: ``nan`` is
+        ``None``)."""
+        entry: dict[str, Any] = {"topology": [[t, list(c)] for t, c in self.topology],
+                                 "alarms": self.alarms}
+        if self.attack is None:
+            entry["detection_delay"] = None
+            entry["detection_note"] = "no attack"
+            return entry
+        found = self.detections
+        entry["detection_times"] = {k: _json_float(v.time) for k, v in found.items()}
+        entry["detection_notes"] = {k: v.note for k, v in found.items()}
+        entry["gamma"] = {k: v.tolist() for k, v in self.gamma.items()}
+        entry["detection_delay"] = _json_float(self.detection_delay)
+        entry["detection_note"] = self.detection_note
+        entry["false_alarms"] = {k: {"count": v.false_alarms,
+                                     "first_time": _json_float(v.first_false_alarm)}
+                                 for k, v in found.items()}
+        entry["peak_deviation_healthy"] = self.peak_deviation_healthy
+        entry["residual_final"] = self.residual_final
+        if self.delay_at_far:
+            entry["delay_at_far"] = {test: {
+                "threshold": r.threshold,
+                "false_alarms_per_hour": r.achieved_per_hour,
+                "median_delay": _json_float(r.median_delay),
+                "detected_fraction": r.detected_fraction,
+                "runs_in_alarm_at_start": r.in_alarm_at_start}
+                for test, r in self.delay_at_far.items()}
+        return entry
+
+    def record(self) -> dict[str, Any]:
+        """The row of :meth:`Comparison.to_frame` (numbers; ``nan`` where undefined)."""
+        a = self.attacked
+        rec: dict[str, Any] = {
+            "design": self.design,
+            "attacked": a,
+            "attack": ", ".join(x.label for x in self.attacks),
+            "detection_time": self.detection_time,
+            "detection_delay": self.detection_delay,
+            "detection_note": self.detection_note,
+            "gamma": (float(np.linalg.norm(self.gamma[a])) if a is not None else math.nan),
+            "peak_deviation_healthy": (max(self.peak_deviation_healthy.values(), default=0.0)
+                                       if a is not None else math.nan),
+            "false_alarms": self.false_alarms,
+        }
+        for test, r in self.delay_at_far.items():
+            key = "delay_at_far" if test == "normalized" else f"delay_at_far_{test}"
+            rec[key] = r.median_delay
+        return rec
+
+
+@dataclass
+class Comparison:
+    """What :func:`compare_designs` found: one :class:`ComparisonRow` per (design,
+    attack scenario), designs in the order given, scenarios in order within each.
+
+    Attributes
+    ----------
+    system : str
+        The network's name.
+    t_end, dt, threshold : float
+    designs : tuple of str
+    rows : list of ComparisonRow
+    noise : dict
+    far : float or None
+        False alarms per hour of the Monte Carlo delays (None: not measured).
+    runs, seed : int
+    """
+
+    system: str
+    t_end: float
+    dt: float
+    threshold: float
+    designs: tuple[str, ...]
+    rows: list[ComparisonRow]
+    noise: dict[str, Any] = field(default_factory=dict)
+    far: float | None = None
+    runs: int = 10
+    seed: int = 0
+
+    def row(self, design: str, attacked: str | None = None) -> ComparisonRow:
+        """The row of ``design`` under the attack on ``attacked`` (default: the first
+        scenario)."""
+        for r in self.rows:
+            if r.design == design and (attacked is None or r.attacked == attacked):
+                return r
+        raise KeyError(f"no row for design {design!r}"
+                       + ("" if attacked is None else f" attacked at {attacked!r}"))
+
+    def records(self) -> list[dict[str, Any]]:
+        """The rows of :meth:`to_frame` as dicts."""
+        return [r.record() for r in self.rows]
+
+    def to_dict(self) -> dict[str, Any]:
+        """Everything as JSON-safe values: the settings and, per row, ``design``,
+        ``attacked``, ``attack`` and the entry of ``retro-lmi simulate --json``."""
+        return {"system": self.system, "t_end": self.t_end, "dt": self.dt,
+                "threshold": self.threshold, "designs": list(self.designs),
+                "noise": dict(self.noise), "far": self.far, "runs": self.runs,
+                "seed": self.seed,
+                "rows": [{"design": r.design, "attacked": r.attacked,
+                          "attack": [a.label for a in r.attacks], **r.to_dict()}
+                         for r in self.rows]}
+
+    def to_frame(self) -> Any:
+        """One row per (design, attacked subsystem) as a pandas DataFrame (needs pandas).
+
+        Columns: ``design``, ``attacked``, ``attack``, ``detection_time``,
+        ``detection_delay``, ``detection_note``, ``gamma`` (``||gamma_i||`` of the
+        attacked subsystem's test), ``peak_deviation_healthy`` (the largest over the
+        healthy subsystems), ``false_alarms`` (summed over the local tests) and, with
+        ``far``, ``delay_at_far`` (median, normalised test), ``delay_at_far_chi2`` and
+        ``delay_at_far_cusum``.
+        """
+        try:
+            import pandas as pd
+        except ImportError:  # pragma: no cover - depends on the environment
+            raise ImportError("to_frame needs pandas (pip install pandas)") from None
+        return pd.DataFrame(self.records())
+
+    def _table(self) -> tuple[list[str], list[list[str]]]:
+        def num(x: Any) -> str:
+            return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else \
+                f"{x:.4g}" if isinstance(x, float) else str(x)
+
+        recs = self.records()
+        cols = ["design", "attacked", "detection_delay", "gamma", "peak_deviation_healthy",
+                "false_alarms"] + (["delay_at_far"] if self.far is not None else [])
+        return cols, [[num(rec.get(c)) for c in cols] for rec in recs]
+
+    def __repr__(self) -> str:
+        cols, body = self._table()
+        width = [max(len(c), *(len(r[k]) for r in body)) for k, c in enumerate(cols)]
+        head = (f"Comparison({self.system or 'system'}: {len(self.designs)} design(s), "
+                f"{len(self.rows)} row(s), t_end {self.t_end:g} s, dt {self.dt:g} s, "
+                f"threshold {self.threshold:g}"
+                + (f", {self.far:g} false alarms/h" if self.far is not None else "") + ")")
+        lines = [head] + ["  " + "  ".join(v.ljust(w) for v, w in zip(r, width, strict=True))
+                          for r in [cols, *body]]
+        return "\n".join(line.rstrip() for line in lines)
+
+    def _repr_html_(self) -> str:
+        cols, body = self._table()
+        esc = html.escape
+        cap = esc(f"{self.system or 'system'}: t_end {self.t_end:g} s, dt {self.dt:g} s, "
+                  f"threshold {self.threshold:g}")
+        head = "".join(f"<th>{esc(c)}</th>" for c in cols)
+        rows = "".join("<tr>" + "".join(f"<td>{esc(v)}</td>" for v in r) + "</tr>"
+                       for r in body)
+        return (f"<table><caption>{cap}</caption><thead><tr>{head}</tr></thead>"
+                f"<tbody>{rows}</tbody></table>")
+
+    def plot(self, kind: str | None = None, *, attacked: str | None = None) -> Any:
+        """A figure (matplotlib, pyplot-free).
+
+        Parameters
+        ----------
+        kind : {"residuals", "delays"}, optional
+            ``residuals``: a panel per design, the normalised residuals of the scenario
+            on ``attacked``, threshold and detections (needs ``keep_results=True``);
+            ``delays``: the detection delay per attacked subsystem and design.
+            Default: ``residuals`` when the rows hold their trajectories.
+        attacked : str, optional
+            The scenario of the ``residuals`` figure (default the first).
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+        """
+        from matplotlib.figure import Figure
+
+        kind = kind or ("residuals" if self.rows and all(r.result is not None
+                                                         for r in self.rows) else "delays")
+        if kind == "residuals":
+            return self._plot_residuals(attacked)
+        if kind != "delays":
+            raise InvalidOptionError(f"plot kind {kind!r}: use residuals or delays")
+        fig = Figure(figsize=(7.5, 3.6), layout="constrained")
+        ax = fig.add_subplot()
+        targets = list(dict.fromkeys(r.attacked for r in self.rows if r.attacked))
+        width = 0.8 / max(len(self.designs), 1)
+        for k, d in enumerate(self.designs):
+            ys = [next((r.detection_delay for r in self.rows if r.design == d
+                        and r.attacked == sid), math.nan) for sid in targets]
+            ax.bar(np.arange(len(targets)) + k * width, ys, width, label=d)
+        ax.set_xticks(np.arange(len(targets)) + width * (len(self.designs) - 1) / 2,
+                      targets)
+        ax.set_xlabel("attacked subsystem")
+        ax.set_ylabel("detection delay [s]")
+        ax.set_title(f"detection delay at threshold {self.threshold:g}")
+        ax.legend(fontsize=8)
+        return fig
+
+    def _plot_residuals(self, attacked: str | None) -> Any:
+        from matplotlib.figure import Figure
+
+        from .plotting import plot_residuals
+
+        first = self.rows[0].attacked if self.rows and attacked is None else attacked
+        rows = [r for r in self.rows if r.attacked == first]
+        if not rows or any(r.result is None for r in rows):
+            raise InvalidOptionError("plot('residuals') needs the trajectories: run "
+                                     "compare_designs with keep_results=True")
+        fig = Figure(figsize=(7.5, 3.2 * len(rows)), layout="constrained")
+        axes = fig.subplots(len(rows), 1, squeeze=False)[:, 0]
+        for ax, r in zip(axes, rows, strict=True):
+            a = r.attack
+            scale = 1.0 / abs(a.amplitude) if a is not None and a.amplitude else 1.0
+            assert r.result is not None
+            plot_residuals(r.result, gamma=r.gamma or None, scale=scale,
+                           threshold=self.threshold if r.gamma else None,
+                           detections={k: v.time for k, v in r.detections.items()
+                                       if math.isfinite(v.time)},
+                           ax=ax, title=f"{r.design} observer")
+        return fig
+
+
+def default_attacks(network: Network, start: float = ATTACK_START_S) -> list[Attack]:
+    """A unit step at ``start`` on each subsystem's first reference (its first
+    measurement when it has no reference; none when it has neither), as the report
+    uses.
+
+    Examples
+    --------
+    >>> from retro_lmi.generators import radial_feeder
+    >>> [a.label for a in default_attacks(radial_feeder(2))]
+    ['s1:r[0]:step:1@1', 's2:r[0]:step:1@1']
+    """
+    out = []
+    for s in network.subsystems:
+        if s.m > 0:
+            out.append(Attack(s.id, "r", 0, "step", 1.0, start=start))
+        elif s.l > 0:
+            out.append(Attack(s.id, "y", 0, "step", 1.0, start=start))
+    return out
+
+
+def same_kind(attack: Attack, subsystem: str, network: Network) -> Attack | None:
+    """``attack`` moved to ``subsystem`` (None when that channel is too small there)."""
+    size = {"x": "n", "w": "q", "y": "l", "r": "m"}[attack.channel]
+    if attack.index >= getattr(network[subsystem], size):
+        return None
+    return dataclasses.replace(attack, subsystem=subsystem)
+
+
+def zero_attack(attack: Attack) -> Attack:
+    """``attack`` with a zero signal (same breakpoints and input column, so a run with
+    it has the same time grid and the same noise samples as one with ``attack``)."""
+    return dataclasses.replace(attack, amplitude=0.0,
+                               values=tuple(0.0 for _ in attack.values))
+
+
+def _scenarios(network: Network, attacks: Iterable[Any] | None, t_end: float
+               ) -> list[tuple[Attack, ...]]:
+    """The attack scenarios: each an Attack, a string ``ID:CHANNEL[INDEX]:KIND:PARAMS@START``
+    or a sequence of them (simultaneous attacks); validated against the horizon."""
+    if attacks is None:
+        return [(a,) for a in validate_attacks(network, default_attacks(network), t_end)]
+    out = []
+    for item in attacks:
+        group = [item] if isinstance(item, Attack | str) else list(item)
+        parsed = [parse_attack(a) if isinstance(a, str) else a for a in group]
+        out.append(tuple(validate_attacks(network, parsed, t_end)))
+    return out
+
+
+def _gains_for(gains: Any, design: str) -> Gains | None:
+    """``gains`` as ``{id: H_i}`` for ``design``: one mapping for every design, or a
+    mapping ``{design: {id: H_i} or Design}``."""
+    if gains is None or design == "zero":
+        return gains if not _per_design(gains) else None
+    if _per_design(gains):
+        g = gains.get(design)
+        return getattr(g, "gains", g)
+    return gains
+
+
+def _per_design(gains: Any) -> bool:
+    return isinstance(gains, Mapping) and bool(gains) and all(
+        isinstance(v, Mapping) or hasattr(v, "gains") for v in gains.values())
+
+
+def _noisy(noise: Mapping[str, Any]) -> bool:
+    """Some standard deviation > 0 (numbers or ``{id: number}``)."""
+    for v in noise.values():
+        vals = v.values() if isinstance(v, Mapping) else [v]
+        if any(float(x) > 0 for x in vals):
+            return True
+    return False
+
+
+def compare_designs(
+    network: Network,
+    gains: Any,
+    designs: Sequence[str] = ("zero", "conventional", "retrofit"),
+    attacks: Iterable[Any] | None = None,
+    t_end: float = 10.0,
+    dt: float = 0.01,
+    noise: Mapping[str, Any] | None = None,
+    far: float | None = None,
+    runs: int = 10,
+    seed: int = 0,
+    threshold: float = 0.95,
+    *,
+    events: Sequence[Event] = (),
+    auto_disconnect: bool = False,
+    restore_after: float | None = None,
+    keep_results: bool = False,
+    progress: Callable[[str, int, int], None] | None = None,
+) -> Comparison:
+    """Simulate each design under each attack scenario and compare the detection.
+
+    See the module docstring for what is measured; ``retro-lmi simulate`` gives the
+    same numbers (its ``--json`` entry per design is :meth:`ComparisonRow.to_dict`).
+
+    Parameters
+    ----------
+    network : Network
+    gains : mapping or None
+        ``{id: H_i}`` used by every design (``zero`` ignores it), or
+        ``{design: {id: H_i} or Design}`` per design; None with only ``zero``.
+    designs : sequence of str
+        ``zero``, ``conventional``, ``naive``, ``eq2`` (eq. 2 with the gains) or
+        ``retrofit`` (eq. 6).
+    attacks : iterable, optional
+        The scenarios, each an :class:`~retro_lmi.attacks.Attack`, its command-line
+        string or a sequence of them (simultaneous; the first is measured; an empty
+        one is a run without attack). Default: :func:`default_attacks`, one scenario
+        per subsystem.
+    t_end, dt : float
+        Horizon and step (s).
+    noise : mapping, optional
+        ``{"y": sigma, "x": sigma}`` as for :meth:`~retro_lmi.simulate.Simulator.run`.
+    far : float, optional
+        False alarms per hour: also measure each test's Monte Carlo delay at a
+        threshold calibrated for it (needs noise).
+    runs : int
+        Monte Carlo runs for ``far``.
+    seed : int
+        Seed of the noise (every run, and the Monte Carlo).
+    threshold : float
+        Threshold of the normalised test.
+    events : sequence of Event, optional
+        Disconnections and reconnections of every run with attacks.
+    auto_disconnect : bool
+        Disconnect a subsystem when its local test fires (closed loop).
+    restore_after : float, optional
+        With ``auto_disconnect``: reconnect this many seconds after the alarm.
+    keep_results : bool
+        Keep each run's trajectories in :attr:`ComparisonRow.result` (memory).
+    progress : callable, optional
+        ``progress(design, done, total)`` before and after each Monte Carlo test.
+
+    Returns
+    -------
+    Comparison
+
+    Raises
+    ------
+    InvalidOptionError
+        Bad numbers, ``far`` without noise or without an attack, ``auto_disconnect``
+        on a scenario without an attack, ``restore_after`` without
+        ``auto_disconnect``, an unknown design or attack.
+    BadInputError
+        A joint plant + observer system that is not stable (no DC gain to normalise
+        the test).
+
+    Examples
+    --------
+    >>> from retro_lmi.generators import radial_feeder
+    >>> cmp = compare_designs(radial_feeder(2), None, designs=["zero"], t_end=5.0)
+    >>> [(r.design, r.attacked, round(r.detection_delay, 2)) for r in cmp.rows]
+    [('zero', 's1', 3.34), ('zero', 's2', 3.34)]
+    """
+    designs = tuple(designs)
+    noise_d = dict(noise or {})
+    if not designs:
+        raise InvalidOptionError("designs: give at least one design")
+    if not (isinstance(threshold, int | float) and math.isfinite(threshold) and threshold > 0):
+        raise InvalidOptionError(f"threshold == {threshold!r}, must be > 0")
+    if far is not None and not (math.isfinite(far) and far > 0):
+        raise InvalidOptionError(f"far == {far!r}, must be a finite number > 0 (false "
+                                 "alarms per hour)")
+    if not (isinstance(runs, int) and runs >= 1):
+        raise InvalidOptionError(f"runs == {runs!r}, must be an integer >= 1")
+    if restore_after is not None and not auto_disconnect:
+        raise InvalidOptionError("restore_after applies to auto_disconnect")
+    scenarios = _scenarios(network, attacks, t_end)
+    if far is not None and not _noisy(noise_d):
+        raise InvalidOptionError("far needs noise with a standard deviation > 0 (false "
+                                 "alarms need noise)")
+    if far is not None and not all(scenarios):
+        raise InvalidOptionError("far needs an attack in every scenario (the delay is "
+                                 "measured from its start)")
+    if auto_disconnect and not all(scenarios):
+        raise InvalidOptionError("auto_disconnect needs an attack in every scenario (its "
+                                 "size normalises the test)")
+    rows = []
+    for d in designs:
+        sim = Simulator(network, _gains_for(gains, d), design=d, dt=dt)
+        for scenario in scenarios:
+            rows.append(_compare_one(
+                sim, list(scenario), t_end=t_end, events=events, noise=noise_d, seed=seed,
+                threshold=threshold, far=far, runs=runs, auto_disconnect=auto_disconnect,
+                restore_after=restore_after, keep=keep_results, progress=progress))
+    return Comparison(network.name, float(t_end), float(dt), float(threshold), designs,
+                      rows, noise_d, far, runs, seed)
+
+
+def _compare_one(sim: Simulator, attacks: list[Attack], *, t_end: float,
+                 events: Sequence[Event], noise: dict[str, Any], seed: int,
+                 threshold: float, far: float | None, runs: int, auto_disconnect: bool,
+                 restore_after: float | None, keep: bool,
+                 progress: Callable[[str, int, int], None] | None) -> ComparisonRow:
+    """One design (``sim``) under one scenario: the steps of the module docstring."""
+    net = sim.network
+    slices = residual_slices(net)
+    first = attacks[0] if attacks else None
+    # alarms before the earliest attack start are false alarms
+    quiet_until = min((a.start for a in attacks), default=0.0)
+    own: dict[str, FloatArray] = {}
+    if first is not None:
+        gamma = residual_dc_gain(sim, first)
+        # each local test is normalised by the DC gain of an attack of the same kind on
+        # its own subsystem (what O_i can know at design time)
+        own = {sid: residual_dc_gain(sim, moved)[sid]
+               if (moved := same_kind(first, sid, net)) is not None else gamma[sid]
+               for sid in net.ids}
+    scale = 1.0 / abs(first.amplitude) if first is not None and first.amplitude else 1.0
+    on_step = None
+    if auto_disconnect and first is not None:
+        on_step = NormalizedThreshold(slices, own, threshold, scale).online(sim.dt)
+    res = sim.run(t_end, attacks=attacks, events=events, noise=noise, seed=seed,
+                  on_step=on_step, restore_after=restore_after)
+    row = ComparisonRow(sim.design, tuple(attacks), list(res.topology), res.alarms,
+                        result=res if keep else None)
+    if first is None:
+        return row
+    det = NormalizedThreshold(slices, own, threshold, scale)
+    row.gamma = own
+    row.detections = detections(
+        res, det, start=first.start, onset=attack_onset(sim, res, first),
+        false_alarms_before=quiet_until if quiet_until < first.start else None)
+    # the attack-free reference run has the same time grid (and so the same noise
+    # samples): the attacks with zero amplitude
+    nominal = sim.run(t_end, attacks=[zero_attack(a) for a in attacks], events=events,
+                      noise=noise, seed=seed)
+    healthy = [sid for sid in net.ids if sid not in {a.subsystem for a in attacks}]
+    row.peak_deviation_healthy = dict(peak_deviation(res, nominal, healthy))
+    del nominal
+    row.residual_final = {sid: res.residual_of(sid)[-1].tolist() for sid in net.ids}
+    if far is None:
+        return row
+    if progress is not None:
+        progress(sim.design, 0, len(FAR_TESTS))
+    for k, test in enumerate(FAR_TESTS, 1):
+        row.delay_at_far[test] = delay_at_false_alarm_rate(
+            sim, first, test=test, noise=noise, target_per_hour=far, t_end=t_end,
+            runs=runs, seed=seed)
+        if progress is not None:
+            progress(sim.design, k, len(FAR_TESTS))
+    return row

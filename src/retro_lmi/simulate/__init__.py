@@ -1,0 +1,72 @@
+"""Time-domain simulation of a plant and its distributed observer under attacks and
+disconnections.
+
+Model
+-----
+The plant is eq. 1 with additive attacks (see :mod:`retro_lmi.attacks`); the observer
+is eq. 2 (``design`` ``zero``, ``conventional``, ``naive`` or ``eq2``: gains ``H_i``,
+``zero`` forces ``H_i = 0``) or the retrofit observer eq. 6 (``design="retrofit"``),
+realised by :func:`retro_lmi.observers.realize.observer`. The observer receives the
+(possibly attacked, possibly noisy) measurements ``y`` and the *true* reference ``r``.
+The residual is ``eps = y - y_hat``.
+
+Topology and disconnection
+--------------------------
+The topology is the set of connected subsystems. Disconnecting ``Sigma_j`` cuts all
+its couplings, both ways: ``w_j`` (and ``w_hat_j``) no longer reach the others, and
+``v_j`` no longer receives theirs. The disconnected subsystem is **not** dropped: it
+keeps running as an island (``x_j' = A_j x_j + B_j r_j + ...``), with its own local
+observer, so that its residual stays available and reconnection (restoration) resumes
+from its current state. States are continuous across events.
+
+Discretisation
+--------------
+Between events the joint plant + observer system is LTI; it is discretised exactly
+for inputs held constant over a step (zero-order hold, matrix exponential of the
+augmented matrix ``[[F, G], [0, 0]] h``), with the matrices cached per topology and
+step length, so that long runs cost one matrix-vector product per step. The time grid
+is uniform (``dt``) with every event time and every attack breakpoint inserted, so
+steps, pulses and disconnections are exact; waveforms that vary within a step (ramp,
+sine, noise) are sampled at the step start.
+
+Noise
+-----
+``noise={"y": sigma_y, "x": sigma_x}``: independent Gaussian samples per step, held
+over the step, from ``numpy.random.default_rng(seed)``; ``sigma`` is a number or a
+mapping ``{id: number}``.
+"""
+
+from __future__ import annotations
+
+# the constants and _merge_times (imported "as" themselves) are names of the former
+# single module that stay importable from here
+from .events import Event, disconnect, reconnect, set_reference
+from .joint import DROP_TOL as DROP_TOL
+from .joint import SPARSE_DENSITY as SPARSE_DENSITY
+from .results import SimulationResult, column_names, subsystem_slices
+from .simulator import Simulator, simulate
+from .simulator import _merge_times as _merge_times
+from .size import MIN_DT as MIN_DT
+from .size import OBSERVER_KIND as OBSERVER_KIND
+from .size import ROW_BLOCK as ROW_BLOCK
+from .size import TrajectorySize, trajectory_size
+
+__all__ = [
+    "MAX_TRAJECTORY_BYTES",
+    "Event",
+    "SimulationResult",
+    "Simulator",
+    "TrajectorySize",
+    "column_names",
+    "disconnect",
+    "reconnect",
+    "set_reference",
+    "simulate",
+    "subsystem_slices",
+    "trajectory_size",
+]
+
+#: A run refuses to start when its stored trajectories (and the per-step arrays held
+#: with them) would need more memory than this (bytes; see :func:`trajectory_size`).
+#: :meth:`Simulator.run` reads it here at each run, so it can be changed.
+MAX_TRAJECTORY_BYTES = 2 * 1024**3
