@@ -1,0 +1,153 @@
+"""Self-contained reports of one system: Assumption 1, the four designs, spectra,
+residuals and provenance, as one offline HTML file or Markdown with PNG files.
+
+:func:`build_report` computes every section into a :class:`Report` (figures are kept
+as PNG bytes); :func:`write_report` renders it with the package's jinja2 templates
+(``templates/report.html.j2``, ``templates/report.md.j2``). The HTML embeds its
+figures as base64 ``data:`` URIs and its CSS inline: it needs no server, no network
+and no JavaScript.
+
+Sections
+--------
+``network``
+    Name, size, coupling graph (drawn with networkx layouts and matplotlib).
+``assumption1``
+    :func:`~retro_lmi.resilience.check_assumption1` (``exact`` for ``N <= 40``, else
+    ``auto``), within :attr:`ReportOptions.budget_s`.
+``designs``
+    ``zero``, ``conventional`` (structured LMI), ``naive`` (all ``2^N - 1`` LMIs, only
+    where its predicted time fits :attr:`ReportOptions.naive_budget_s`) and
+    ``retrofit`` (Riccati, ``Q = R = 1``), or the given gains as conventional (eq. 2)
+    and retrofit (eq. 6) gains; each verified over the sub-networks with
+    :func:`~retro_lmi.verify.verify_gains` where the predicted time fits
+    :attr:`ReportOptions.budget_s`.
+``spectra``
+    Error-dynamics eigenvalues of each design over the strongly connected
+    sub-networks (at most :data:`SPECTRA_MAX_SUBSETS` of them, and as many as fit
+    :attr:`ReportOptions.figure_budget_s`).
+``residuals``
+    Normalised residual of the attacked subsystem under a unit step attack on its
+    first reference (or measurement), for each of the first
+    :data:`RESIDUAL_MAX_SUBSYSTEMS` subsystems (as many as fit
+    :attr:`ReportOptions.figure_budget_s`), with detection delays.
+``provenance``
+    Command line, date, package versions.
+
+Status of a design
+------------------
+Every design row has exactly one status (:func:`design_status`, the one function the
+table, the summary line and the JSON all use)::
+
+    stable on all N checked sub-networks
+    unstable on k of N sub-networks
+    undecided on k sub-networks
+    failed: <reason>
+    skipped: <reason>
+
+``N`` counts the well-posed sub-networks the verification evaluated; ill-posed ones
+(no error dynamics exist there) are named after it (``...; 2 ill-posed sub-networks not
+checked``). ``failed`` is only an expected answer of a synthesis (a retro_lmi exception
+listed in :data:`DESIGN_FAILURES`: infeasible LMI, solver failure, undetectable or
+ill-posed network, failed re-check); any other exception is a bug and propagates.
+
+Time bounds
+-----------
+The report predicts the cost of each expensive step and skips it, with the predicted
+time in the reason, when it exceeds its budget: the naive design from the number and
+size of its LMIs (:data:`NAIVE_SECONDS_PER_LMI`, :data:`NAIVE_SECONDS_PER_ENTRY`),
+the conventional design from the nonzeros of its LMI
+(:data:`CONVENTIONAL_SECONDS_PER_NNZ2`), verification, spectra and residuals from the
+eigenvalue work ``sum d^3`` over the sub-networks (:data:`EIG_SECONDS_PER_CUBE`,
+:data:`SECONDS_PER_SUBSET`). The constants were measured on this project's reference
+machine (two shared cores) and are documented where they are defined; a prediction can
+be off by a factor of about 2, and solver fallbacks (a re-solve by another solver) are
+not predicted. Cheap steps (the coupling-graph figure, the local retrofit gains) are not
+bounded.
+
+Layout
+------
+:mod:`~retro_lmi.report.options` (:class:`ReportOptions`, the section sizes, the cost
+constants), :mod:`~retro_lmi.report.results` (:class:`Report`, :class:`DesignRow`,
+:class:`ResidualRow`, :func:`design_status`), :mod:`~retro_lmi.report.cost` (the
+predicted times), one module per computed section
+(:mod:`~retro_lmi.report.designs`, :mod:`~retro_lmi.report.spectra`,
+:mod:`~retro_lmi.report.residuals`), :mod:`~retro_lmi.report.build`
+(:func:`build_report`), :mod:`~retro_lmi.report.text` (values as text, Markdown
+escaping), :mod:`~retro_lmi.report.render` (:func:`render_report`) and
+:mod:`~retro_lmi.report.write` (:func:`write_report`, :func:`format_for_path`). The
+figures are drawn by :mod:`retro_lmi.plotting`.
+
+Escaping
+--------
+Names, ids and messages are escaped in both formats: the HTML by jinja2's autoescape,
+the Markdown by :func:`~retro_lmi.report.text.md_escape` (``<``, ``>``, ``&`` as
+entities; ``|``, backticks, ``*``, ``_``, ``[``, ``]``, ``#`` and backslashes with a
+backslash) and, inside code spans, :func:`~retro_lmi.report.text.md_code_escape`.
+"""
+
+from __future__ import annotations
+
+import logging
+
+from .build import build_report as build_report
+from .cost import VERIFY_FACTOR
+from .cost import predict_conventional_seconds as predict_conventional_seconds
+from .cost import predict_naive_seconds as predict_naive_seconds
+from .options import ATTACK_START_S as ATTACK_START_S
+from .options import BRUTE_UP_TO as BRUTE_UP_TO
+from .options import CONVENTIONAL_SECONDS_PER_NNZ2 as CONVENTIONAL_SECONDS_PER_NNZ2
+from .options import DESIGN_FAILURES as DESIGN_FAILURES
+from .options import DESIGN_ORDER as DESIGN_ORDER
+from .options import DT_S as DT_S
+from .options import EIG_SECONDS_PER_CUBE as EIG_SECONDS_PER_CUBE
+from .options import EXACT_UP_TO as EXACT_UP_TO
+from .options import NAIVE_SECONDS_PER_ENTRY as NAIVE_SECONDS_PER_ENTRY
+from .options import NAIVE_SECONDS_PER_LMI as NAIVE_SECONDS_PER_LMI
+from .options import RESIDUAL_MAX_SUBSYSTEMS as RESIDUAL_MAX_SUBSYSTEMS
+from .options import RUN_SECONDS_PER_STEP_STATE2 as RUN_SECONDS_PER_STEP_STATE2
+from .options import SECONDS_PER_SUBSET as SECONDS_PER_SUBSET
+from .options import SECTION_IDS as SECTION_IDS
+from .options import SOLVE_SECONDS_PER_CUBE as SOLVE_SECONDS_PER_CUBE
+from .options import SPECTRA_MAX_SUBSETS as SPECTRA_MAX_SUBSETS
+from .options import STATUS_KINDS as STATUS_KINDS
+from .options import THRESHOLD as THRESHOLD
+from .options import VERSION_PACKAGES as VERSION_PACKAGES
+from .options import Format as Format
+from .options import ReportOptions as ReportOptions
+from .render import render_report as render_report
+from .results import DesignRow as DesignRow
+from .results import FloatArray as FloatArray
+from .results import Report as Report
+from .results import ResidualRow as ResidualRow
+from .results import design_status as design_status
+from .spectra import error_eigs
+from .write import SUFFIXES as SUFFIXES
+from .write import format_for_path as format_for_path
+from .write import write_report as write_report
+
+#: Verification work per design (:data:`retro_lmi.report.cost.VERIFY_FACTOR`), under
+#: the name the tests import.
+_VERIFY_FACTOR = VERIFY_FACTOR
+#: The spectra section's eigenvalue routine (:func:`retro_lmi.report.spectra.error_eigs`),
+#: looked up here when the section runs, so that a substitute set on this package (a
+#: test's ``monkeypatch``) is the one used.
+_error_eigs = error_eigs
+
+__all__ = [
+    "DESIGN_FAILURES",
+    "STATUS_KINDS",
+    "DesignRow",
+    "Report",
+    "ReportOptions",
+    "ResidualRow",
+    "build_report",
+    "design_status",
+    "format_for_path",
+    "predict_conventional_seconds",
+    "predict_naive_seconds",
+    "render_report",
+    "write_report",
+]
+
+logger = logging.getLogger(__name__)
+logger.addHandler(logging.NullHandler())

@@ -1,0 +1,133 @@
+"""Building a report: :func:`build_report` computes every section of a network's
+report into a :class:`~retro_lmi.report.results.Report` (figures as PNG bytes).
+"""
+
+from __future__ import annotations
+
+import platform
+import time
+from collections.abc import Mapping
+from datetime import UTC, datetime
+from importlib import metadata
+from typing import Any
+
+from numpy.typing import ArrayLike
+
+from ..io import check_gains
+from ..resilience import check_assumption1
+from ..system import Network
+from .designs import designs_section
+from .options import EXACT_UP_TO, VERSION_PACKAGES, ReportOptions
+from .residuals import residuals_section
+from .results import Report
+from .spectra import spectra_section
+
+__all__ = ["build_report"]
+
+
+def _network_section(network: Network) -> dict[str, Any]:
+    d = network.dims
+    return {
+        "name": network.name or "unnamed system",
+        "N": network.N,
+        "states": d["n"],
+        "dims": dict(d),
+        "edges": int(network.graph.number_of_edges()),
+        "symmetric": bool(network.is_symmetric),
+        "algebraic_loops": bool(network.has_algebraic_loops),
+        "ids": list(network.ids[:30]),
+        "ids_more": max(0, network.N - 30),
+        "has_references": any(s.m > 0 for s in network.subsystems),
+    }
+
+
+def _network_figure(network: Network) -> bytes:
+    from ..plotting import figure_png, plot_coupling_graph
+
+    return figure_png(plot_coupling_graph(network))
+
+
+def _versions() -> dict[str, str]:
+    out: dict[str, str] = {}
+    for name in VERSION_PACKAGES:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            continue
+    return out
+
+
+def _provenance(command: str | None) -> dict[str, Any]:
+    try:
+        version = metadata.version("retro_lmi")
+    except metadata.PackageNotFoundError:  # pragma: no cover - running from a checkout
+        from .. import __version__ as version
+    return {
+        "command": command or "python API",
+        "date": datetime.now(UTC).isoformat(timespec="seconds"),
+        "retro_lmi": version,
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+        "versions": _versions(),
+    }
+
+
+def build_report(
+    network: Network,
+    gains: Mapping[str, ArrayLike] | None = None,
+    *,
+    command: str | None = None,
+    options: ReportOptions | None = None,
+) -> Report:
+    """Compute every section of a report of ``network``.
+
+    Parameters
+    ----------
+    network : Network
+    gains : mapping, optional
+        ``{id: H_i}`` (sign convention ``H_i (y_hat_i - y_i)``). When given they are
+        the conventional (eq. 2) and the retrofit (eq. 6) gains; otherwise the
+        structured conventional LMI and local Riccati gains (``Q = R = 1``) are used.
+    command : str, optional
+        The command line shown in the provenance section (default ``"python API"``).
+    options : ReportOptions, optional
+        Time budgets (default :class:`ReportOptions()`).
+
+    Returns
+    -------
+    Report
+
+    Raises
+    ------
+    FormatError, DimensionError
+        ``gains`` do not fit the network. Expected design failures
+        (:data:`DESIGN_FAILURES`) do not raise: they are ``failed`` rows of the
+        design table; any other exception is a bug and propagates.
+
+    Examples
+    --------
+    >>> from retro_lmi.io import load_example
+    >>> rep = build_report(load_example("fragile3"))
+    >>> rep.assumption1.verdict, rep.design("retrofit").status_text
+    ('fails', 'unstable on 1 of 7 sub-networks')
+    """
+    t0 = time.perf_counter()
+    opts = ReportOptions() if options is None else options
+    if gains is not None:
+        check_gains(network, gains)
+    net_info = _network_section(network)
+    figures: dict[str, bytes] = {"network": _network_figure(network)}
+    a1 = check_assumption1(network, method="exact" if network.N <= EXACT_UP_TO else "auto",
+                           budget=opts.budget_s)
+    rows, ver = designs_section(network, gains, opts)
+    spectra, fig_s = spectra_section(network, rows, opts.figure_budget_s)
+    if fig_s is not None:
+        figures["spectra"] = fig_s
+    residuals, fig_r = residuals_section(network, rows, opts.figure_budget_s)
+    if fig_r is not None:
+        figures["residuals"] = fig_r
+    return Report(
+        title=f"retro_lmi report: {net_info['name']}",
+        network=net_info, assumption1=a1, designs=rows, verification=ver,
+        spectra=spectra, residuals=residuals, provenance=_provenance(command),
+        options=opts, figures=figures, seconds=time.perf_counter() - t0)
