@@ -36,7 +36,7 @@ import tempfile
 from collections.abc import Callable, Mapping
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -49,6 +49,7 @@ __all__ = [
     "SYSTEM_FORMAT",
     "check_gains",
     "check_output_path",
+    "design_to_gains_dict",
     "example_names",
     "example_path",
     "gains_from_dict",
@@ -557,6 +558,34 @@ def gains_to_dict(
     if meta:
         out["meta"] = dict(meta)
     return out
+
+
+class DesignLike(Protocol):
+    """What :func:`design_to_gains_dict` reads of an observer design
+    (:class:`retro_lmi.observers.designs.Design`)."""
+
+    @property
+    def name(self) -> str: ...
+
+    @property
+    def gains(self) -> Mapping[str, NDArray[np.float64]]: ...
+
+    def summary(self) -> dict[str, Any]: ...
+
+
+def design_to_gains_dict(design: DesignLike) -> dict[str, Any]:
+    """Serialise an observer design to a ``retro-lmi/gains@1`` dict (its summary as
+    ``meta``).
+
+    Examples
+    --------
+    >>> from retro_lmi.generators import radial_feeder
+    >>> from retro_lmi.observers.designs import zero_design
+    >>> d = design_to_gains_dict(zero_design(radial_feeder(2)))
+    >>> d["design"], d["gains"]["s1"], d["meta"]["design"]
+    ('zero', [[0.0], [0.0]], 'zero')
+    """
+    return gains_to_dict(design.gains, design=design.name, meta=design.summary())
 
 
 def read_gains(path: str | os.PathLike[str], network: Network | None = None
