@@ -1,4 +1,5 @@
-"""LMI building blocks over cvxpy, and a solver wrapper that never passes silently.
+"""LMI building blocks over cvxpy, hand-built CLARABEL conic forms, and a solver wrapper
+that never passes silently.
 
 Conventions
 -----------
@@ -15,13 +16,20 @@ Conventions
   raises :class:`~retro_lmi.exceptions.InfeasibleError`; an inaccurate status warns
   with :class:`~retro_lmi.exceptions.InaccurateSolutionWarning`. Callers re-verify
   every answer in numpy before returning it.
+* Where cvxpy's compilation dominates (thousands of blocks), the problem is written
+  straight in CLARABEL's conic form (:func:`block_lyapunov_clarabel`: PSD cones in the
+  scaled upper-triangle ``svec`` layout, :func:`svec_index`, from sparse matrices).
+  :func:`verified_max_eig` re-checks a large sparse answer rigorously.
+* cvxpy and clarabel are imported inside the functions that use them.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 import time
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -39,10 +47,16 @@ __all__ = [
     "FALLBACK_SOLVER",
     "LMICheck",
     "SolveInfo",
+    "block_diag_expr",
+    "block_lyapunov_clarabel",
     "lmi_recheck",
+    "max_eig_sym",
+    "min_eig_sym",
     "scs_options",
     "solve",
+    "svec_index",
     "sym",
+    "verified_max_eig",
 ]
 
 logger = logging.getLogger(__name__)
@@ -263,3 +277,225 @@ def min_eig_sym(x: FloatArray) -> float:
     if x.size == 0:
         return np.inf
     return float(np.linalg.eigvalsh((x + x.T) / 2)[0])
+
+
+def block_diag_expr(items: Sequence[Any], shapes: Sequence[tuple[int, int]]) -> Any:
+    """Block-diagonal cvxpy expression of ``items`` (``None``: a zero block).
+
+    Parameters
+    ----------
+    items : sequence of cvxpy expression or None
+        The diagonal blocks.
+    shapes : sequence of (int, int)
+        Shape of each block (used for the zero blocks off the diagonal).
+
+    Returns
+    -------
+    cvxpy.Expression
+        ``cvxpy.bmat`` of the blocks.
+
+    Examples
+    --------
+    >>> import cvxpy as cp
+    >>> block_diag_expr([cp.Constant(np.eye(1)), None], [(1, 1), (2, 2)]).shape
+    (3, 3)
+    """
+    import cvxpy as cp
+
+    rows = []
+    for i, it in enumerate(items):
+        row = []
+        for j in range(len(items)):
+            if i == j and it is not None:
+                row.append(it)
+            else:
+                row.append(np.zeros((shapes[i][0], shapes[j][1])))
+        rows.append(row)
+    return cp.bmat(rows)
+
+
+# --------------------------------------------------- hand-built CLARABEL conic forms
+def svec_index(i: NDArray[np.int64], j: NDArray[np.int64]) -> NDArray[np.int64]:
+    """Index of entry ``(i, j)``, ``i <= j``, in the column-major upper-triangle svec.
+
+    Parameters
+    ----------
+    i, j : ndarray of int
+        Row and column indices with ``i <= j``.
+
+    Returns
+    -------
+    ndarray of int
+        Positions in CLARABEL's ``PSDTriangleConeT`` vector.
+
+    Examples
+    --------
+    >>> svec_index(np.array([0, 0, 1]), np.array([0, 1, 1])).tolist()
+    [0, 1, 2]
+    """
+    return (j * (j + 1)) // 2 + i
+
+
+def block_lyapunov_clarabel(acl: Any, sizes: Sequence[int], eps: float
+                            ) -> tuple[list[NDArray[np.float64]], str]:
+    """Solve ``P_i >= I``, ``A^T P + P A <= -eps I``, min trace P, straight in CLARABEL.
+
+    Bypasses cvxpy (whose compilation dominates for thousands of blocks): the PSD
+    constraints are written in CLARABEL's scaled upper-triangle format from sparse
+    matrices, so the large cone keeps the coupling graph's sparsity for the chordal
+    decomposition. ``P = blkdiag(P_i)``.
+
+    Parameters
+    ----------
+    acl : array or sparse matrix
+        The square matrix ``A``.
+    sizes : sequence of int
+        Sizes of the diagonal blocks ``P_i`` (summing to the size of ``acl``).
+    eps : float
+        Margin of the Lyapunov inequality.
+
+    Returns
+    -------
+    blocks : list of ndarray
+        The blocks ``P_i`` (not yet re-verified: the caller re-checks them in numpy).
+    status : {"optimal", "optimal_inaccurate"}
+
+    Raises
+    ------
+    RuntimeError
+        CLARABEL did not report a solution.
+
+    Examples
+    --------
+    >>> P, status = block_lyapunov_clarabel(-np.eye(2), [1, 1], 1.0)
+    >>> status, [round(float(p[0, 0]), 4) for p in P]
+    ('optimal', [1.0, 1.0])
+    """
+    import clarabel
+    import scipy.sparse as sp
+
+    acl = sp.csr_matrix(acl)
+    n = acl.shape[0]
+    offs = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+    var_rows, var_cols = [], []          # (a, b) of each variable, global indices
+    for k, nk in enumerate(sizes):
+        o = int(offs[k])
+        for b in range(nk):
+            for a in range(b + 1):
+                var_rows.append(o + a)
+                var_cols.append(o + b)
+    nv = len(var_rows)
+    r2 = math.sqrt(2.0)
+    # big cone: s = svec(-(A^T P + P A) - eps I) = b - A x with A x = svec(S(x))
+    rows, cols, vals = [], [], []
+    acl_csc = acl.tocsc()
+    for v in range(nv):
+        a, b = var_rows[v], var_cols[v]
+        # B = E_ab + E_ba (or E_aa); S_v = B Acl + Acl^T B
+        parts = [(a, acl.getrow(b))] if a == b else [(a, acl.getrow(b)), (b, acl.getrow(a))]
+        Sv = None
+        for r, row in parts:
+            m = sp.csr_matrix((row.data, (np.full(row.nnz, r), row.indices)), shape=(n, n))
+            Sv = m if Sv is None else Sv + m
+        assert Sv is not None
+        Sv = (Sv + Sv.T).tocoo()
+        keep = Sv.row <= Sv.col
+        i, j, x = Sv.row[keep], Sv.col[keep], Sv.data[keep]
+        x = np.where(i == j, x, r2 * x)
+        rows.append(svec_index(i, j))
+        cols.append(np.full(i.size, v))
+        vals.append(x)
+    del acl_csc
+    big = n * (n + 1) // 2
+    A_big = sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                          shape=(big, nv))
+    b_big = np.zeros(big)
+    diag = svec_index(np.arange(n), np.arange(n))
+    b_big[diag] = -eps
+    # small cones: s = svec(P_i - I) = b - A x with A = -svec map, b = -svec(I)
+    As, bs, cones = [A_big], [b_big], [clarabel.PSDTriangleConeT(n)]
+    v0 = 0
+    for k, nk in enumerate(sizes):
+        dim = nk * (nk + 1) // 2
+        Ak = sp.lil_matrix((dim, nv))
+        bk = np.zeros(dim)
+        for t in range(dim):
+            a, b = var_rows[v0 + t] - int(offs[k]), var_cols[v0 + t] - int(offs[k])
+            idx = svec_index(np.array([a]), np.array([b]))[0]
+            Ak[idx, v0 + t] = -1.0 if a == b else -r2
+            if a == b:
+                bk[idx] = -1.0
+        As.append(Ak.tocsc())
+        bs.append(bk)
+        cones.append(clarabel.PSDTriangleConeT(nk))
+        v0 += dim
+    A = sp.vstack(As, format="csc")
+    bvec = np.concatenate(bs)
+    q = np.array([1.0 if var_rows[v] == var_cols[v] else 0.0 for v in range(nv)])
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    settings.chordal_decomposition_merge_method = "parent_child"
+    solver = clarabel.DefaultSolver(sp.csc_matrix((nv, nv)), q, A, bvec, cones, settings)
+    sol = solver.solve()
+    status = str(sol.status)
+    if "Solved" not in status:
+        raise RuntimeError(f"CLARABEL status {status}")
+    x = np.asarray(sol.x)
+    blocks = []
+    v0 = 0
+    for k, nk in enumerate(sizes):
+        Pk = np.zeros((nk, nk))
+        for t in range(nk * (nk + 1) // 2):
+            a, b = var_rows[v0 + t] - int(offs[k]), var_cols[v0 + t] - int(offs[k])
+            Pk[a, b] = Pk[b, a] = x[v0 + t]
+        blocks.append(Pk)
+        v0 += nk * (nk + 1) // 2
+    return blocks, "optimal" if status.endswith("Solved") and "Almost" not in status \
+        else "optimal_inaccurate"
+
+
+def verified_max_eig(S: Any) -> float:
+    """An upper bound on the largest eigenvalue of the symmetric matrix ``S``.
+
+    Small matrices: ``eigvalsh``. Large sparse ones: an ARPACK estimate ``lam`` of the
+    largest eigenvalue, then a Cholesky factorisation of ``(lam + delta) I - S`` (which
+    succeeds only if every eigenvalue is below ``lam + delta``) makes the bound rigorous
+    up to rounding; ``delta = 1e-6 (1 + |lam|)``.
+
+    Parameters
+    ----------
+    S : array or sparse matrix
+        Symmetric (its symmetric part is used).
+
+    Returns
+    -------
+    float
+        The bound; ``+inf`` when the factorisation fails twice.
+
+    Examples
+    --------
+    >>> verified_max_eig(np.diag([-2.0, -1.0]))
+    -1.0
+    """
+    import scipy.linalg as sla
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    n = S.shape[0]
+    if n <= 600:
+        dense = S.toarray() if sp.issparse(S) else np.asarray(S)
+        return max_eig_sym(dense)
+    S = sp.csr_matrix((S + S.T) / 2)
+    try:
+        lam = float(spla.eigsh(S, k=1, which="LA", return_eigenvectors=False,
+                               tol=1e-10, maxiter=20 * n)[0])
+    except (spla.ArpackNoConvergence, ValueError):
+        return max_eig_sym(S.toarray())
+    dense = S.toarray()
+    for delta in (1e-6 * (1 + abs(lam)), 1e-3 * (1 + abs(lam))):
+        try:
+            sla.cholesky((lam + delta) * np.eye(n) - dense, lower=True, check_finite=False)
+            return lam + delta
+        except np.linalg.LinAlgError:
+            continue
+    return math.inf

@@ -1,0 +1,379 @@
+"""Certificates of Assumption 1 that decide every sub-network without enumeration.
+
+Block-diagonal Lyapunov certificate (no algebraic loops)
+    With every ``Z_i = 0``, ``A_cl(I)`` is the principal block submatrix of ``A_cl``
+    of the full network. A block-diagonal ``P = blkdiag(P_i) > 0`` with
+    ``A_cl^T P + P A_cl < 0`` certifies every subset at once, because
+    ``(A_cl^T P + P A_cl)_II = A_cl(I)^T P_I + P_I A_cl(I)`` for block-diagonal ``P``
+    and a principal submatrix of a negative definite matrix is negative definite.
+Dissipativity certificate (algebraic loops allowed)
+    Local storage functions and supply rates with one coupling inequality; see
+    :func:`dissipativity_certificate` for the proof.
+
+A certificate that fails proves nothing; then the exact check decides. Every solver
+answer is re-verified in numpy before a certificate is reported as holding. The LMI
+building blocks and the hand-built CLARABEL form are in :mod:`retro_lmi.lmi`; cvxpy is
+imported only inside the functions that solve.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..exceptions import InvalidOptionError
+from ..lmi import block_diag_expr, max_eig_sym, min_eig_sym, solve, sym, verified_max_eig
+from ..numerics import EIG_BACKWARD_FACTOR, EPS
+from ..system import Network, block_diag
+
+__all__ = [
+    "DissipativityCertificate",
+    "LyapunovCertificate",
+    "dissipativity_certificate",
+    "lyapunov_certificate",
+]
+
+logger = logging.getLogger(__name__)
+logger.addHandler(logging.NullHandler())
+
+
+@dataclass
+class LyapunovCertificate:
+    """Block-diagonal Lyapunov certificate of Assumption 1 (``Z = 0`` only).
+
+    Attributes
+    ----------
+    holds : bool
+        A verified certificate was found: Assumption 1 holds.
+    applicable : bool
+        The network has no algebraic loops (every ``Z_i = 0``).
+    P : list of ndarray
+        The blocks ``P_i`` (empty when no certificate was found).
+    lyapunov_max_eig : float
+        Largest eigenvalue of ``A_cl^T P + P A_cl`` (numpy re-check; ``< 0``).
+    p_min_eig, p_max_eig : float
+        Extreme eigenvalues of ``P``.
+    decay_bound : float
+        ``lyapunov_max_eig / (2 p_max_eig)``: an upper bound on the spectral abscissa
+        of every sub-network.
+    status, solver : str
+        Solver outcome.
+    seconds : float
+    reason : str
+        Why the certificate does not decide, when it does not.
+    """
+
+    holds: bool
+    applicable: bool
+    P: list[NDArray[np.float64]]
+    lyapunov_max_eig: float
+    p_min_eig: float
+    p_max_eig: float
+    decay_bound: float
+    status: str
+    solver: str
+    seconds: float
+    reason: str = ""
+    notes: list[str] = field(default_factory=list)
+
+
+def lyapunov_certificate(
+    network: Network,
+    *,
+    solver: str | None = None,
+    eps: float = 1.0,
+) -> LyapunovCertificate:
+    """Search for ``P = blkdiag(P_i)`` with ``P >= I`` and ``A_cl^T P + P A_cl <= -eps I``.
+
+    The problem is homogeneous in ``P``, so the normalisation loses nothing: a
+    certificate exists iff this LMI is feasible. The answer is re-verified with
+    ``numpy.linalg.eigvalsh`` (``P > 0`` and ``A_cl^T P + P A_cl < 0`` with at least
+    half the requested margins) before it is reported as holding.
+
+    Parameters
+    ----------
+    network : Network
+    solver : {"CLARABEL", "SCS"}, optional
+    eps : float
+        Margin of the Lyapunov inequality (``> 0``).
+
+    Returns
+    -------
+    LyapunovCertificate
+        ``holds`` is False (with a ``reason``) when not applicable, infeasible,
+        failed or not verified; never a false ``holds``.
+
+    Examples
+    --------
+    >>> from retro_lmi.system import Subsystem
+    >>> s = [Subsystem(k, [[-1.0]], [[1.0]], [[1.0]], [[1.0]]) for k in "ab"]
+    >>> net = Network(s, {("a", "b"): [[0.5]], ("b", "a"): [[0.5]]})
+    >>> lyapunov_certificate(net).holds
+    True
+    """
+    import cvxpy as cp
+    import scipy.sparse as sp
+
+    from .. import resilience as package  # the CLARABEL form, substitutable there
+    from ..exceptions import SolverError
+
+    t0 = time.perf_counter()
+    if not eps > 0:
+        raise InvalidOptionError(f"eps == {eps!r}, must be > 0")
+    if network.has_algebraic_loops:
+        return LyapunovCertificate(False, False, [], math.nan, math.nan, math.nan, math.nan,
+                                   "not_applicable", "", time.perf_counter() - t0,
+                                   "algebraic loops (Z != 0): A_cl(I) is not a principal "
+                                   "submatrix of A_cl; use the exact check")
+    st = network.stacked
+    acl = st["A"] + st["L"] @ st["M"] @ st["W"]
+    Acl = sp.csr_matrix(acl)
+    sizes = [s.n for s in network.subsystems]
+    Pv: list[NDArray[np.float64]] | None = None
+    status, used = "", ""
+    notes: list[str] = []
+    if solver is None or solver.upper() == "CLARABEL":
+        try:
+            Pv, status = package._lyapunov_clarabel(Acl, sizes, eps)
+            used = "CLARABEL (direct)"
+            if status == "optimal_inaccurate":
+                import warnings
+
+                from ..exceptions import InaccurateSolutionWarning
+
+                warnings.warn("Lyapunov certificate: CLARABEL returned an inaccurate "
+                              "solution (re-verified in numpy)", InaccurateSolutionWarning,
+                              stacklevel=2)
+        except (KeyboardInterrupt, SystemExit):
+            raise
+        except BaseException as exc:  # noqa: BLE001 - includes clarabel panics
+            logger.info("direct CLARABEL Lyapunov LMI failed (%s); trying cvxpy", exc)
+            notes.append(f"Lyapunov certificate: the direct CLARABEL solve failed "
+                         f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
+                         "); re-solved through cvxpy")
+            Pv = None
+    if Pv is None:
+        blocks = [cp.Variable((n, n), symmetric=True) for n in sizes]
+        # P A_cl block row by block row (P is block diagonal): the expression has the
+        # sparsity of the coupling graph, which CLARABEL's chordal decomposition exploits
+        off_n = network.offsets["n"]
+        rows = [blocks[k] @ Acl[off_n[k]:off_n[k + 1], :] for k in range(network.N)]
+        PA = cp.vstack(rows) if network.N > 1 else rows[0]
+        lyap = PA + PA.T
+        ntot = acl.shape[0]
+        cons = [b >> np.eye(b.shape[0]) for b in blocks]
+        cons.append(lyap << -eps * np.eye(ntot))
+        prob = cp.Problem(cp.Minimize(sum(cp.trace(b) for b in blocks)), cons)
+        try:
+            info = solve(prob, context="Lyapunov certificate of Assumption 1",
+                         solver=solver)
+        except SolverError as exc:
+            return LyapunovCertificate(False, True, [], math.nan, math.nan, math.nan,
+                                       math.nan, "infeasible_or_failed", "",
+                                       time.perf_counter() - t0,
+                                       f"no block-diagonal Lyapunov certificate: {exc}",
+                                       notes)
+        if len(info.attempts) > 1:
+            notes.append("Lyapunov certificate: solver attempts: " + "; ".join(info.attempts))
+        Pv = [np.asarray(sym(np.asarray(b.value, dtype=float))) for b in blocks]
+        status, used = info.status, info.solver
+    if status == "optimal_inaccurate":
+        notes.append(f"Lyapunov certificate: {used} returned an inaccurate solution; it was "
+                     "accepted only after the numpy re-check with margin")
+    Pfull = sp.block_diag(Pv, format="csr")
+    lmax = verified_max_eig(Acl.T @ Pfull + Pfull @ Acl)
+    pmin = min(min_eig_sym(b) for b in Pv)
+    pmax = max(float(np.linalg.eigvalsh(b)[-1]) for b in Pv)
+    # the exact A_cl differs from the computed one by the rounding made in forming it
+    form = EIG_BACKWARD_FACTOR * acl.shape[0] * EPS * (
+        float(np.linalg.norm(st["A"])) + float(np.linalg.norm(st["L"]))
+        * float(np.linalg.norm(st["M"])) * float(np.linalg.norm(st["W"])))
+    ok = bool(pmin > 0.5 and lmax + 2 * pmax * form < -0.5 * eps)
+    reason = "" if ok else (
+        f"solver answer failed the numpy re-check (min eig P = {pmin:.3g}, "
+        f"max eig of A^T P + P A = {lmax:.3g})")
+    return LyapunovCertificate(ok, True, Pv if ok else [], lmax, pmin, pmax,
+                               (lmax + 2 * pmax * form) / (2 * pmax), status, used,
+                               time.perf_counter() - t0, reason, notes)
+
+
+
+@dataclass
+class DissipativityCertificate:
+    """Dissipativity certificate of Assumption 1 (algebraic loops allowed).
+
+    Attributes
+    ----------
+    holds : bool
+        Verified: every sub-network is well-posed and stable.
+    P, Q, S, R : list of ndarray
+        Storage ``x_i^T P_i x_i`` and supply rates
+        ``[v; w]^T [[Q_i, S_i], [S_i^T, R_i]] [v; w]`` (empty when not found).
+    local_max_eig, coupling_max_eig, q_min_eig : float
+        Numpy re-check of the local LMIs (``< 0``), of the coupling LMI (``< 0``) and of
+        the v-v blocks (``>= 0`` up to a margin the coupling absorbs).
+    status, solver, reason : str
+    seconds : float
+    """
+
+    holds: bool
+    P: list[NDArray[np.float64]]
+    Q: list[NDArray[np.float64]]
+    S: list[NDArray[np.float64]]
+    R: list[NDArray[np.float64]]
+    local_max_eig: float
+    coupling_max_eig: float
+    q_min_eig: float
+    status: str
+    solver: str
+    seconds: float
+    reason: str = ""
+    notes: list[str] = field(default_factory=list)
+
+
+def dissipativity_certificate(network: Network, *, solver: str | None = None,
+                              eps: float = 1e-3) -> DissipativityCertificate:
+    """Local storage functions and supply rates with one coupling inequality.
+
+    Find ``P_i >= I`` and supply rates ``s_i(v, w) = [v; w]^T Pi_i [v; w]`` with
+    ``Pi_i = [[Q_i, S_i], [S_i^T, R_i]]``, ``Q_i >= 0`` (the v-v block), such that
+
+    * locally, ``x^T (A_i^T P_i + P_i A_i) x + 2 x^T P_i L_i v - s_i(v, W_i x + Z_i v)
+      <= -eps |(x, v)|^2`` (strict dissipativity of ``Sigma_i``), and
+    * on the full network, ``[M; I]^T Pi [M; I] <= -eps I`` with ``Pi`` the
+      block-diagonal arrangement of the ``Pi_i`` (the supplies sum to a negative
+      number whenever ``v = M w``).
+
+    **Every sub-network then satisfies Assumption 1.** Proof: for ``Sigma_I`` the
+    disconnected subsystems have ``w_j = 0``; take ``w`` equal to ``w_I`` on ``I`` and 0
+    elsewhere. The full coupling inequality gives
+    ``sum_{i in I} s_i(v_i, w_i) + sum_{j not in I} v_j^T Q_j v_j <= -eps |w_I|^2``
+    with ``v = M w``, and ``v_i = (M_II w_I)_i`` for ``i`` in ``I``. Since ``Q_j >= 0``,
+    ``sum_{i in I} s_i <= -eps |w_I|^2``: the coupling inequality holds on ``Sigma_I``.
+    Stability: ``V_I = sum_{i in I} x_i^T P_i x_i`` has
+    ``dV_I/dt < sum_{i in I} s_i <= 0`` for ``x_I != 0``. Well-posedness: if
+    ``(I - Z_I M_II) w_I = 0`` with ``w_I != 0``, then ``v_I = M_II w_I != 0`` and
+    ``w_I = Z_I v_I``; the local LMIs at ``x = 0`` give ``sum s_i(v_i, Z_i v_i) > 0``,
+    contradicting the coupling inequality. (A slightly negative ``Q_j``, within the
+    solver's accuracy, is absorbed by the margin: the re-check requires
+    ``-min eig(Q) ||M||^2 < eps``.)
+
+    The answer is re-verified with numpy eigenvalues before ``holds`` is reported.
+
+    Parameters
+    ----------
+    network : Network
+    solver : {"CLARABEL", "SCS"}, optional
+    eps : float
+        Margin of the strict inequalities (``P_i >= I`` fixes the scale).
+
+    Returns
+    -------
+    DissipativityCertificate
+
+    Examples
+    --------
+    >>> from retro_lmi.generators import radial_feeder
+    >>> dissipativity_certificate(radial_feeder(3)).holds
+    True
+    """
+    import cvxpy as cp
+
+    from ..exceptions import SolverError
+
+    t0 = time.perf_counter()
+    if not eps > 0:
+        raise InvalidOptionError(f"eps == {eps!r}, must be > 0")
+    subs = network.subsystems
+    P: list[Any] = [cp.Variable((s.n, s.n), symmetric=True) for s in subs]
+    Q: list[Any] = [cp.Variable((s.p, s.p), symmetric=True) if s.p else None for s in subs]
+    S: list[Any] = [cp.Variable((s.p, s.q)) if s.p and s.q else None for s in subs]
+    R: list[Any] = [cp.Variable((s.q, s.q), symmetric=True) if s.q else None for s in subs]
+    cons: list[Any] = []
+
+    def pi_block(k: int) -> Any:
+        s = subs[k]
+        rows = []
+        if s.p:
+            rows.append([Q[k]] + ([S[k]] if s.q else []))
+        if s.q:
+            rows.append(([S[k].T] if s.p else []) + [R[k]])
+        return cp.bmat(rows)
+
+    for k, s in enumerate(subs):
+        cons.append(P[k] >> np.eye(s.n))
+        if s.p:
+            cons.append(Q[k] >> 0)
+        F = np.block([[np.zeros((s.p, s.n)), np.eye(s.p)], [s.W, s.Z]])
+        top = cp.bmat([[s.A.T @ P[k] + P[k] @ s.A, P[k] @ s.L],
+                       [s.L.T @ P[k], np.zeros((s.p, s.p))]]) if s.p else \
+            s.A.T @ P[k] + P[k] @ s.A
+        if s.p or s.q:
+            top = top - F.T @ pi_block(k) @ F
+        d = s.n + s.p
+        cons.append((top + top.T) / 2 << -eps * np.eye(d))
+    st = network.stacked
+    M = st["M"]
+    pt, qt = network.dims["p"], network.dims["q"]
+    if qt:
+        Rb = block_diag_expr(R, [(s.q, s.q) for s in subs])
+        coup = Rb
+        if pt:
+            Qb = block_diag_expr(Q, [(s.p, s.p) for s in subs])
+            Sb = block_diag_expr(S, [(s.p, s.q) for s in subs])
+            coup = coup + M.T @ Qb @ M + M.T @ Sb + Sb.T @ M
+        cons.append((coup + coup.T) / 2 << -eps * np.eye(qt))
+    prob = cp.Problem(cp.Minimize(0), cons)
+    try:
+        info = solve(prob, context="dissipativity certificate of Assumption 1",
+                     solver=solver)
+    except SolverError as exc:
+        return DissipativityCertificate(False, [], [], [], [], math.nan, math.nan, math.nan,
+                                        "infeasible_or_failed", "",
+                                        time.perf_counter() - t0,
+                                        f"no dissipativity certificate: {exc}")
+
+    notes = []
+    if len(info.attempts) > 1:
+        notes.append("dissipativity certificate: solver attempts: " + "; ".join(info.attempts))
+    if info.status == "optimal_inaccurate":
+        notes.append(f"dissipativity certificate: {info.solver} returned an inaccurate "
+                     "solution; it was accepted only after the numpy re-check")
+
+    def val(v: Any, shape: tuple[int, int]) -> NDArray[np.float64]:
+        return np.zeros(shape) if v is None else np.asarray(v.value, dtype=float)
+
+    Pv = [sym(val(P[k], (s.n, s.n))) for k, s in enumerate(subs)]
+    Qv = [sym(val(Q[k], (s.p, s.p))) for k, s in enumerate(subs)]
+    Sv = [val(S[k], (s.p, s.q)) for k, s in enumerate(subs)]
+    Rv = [sym(val(R[k], (s.q, s.q))) for k, s in enumerate(subs)]
+    local = -math.inf
+    for k, s in enumerate(subs):
+        F = np.block([[np.zeros((s.p, s.n)), np.eye(s.p)], [s.W, s.Z]])
+        Pi = np.block([[Qv[k], Sv[k]], [Sv[k].T, Rv[k]]])
+        top = np.block([[s.A.T @ Pv[k] + Pv[k] @ s.A, Pv[k] @ s.L],
+                        [s.L.T @ Pv[k], np.zeros((s.p, s.p))]])
+        local = max(local, max_eig_sym(top - F.T @ Pi @ F))
+    Qb_v, Sb_v, Rb_v = block_diag(Qv), block_diag(Sv), block_diag(Rv)
+    coupling = max_eig_sym(Rb_v + M.T @ Qb_v @ M + M.T @ Sb_v + Sb_v.T @ M) if qt else \
+        -math.inf
+    qmin = min((min_eig_sym(q) for q in Qv if q.size), default=math.inf)
+    pmin = min(min_eig_sym(p_) for p_ in Pv)
+    mnorm2 = float(np.linalg.norm(M, 2)) ** 2 if M.size else 0.0
+    # strict inequalities verified with at least half the margin they were solved for
+    q_ok = qmin >= 0 or (-qmin) * mnorm2 < -coupling - 0.5 * eps
+    ok = bool(local < -0.5 * eps and coupling < -0.5 * eps and pmin > 0.5 and q_ok)
+    reason = "" if ok else (
+        f"solver answer failed the numpy re-check (local max eig {local:.3g}, coupling max "
+        f"eig {coupling:.3g}, min eig Q {qmin:.3g}, min eig P {pmin:.3g})")
+    return DissipativityCertificate(ok, Pv if ok else [], Qv if ok else [],
+                                    Sv if ok else [], Rv if ok else [], local, coupling,
+                                    qmin, info.status, info.solver,
+                                    time.perf_counter() - t0, reason, notes)
+

@@ -1,0 +1,189 @@
+"""The outcome of an Assumption 1 check: :class:`Assumption1Report` and its verdict.
+
+:func:`_report_from` turns a merged summary into a report: fails on any ill-posed or
+unstable sub-network found, undecided when one could not be decided or the run was
+incomplete, holds otherwise.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from .. import subsets as _subsets
+from ..numerics import FAILS, HOLDS, UNDECIDED_TEXT
+from ..system import Network
+from .summary import Subset, _Summary
+
+__all__ = ["Assumption1Report"]
+
+
+@dataclass
+class Assumption1Report:
+    """Outcome of an Assumption 1 check.
+
+    Attributes
+    ----------
+    holds : bool
+        Every sub-network is well-posed and stable.
+    well_posed : bool
+        Every sub-network is well-posed.
+    worst_abscissa : float
+        Largest spectral abscissa over the well-posed sub-networks checked (for the
+        certificate route: a certified upper bound, see ``worst_is_bound``).
+    worst_subset : list of str
+        The sub-network attaining ``worst_abscissa``: largest abscissa rounded to
+        ``WORST_DECIMALS`` decimals, then fewest members, then lexicographically first
+        (empty when a certificate decided: no subset is identified).
+    smallest_unstable : list of str or None
+        An unstable sub-network with the fewest members (ties: the largest abscissa,
+        then lexicographic), or None.
+    ill_posed_subsets : list of list of str
+        Ill-posed sub-networks found (at most :data:`MAX_LISTED`; all are counted in
+        ``n_ill_posed``). The exact method lists the strongly connected ones: every
+        ill-posed subset has one of them as a strongly connected component.
+    n_ill_posed, n_unstable : int
+        Counts over the subsets checked.
+    subsets_checked, subsets_total : int
+        Sub-networks evaluated versus ``2^N - 1``.
+    method : str
+        ``exact``, ``brute``, ``certificate`` (the route that decided) or ``auto``
+        (``auto`` decided by its quick tests, or ran out of budget: the counts then
+        cover only the quick tests).
+    seconds : float
+        Wall time.
+    worst_is_bound : bool
+        ``worst_abscissa`` is an upper bound, not attained.
+    notes : list of str
+        Human-readable remarks (e.g. why the certificate did not decide).
+    verdict : {"holds", "fails", "undecided"}
+        The answer. ``holds`` is True exactly when the verdict is "holds".
+    reason : str
+        Why the answer is "undecided" (empty otherwise).
+    advice : str
+        What to try next when undecided.
+    n_undecided : int
+        Sub-networks whose abscissa sign the arithmetic could not decide.
+    undecided_subset : list of str or None
+        One of them (fewest members, then the largest upper bound).
+    decided_by : str
+        What decided: "exhaustive check", "brute force", "block-diagonal Lyapunov
+        certificate", "dissipativity certificate", "witness" (an unstable or ill-posed
+        sub-network found by the quick tests), or "" when undecided.
+    """
+
+    holds: bool
+    well_posed: bool
+    worst_abscissa: float
+    worst_subset: list[str]
+    smallest_unstable: list[str] | None
+    ill_posed_subsets: list[list[str]]
+    n_ill_posed: int
+    n_unstable: int
+    subsets_checked: int
+    subsets_total: int
+    method: str
+    seconds: float
+    worst_is_bound: bool = False
+    notes: list[str] = field(default_factory=list)
+    verdict: str = ""
+    reason: str = ""
+    advice: str = ""
+    n_undecided: int = 0
+    undecided_subset: list[str] | None = None
+    decided_by: str = ""
+
+    def __post_init__(self) -> None:
+        if not self.verdict:
+            self.verdict = HOLDS if self.holds else FAILS
+        if self.holds != (self.verdict == HOLDS):
+            raise AssertionError(f"holds={self.holds} contradicts verdict {self.verdict!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dict with the keys of the ``retro-lmi check --json`` contract."""
+        return {
+            "assumption1": self.holds,
+            "verdict": self.verdict,
+            "reason": self.reason,
+            "advice": self.advice,
+            "n_undecided": self.n_undecided,
+            "undecided_subset": self.undecided_subset,
+            "decided_by": self.decided_by,
+            "well_posed": self.well_posed,
+            "worst_abscissa": _finite_or_none(self.worst_abscissa),
+            "worst_subset": list(self.worst_subset),
+            "smallest_unstable": self.smallest_unstable,
+            "ill_posed_subsets": [list(s) for s in self.ill_posed_subsets],
+            "n_ill_posed": self.n_ill_posed,
+            "n_unstable": self.n_unstable,
+            "subsets_checked": self.subsets_checked,
+            "subsets_total": self.subsets_total,
+            "method": self.method,
+            "seconds": self.seconds,
+            "worst_is_bound": self.worst_is_bound,
+            "notes": list(self.notes),
+        }
+
+
+def _finite_or_none(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
+
+
+def _report_from(network: Network, s: _Summary, method: str, seconds: float,
+                 notes: list[str] | None = None, *, complete: bool = True,
+                 incomplete_reason: str = "", incomplete_advice: str = "") -> Assumption1Report:
+    """The report of a summary: fails on any ill-posed or unstable sub-network found;
+    undecided when a sub-network could not be decided or the run was incomplete
+    (``complete=False``, with the reason); holds otherwise."""
+    ids = network.ids
+
+    def names(sub: Subset) -> list[str]:
+        return [ids[k] for k in sub]
+
+    worst = s.worst_subset
+    reason = advice = ""
+    if s.n_ill_posed or s.n_unstable:
+        verdict = FAILS
+    elif s.n_undecided:
+        verdict = UNDECIDED_TEXT
+        assert s.undecided is not None
+        sub, lo, up = s.undecided
+        reason = (f"{s.n_undecided:,} sub-network(s) could not be decided: the spectral "
+                  f"abscissa of {{{', '.join(names(sub))}}} lies in [{lo:.3g}, {up:.3g}], "
+                  "so double-precision arithmetic cannot tell its sign (a marginal, "
+                  "defective or badly conditioned eigenvalue, or a nearly singular "
+                  "I - Z M)")
+        advice = ("check that sub-network by hand (retro-lmi check on it alone, or "
+                  "high-precision eigenvalues); ask for a decay margin (--margin) to "
+                  "test a stricter property; rescale the model")
+    elif not complete or s.checked == 0:
+        verdict = UNDECIDED_TEXT
+        reason = incomplete_reason or "no sub-network was checked"
+        advice = incomplete_advice
+    else:
+        verdict = HOLDS
+    decided_by = {"exact": "exhaustive check of the strongly connected sub-networks",
+                  "brute": "brute force over all sub-networks"}.get(method, method)
+    return Assumption1Report(
+        holds=verdict == HOLDS,
+        well_posed=s.n_ill_posed == 0,
+        worst_abscissa=s.worst_value,
+        worst_subset=names(worst) if worst is not None else [],
+        smallest_unstable=names(s.smallest_unstable[0]) if s.smallest_unstable else None,
+        ill_posed_subsets=[names(x) for x in s.ill_posed],
+        n_ill_posed=s.n_ill_posed,
+        n_unstable=s.n_unstable,
+        subsets_checked=s.checked,
+        subsets_total=_subsets.total_subsets(network.N),
+        method=method,
+        seconds=seconds,
+        notes=list(notes or []),
+        verdict=verdict,
+        reason=reason,
+        advice=advice,
+        n_undecided=s.n_undecided,
+        undecided_subset=names(s.undecided[0]) if s.undecided else None,
+        decided_by="" if verdict == UNDECIDED_TEXT else decided_by,
+    )
+

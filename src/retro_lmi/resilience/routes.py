@@ -1,0 +1,443 @@
+"""The routes that decide Assumption 1: exact, brute force, and ``auto``.
+
+:func:`check_exact` enumerates the strongly connected induced sub-networks,
+:func:`check_brute_force` all ``2^N - 1`` of them, and :func:`check_assumption1`
+picks a route: for ``auto``, the quick decisive subsets first (singletons, two-way
+pairs, the full network's strongly connected components), then the exact check when
+its predicted cost is small, then the certificates of
+:mod:`retro_lmi.resilience.certificates`, then the exact check within the budget.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Iterable
+from typing import TYPE_CHECKING, Any, Literal
+
+import numpy as np
+
+from .. import subsets as _subsets
+from ..exceptions import InvalidOptionError
+from ..numerics import DEFAULT_MARGIN, WELL_POSED_RTOL
+from ..system import Network
+from .report import Assumption1Report, _report_from
+from .runner import _check_budget, _cost_chunks, _finish, _run_chunks
+from .summary import Subset, _summarise_masks, _summarise_subsets
+
+if TYPE_CHECKING:
+    from .certificates import DissipativityCertificate, LyapunovCertificate
+
+__all__ = [
+    "AUTO_MAX_SUBSETS",
+    "BRUTE_CHUNK",
+    "EXACT_CHUNK",
+    "Method",
+    "check_assumption1",
+    "check_brute_force",
+    "check_exact",
+]
+
+#: Subsets per chunk in the exact check.
+EXACT_CHUNK = 4096
+#: Bitmasks per chunk in the brute-force check.
+BRUTE_CHUNK = 1 << 16
+
+Method = Literal["auto", "exact", "brute", "certificate"]
+
+
+def _certificates() -> tuple[Callable[..., LyapunovCertificate],
+                             Callable[..., DissipativityCertificate]]:
+    """The two certificate functions, looked up on :mod:`retro_lmi.resilience` when
+    called, so that a substitute set there (a test's ``monkeypatch``) is the one used."""
+    from .. import resilience as package
+
+    return package.lyapunov_certificate, package.dissipativity_certificate
+
+
+def _check_options(margin: float, jobs: int) -> None:
+    if not (isinstance(margin, int | float) and math.isfinite(margin) and margin >= 0):
+        raise InvalidOptionError(f"margin == {margin!r}, must be a finite number >= 0")
+    if not isinstance(jobs, int) or jobs < 1:
+        raise InvalidOptionError(f"jobs == {jobs!r}, must be an integer >= 1")
+
+
+def check_exact(
+    network: Network,
+    *,
+    margin: float = DEFAULT_MARGIN,
+    rtol: float | None = WELL_POSED_RTOL,
+    jobs: int = 1,
+    backend: str = "auto",
+    scheduler: str | None = None,
+    checkpoint: Any = None,
+    first_failure: bool = False,
+    chunk: int = EXACT_CHUNK,
+    progress: Callable[[int], None] | None = None,
+    budget: float | None = None,
+) -> Assumption1Report:
+    """Exact Assumption 1 check over the strongly connected induced sub-networks.
+
+    Parameters
+    ----------
+    network : Network
+    margin : float
+        Stable means spectral abscissa ``< -margin``.
+    rtol : float
+        Well-posedness threshold (reciprocal condition number of ``I - Z_I M_II``).
+    jobs : int
+        Workers (1: in this process).
+    backend : {"auto", "serial", "processes", "dask"}
+        See :mod:`retro_lmi.parallel`.
+    scheduler : str, optional
+        Address of an existing Dask scheduler (``tcp://host:port``).
+    checkpoint : path, optional
+        Progress file: finished chunks and the merged findings are saved there (at
+        least every 2 s and on interruption); a rerun with the same file resumes.
+    first_failure : bool
+        Stop at the first chunk with an unstable or ill-posed sub-network (the counts
+        are then partial and ``smallest_unstable`` is the smallest found so far).
+    chunk : int
+        Subsets per chunk.
+    progress : callable, optional
+        Called with the number of subsets finished after each chunk.
+    budget : float, optional
+        Seconds; the run stops after the chunk that exceeds it and the verdict is then
+        "undecided" unless a failure was found (resume with ``checkpoint``).
+
+    Returns
+    -------
+    Assumption1Report
+        Each strongly connected sub-network is one block; its abscissa is decided
+        with the enclosure of :func:`retro_lmi.numerics.abscissa_bounds`.
+
+    Examples
+    --------
+    >>> from retro_lmi.system import Subsystem
+    >>> s = [Subsystem(k, [[-1.0]], [[1.0]], [[1.0]], [[1.0]]) for k in "abc"]
+    >>> net = Network(s, {("a", "b"): [[0.5]], ("b", "a"): [[0.5]],
+    ...                   ("b", "c"): [[0.5]], ("c", "b"): [[0.5]]})
+    >>> r = check_exact(net)
+    >>> r.holds, r.subsets_checked, r.subsets_total
+    (True, 6, 7)
+    """
+    _check_options(margin, jobs)
+    if chunk < 1:
+        raise InvalidOptionError(f"chunk == {chunk}, must be >= 1")
+    _check_budget(budget)
+    t0 = time.perf_counter()
+    tasks = ((k, (c, margin, rtol)) for k, c in enumerate(_cost_chunks(
+        network, _subsets.strongly_connected_subsets(network.graph), chunk)))
+    s, stop, resumed = _run_chunks(
+        network, "exact", tasks, _summarise_subsets, margin=margin, rtol=rtol, chunk=chunk,
+        jobs=jobs, backend=backend, scheduler=scheduler, checkpoint=checkpoint,
+        first_failure=first_failure, progress=progress,
+        deadline=None if budget is None else t0 + budget)
+    return _finish(network, s, "exact", t0, stop, resumed, budget, checkpoint)
+
+
+
+def check_brute_force(
+    network: Network,
+    *,
+    margin: float = DEFAULT_MARGIN,
+    rtol: float | None = WELL_POSED_RTOL,
+    jobs: int = 1,
+    backend: str = "auto",
+    scheduler: str | None = None,
+    checkpoint: Any = None,
+    first_failure: bool = False,
+    chunk: int = BRUTE_CHUNK,
+    max_subsystems: int = 30,
+    progress: Callable[[int], None] | None = None,
+    budget: float | None = None,
+) -> Assumption1Report:
+    """Assumption 1 by the literal enumeration of all ``2^N - 1`` sub-networks.
+
+    Parameters
+    ----------
+    network : Network
+    margin, rtol, jobs, backend, scheduler, checkpoint, first_failure, progress, budget
+        As for :func:`check_exact`.
+    chunk : int
+        Bitmasks per chunk.
+
+    Notes
+    -----
+    Every subset is split into the strongly connected components of its induced
+    coupling graph (bitset reachability, independent of the enumerator the exact check
+    uses); ``A_cl(I)`` is block triangular over them, so its abscissa is the largest
+    of theirs, each evaluated as one block. Taking eigenvalues of the whole
+    ``A_cl(I)`` instead is wrong for one-way cascades of non-normal blocks.
+    max_subsystems : int
+        Refuse networks larger than this (``2^N`` grows fast); default 30.
+
+    Returns
+    -------
+    Assumption1Report
+
+    Raises
+    ------
+    ValueError
+        ``N > max_subsystems``.
+
+    Examples
+    --------
+    >>> from retro_lmi.system import Subsystem
+    >>> s = [Subsystem(k, [[-1.0]], [[1.0]], [[1.0]], [[1.0]]) for k in "ab"]
+    >>> net = Network(s, {("a", "b"): [[2.0]], ("b", "a"): [[2.0]]})
+    >>> r = check_brute_force(net)
+    >>> r.holds, r.smallest_unstable, r.subsets_checked
+    (False, ['a', 'b'], 3)
+    """
+    _check_options(margin, jobs)
+    n = network.N
+    if n > max_subsystems:
+        raise InvalidOptionError(
+            f"brute force over 2^{n} - 1 = {_subsets.total_subsets(n):,} subsets refused "
+            f"(N = {n} > max_subsystems = {max_subsystems}); use the exact method"
+        )
+    if chunk < 1:
+        raise InvalidOptionError(f"chunk == {chunk}, must be >= 1")
+    t0 = time.perf_counter()
+    _check_budget(budget)
+    end = 1 << n
+    tasks = ((k, (start, min(end, start + chunk), margin, rtol))
+             for k, start in enumerate(range(1, end, chunk)))
+    s, stop, resumed = _run_chunks(
+        network, "brute", tasks, _summarise_masks, margin=margin, rtol=rtol, chunk=chunk,
+        jobs=jobs, backend=backend, scheduler=scheduler, checkpoint=checkpoint,
+        first_failure=first_failure, progress=progress,
+        deadline=None if budget is None else t0 + budget)
+    return _finish(network, s, "brute", t0, stop, resumed, budget, checkpoint)
+
+
+
+def _quick_subsets(network: Network) -> list[Subset]:
+    """The cheap decisive candidates: every singleton, every two-way coupled pair, and
+    the strongly connected components of the full network (smallest first)."""
+    import networkx as nx
+
+    g = network.graph
+    cands: set[Subset] = {(k,) for k in range(network.N)}
+    for j, i in g.edges():
+        if i != j and g.has_edge(i, j):
+            cands.add(tuple(sorted((i, j))))
+    for comp in nx.strongly_connected_components(g):
+        cands.add(tuple(sorted(int(x) for x in comp)))
+    return sorted(cands, key=lambda c: (len(c), c))
+
+
+def _work(network: Network, subsets: Iterable[Subset]) -> float:
+    """Work units (states^3 summed) of evaluating the given subsets."""
+    sizes = np.diff(network.offsets["n"])
+    return float(sum(float(sizes[list(c)].sum()) ** 3 for c in subsets))
+
+
+def _count_capped(network: Network, cap: int, deadline: float) -> tuple[int, float, bool]:
+    """Strongly connected subsets counted up to ``cap`` (and until ``deadline``): the
+    count, their work units, and whether the enumeration finished."""
+    sizes = np.diff(network.offsets["n"]).astype(float)
+    count, work = 0, 0.0
+    for c in _subsets.strongly_connected_subsets(network.graph):
+        count += 1
+        work += float(sizes[list(c)].sum()) ** 3
+        if count > cap or (count % 4096 == 0 and time.perf_counter() > deadline):
+            return count, work, False
+    return count, work, True
+
+
+#: ``auto`` enumerates at most this many strongly connected subsets unless
+#: ``max_subsets`` says otherwise.
+AUTO_MAX_SUBSETS = 2_000_000
+#: Seconds per subset of fixed overhead in the exact check's cost model.
+SECONDS_PER_SUBSET = 2e-5
+#: Lower bound on the seconds per work unit (states^3) in the cost model.
+SECONDS_PER_UNIT_FLOOR = 2e-9
+#: ``auto`` runs the exact check before any certificate when it is predicted to take
+#: less than this many seconds (it gives the worst sub-network, not only a bound).
+AUTO_EXACT_FIRST_S = 5.0
+
+
+def check_assumption1(
+    network: Network,
+    *,
+    method: Method = "auto",
+    margin: float = DEFAULT_MARGIN,
+    rtol: float | None = WELL_POSED_RTOL,
+    jobs: int = 1,
+    backend: str = "auto",
+    scheduler: str | None = None,
+    checkpoint: Any = None,
+    first_failure: bool = False,
+    solver: str | None = None,
+    progress: Callable[[int], None] | None = None,
+    budget: float | None = 60.0,
+    max_subsets: int | None = None,
+    on_total: Callable[[int], None] | None = None,
+) -> Assumption1Report:
+    """Decide Assumption 1 with the requested method; never runs past ``budget``.
+
+    Parameters
+    ----------
+    network : Network
+    method : {"auto", "exact", "brute", "certificate"}
+        ``exact``: strongly connected sub-networks only (decides). ``brute``: all
+        ``2^N - 1`` subsets. ``certificate``: the block-diagonal Lyapunov LMI (when
+        ``Z = 0``), then the dissipativity certificate, then ``exact`` within the budget
+        when neither decides (the report's ``decided_by`` and ``notes`` say which route
+        decided). ``auto``: cheap decisive tests first (every singleton, every two-way
+        coupled pair, the strongly connected components of the full network: an
+        unstable or ill-posed one fails at once), then the exact check when its
+        predicted cost is small, then the certificates, then the exact check when its
+        predicted cost (subsets x measured cost per subset) fits the budget and
+        ``max_subsets``; otherwise "undecided" with the partial result.
+    margin, rtol, jobs, backend, scheduler, checkpoint, first_failure, progress
+        As for :func:`check_exact`.
+    solver : str, optional
+        Solver for the certificate.
+    budget : float or None
+        Seconds for the whole check (default 60; None: no limit).
+    max_subsets : int, optional
+        ``auto`` enumerates at most this many sub-networks (default
+        :data:`AUTO_MAX_SUBSETS`).
+    on_total : callable, optional
+        Called once with the number of sub-networks the enumeration will evaluate,
+        when it is known (for a progress bar with a total and an ETA).
+
+    Returns
+    -------
+    Assumption1Report
+
+    Examples
+    --------
+    >>> from retro_lmi.system import Subsystem
+    >>> s = [Subsystem(k, [[-1.0]], [[1.0]], [[1.0]], [[1.0]]) for k in "ab"]
+    >>> net = Network(s, {("a", "b"): [[0.5]], ("b", "a"): [[0.5]]})
+    >>> check_assumption1(net, method="certificate").method
+    'certificate'
+    >>> check_assumption1(net).verdict
+    'holds'
+    """
+    if method not in ("auto", "exact", "brute", "certificate"):
+        raise InvalidOptionError(f"method == {method!r}, must be auto, exact, brute or "
+                                 "certificate")
+    _check_options(margin, jobs)
+    _check_budget(budget)
+    if max_subsets is not None and not (isinstance(max_subsets, int) and max_subsets >= 1):
+        raise InvalidOptionError(f"max_subsets == {max_subsets!r}, must be an integer >= 1")
+    if checkpoint is not None and method == "certificate":
+        raise InvalidOptionError("a checkpoint does not apply to method='certificate' "
+                                 "(nothing is enumerated)")
+    t0 = time.perf_counter()
+    deadline = math.inf if budget is None else t0 + budget
+    kw: dict[str, Any] = dict(margin=margin, rtol=rtol, jobs=jobs, backend=backend,
+                              scheduler=scheduler, checkpoint=checkpoint,
+                              first_failure=first_failure, progress=progress)
+
+    def left() -> float | None:
+        return None if budget is None else max(deadline - time.perf_counter(), 1e-3)
+
+    if method == "exact":
+        if on_total is not None and network.N <= 20:
+            on_total(_subsets.count_strongly_connected_subsets(network.graph))
+        return check_exact(network, budget=budget, **kw)
+    if method == "brute":
+        if on_total is not None and network.N <= 62:
+            on_total(_subsets.total_subsets(network.N))
+        return check_brute_force(network, budget=budget, **kw)
+    notes: list[str] = []
+    unit = SECONDS_PER_UNIT_FLOOR
+    if method == "auto":
+        quick = _quick_subsets(network)
+        tq = time.perf_counter()
+        qs = _summarise_subsets(network, quick, margin, rtol)
+        elapsed = time.perf_counter() - tq
+        unit = max(unit, (elapsed - SECONDS_PER_SUBSET * len(quick))
+                   / max(_work(network, quick), 1.0))
+        if qs.n_unstable or qs.n_ill_posed:
+            rep = _report_from(network, qs, "auto", time.perf_counter() - t0)
+            singles_done = True  # every singleton and pair was among the quick tests
+            small = rep.smallest_unstable is not None and len(rep.smallest_unstable) <= 2
+            rep.decided_by = ("witness: an unstable or ill-posed sub-network found by the "
+                              "quick tests (singletons, two-way pairs, the full network's "
+                              "strongly connected components)")
+            rep.notes.append(
+                "counts cover only the quick tests; " + (
+                    "smallest_unstable is a smallest one (every singleton and pair was "
+                    "checked)" if small and singles_done else
+                    "smallest_unstable is the smallest found, not proved smallest (run "
+                    "--method exact for that)"))
+            return rep
+        cap = max_subsets if max_subsets is not None else AUTO_MAX_SUBSETS
+        count_deadline = min(deadline, time.perf_counter() + max(0.1 * (left() or 60), 1.0))
+        count, work, finished = _count_capped(network, cap, count_deadline)
+        predicted = SECONDS_PER_SUBSET * count + unit * work
+        if finished and predicted <= min(AUTO_EXACT_FIRST_S, left() or math.inf):
+            if on_total is not None:
+                on_total(count)
+            rep = check_exact(network, budget=left(), **kw)
+            rep.method = "exact"
+            rep.seconds = time.perf_counter() - t0
+            return rep
+        size_text = (f"{count:,} strongly connected sub-networks (predicted "
+                     f"{predicted:.3g} s)" if finished else
+                     f"more than {count - 1:,} strongly connected sub-networks (counting "
+                     "stopped)")
+    reasons = []
+    lyapunov_certificate, dissipativity_certificate = _certificates()
+    if not network.has_algebraic_loops:
+        cert = lyapunov_certificate(network, solver=solver)
+        notes.extend(cert.notes)
+        if cert.holds:
+            return Assumption1Report(
+                holds=True, well_posed=True, worst_abscissa=cert.decay_bound,
+                worst_subset=[], smallest_unstable=None, ill_posed_subsets=[],
+                n_ill_posed=0, n_unstable=0, subsets_checked=0,
+                subsets_total=_subsets.total_subsets(network.N), method="certificate",
+                seconds=time.perf_counter() - t0, worst_is_bound=True,
+                notes=notes + [f"decided by a block-diagonal Lyapunov certificate "
+                               f"({cert.solver}, {cert.status}); worst_abscissa is the "
+                               "certified upper bound max eig(A^T P + P A) / (2 max eig P)"],
+                decided_by="block-diagonal Lyapunov certificate",
+            )
+        reasons.append(f"Lyapunov: {cert.reason}")
+    dcert = dissipativity_certificate(network, solver=solver)
+    notes.extend(dcert.notes)
+    if dcert.holds:
+        return Assumption1Report(
+            holds=True, well_posed=True, worst_abscissa=0.0, worst_subset=[],
+            smallest_unstable=None, ill_posed_subsets=[], n_ill_posed=0, n_unstable=0,
+            subsets_checked=0, subsets_total=_subsets.total_subsets(network.N),
+            method="certificate", seconds=time.perf_counter() - t0, worst_is_bound=True,
+            notes=notes + [f"decided by a dissipativity certificate ({dcert.solver}, "
+                           f"{dcert.status}); it proves stability and well-posedness of "
+                           "every sub-network but gives no decay rate (worst_abscissa 0 "
+                           "is only the stability bound)"],
+            decided_by="dissipativity certificate")
+    reasons.append(f"dissipativity: {dcert.reason}")
+    why = f"certificates did not decide ({'; '.join(reasons)})"
+    if method == "auto":
+        fits = finished and predicted <= (left() or math.inf)
+        if not fits:
+            rep = _report_from(network, qs, "auto", time.perf_counter() - t0, notes,
+                               complete=False,
+                               incomplete_reason=(
+                                   f"{why}, and the exact check needs {size_text}, more "
+                                   f"than the budget of {budget} s or --max-subsets {cap:,} "
+                                   "allows"),
+                               incomplete_advice=(
+                                   "give a larger --budget (and --max-subsets), with "
+                                   "--checkpoint FILE to make the run resumable; or "
+                                   "--method exact to enumerate regardless"))
+            rep.notes.append("counts cover only the quick tests (singletons, two-way pairs, "
+                             "the full network's strongly connected components): none "
+                             "was unstable or ill-posed")
+            return rep
+        if on_total is not None:
+            on_total(count)
+    report = check_exact(network, budget=left(), **kw)
+    report.notes[:0] = notes + [f"{why}; the exact check decided" if report.verdict != "undecided"
+                                else why]
+    report.seconds = time.perf_counter() - t0
+    return report
