@@ -110,3 +110,23 @@ def test_import_is_light():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.strip()
     assert out == "[]"
+
+
+def test_verify_and_report_are_callable_and_modules(tmp_path):
+    """``rl.verify`` and ``rl.report`` are the API functions, and still the modules
+    (``from retro_lmi.verify import verify_gains`` of today keeps working)."""
+    import retro_lmi.report as report_module
+    import retro_lmi.verify as verify_module
+
+    net = rl.load_example("path6")
+    d = rl.design(net, "retrofit")
+    v = rl.verify(net, d)
+    assert v.verdict == verify_module.verify_gains(net, d.gains).verdict
+    assert callable(rl.report) and rl.report is report_module
+    opts = report_module.ReportOptions(naive_budget_s=1.0, figure_budget_s=1.0)
+    rep = rl.report(net, d, opts, path=tmp_path / "r.md")
+    assert (tmp_path / "r.md").is_file()
+    assert rep is not None
+    from retro_lmi.compare import compare_designs
+
+    assert rl.compare_designs is compare_designs

@@ -9,102 +9,60 @@ disconnection pattern.
 from __future__ import annotations
 
 from . import api as api
-from .api import (
-    check as check,
-)
-from .api import (
-    cigre_lv_five as cigre_lv_five,
-)
-from .api import (
-    design as design,
-)
-from .api import (
-    grid_from_pandapower as grid_from_pandapower,
-)
-from .exceptions import (
-    BadInputError as BadInputError,
-)
-from .exceptions import (
-    DimensionError as DimensionError,
-)
-from .exceptions import (
-    FormatError as FormatError,
-)
-from .exceptions import (
-    IllPosedError as IllPosedError,
-)
-from .exceptions import (
-    InaccurateSolutionWarning as InaccurateSolutionWarning,
-)
-from .exceptions import (
-    InfeasibleError as InfeasibleError,
-)
-from .exceptions import (
-    InvalidOptionError as InvalidOptionError,
-)
-from .exceptions import (
-    NotDetectableError as NotDetectableError,
-)
-from .exceptions import (
-    RetroLMIError as RetroLMIError,
-)
-from .exceptions import (
-    SolverError as SolverError,
-)
-from .exceptions import (
-    VerificationError as VerificationError,
-)
-from .io import (
-    load_example as load_example,
-)
-from .io import (
-    read_gains as read_gains,
-)
-from .io import (
-    read_system as read_system,
-)
-from .io import (
-    write_gains as write_gains,
-)
-from .io import (
-    write_system as write_system,
-)
-from .resilience import (
-    Assumption1Report as Assumption1Report,
-)
-from .resilience import (
-    check_assumption1 as check_assumption1,
-)
-from .resilience import (
-    check_brute_force as check_brute_force,
-)
-from .resilience import (
-    check_exact as check_exact,
-)
-from .resilience import (
-    lyapunov_certificate as lyapunov_certificate,
-)
-from .subsets import (
-    strongly_connected_subsets as strongly_connected_subsets,
-)
-from .system import (
-    Network as Network,
-)
-from .system import (
-    SubNetwork as SubNetwork,
-)
-from .system import (
-    Subsystem as Subsystem,
-)
+from . import verify as verify  # the module is callable: rl.verify(network, gains)
+from .api import check as check
+from .api import cigre_lv_five as cigre_lv_five
+from .api import design as design
+from .api import grid_from_pandapower as grid_from_pandapower
+from .exceptions import BadInputError as BadInputError
+from .exceptions import DimensionError as DimensionError
+from .exceptions import FormatError as FormatError
+from .exceptions import IllPosedError as IllPosedError
+from .exceptions import InaccurateSolutionWarning as InaccurateSolutionWarning
+from .exceptions import InfeasibleError as InfeasibleError
+from .exceptions import InvalidOptionError as InvalidOptionError
+from .exceptions import NotDetectableError as NotDetectableError
+from .exceptions import RetroLMIError as RetroLMIError
+from .exceptions import SolverError as SolverError
+from .exceptions import VerificationError as VerificationError
+from .io import load_example as load_example
+from .io import read_gains as read_gains
+from .io import read_system as read_system
+from .io import write_gains as write_gains
+from .io import write_system as write_system
+from .resilience import Assumption1Report as Assumption1Report
+from .resilience import check_assumption1 as check_assumption1
+from .resilience import check_brute_force as check_brute_force
+from .resilience import check_exact as check_exact
+from .resilience import lyapunov_certificate as lyapunov_certificate
+from .subsets import strongly_connected_subsets as strongly_connected_subsets
+from .system import Network as Network
+from .system import SubNetwork as SubNetwork
+from .system import Subsystem as Subsystem
+from .verify import VerificationReport as VerificationReport
 
 __version__ = "0.1.0"
 
+
+def __getattr__(name: str) -> object:
+    """``rl.report`` and ``rl.compare_designs`` are imported on first use (they bring
+    jinja2 and the simulator), so that ``import retro_lmi`` stays light."""
+    import importlib
+
+    if name == "report":
+        return importlib.import_module(".report", __name__)
+    if name in ("compare_designs", "Comparison"):
+        return getattr(importlib.import_module(".compare", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
 __all__ = [
-    "Assumption1Report", "BadInputError", "DimensionError", "FormatError", "IllPosedError",
-    "InaccurateSolutionWarning", "InfeasibleError", "InvalidOptionError", "Network",
-    "NotDetectableError", "RetroLMIError", "SolverError", "SubNetwork", "Subsystem",
-    "VerificationError", "api", "check", "check_assumption1", "check_brute_force",
-    "check_exact", "cigre_lv_five", "design", "grid_from_pandapower", "load_example",
-    "lyapunov_certificate", "read_gains", "read_system", "strongly_connected_subsets",
-    "write_gains", "write_system",
+    "Assumption1Report", "BadInputError", "Comparison", "DimensionError", "FormatError",
+    "IllPosedError", "InaccurateSolutionWarning", "InfeasibleError", "InvalidOptionError",
+    "Network", "NotDetectableError", "RetroLMIError", "SolverError", "SubNetwork",
+    "Subsystem", "VerificationError", "VerificationReport", "api", "check",
+    "check_assumption1", "check_brute_force", "check_exact", "cigre_lv_five",
+    "compare_designs", "design", "grid_from_pandapower", "load_example",
+    "lyapunov_certificate", "read_gains", "read_system", "report",
+    "strongly_connected_subsets", "verify", "write_gains", "write_system",
 ]

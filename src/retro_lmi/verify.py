@@ -546,3 +546,8 @@ def _by_size(subsets: Sequence[tuple[int, ...]]) -> dict[int, NDArray[np.int64]]
     for i, c in enumerate(subsets):
         groups.setdefault(len(c), []).append(i)
     return {k: np.asarray(v, dtype=np.int64) for k, v in groups.items()}
+
+
+from ._callable import make_callable  # noqa: E402 - after the module's names exist
+
+make_callable(__name__, "verify")  # rl.verify(network, gains) is retro_lmi.api.verify

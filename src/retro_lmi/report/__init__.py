@@ -151,3 +151,7 @@ __all__ = [
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
+
+from .._callable import make_callable  # noqa: E402 - after the package's names exist
+
+make_callable(__name__, "report")  # rl.report(network, ...) is retro_lmi.api.report
