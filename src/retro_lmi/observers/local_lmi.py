@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import logging
 import math
+import threading
 import time
 from typing import Any
 
@@ -126,6 +127,8 @@ class LocalLMISynthesizer:
             cons.append(self.t <= max_gain)
         self.problem = cp.Problem(cp.Minimize(self.t), cons)
         self.n_lmis = len(cons) - (1 if max_gain is not None else 0)
+        # solve() sets the parameters, then solves: one caller at a time
+        self._lock = threading.RLock()
 
     def _set(self, a: FloatArray, c: FloatArray, region: Region) -> None:
         if region.key != self.region.key:
@@ -165,6 +168,11 @@ class LocalLMISynthesizer:
         VerificationError
             The solver's answer failed the numpy re-check.
         """
+        with self._lock:
+            return self._solve(A, C, region=region, subsystem=subsystem, check=check)
+
+    def _solve(self, A: ArrayLike, C: ArrayLike, *, region: Region | None,
+               subsystem: str, check: bool) -> LocalGain:
         t0 = time.perf_counter()
         a, c = _as_pair(A, C, subsystem)
         if a.shape != (self.n, self.n) or c.shape != (self.l, self.n):
@@ -270,18 +278,23 @@ class LocalLMISynthesizer:
                       f"region violation {viol:.3g}")
 
 
+#: Compiled problems by shape and options (at most 65; cleared when full). Guarded by
+#: :data:`_CACHE_LOCK`; each synthesizer serialises its own :meth:`~LocalLMISynthesizer.solve`.
 _CACHE: dict[tuple[Any, ...], LocalLMISynthesizer] = {}
+_CACHE_LOCK = threading.Lock()
 
 
 def _synthesizer(n: int, l: int, region: Region, eps: float,  # noqa: E741
                  max_gain: float | None, solver: str | None) -> LocalLMISynthesizer:
     key = (n, l, region.key, region.sector, eps, max_gain, solver)
-    syn = _CACHE.get(key)
-    if syn is None:
-        if len(_CACHE) > 64:
-            _CACHE.clear()
-        syn = LocalLMISynthesizer(n, l, region, eps=eps, max_gain=max_gain, solver=solver)
-        _CACHE[key] = syn
+    with _CACHE_LOCK:
+        syn = _CACHE.get(key)
+        if syn is None:
+            if len(_CACHE) > 64:
+                _CACHE.clear()
+            syn = LocalLMISynthesizer(n, l, region, eps=eps, max_gain=max_gain,
+                                      solver=solver)
+            _CACHE[key] = syn
     return syn
 
 
