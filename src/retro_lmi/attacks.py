@@ -33,13 +33,36 @@ from numpy.typing import ArrayLike, NDArray
 from .exceptions import InvalidOptionError
 from .system import Network
 
-__all__ = ["CHANNELS", "KINDS", "Attack", "parse_attack", "validate_attacks"]
+__all__ = ["CHANNELS", "KINDS", "Attack", "attack_column", "attack_columns", "channel_size",
+           "parse_attack", "validate_attacks"]
 
 CHANNELS = ("x", "w", "y", "r")
 #: Times closer than this to a breakpoint (start, pulse end, array sample) count as at it.
 TIME_TOL = 1e-9
 KINDS = ("step", "ramp", "sin", "pulse", "array")
 _SIZE = {"x": "n", "w": "q", "y": "l", "r": "m"}
+
+
+def channel_size(channel: str) -> str:
+    """The dimension of a channel, as the :class:`~retro_lmi.system.Subsystem` attribute
+    (and :attr:`~retro_lmi.system.Network.offsets` key) that holds it.
+
+    Parameters
+    ----------
+    channel : {"x", "w", "y", "r"}
+
+    Returns
+    -------
+    str
+        ``n`` (states), ``q`` (interconnection outputs), ``l`` (measurements) or ``m``
+        (references).
+
+    Examples
+    --------
+    >>> [channel_size(c) for c in CHANNELS]
+    ['n', 'q', 'l', 'm']
+    """
+    return _SIZE[channel]
 
 
 @dataclass(frozen=True)
@@ -241,7 +264,7 @@ def validate_attacks(network: Network, attacks: Iterable[Attack],
             raise InvalidOptionError(
                 f"attack {a.label}: unknown subsystem id {a.subsystem!r}; known "
                 f"ids: {', '.join(network.ids)}")
-        size = getattr(network[a.subsystem], _SIZE[a.channel])
+        size = getattr(network[a.subsystem], channel_size(a.channel))
         if a.index >= size:
             raise InvalidOptionError(
                 f"attack {a.label}: channel {a.channel} of {a.subsystem!r} has "
@@ -252,10 +275,33 @@ def validate_attacks(network: Network, attacks: Iterable[Attack],
     return out
 
 
+def attack_column(network: Network, attack: Attack) -> int:
+    """Index of the attacked component in the network's stacked signal of its channel.
+
+    Parameters
+    ----------
+    network : Network
+    attack : Attack
+
+    Returns
+    -------
+    int
+        ``offsets[size][k] + index`` for the attacked subsystem ``k`` (see
+        :func:`channel_size`).
+
+    Examples
+    --------
+    >>> from retro_lmi.generators import radial_feeder
+    >>> attack_column(radial_feeder(3), parse_attack("s3:x[1]:step:1@0"))
+    5
+    """
+    off = network.offsets[channel_size(attack.channel)]
+    return int(off[network.index[attack.subsystem]] + attack.index)
+
+
 def attack_columns(network: Network, attacks: Sequence[Attack]) -> dict[str, list[int]]:
     """Stacked-signal index of each attack, grouped by channel (for the simulator)."""
     cols: dict[str, list[int]] = {c: [] for c in CHANNELS}
     for a in attacks:
-        off = network.offsets[_SIZE[a.channel]]
-        cols[a.channel].append(int(off[network.index[a.subsystem]] + a.index))
+        cols[a.channel].append(attack_column(network, a))
     return cols

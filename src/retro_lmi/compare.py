@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .attacks import Attack, parse_attack, validate_attacks
+from .attacks import Attack, channel_size, parse_attack, validate_attacks
 from .detect import (
     DelayAtFalseAlarmRate,
     LocalDetection,
@@ -377,8 +377,7 @@ def default_attacks(network: Network, start: float = ATTACK_START_S) -> list[Att
 
 def same_kind(attack: Attack, subsystem: str, network: Network) -> Attack | None:
     """``attack`` moved to ``subsystem`` (None when that channel is too small there)."""
-    size = {"x": "n", "w": "q", "y": "l", "r": "m"}[attack.channel]
-    if attack.index >= getattr(network[subsystem], size):
+    if attack.index >= getattr(network[subsystem], channel_size(attack.channel)):
         return None
     return dataclasses.replace(attack, subsystem=subsystem)
 

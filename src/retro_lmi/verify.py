@@ -57,9 +57,10 @@ from .numerics import (
     abscissa_bounds,
     classify,
 )
-from .observers.realize import retrofit_condition_markov
+from .observers.realize import retrofit_condition_markov, retrofit_error_blocks, stack_blocks
 from .parallel import map_chunks
 from .resilience import _Summary, summarise_mask_range, summarise_values
+from .results import ResultMixin
 from .system import Network, block_diag
 
 __all__ = [
@@ -74,8 +75,8 @@ FloatArray = NDArray[np.float64]
 AUTO_BRUTE_UP_TO = 12
 
 
-@dataclass
-class DesignVerification:
+@dataclass(repr=False)
+class DesignVerification(ResultMixin):
     """Verification of one observer structure over the sub-networks.
 
     Attributes
@@ -155,14 +156,41 @@ class DesignVerification:
             d["retrofit_condition_max"] = _num(self.retrofit_condition_max)
         return d
 
+    def _summary(self) -> list[tuple[str, Any]]:
+        return [("design", self.design)] + [(k, v) for k, v in self.to_dict().items()
+                                            if k != "local_abscissa"]
+
+    def _rows(self) -> list[dict[str, Any]]:
+        """One row: the design, its status and numbers (floats; NaN where not given)."""
+        return [{
+            "design": self.design,
+            "status": self.status,
+            "worst_abscissa": float(self.worst_abscissa),
+            "worst_subset": tuple(self.worst_subset),
+            "n_unstable": self.n_unstable,
+            "n_undecided": self.n_undecided,
+            "smallest_unstable": None if self.smallest_unstable is None
+            else tuple(self.smallest_unstable),
+            "subsets_checked": self.subsets_checked,
+            "full_abscissa": float(self.full_abscissa),
+            "theorem_max_error": math.nan if self.theorem_max_error is None
+            else float(self.theorem_max_error),
+            "retrofit_condition_max": math.nan if self.retrofit_condition_max is None
+            else float(self.retrofit_condition_max),
+        }]
+
 
 def _num(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None
 
 
-@dataclass
-class VerificationReport:
+@dataclass(repr=False)
+class VerificationReport(ResultMixin):
     """Verification of the same gains as ``zero``, ``conventional`` and ``retrofit``.
+
+    A result object (:class:`~retro_lmi.results.ResultMixin`): a readable ``repr``,
+    ``_repr_html_`` for notebooks, :meth:`to_dict` (the ``retro-lmi verify --json``
+    object) and ``to_frame()`` (one row per design).
 
     Attributes
     ----------
@@ -230,9 +258,18 @@ class VerificationReport:
                  seconds=self.seconds, notes=self.notes)
         return d
 
+    def _summary(self) -> list[tuple[str, Any]]:
+        return [("verdict", self.verdict), ("method", self.method),
+                ("complete", self.complete),
+                ("status", {k: v.status for k, v in self.results.items()}),
+                ("worst_abscissa", {k: v.worst_abscissa for k, v in self.results.items()}),
+                ("n_unstable", {k: v.n_unstable for k, v in self.results.items()}),
+                ("subsets_total", self.subsets_total), ("n_ill_posed", self.n_ill_posed),
+                ("seconds", self.seconds)]
 
-def _stack_blocks(rows_of_blocks: Sequence[Sequence[FloatArray]]) -> FloatArray:
-    return np.concatenate([np.concatenate(list(r), axis=2) for r in rows_of_blocks], axis=1)
+    def _rows(self) -> list[dict[str, Any]]:
+        """One row per design (see :class:`DesignVerification`), in the order verified."""
+        return [v._rows()[0] for v in self.results.values()]
 
 
 DESIGNS = ("zero", "conventional", "retrofit")
@@ -485,13 +522,11 @@ def _retrofit_structure_error(Acl: FloatArray, Ccl: FloatArray, H: FloatArray,
     form in the coordinates ``(e - chi, chi)``."""
     if Acl.shape[0] == 0:
         return 0.0
-    HC = H @ Ccl
-    HCd = H @ (Cloc - Ccl)
-    E11, E12, E21, E22 = Acl + HC, Aloc - Acl + HCd, HC, Aloc + HCd
+    E11, E12, E21, E22 = retrofit_error_blocks(Acl, Ccl, H, Aloc, Cloc)
     T11 = E11 - E21                      # (e - chi)' in terms of e - chi
     T12 = T11 + E12 - E22                # must vanish
     T22 = E21 + E22                      # chi' in terms of chi
-    norm = _frob(_stack_blocks([[E11, E12], [E21, E22]]))
+    norm = _frob(stack_blocks([[E11, E12], [E21, E22]]))
     dev = np.maximum.reduce([_frob(T12), _frob(T11 - Acl), _frob(T22 - (Aloc + H @ Cloc))])
     return float(np.max(dev / np.maximum(norm, np.finfo(float).tiny)))
 

@@ -28,7 +28,7 @@ them.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -43,6 +43,8 @@ __all__ = [
     "error_matrix",
     "observer",
     "retrofit_condition_markov",
+    "retrofit_error_blocks",
+    "stack_blocks",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -96,6 +98,55 @@ def _names(sub: SubNetwork, signal: str, prefix: str) -> list[str]:
         size = {"n": s.n, "q": s.q, "l": s.l, "m": s.m}[signal]
         out += [f"{prefix}[{s.id}][{j}]" for j in range(size)]
     return out
+
+
+def stack_blocks(rows_of_blocks: Sequence[Sequence[FloatArray]]) -> FloatArray:
+    """A block matrix from rows of blocks, on the last two axes (so also for stacks of
+    matrices with leading batch axes).
+
+    Examples
+    --------
+    >>> stack_blocks([[np.eye(1), np.zeros((1, 2))], [np.ones((1, 1)), np.eye(1, 2)]])
+    array([[1., 0., 0.],
+           [1., 1., 0.]])
+    """
+    return np.concatenate([np.concatenate(list(r), axis=-1) for r in rows_of_blocks],
+                          axis=-2)
+
+
+def retrofit_error_blocks(A_cl: FloatArray, C_cl: FloatArray, H: FloatArray,
+                          A_loc: FloatArray, C_loc: FloatArray
+                          ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The four blocks of the eq. 6 (retrofit) error matrix in ``(e, chi)``.
+
+    ``[[A_cl + H C_cl, A - A_cl + H (C - C_cl)], [H C_cl, A + H (C - C_cl)]]`` with
+    ``A = blkdiag A_i`` (``A_loc``) and ``C = blkdiag C_i`` (``C_loc``); untransformed (in
+    ``(e - chi, chi)`` it is ``[[A_cl, 0], [H C_cl, A + H C]]``). Works on single
+    matrices and on stacks with leading batch axes.
+
+    Parameters
+    ----------
+    A_cl, C_cl : ndarray
+        Closed-loop blocks of the sub-network.
+    H : ndarray
+        Block-diagonal gain ``H_I``.
+    A_loc, C_loc : ndarray
+        The subsystems' own ``blkdiag A_i`` and ``blkdiag C_i``.
+
+    Returns
+    -------
+    tuple of ndarray
+        ``(E11, E12, E21, E22)``; :func:`stack_blocks` assembles them.
+
+    Examples
+    --------
+    >>> one = np.array([[1.0]])
+    >>> [float(b[0, 0]) for b in retrofit_error_blocks(-one, one, -one, -2 * one, one)]
+    [-2.0, -1.0, -1.0, -2.0]
+    """
+    HC = H @ C_cl
+    HCd = H @ (C_loc - C_cl)
+    return A_cl + HC, A_loc - A_cl + HCd, HC, A_loc + HCd
 
 
 def _gain_block(network: Network, members: Iterable[int],
@@ -155,8 +206,8 @@ def observer(
         err = A
     else:
         Aloc, Cloc = sub.A, sub.C
-        A = np.block([[Acl + H @ Ccl, Aloc - Acl + H @ (Cloc - Ccl)],
-                      [H @ Ccl, Aloc + H @ (Cloc - Ccl)]])
+        E11, E12, E21, E22 = retrofit_error_blocks(Acl, Ccl, H, Aloc, Cloc)
+        A = stack_blocks([[E11, E12], [E21, E22]])
         B = np.block([[-H, Bcl + H @ Dcl], [-H, H @ Dcl]])
         Cy = np.hstack([Ccl, Cloc - Ccl])
         Cw = np.hstack([Gx, -Gx])

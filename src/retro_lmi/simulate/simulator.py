@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..attacks import TIME_TOL, Attack, attack_columns, validate_attacks
+from ..attacks import TIME_TOL, Attack, attack_column, attack_columns, validate_attacks
 from ..exceptions import InvalidOptionError
 from ..io import check_gains
 from ..system import Network
@@ -398,8 +398,7 @@ class Simulator:
 
     @staticmethod
     def _attack_col(net: Network, a: Attack) -> int:
-        size = {"x": "n", "w": "q", "y": "l", "r": "m"}[a.channel]
-        return int(net.offsets[size][net.index[a.subsystem]] + a.index)
+        return attack_column(net, a)
 
     def _ref_dict(self, r: FloatArray) -> dict[str, tuple[float, ...]]:
         off = self.network.offsets["m"]
