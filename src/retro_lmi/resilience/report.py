@@ -13,15 +13,19 @@ from typing import Any
 
 from .. import subsets as _subsets
 from ..numerics import FAILS, HOLDS, UNDECIDED_TEXT
+from ..results import ResultMixin
 from ..system import Network
 from .summary import Subset, _Summary
 
 __all__ = ["Assumption1Report"]
 
 
-@dataclass
-class Assumption1Report:
+@dataclass(repr=False)
+class Assumption1Report(ResultMixin):
     """Outcome of an Assumption 1 check.
+
+    A result object (:class:`~retro_lmi.results.ResultMixin`): a readable ``repr``,
+    ``_repr_html_`` for notebooks, :meth:`to_dict` and ``to_frame()`` (one row).
 
     Attributes
     ----------
@@ -124,6 +128,39 @@ class Assumption1Report:
             "worst_is_bound": self.worst_is_bound,
             "notes": list(self.notes),
         }
+
+
+    def _summary(self) -> list[tuple[str, Any]]:
+        return [("verdict", self.verdict), ("method", self.method),
+                ("decided_by", self.decided_by),
+                ("worst_abscissa", self.worst_abscissa), ("worst_subset", self.worst_subset),
+                ("smallest_unstable", self.smallest_unstable),
+                ("n_unstable", self.n_unstable), ("n_ill_posed", self.n_ill_posed),
+                ("n_undecided", self.n_undecided),
+                ("subsets_checked", self.subsets_checked),
+                ("subsets_total", self.subsets_total), ("seconds", self.seconds)] + (
+                    [("reason", self.reason)] if self.reason else [])
+
+    def _rows(self) -> list[dict[str, Any]]:
+        """One row: the verdict and the counts (the abscissa as a float, not None)."""
+        return [{
+            "verdict": self.verdict,
+            "holds": self.holds,
+            "well_posed": self.well_posed,
+            "worst_abscissa": float(self.worst_abscissa),
+            "worst_is_bound": self.worst_is_bound,
+            "worst_subset": tuple(self.worst_subset),
+            "smallest_unstable": None if self.smallest_unstable is None
+            else tuple(self.smallest_unstable),
+            "n_unstable": self.n_unstable,
+            "n_ill_posed": self.n_ill_posed,
+            "n_undecided": self.n_undecided,
+            "subsets_checked": self.subsets_checked,
+            "subsets_total": self.subsets_total,
+            "method": self.method,
+            "decided_by": self.decided_by,
+            "seconds": self.seconds,
+        }]
 
 
 def _finite_or_none(x: float) -> float | None:

@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from ...results import ResultMixin
 from ..gain import FloatArray, LocalGain
 from ..local import LocalMethod
 
@@ -16,9 +17,13 @@ __all__ = ["DESIGNS", "Design", "LocalMethod"]
 DESIGNS = ("zero", "conventional", "naive", "retrofit")
 
 
-@dataclass
-class Design:
+@dataclass(repr=False)
+class Design(ResultMixin):
     """An observer design and how it was obtained.
+
+    A result object (:class:`~retro_lmi.results.ResultMixin`): a readable ``repr``,
+    ``_repr_html_`` for notebooks, :meth:`to_dict` and ``to_frame()`` (one row per
+    subsystem: gain shape and norm, and the local abscissa where known).
 
     Attributes
     ----------
@@ -84,6 +89,38 @@ class Design:
         if self.local:
             out["local_abscissa"] = {k: v.abscissa for k, v in self.local.items()}
         return out
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dict: :meth:`summary` plus ``gains`` (``{id: nested lists}``), as
+        ``retro-lmi design --json`` prints it (without ``output``)."""
+        out = self.summary()
+        out["gains"] = {k: np.asarray(v, dtype=float).tolist() for k, v in self.gains.items()}
+        return out
+
+    def _summary(self) -> list[tuple[str, Any]]:
+        return [("design", self.name), ("status", self.status), ("solver", self.solver),
+                ("subsystems", len(self.gains)), ("seconds", self.seconds),
+                ("n_lmis", self.n_lmis), ("n_riccati", self.n_riccati),
+                ("subsets_covered", self.subsets_covered),
+                ("verification", self.verification.get("status", "")),
+                ("notes", len(self.notes))]
+
+    def _rows(self) -> list[dict[str, Any]]:
+        """One row per subsystem: ``subsystem``, ``n``, ``l``, ``gain_norm`` (spectral
+        norm of ``H_i``), ``local_abscissa`` (NaN when the design has no local gains)."""
+        rows = []
+        for sid, h in self.gains.items():
+            H = np.asarray(h, dtype=float)
+            loc = self.local.get(sid)
+            rows.append({
+                "design": self.name,
+                "subsystem": sid,
+                "n": int(H.shape[0]),
+                "l": int(H.shape[1]),
+                "gain_norm": float(np.linalg.norm(H, 2)) if H.size else 0.0,
+                "local_abscissa": float(loc.abscissa) if loc is not None else float("nan"),
+            })
+        return rows
 
     def to_gains_dict(self) -> dict[str, Any]:
         """The ``retro-lmi/gains@1`` dict of this design (with its summary as ``meta``).
