@@ -22,6 +22,17 @@ markdown_extensions:
       permalink: true
   - pymdownx.highlight
   - pymdownx.superfences
+  - pymdownx.arithmatex:
+      generic: true
+
+# MathJax ships inside the site (hooks/mathjax.py copies it from the installed
+# django-static-mathjax package): the pages read offline, with no CDN.
+hooks:
+  - hooks/mathjax.py
+
+extra_javascript:
+  - js/mathjax-config.js
+  - js/mathjax/tex-svg.js
 
 plugins:
   - search
@@ -62,15 +73,16 @@ nav:
   - "How-to: my own pandapower grid": howto-grid.md
   - File formats: formats.md
   - Command line: cli.md
+  - "Example: comparing the designs": compare.md
   - Theory: theory.md
   - Architecture: architecture.md
   - API reference:
       - Overview: api/index.md
       - Model (system, io): api/model.md
-      - Assumption 1 (numerics, subsets, kernels, resilience, parallel): api/resilience.md
+      - Assumption 1 (numerics, subsets, kernels, parallel, resilience): api/resilience.md
       - LMI helpers (lmi): api/lmi.md
-      - Observers (local, designs, realize): api/observers.md
+      - Observers (regions, gains, designs, realize): api/observers.md
       - Verification (verify): api/verify.md
-      - Time domain (attacks, simulate, detect, plotting): api/time-domain.md
-      - Grids (lindistflow, pandapower_net): api/grids.md
-      - Other (exceptions, generators, report, cli): api/other.md
+      - Time domain (attacks, simulate, detect, compare, plotting): api/time-domain.md
+      - Grids (grids): api/grids.md
+      - Other (exceptions, generators, results, report, CLI): api/other.md

@@ -1,6 +1,6 @@
 """The result of a local design, :class:`LocalGain`, and the checks every route shares.
 
-Sign convention (DESIGN.md §2): the error feedback is ``H_i (y_hat_i - y_i)``, so a
+Sign convention (docs/pages/theory.md): the error feedback is ``H_i (y_hat_i - y_i)``, so a
 stabilising gain makes ``A_i + H_i C_i`` Hurwitz; it is proved Hurwitz by
 :func:`retro_lmi.numerics.abscissa_bounds`.
 """

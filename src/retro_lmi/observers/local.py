@@ -1,6 +1,6 @@
 """Local observer gains: ``H_i`` with ``A_i + H_i C_i`` in a region of the plane.
 
-Sign convention (DESIGN.md §2): the error feedback is ``H_i (y_hat_i - y_i)``, so a
+Sign convention (docs/pages/theory.md): the error feedback is ``H_i (y_hat_i - y_i)``, so a
 stabilising gain makes ``A_i + H_i C_i`` Hurwitz.
 
 This module runs the local designs over a network (:func:`local_gains`: batched by

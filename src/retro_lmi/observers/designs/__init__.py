@@ -22,14 +22,14 @@ retrofit       eq. 6 with local gains (``A_i + H_i C_i``)  ``spec A_cl(I) U spec
   stabilise the full network's eq. 2 error dynamics (the paper's motivating example).
 
 ``naive`` writes that LMI for every sub-network ``I`` with the same ``P_i`` and
-``Y_i`` (``2^N - 1`` LMIs, DESIGN.md §2). Since ``A_cl(I) + H_I C_cl(I)`` is block
+``Y_i`` (``2^N - 1`` LMIs; see the theory page). Since ``A_cl(I) + H_I C_cl(I)`` is block
 triangular over the strongly connected components of ``G[I]`` (as ``A_cl(I)`` is),
 ``subsets="strongly_connected"`` covers every subset with fewer LMIs; and when
 ``Z = 0`` the subset error matrices are principal submatrices of the full one
 (``A_cl(I)`` and ``C_cl(I) = C_I + E_I M_II W_I`` are principal blocks of the full
 ones and ``H`` is block diagonal, so ``(H C_cl)_II = H_I C_cl(I)``), and the
 full-network LMI with block-diagonal ``P`` alone suffices (``subsets="full"``).
-DESIGN.md §2 states the reduction for ``Z = 0`` and ``E = 0``; ``E`` does not matter.
+docs/pages/theory.md states the reduction for ``Z = 0`` and ``E = 0``; ``E`` does not matter.
 
 Every design is verified before it is returned, and a design that is not stable
 where it promised raises instead of returning gains:
