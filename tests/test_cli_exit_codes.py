@@ -478,7 +478,7 @@ def test_parallel_option_errors_are_retro_lmi_classes():
 def test_check_progress_bar_gets_the_total_from_the_library(monkeypatch):
     """The check's bar had no total (so no ETA) except for brute force; the library
     announces the number of sub-networks it will evaluate through ``on_total``."""
-    import retro_lmi.cli_common as cli
+    import retro_lmi.cli.common as cli
 
     class TTY:
         def isatty(self) -> bool:

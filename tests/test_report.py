@@ -26,7 +26,7 @@ import pytest
 from cli_helpers import assert_bad_input, invoke
 from typer.testing import CliRunner
 
-import retro_lmi.cli_report  # noqa: F401 - registers the report command
+import retro_lmi.cli  # noqa: F401 - registers the report command
 from retro_lmi.generators import radial_feeder
 from retro_lmi.io import example_names, load_example, write_gains, write_system
 from retro_lmi.observers.designs import retrofit_design
@@ -584,7 +584,7 @@ def test_report_options_are_validated(field, value):
 def test_strict_exit_status():
     from dataclasses import replace
 
-    from retro_lmi.cli_report import strict_exit_status
+    from retro_lmi.cli.report import strict_exit_status
 
     net = load_example("path6")
     rep = build_report(net, options=ReportOptions(naive_budget_s=1e-3))

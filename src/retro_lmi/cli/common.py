@@ -1,7 +1,8 @@
 """What every ``retro-lmi`` command shares: the Typer app, the exit statuses, the one
 exception-to-status map (:func:`_errors`), loading a system, progress, JSON output and the
-option checks. Commands live in :mod:`retro_lmi.cli` and :mod:`retro_lmi.cli_report`,
-which both import this module (and nothing imports them back).
+option checks. The commands live in the other modules of :mod:`retro_lmi.cli` (one per
+command), which all import this module (and it imports none of them);
+:mod:`retro_lmi.cli` registers them on :data:`app`.
 
 Exit status, every command:
 
@@ -33,10 +34,10 @@ from typing import Annotated, Any, NoReturn
 
 import typer
 
-from . import io as rio
-from .exceptions import RetroLMIError, SolverError, UndecidedError, VerificationError
-from .numerics import FAILS, HOLDS, UNDECIDED_TEXT
-from .system import Network
+from .. import io as rio
+from ..exceptions import RetroLMIError, SolverError, UndecidedError, VerificationError
+from ..numerics import FAILS, HOLDS, UNDECIDED_TEXT
+from ..system import Network
 
 try:  # typer >= 0.2x runs on its own copy of click
     from typer._click import core as _click_core
@@ -362,7 +363,7 @@ def _check_brute_size(net: Network, func: Any, limit_name: str) -> None:
     of ``func``'s ``limit_name``) with the flag's name, before any work is done."""
     import inspect
 
-    from .subsets import total_subsets
+    from ..subsets import total_subsets
 
     limit = inspect.signature(func).parameters[limit_name].default
     if net.N > limit:

@@ -1,7 +1,7 @@
 """The ``retro-lmi report`` command: one self-contained HTML (or Markdown) report.
 
-Registered on :data:`retro_lmi.cli_common.app` when imported (``cli.py`` imports this
-module; it imports only :mod:`retro_lmi.cli_common`, never ``cli``).
+Registered on :data:`retro_lmi.cli.common.app` by :mod:`retro_lmi.cli` (this module
+imports only :mod:`retro_lmi.cli.common` and the library, never the other commands).
 
 Exit status. The command's job is to write the report, so by default:
 
@@ -30,8 +30,9 @@ from typing import Annotated
 
 import typer
 
-from . import io as rio
-from .cli_common import (
+from .. import io as rio
+from ..system import Network
+from .common import (
     EXIT_NEGATIVE,
     EXIT_OK,
     EXIT_UNDECIDED,
@@ -41,9 +42,7 @@ from .cli_common import (
     _fail,
     _load_system,
     _positive,
-    app,
 )
-from .system import Network
 
 __all__ = ["report", "strict_exit_status"]
 
@@ -72,7 +71,7 @@ def _grid_network(grid: str) -> Network:
     if grid not in GRIDS:
         _fail(f"--grid {grid!r}: use {', '.join(GRIDS)}")
     try:
-        from .grids import cigre_lv_five
+        from ..grids import cigre_lv_five
     except ImportError:
         _fail("--grid needs pandapower (pip install 'retro_lmi[grids]')")
     return cigre_lv_five().network
@@ -90,7 +89,7 @@ def strict_exit_status(rep: object) -> int:
     int
         1 (a negative finding), 3 (undecided) or 0.
     """
-    from .report import Report
+    from ..report import Report
 
     assert isinstance(rep, Report)
     designs = rep.designs
@@ -103,7 +102,6 @@ def strict_exit_status(rep: object) -> int:
     return EXIT_OK
 
 
-@app.command("report")
 @_errors()
 def report(
     system: Annotated[Path | None, typer.Argument(
@@ -142,7 +140,7 @@ def report(
     Exit status 0 when the report is written (with --strict: 1 when it finds an
     unstable or failed design, 3 an undecided one), 2 bad input, 4 a bug.
     """
-    from .report import ReportOptions, build_report, format_for_path, write_report
+    from ..report import ReportOptions, build_report, format_for_path, write_report
 
     try:
         import jinja2  # noqa: F401

@@ -1,0 +1,128 @@
+"""The ``retro-lmi check`` command: Assumption 1
+(:func:`retro_lmi.resilience.check_assumption1`)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from ..numerics import DEFAULT_MARGIN, UNDECIDED_TEXT
+from .common import (
+    EXIT_OF_VERDICT,
+    ExampleOpt,
+    JsonOpt,
+    QuietOpt,
+    SystemArg,
+    _check_brute_size,
+    _check_output,
+    _check_parallel,
+    _errors,
+    _fail,
+    _fmt_num,
+    _fmt_subset,
+    _load_system,
+    _positive,
+    _print_json,
+    _progress,
+)
+
+
+@_errors()
+def check(
+    system: SystemArg = None,
+    example: ExampleOpt = None,
+    method: Annotated[str, typer.Option(help="auto | exact | brute | certificate")] = "auto",
+    jobs: Annotated[int, typer.Option(help="Worker processes (>= 1).")] = 1,
+    margin: Annotated[float, typer.Option(help="Stable means spectral abscissa "
+                                          "< -margin (>= 0).")] = DEFAULT_MARGIN,
+    budget: Annotated[float, typer.Option(help="Time budget in seconds (> 0): an "
+                                          "enumeration predicted or found to take longer "
+                                          "stops with the answer undecided (exit 3).")
+                      ] = 60.0,
+    max_subsets: Annotated[int | None, typer.Option("--max-subsets", help="Enumerate at "
+                                                    "most this many sub-networks (>= 1); "
+                                                    "more needed: undecided.")] = None,
+    backend: Annotated[str, typer.Option(help="auto | serial | processes | dask "
+                                         "(dask: a LocalCluster of --jobs workers).")
+                       ] = "auto",
+    scheduler: Annotated[str | None, typer.Option(help="Existing Dask scheduler, "
+                                                  "tcp://HOST:PORT.")] = None,
+    checkpoint: Annotated[Path | None, typer.Option(help="Progress file: resume an "
+                                                    "interrupted run from it.")] = None,
+    first_failure: Annotated[bool, typer.Option("--first-failure", help="Stop at the "
+                                                "first counterexample.")] = False,
+    json_out: JsonOpt = False,
+    quiet: QuietOpt = False,
+) -> None:
+    """Check Assumption 1: every sub-network is well-posed and stable.
+
+    Exit status 0 holds, 1 fails, 3 undecided (with the reason and what to try).
+    """
+    from ..resilience import check_assumption1
+
+    if method not in ("auto", "exact", "brute", "certificate"):
+        _fail(f"--method {method!r}: use auto, exact, brute or certificate")
+    if not (math.isfinite(margin) and margin >= 0):
+        _fail(f"--margin {margin}: must be a finite number >= 0")
+    _positive(budget, "--budget")
+    if max_subsets is not None and max_subsets < 1:
+        _fail(f"--max-subsets {max_subsets}: must be >= 1")
+    if max_subsets is not None and method != "auto":
+        _fail(f"--max-subsets applies to --method auto only (it caps the enumeration auto "
+              f"may choose), not to --method {method}; use --budget to bound the time")
+    _check_parallel(jobs, backend, scheduler)
+    if checkpoint is not None and method == "certificate":
+        _fail("--checkpoint does not apply with --method certificate (a certificate is "
+              "one solve, nothing to resume); drop --checkpoint or use --method exact")
+    _check_output(checkpoint, "--checkpoint")
+    net = _load_system(system, example)
+    if method == "brute":
+        from ..resilience import check_brute_force
+
+        _check_brute_size(net, check_brute_force, "max_subsystems")
+    with _progress(not quiet, "checking sub-networks") as prog:
+        report = check_assumption1(net, method=method, jobs=jobs,  # type: ignore[arg-type]
+                                   margin=margin, progress=prog, backend=backend,
+                                   scheduler=scheduler, checkpoint=checkpoint,
+                                   first_failure=first_failure, budget=budget,
+                                   max_subsets=max_subsets,
+                                   on_total=None if prog is None else prog.set_total)
+    verdict = report.verdict
+    if json_out:
+        d = report.to_dict()
+        d["system"] = net.name
+        d["N"] = net.N
+        _print_json(d)
+    else:
+        typer.echo(f"Assumption 1 {verdict.upper()} for {net.name or 'system'} "
+                   f"(N = {net.N})")
+        if verdict == UNDECIDED_TEXT:
+            typer.echo(f"  reason:            {report.reason or 'not given'}")
+            if report.advice:
+                typer.echo(f"  try:               {report.advice}")
+            if report.undecided_subset:
+                typer.echo(f"  undecided at:      {_fmt_subset(report.undecided_subset)}")
+        typer.echo(f"  method:            {report.method} ({report.seconds:.3g} s)"
+                   + (f", decided by {report.decided_by}" if report.decided_by else ""))
+        typer.echo(f"  sub-networks:      {report.subsets_checked:,} checked of "
+                   f"{report.subsets_total:,}")
+        kind = "upper bound" if report.worst_is_bound else "at " + _fmt_subset(
+            report.worst_subset)
+        typer.echo(f"  worst abscissa:    {_fmt_num(report.worst_abscissa)} ({kind})")
+        typer.echo(f"  well-posed:        {'yes' if report.well_posed else 'no'}")
+        if report.ill_posed_subsets:
+            shown = ", ".join(_fmt_subset(s) for s in report.ill_posed_subsets[:5])
+            more = report.n_ill_posed - min(5, len(report.ill_posed_subsets))
+            typer.echo(f"  ill-posed:         {shown}" + (f" (+{more} more)" if more else ""))
+        if report.smallest_unstable is not None:
+            typer.echo(f"  smallest unstable: {_fmt_subset(report.smallest_unstable)} "
+                       f"({report.n_unstable:,} unstable sub-networks checked)")
+        if report.n_undecided:
+            typer.echo(f"  undecided:         {report.n_undecided:,} sub-networks")
+        for note in report.notes:
+            typer.echo(f"  note: {note}")
+    raise typer.Exit(EXIT_OF_VERDICT[verdict])
+

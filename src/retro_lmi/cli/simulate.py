@@ -1,0 +1,292 @@
+"""The ``retro-lmi simulate`` command: plant and observers under attacks and
+disconnections (:func:`retro_lmi.compare.compare_designs`)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from .. import io as rio
+from ..system import Network
+from .common import (
+    JsonOpt,
+    QuietOpt,
+    _bad_input,
+    _check_output,
+    _errors,
+    _fail,
+    _load_system,
+    _print_json,
+    _progress,
+)
+
+
+def _parse_timed_ids(text: str, flag: str, net: Network) -> tuple[list[str], float]:
+    ids_part, sep, t_part = text.rpartition("@")
+    if not sep or not ids_part:
+        _fail(f"{flag} {text!r}: expected IDS@TIME, e.g. s3,s4,s5@5")
+    try:
+        t = float(t_part)
+    except ValueError:
+        _fail(f"{flag} {text!r}: time {t_part!r} is not a number")
+    ids = [x.strip() for x in ids_part.split(",") if x.strip()]
+    for sid in ids:
+        if sid not in net.index:
+            _fail(f"{flag} {text!r}: unknown subsystem id {sid!r}; known ids: "
+                  f"{', '.join(net.ids)}")
+    return ids, t
+
+
+def _parse_noise(text: str | None) -> dict[str, float]:
+    if not text:
+        return {}
+    out: dict[str, float] = {}
+    for item in text.split(","):
+        key, sep, val = item.strip().partition("=")
+        if not sep or key not in ("y", "x"):
+            _fail(f"--noise item {item!r}: expected y=SIGMA and/or x=SIGMA")
+        try:
+            out[key] = float(val)
+        except ValueError:
+            _fail(f"--noise item {item!r}: {val!r} is not a number")
+        if not (math.isfinite(out[key]) and out[key] >= 0):
+            _fail(f"--noise item {item!r}: sigma must be a finite number >= 0")
+    return out
+
+
+@_errors()
+def simulate(
+    system: Annotated[Path, typer.Argument(help="System file (retro-lmi/system@1).")],
+    gains: Annotated[Path | None, typer.Argument(help="Gains file (retro-lmi/gains@1); "
+                                                 "not needed for --design zero.")] = None,
+    design: Annotated[list[str] | None, typer.Option(help="retrofit | conventional | naive "
+                                                     "| zero (repeat or comma-separate to "
+                                                     "compare).")] = None,
+    attack: Annotated[list[str] | None, typer.Option(help="ID:CHANNEL[INDEX]:KIND:PARAMS"
+                                                     "@START, e.g. s4:r[0]:step:1.0@1.0 "
+                                                     "(repeatable).")] = None,
+    disconnect: Annotated[list[str] | None, typer.Option(help="IDS@TIME, e.g. s3,s4@5 "
+                                                         "(repeatable).")] = None,
+    reconnect: Annotated[list[str] | None, typer.Option(help="IDS@TIME (repeatable).")
+                         ] = None,
+    auto_disconnect: Annotated[bool, typer.Option("--auto-disconnect", help="Disconnect "
+                                                  "Sigma_i when its local test fires "
+                                                  "(needs --attack).")] = False,
+    threshold: Annotated[float | None, typer.Option(help="Threshold of the normalised "
+                                                    "residual test (needs --attack; "
+                                                    "default 0.95).", show_default=False)
+                         ] = None,
+    restore_after: Annotated[float | None, typer.Option(help="With --auto-disconnect: "
+                                                        "reconnect this many seconds after "
+                                                        "the alarm.")] = None,
+    noise: Annotated[str | None, typer.Option(help="Noise standard deviations, e.g. "
+                                              "'y=0.01,x=0.001'.")] = None,
+    seed: Annotated[int | None, typer.Option(help="Seed of the noise generator (needs "
+                                             "--noise; default 0).", show_default=False)
+                    ] = None,
+    far: Annotated[float | None, typer.Option(help="With --noise and --attack: also "
+                                              "report the detection delay of each test at "
+                                              "this false-alarm rate per hour (Monte "
+                                              "Carlo).")] = None,
+    runs: Annotated[int | None, typer.Option(help="Monte Carlo runs for --far (default "
+                                             "10).", show_default=False)] = None,
+    t_end: Annotated[float, typer.Option("--t-end", help="Horizon (s).")] = 10.0,
+    dt: Annotated[float, typer.Option(help="Step (s).")] = 0.01,
+    output: Annotated[Path | None, typer.Option("-o", "--output", help="Write the "
+                                                "trajectories (.npz or .csv; one file per "
+                                                "design when several).")] = None,
+    plot: Annotated[Path | None, typer.Option(help="Write a figure (.png, .pdf, .svg).")
+                    ] = None,
+    json_out: JsonOpt = False,
+    quiet: QuietOpt = False,
+) -> None:
+    """Simulate plant and observer(s) under attacks and disconnections.
+
+    Detection: alarms before the attack starts are false alarms (counted per subsystem);
+    a test already in alarm at the attack start has no detection delay (null), never 0.
+    """
+    from contextlib import ExitStack
+
+    from ..attacks import parse_attack, validate_attacks
+    from ..compare import compare_designs
+    from ..plotting import save_figure
+    from ..simulate import (
+        MAX_TRAJECTORY_BYTES,
+        MIN_DT,
+        TrajectorySize,
+        trajectory_size,
+    )
+    from ..simulate import disconnect as ev_disconnect
+    from ..simulate import reconnect as ev_reconnect
+
+    net = _load_system(system, None)
+    designs = [d.strip() for item in (design or ["retrofit"]) for d in item.split(",")
+               if d.strip()]
+    for d in designs:
+        if d not in ("retrofit", "conventional", "naive", "zero", "eq2"):
+            _fail(f"--design {d!r}: use retrofit, conventional, naive or zero")
+    H = None
+    if gains is not None:
+        with _errors():
+            H = rio.read_gains(gains, net)
+    elif any(d != "zero" for d in designs):
+        _fail("GAINS.json is needed unless --design zero")
+    # values, with the flag's name
+    if not (math.isfinite(t_end) and t_end > 0):
+        _fail(f"--t-end {t_end}: must be a finite number > 0")
+    if not (math.isfinite(dt) and 0 < dt <= t_end):
+        _fail(f"--dt {dt}: must be > 0 and <= --t-end")
+    if threshold is not None and not (math.isfinite(threshold) and threshold > 0):
+        _fail(f"--threshold {threshold}: must be > 0")
+    if restore_after is not None and not (math.isfinite(restore_after) and restore_after > 0):
+        _fail(f"--restore-after {restore_after}: must be a finite number > 0")
+    if far is not None and not (math.isfinite(far) and far > 0):
+        _fail(f"--far {far}: must be a finite number > 0 (false alarms per hour)")
+    if runs is not None and runs < 1:
+        _fail(f"--runs {runs}: must be >= 1")
+    if seed is not None and seed < 0:
+        _fail(f"--seed {seed}: must be an integer >= 0")
+    with _errors():
+        attacks = validate_attacks(net, [parse_attack(a) for a in (attack or [])], t_end)
+    events = []
+    for text in disconnect or []:
+        ids, t = _parse_timed_ids(text, "--disconnect", net)
+        events.append((t, "d", ids))
+    for text in reconnect or []:
+        ids, t = _parse_timed_ids(text, "--reconnect", net)
+        events.append((t, "r", ids))
+    with _errors():
+        evs = [ev_disconnect(ids, t) if k == "d" else ev_reconnect(ids, t)
+               for t, k, ids in sorted(events, key=lambda e: e[0])]
+    noise_d = _parse_noise(noise)
+    # combinations: an option that does not apply is an error, never ignored
+    if far is not None and not any(noise_d.values()):
+        _fail("--far needs --noise with a standard deviation > 0 (false alarms need "
+              "noise)")
+    if far is not None and not attacks:
+        _fail("--far needs an --attack (the delay is measured from its start)")
+    if runs is not None and far is None:
+        _fail("--runs applies to the Monte Carlo of --far; give --far or drop --runs")
+    if seed is not None and noise is None:
+        _fail("--seed seeds the noise generator; give --noise or drop --seed")
+    if auto_disconnect and not attacks:
+        _fail("--auto-disconnect needs an --attack (its size normalises the test)")
+    if restore_after is not None and not auto_disconnect:
+        _fail("--restore-after applies to --auto-disconnect (reconnect after the alarm); "
+              "give --auto-disconnect or drop --restore-after")
+    if threshold is not None and not attacks:
+        _fail("--threshold applies to the detection test, which needs an --attack (its "
+              "DC gain normalises the test)")
+    if output is not None and output.suffix not in (".npz", ".csv"):
+        _fail(f"-o {output}: use a .npz or .csv file name")
+    if plot is not None and plot.suffix not in (".png", ".pdf", ".svg"):
+        _fail(f"--plot {plot}: use a .png, .pdf or .svg file name")
+    outputs = ([output] if len(designs) == 1 else
+               [output.with_name(f"{output.stem}_{d}{output.suffix}") for d in designs]
+               ) if output is not None else []
+    for target in outputs:
+        _check_output(target, "-o")
+    _check_output(plot, "--plot")
+    thr = 0.95 if threshold is None else threshold
+    n_runs = 10 if runs is None else runs
+    seed_v = 0 if seed is None else seed
+    # memory, before anything of the run's length is allocated: the runs held at once
+    # (each design's result when it is written or plotted, else one; the attack-free
+    # reference run; one Monte Carlo run) and, with --far, the calibration residuals
+    # (one hour of samples) with their statistic
+    size = max((trajectory_size(net, t_end, dt, design=d, attacks=attacks, noise=noise_d,
+                                events=evs) for d in designs), key=lambda s: s.nbytes)
+    held = ((len(designs) if (outputs or plot is not None) else 1) + bool(attacks)
+            + (far is not None))
+    need = held * size.nbytes
+    what = f"{held} run(s) x {size.steps:,} steps x {size.width} values"
+    if far is not None:
+        cal = math.ceil(3600.0 / dt) + math.ceil(3600.0 / t_end) + 1
+        need += cal * (net.dims["l"] + net.N + 3) * 8
+        what += f" and {cal:,} calibration samples for --far"
+    if need > MAX_TRAJECTORY_BYTES:
+        _fail(f"--dt {dt:g} with --t-end {t_end:g}: {what} would need "
+              f"~{TrajectorySize.gib(need)} for the trajectory (steps x states; limit "
+              f"{TrajectorySize.gib(MAX_TRAJECTORY_BYTES)}); increase --dt or shorten "
+              "--t-end")
+    if dt < MIN_DT:
+        _fail(f"--dt {dt:g}: must be >= {MIN_DT:g} s (event and attack times are matched "
+              "to 1e-9 s)")
+
+    report: dict[str, Any] = {"system": net.name, "t_end": t_end, "dt": dt,
+                              "attacks": [a.label for a in attacks], "designs": {}}
+    first = attacks[0] if attacks else None
+    with ExitStack() as bars:
+        shown: dict[str, Any] = {}
+
+        def tick(d: str, done: int, total: int) -> None:
+            if done == 0:
+                bars.close()
+                shown[d] = bars.enter_context(_progress(not quiet, f"Monte Carlo {d}", total))
+            elif shown.get(d) is not None:
+                shown[d](1)
+            if done == total:
+                bars.close()
+
+        comparison = compare_designs(
+            net, H, designs, attacks=[attacks], t_end=t_end, dt=dt, noise=noise_d, far=far,
+            runs=n_runs, seed=seed_v, threshold=thr, events=evs,
+            auto_disconnect=auto_disconnect, restore_after=restore_after,
+            keep_results=bool(outputs) or plot is not None, progress=tick)
+    results = {row.design: row for row in comparison.rows}
+    for row in comparison.rows:
+        report["designs"][row.design] = row.to_dict()
+    if plot is not None:
+        fig = comparison.plot("residuals")
+        with _bad_input():
+            save_figure(fig, plot)
+        report["plot"] = str(plot)
+    if outputs:
+        for d, target in zip(results, outputs, strict=True):
+            res_d = results[d].result
+            assert res_d is not None  # kept: keep_results
+            (res_d.to_npz if target.suffix == ".npz" else res_d.to_csv)(target)
+            report["designs"][d]["output"] = str(target)
+    if json_out:
+        _print_json(report)
+        return
+    typer.echo(f"simulated {net.name or 'system'} for {t_end:g} s (dt {dt:g}), "
+               f"attacks: {', '.join(report['attacks']) or 'none'}")
+    for d, entry in report["designs"].items():
+        typer.echo(f"  {d:12s} " + _detection_line(entry, first, t_end))
+        for test, r in entry.get("delay_at_far", {}).items():
+            md = r["median_delay"]
+            extra = (f", {r['runs_in_alarm_at_start']} run(s) already in alarm at attack "
+                     "start" if r["runs_in_alarm_at_start"] else "")
+            typer.echo(f"      {test:10s} at {far:g} false alarms/h: median delay "
+                       f"{'none' if md is None else f'{md:.3g} s'} "
+                       f"(detected {r['detected_fraction']:.0%}{extra})")
+    if output is not None:
+        typer.echo(f"  trajectories written to {', '.join(str(p) for p in outputs)}")
+    if plot is not None:
+        typer.echo(f"  figure written to {plot}")
+
+
+def _detection_line(entry: dict[str, Any], first: Any, t_end: float) -> str:
+    """One design's detection summary: delay (or why there is none), peak healthy
+    deviation, false alarms before the attack, closed-loop alarms."""
+    if first is None:
+        line = "no attack; no alarm (the normalised test needs an attack for its scale)"
+    else:
+        dd, note = entry["detection_delay"], entry["detection_note"]
+        what = (f"{dd:.3g} s" if dd is not None else
+                f"none ({note})" if note != "no alarm" else f"none (no alarm by {t_end:g} s)")
+        line = f"detection delay at {first.subsystem}: {what}"
+        peak = max(entry["peak_deviation_healthy"].values(), default=0.0)
+        line += f"; peak healthy deviation {peak:.3g}"
+        fa = {k: v for k, v in entry["false_alarms"].items() if v["count"]}
+        line += "; false alarms before the attack: " + (", ".join(
+            f"{k} x{v['count']} (first at {v['first_time']:.3g} s)" for k, v in fa.items())
+            or "none")
+    if entry["alarms"]:
+        line += "; alarms " + ", ".join(f"{k}@{v:.3g}" for k, v in entry["alarms"].items())
+    return line
+
