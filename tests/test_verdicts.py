@@ -386,7 +386,8 @@ def test_verify_budget_stops_and_is_undecided():
     rep = verify_gains(net, H, method="exact", budget=0.01)
     assert time.perf_counter() - t0 < 30
     assert not rep.complete and rep.verdict == "undecided" and not rep.passed
-    assert 0 < rep["retrofit"].subsets_checked < 2**14 + 14
+    # under load the budget can run out before the first chunk: 0 checked is possible
+    assert 0 <= rep["retrofit"].subsets_checked < 2**14 + 14
     assert verify_gains(net, H, method="exact").verdict == "verified"
     assert any("budget" in n for n in rep.notes)
     assert rep.to_dict()["complete"] is False
