@@ -1,0 +1,51 @@
+"""Threshold crossings of a statistic series: the first one (interpolated) and the
+up-crossings counted as alarms."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["first_crossing"]
+
+FloatArray = NDArray[np.float64]
+
+
+def first_crossing(t: FloatArray, s: FloatArray, threshold: float,
+                   after: float = -math.inf) -> float:
+    """First time ``s`` exceeds ``threshold`` at or after ``after``, interpolated
+    linearly between samples; ``nan`` if never.
+
+    A primitive: when ``s`` is already above the threshold at ``after``, the answer is
+    the first sample at or after ``after``. That is *not* a detection time of an attack
+    starting at ``after`` (the test was already in alarm); see :func:`detections`.
+
+    Examples
+    --------
+    >>> first_crossing(np.array([0.0, 1.0, 2.0]), np.array([0.0, 0.5, 1.5]), 1.0)
+    1.5
+    """
+    idx = np.nonzero((s > threshold) & (t >= after))[0]
+    if idx.size == 0:
+        return math.nan
+    k = int(idx[0])
+    if k == 0 or t[k - 1] < after or s[k - 1] > threshold:
+        return float(t[k])
+    s0, s1 = float(s[k - 1]), float(s[k])
+    return float(t[k - 1] + (threshold - s0) / (s1 - s0) * (t[k] - t[k - 1]))
+
+
+def _upcrossings(s: FloatArray, thr: float) -> int:
+    above = s > thr
+    return int(np.count_nonzero(above[..., 1:] & ~above[..., :-1]) + np.count_nonzero(
+        above[..., 0]))
+
+
+def _false_alarms(t: FloatArray, s: FloatArray, threshold: float,
+                  before: float) -> tuple[int, float]:
+    pre = t < before
+    if not np.any(pre):
+        return 0, math.nan
+    return _upcrossings(s[pre], threshold), first_crossing(t[pre], s[pre], threshold)

@@ -1,0 +1,326 @@
+"""The network: N subsystems and their couplings ``v_i = sum_j M_ij w_j``."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from functools import cached_property
+from typing import Any
+
+import networkx as nx
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..exceptions import BadInputError, InvalidOptionError
+from .matrices import MATRIX_NAMES, FloatArray, _as_matrix, _check_shape, block_diag
+from .subnetwork import SubNetwork
+from .subsystem import Subsystem
+
+__all__ = ["Network"]
+
+
+def _normalise_couplings(
+    couplings: Mapping[tuple[str, str], ArrayLike] | Iterable[tuple[str, str, ArrayLike]],
+) -> dict[tuple[str, str], ArrayLike]:
+    if isinstance(couplings, Mapping):
+        items = [(k[0], k[1], v) for k, v in couplings.items()]
+    else:
+        items = [tuple(c) for c in couplings]  # type: ignore[misc]
+    out: dict[tuple[str, str], ArrayLike] = {}
+    for item in items:
+        if len(item) != 3:
+            raise BadInputError(f"a coupling must be (to, from, M), got {item!r}")
+        to, frm, M = item
+        if (to, frm) in out:
+            raise BadInputError(f"coupling to {to!r} from {frm!r} is given twice")
+        out[(to, frm)] = M
+    return out
+
+
+@dataclass(frozen=True, eq=False, init=False)
+class Network:
+    """N subsystems and their couplings ``v_i = sum_j M_ij w_j``.
+
+    Parameters
+    ----------
+    subsystems : sequence of Subsystem
+        With unique ids; their order fixes the stacking of the network's signals.
+    couplings : mapping or iterable
+        ``{(to, from): M}`` or an iterable of ``(to, from, M)``; ``M`` is
+        ``p_to x q_from``. An all-zero ``M`` is kept but adds no graph edge.
+    name : str, optional
+        A label used in reports.
+
+    Raises
+    ------
+    ValueError
+        Duplicate ids, couplings naming unknown subsystems, couplings given twice,
+        non-finite entries.
+    DimensionError
+        A coupling matrix of the wrong shape.
+
+    Examples
+    --------
+    >>> s1 = Subsystem("s1", [[-1.0]], [[1.0]], [[1.0]], [[1.0]])
+    >>> s2 = Subsystem("s2", [[-2.0]], [[1.0]], [[1.0]], [[1.0]])
+    >>> net = Network([s1, s2], {("s1", "s2"): [[0.5]], ("s2", "s1"): [[0.5]]})
+    >>> net.N, sorted(net.graph.edges())
+    (2, [(0, 1), (1, 0)])
+    """
+
+    subsystems: tuple[Subsystem, ...]
+    couplings: Mapping[tuple[str, str], FloatArray]
+    name: str
+
+    def __getstate__(self) -> dict[str, Any]:
+        """The fields only: the cached stacks, graph and closed-loop maps (and any cache
+        :mod:`retro_lmi.kernels` keeps on the instance) are dropped, so that a used
+        network pickles to the size of its matrices (it is sent to every worker); they
+        are recomputed on use after unpickling."""
+        return {"subsystems": self.subsystems, "couplings": self.couplings,
+                "name": self.name}
+
+    def __init__(
+        self,
+        subsystems: Iterable[Subsystem],
+        couplings: Mapping[tuple[str, str], ArrayLike]
+        | Iterable[tuple[str, str, ArrayLike]] = (),
+        name: str = "",
+    ) -> None:
+        object.__setattr__(self, "name", str(name))
+        subs = tuple(subsystems)
+        if not subs:
+            raise BadInputError("a network needs at least one subsystem")
+        for s in subs:
+            if not isinstance(s, Subsystem):
+                raise TypeError(f"subsystems must be Subsystem objects, got {type(s).__name__}")
+        ids = [s.id for s in subs]
+        seen: set[str] = set()
+        for i in ids:
+            if i in seen:
+                raise BadInputError(f"duplicate subsystem id {i!r}")
+            seen.add(i)
+        by_id = {s.id: s for s in subs}
+        raw = _normalise_couplings(couplings)
+        cpl: dict[tuple[str, str], FloatArray] = {}
+        for (to, frm), M in raw.items():
+            for role, sid in (("to", to), ("from", frm)):
+                if sid not in by_id:
+                    raise BadInputError(
+                        f"coupling to {to!r} from {frm!r}: unknown subsystem id {sid!r} "
+                        f"({role}); known ids: {', '.join(ids)}"
+                    )
+            owner = f"coupling to {to!r} from {frm!r}"
+            arr = _as_matrix(M, owner, "M")
+            _check_shape(arr, owner, "M", (by_id[to].p, by_id[frm].q))
+            cpl[(to, frm)] = arr
+        object.__setattr__(self, "subsystems", subs)
+        object.__setattr__(self, "couplings", cpl)
+
+    # ------------------------------------------------------------------ basics
+    @property
+    def N(self) -> int:
+        """Number of subsystems."""
+        return len(self.subsystems)
+
+    @cached_property
+    def ids(self) -> tuple[str, ...]:
+        """Subsystem ids in stacking order."""
+        return tuple(s.id for s in self.subsystems)
+
+    @cached_property
+    def index(self) -> dict[str, int]:
+        """Position of each id in the stacking order."""
+        return {s: k for k, s in enumerate(self.ids)}
+
+    def __getitem__(self, key: str | int) -> Subsystem:
+        if isinstance(key, str):
+            return self.subsystems[self.index[key]]
+        return self.subsystems[key]
+
+    def __len__(self) -> int:
+        return self.N
+
+    def __repr__(self) -> str:
+        return (f"Network(name={self.name!r}, N={self.N}, couplings={len(self.couplings)}, "
+                f"states={self.dims['n']})")
+
+    @cached_property
+    def graph(self) -> nx.DiGraph:
+        """Coupling graph on nodes ``0..N-1`` (attribute ``id``), edge ``j -> i``
+        wherever ``M_ij`` is present and nonzero."""
+        g = nx.DiGraph()
+        for k, sid in enumerate(self.ids):
+            g.add_node(k, id=sid)
+        for (to, frm), M in self.couplings.items():
+            if np.any(M):
+                g.add_edge(self.index[frm], self.index[to])
+        return g
+
+    @cached_property
+    def is_symmetric(self) -> bool:
+        """Whether every coupling edge has its reverse (undirected coupling graph)."""
+        g = self.graph
+        return all(g.has_edge(j, i) for i, j in g.edges() if i != j)
+
+    @cached_property
+    def has_feedthrough(self) -> bool:
+        """Whether any ``Z_i`` or ``E_i`` is nonzero."""
+        return any(s.has_feedthrough for s in self.subsystems)
+
+    @cached_property
+    def has_algebraic_loops(self) -> bool:
+        """Whether any ``Z_i`` is nonzero (then ``I - Z M`` must be inverted)."""
+        return any(bool(np.any(s.Z)) for s in self.subsystems)
+
+    @cached_property
+    def offsets(self) -> dict[str, NDArray[np.int64]]:
+        """Start offsets (length N+1) of each signal of each subsystem in the stacks.
+
+        Keys ``n`` (states), ``p`` (v), ``q`` (w), ``l`` (y), ``m`` (r).
+        """
+        out = {}
+        for key in ("n", "p", "q", "l", "m"):
+            sizes = [getattr(s, key) for s in self.subsystems]
+            out[key] = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+        return out
+
+    @cached_property
+    def dims(self) -> dict[str, int]:
+        """Total sizes of the stacked signals (keys ``n``, ``p``, ``q``, ``l``, ``m``)."""
+        return {k: int(v[-1]) for k, v in self.offsets.items()}
+
+    # ------------------------------------------------------------ full stacks
+    @cached_property
+    def stacked(self) -> dict[str, FloatArray]:
+        """Block-diagonal stacks of the nine matrices and the full coupling ``M``.
+
+        ``M`` is ``p_total x q_total`` with block ``(i, j)`` equal to ``M_ij``.
+        """
+        out = {k: block_diag([getattr(s, k) for s in self.subsystems]) for k in MATRIX_NAMES}
+        off = self.offsets
+        M = np.zeros((self.dims["p"], self.dims["q"]))
+        for (to, frm), Mij in self.couplings.items():
+            i, j = self.index[to], self.index[frm]
+            M[off["p"][i] : off["p"][i + 1], off["q"][j] : off["q"][j + 1]] = Mij
+        out["M"] = M
+        for v in out.values():
+            v.setflags(write=False)
+        return out
+
+    def signal_indices(self, members: Iterable[int], signal: str) -> NDArray[np.int64]:
+        """Indices into a stacked signal (``"n"``, ``"p"``, ``"q"``, ``"l"``, ``"m"``)
+        of the subsystems at positions ``members``.
+
+        Parameters
+        ----------
+        members : iterable of int
+            Positions of subsystems (0-based, stacking order).
+        signal : str
+            One of ``"n"``, ``"p"``, ``"q"``, ``"l"``, ``"m"``.
+
+        Returns
+        -------
+        ndarray of int
+            Concatenated ranges, in the order of ``members``.
+
+        Examples
+        --------
+        >>> s = Subsystem("a", np.eye(2), np.zeros((2, 1)), np.zeros((1, 2)), np.zeros((1, 2)))
+        >>> Network([s, Subsystem("b", np.eye(2), np.zeros((2, 1)), np.zeros((1, 2)),
+        ...          np.zeros((1, 2)))]).signal_indices([1], "n").tolist()
+        [2, 3]
+        """
+        off = self.offsets[signal]
+        parts = [np.arange(off[k], off[k + 1]) for k in members]
+        if not parts:
+            return np.zeros(0, dtype=np.int64)
+        return np.concatenate(parts).astype(np.int64)
+
+    # ------------------------------------------------------------- subsets
+    def positions(self, subset: Iterable[str | int]) -> tuple[int, ...]:
+        """Sorted, de-duplicated positions of a subset given by ids or positions.
+
+        Raises
+        ------
+        ValueError
+            An unknown id, an out-of-range position, or an empty subset.
+
+        Examples
+        --------
+        >>> s = [Subsystem(k, [[-1.0]], [[0.0]], [[0.0]], [[1.0]]) for k in "abc"]
+        >>> Network(s).positions(["c", "a"])
+        (0, 2)
+        """
+        pos: set[int] = set()
+        for item in subset:
+            if isinstance(item, str):
+                if item not in self.index:
+                    raise InvalidOptionError(
+                        f"unknown subsystem id {item!r}; known ids: {', '.join(self.ids)}"
+                    )
+                pos.add(self.index[item])
+            elif isinstance(item, int | np.integer):
+                k = int(item)
+                if not 0 <= k < self.N:
+                    raise InvalidOptionError(
+                        f"subsystem position {k} out of range 0..{self.N - 1}")
+                pos.add(k)
+            else:
+                raise InvalidOptionError(
+                    f"a subset member must be an id or a position, got {item!r}")
+        if not pos:
+            raise InvalidOptionError("a sub-network needs at least one subsystem")
+        return tuple(sorted(pos))
+
+    def subnetwork(self, subset: Iterable[str | int] | None = None) -> SubNetwork:
+        """The sub-network ``Sigma_I`` (all others disconnected: ``w_j = 0``).
+
+        Parameters
+        ----------
+        subset : iterable of id or position, optional
+            The members of ``I``; default: the full network.
+
+        Returns
+        -------
+        SubNetwork
+
+        Examples
+        --------
+        >>> s1 = Subsystem("s1", [[-1.0]], [[1.0]], [[1.0]], [[1.0]])
+        >>> s2 = Subsystem("s2", [[-1.0]], [[1.0]], [[1.0]], [[1.0]])
+        >>> net = Network([s1, s2], {("s1", "s2"): [[2.0]], ("s2", "s1"): [[2.0]]})
+        >>> round(net.subnetwork(["s1", "s2"]).spectral_abscissa(), 12)
+        1.0
+        >>> float(net.subnetwork(["s1"]).spectral_abscissa())
+        -1.0
+        """
+        members = tuple(range(self.N)) if subset is None else self.positions(subset)
+        return SubNetwork(self, members)
+
+    def restrict(self, subset: Iterable[str | int]) -> Network:
+        """``Sigma_I`` as a :class:`Network` of its own (couplings inside ``I`` only).
+
+        Examples
+        --------
+        >>> s = [Subsystem(k, [[-1.0]], [[1.0]], [[1.0]], [[1.0]]) for k in "ab"]
+        >>> Network(s, {("a", "b"): [[1.0]]}).restrict(["a"]).couplings
+        {}
+        """
+        members = self.positions(subset)
+        keep = {self.ids[k] for k in members}
+        subs = [self.subsystems[k] for k in members]
+        cpl = {k: v for k, v in self.couplings.items() if k[0] in keep and k[1] in keep}
+        return Network(tuple(subs), cpl, name=self.name)
+
+    def describe(self) -> dict[str, Any]:
+        """A short summary (sizes, edges, symmetry, feedthrough) for reports."""
+        return {
+            "name": self.name,
+            "N": self.N,
+            "states": self.dims["n"],
+            "edges": self.graph.number_of_edges(),
+            "symmetric": self.is_symmetric,
+            "algebraic_loops": self.has_algebraic_loops,
+            "feedthrough": self.has_feedthrough,
+        }
