@@ -43,13 +43,8 @@ from typing import Any
 import numpy as np
 
 from retro_lmi.attacks import Attack
-from retro_lmi.detect import (
-    NormalizedThreshold,
-    delay_at_false_alarm_rate,
-    detection_times,
-    residual_dc_gain,
-    residual_slices,
-)
+from retro_lmi.compare import Comparison, compare_designs
+from retro_lmi.detect import delay_at_false_alarm_rate, residual_dc_gain
 from retro_lmi.grids import FeederModel, cigre_lv_five
 from retro_lmi.observers.designs import retrofit_design
 from retro_lmi.plotting import plot_outputs, plot_residuals
@@ -79,9 +74,15 @@ def _attack(amplitude: float, subsystem: str = ATTACKED) -> Attack:
     return Attack(subsystem, "r", 0, "step", amplitude, start=T_ATTACK)
 
 
-def _own_gamma(sim: Simulator, ids: list[str]) -> dict[str, Any]:
-    """Each O_i's normaliser: DC gain of a unit vbar_i^2 attack on its own residual."""
-    return {sid: residual_dc_gain(sim, _attack(1.0, sid))[sid] for sid in ids}
+def _compare(net: Any, gains: Any, designs: tuple[str, ...], amplitude: float,
+             t_end: float, dt: float, **options: Any) -> Comparison:
+    """:func:`~retro_lmi.compare.compare_designs` under the attack on ``ATTACKED``.
+
+    Each O_i's test is normalised by the DC gain of a unit vbar_i^2 attack on its own
+    residual; the attacked test's normaliser is the DC gain of the attack itself.
+    """
+    return compare_designs(net, gains, designs, attacks=[_attack(amplitude)], t_end=t_end,
+                           dt=dt, threshold=THRESHOLD, **options)
 
 
 def disconnection_study(model: FeederModel, gains: dict[str, Any], dt: float,
@@ -185,23 +186,21 @@ def detection_study(model: FeederModel, gains: dict[str, Any], dt: float, out: P
     """Fig. 8: normalised residual eps_4 / gamma for a_bar = 1 at t_a = 1."""
     from matplotlib.figure import Figure
 
-    net = model.network
-    a = _attack(1.0)
+    cmp = _compare(model.network, gains, ("zero", "retrofit", "conventional"), 1.0, 10.0, dt,
+                   keep_results=True)
     fig = Figure(figsize=(7, 3.4), layout="constrained")
     ax = fig.add_subplot()
     out_d: dict[str, Any] = {}
-    for d in ("zero", "retrofit", "conventional"):
-        sim = Simulator(net, gains, design=d, dt=dt)
-        gamma = residual_dc_gain(sim, a)
-        r = sim.run(10.0, attacks=[a])
-        det = NormalizedThreshold(residual_slices(net), gamma, THRESHOLD)
-        t_det = detection_times(r, det, after=T_ATTACK)[ATTACKED]
-        e = r.residual_of(ATTACKED)[:, 0] / gamma[ATTACKED][0]
+    for row in cmp.rows:
+        d, r, gamma = row.design, row.result, float(row.gamma[ATTACKED][0])
+        assert r is not None
+        t_det = row.detection_time
+        e = r.residual_of(ATTACKED)[:, 0] / gamma
         if d != "conventional":
             ax.plot(r.t, e, label=f"{'H_i = 0' if d == 'zero' else 'retrofit'} "
                                   f"(detected t = {t_det:.2f})")
             ax.axvline(t_det, color="k", ls="-.", lw=0.8)
-        out_d[d] = {"gamma": float(gamma[ATTACKED][0]), "t_detect": t_det,
+        out_d[d] = {"gamma": gamma, "t_detect": t_det,
                     "final_normalised": float(e[-1])}
     ax.axhline(THRESHOLD, color="k", ls="--", lw=1, label=f"threshold {THRESHOLD}")
     ax.set_xlabel("time [s]")
@@ -261,18 +260,16 @@ def closed_loop_study(model: FeederModel, gains: dict[str, Any], dt: float,
     """Fig. 9: a_bar = -5e4, Sigma_i disconnected when its test fires at O_i."""
     from matplotlib.figure import Figure
 
-    net = model.network
-    amp = -5e4
-    a = _attack(amp)
+    # the paper's rule |a_bar| eps_i / gamma > 0.95, read as eps_i / (|a_bar| gamma_i):
+    # compare_designs' normalisation, the test disconnecting Sigma_i when it fires
+    cmp = _compare(model.network, gains, ("zero", "retrofit"), -5e4, 8.0, dt,
+                   auto_disconnect=True, keep_results=True)
     fig = Figure(figsize=(7, 6), layout="constrained")
     axs = fig.subplots(2, 1, sharex=True)
     res: dict[str, Any] = {}
-    for ax, d in zip(axs, ("zero", "retrofit"), strict=True):
-        sim = Simulator(net, gains, design=d, dt=dt)
-        own = _own_gamma(sim, list(net.ids))
-        # the paper's rule |a_bar| eps_i / gamma > 0.95, read as eps_i / (|a_bar| gamma_i)
-        test = NormalizedThreshold(residual_slices(net), own, THRESHOLD, 1.0 / abs(amp))
-        r = sim.run(8.0, attacks=[a], on_step=test.online(dt))
+    for ax, row in zip(axs, cmp.rows, strict=True):
+        d, r = row.design, row.result
+        assert r is not None
         V = model.voltages_from_simulation(r)
         plot_outputs(r, ax=ax, transform=None, ylabel="", title="")
         ax.clear()
@@ -360,12 +357,7 @@ def calibrate(model_factory: Any, dt: float) -> dict[str, Any]:
     time, by bisection."""
     def t_zero(tau: float) -> float:
         m = model_factory(tau)
-        sim = Simulator(m.network, design="zero", dt=dt)
-        a = _attack(1.0)
-        r = sim.run(8.0, attacks=[a])
-        det = NormalizedThreshold(residual_slices(m.network), residual_dc_gain(sim, a),
-                                  THRESHOLD)
-        return detection_times(r, det, after=T_ATTACK)[ATTACKED]
+        return _compare(m.network, None, ("zero",), 1.0, 8.0, dt).rows[0].detection_time
 
     lo, hi = 0.2, 3.0
     for _ in range(30):
@@ -379,12 +371,7 @@ def calibrate(model_factory: Any, dt: float) -> dict[str, Any]:
 
     def t_retro(q: float) -> float:
         g = retrofit_design(m.network, Q=q, R=1.0).gains
-        sim = Simulator(m.network, g, design="retrofit", dt=dt)
-        a = _attack(1.0)
-        r = sim.run(8.0, attacks=[a])
-        det = NormalizedThreshold(residual_slices(m.network), residual_dc_gain(sim, a),
-                                  THRESHOLD)
-        return detection_times(r, det, after=T_ATTACK)[ATTACKED]
+        return _compare(m.network, g, ("retrofit",), 1.0, 8.0, dt).rows[0].detection_time
 
     qlo, qhi = -8.0, 8.0  # log10 of Q
     for _ in range(30):
@@ -406,6 +393,8 @@ def noise_study(model: FeederModel, gains: dict[str, Any], dt: float, *, quick: 
     amp = 100.0  # V^2: vbar_4 fabricated from 230 V to about 230.2 V
     a = _attack(amp)
     out: dict[str, Any] = {"sigma_y_var": sigma, "attack_v2": amp, "target_per_hour": 1.0}
+    # not compare_designs(..., far=1.0) yet: it has no calibration_seconds (300 s here
+    # in --quick mode, its default 3600 s otherwise)
     for d in ("zero", "conventional", "retrofit"):
         sim = Simulator(net, gains, design=d, dt=dt)
         out[d] = {"gamma_var_per_v2": float(residual_dc_gain(sim, a)[ATTACKED][0]),
