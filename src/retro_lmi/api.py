@@ -22,16 +22,16 @@ from numpy.typing import ArrayLike
 
 if TYPE_CHECKING:  # pragma: no cover - imports for the annotations only
     from .grids import FeederModel
-    from .observers.designs import Design
-    from .report import Report, ReportOptions
-    from .resilience import Assumption1Report
+    from .observers.designs import Design, DesignMethod
+    from .report import Format, Report, ReportOptions
+    from .resilience import Assumption1Report, Method
     from .system import Network
     from .verify import VerificationReport
 
 __all__ = ["check", "cigre_lv_five", "design", "grid_from_pandapower", "report", "verify"]
 
 
-def check(network: Network, method: str = "auto", **options: Any) -> Assumption1Report:
+def check(network: Network, method: Method = "auto", **options: Any) -> Assumption1Report:
     """Decide Assumption 1: every sub-network stable and well-posed.
 
     Parameters
@@ -56,10 +56,10 @@ def check(network: Network, method: str = "auto", **options: Any) -> Assumption1
     """
     from .resilience import check_assumption1
 
-    return check_assumption1(network, method=method, **options)  # type: ignore[arg-type]
+    return check_assumption1(network, method=method, **options)
 
 
-def design(network: Network, method: str = "retrofit", **options: Any) -> Design:
+def design(network: Network, method: DesignMethod = "retrofit", **options: Any) -> Design:
     """Design observer gains.
 
     Parameters
@@ -120,7 +120,7 @@ def verify(network: Network, design_or_gains: Any, **options: Any) -> Verificati
 
 
 def report(network: Network, gains: Any = None, options: ReportOptions | None = None, *,
-           path: str | os.PathLike[str] | None = None, format: str | None = None,
+           path: str | os.PathLike[str] | None = None, format: Format | None = None,
            command: str | None = None) -> Report:
     """Build a design-verification report (and write it when ``path`` is given).
 
@@ -148,7 +148,7 @@ def report(network: Network, gains: Any = None, options: ReportOptions | None = 
     rep = build_report(network, None if gains is None else _gains_of(gains), command=command,
                        options=options)
     if path is not None:
-        write_report(rep, path, format)  # type: ignore[arg-type]
+        write_report(rep, path, format)
     return rep
 
 

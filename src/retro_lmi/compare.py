@@ -43,6 +43,7 @@ from .detect import (
     DelayAtFalseAlarmRate,
     LocalDetection,
     NormalizedThreshold,
+    TestKind,
     attack_onset,
     delay_at_false_alarm_rate,
     detections,
@@ -51,7 +52,8 @@ from .detect import (
     residual_slices,
 )
 from .exceptions import InvalidOptionError
-from .simulate import Event, SimulationResult, Simulator
+from .options import one_of
+from .simulate import DESIGN_NAMES, Event, SimulationResult, Simulator
 from .system import Network
 
 __all__ = ["ATTACK_START_S", "FAR_TESTS", "Comparison", "ComparisonRow", "compare_designs",
@@ -61,7 +63,7 @@ FloatArray = NDArray[np.float64]
 #: Start of the default attacks (s).
 ATTACK_START_S = 1.0
 #: The tests whose delay at a false-alarm rate is measured (in this order).
-FAR_TESTS = ("normalized", "chi2", "cusum")
+FAR_TESTS: tuple[TestKind, ...] = ("normalized", "chi2", "cusum")
 Gains = Mapping[str, ArrayLike]
 
 
@@ -536,7 +538,9 @@ def compare_designs(
                                  "size normalises the test)")
     rows = []
     for d in designs:
-        sim = Simulator(network, _gains_for(gains, d), design=d, dt=dt)
+        name = one_of("design", d, DESIGN_NAMES,   # a --design string, typed
+                      message=f"design {d!r}: use {', '.join(DESIGN_NAMES)}")
+        sim = Simulator(network, _gains_for(gains, d), design=name, dt=dt)
         for scenario in scenarios:
             rows.append(_compare_one(
                 sim, list(scenario), t_end=t_end, events=events, noise=noise_d, seed=seed,

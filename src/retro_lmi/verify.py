@@ -29,7 +29,7 @@ import math
 import time
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 import networkx as nx
 import numpy as np
@@ -64,8 +64,10 @@ from .results import ResultMixin
 from .system import Network, block_diag
 
 __all__ = [
+    "VERIFY_METHODS",
     "DesignVerification",
     "VerificationReport",
+    "VerifyMethod",
     "verify_gains",
 ]
 
@@ -273,6 +275,11 @@ class VerificationReport(ResultMixin):
 
 
 DESIGNS = ("zero", "conventional", "retrofit")
+#: How the sub-networks are enumerated: ``auto`` (``brute`` for ``N <= 12``, else
+#: ``exact``), ``exact`` (the strongly connected ones) or ``brute`` (all ``2^N - 1``).
+VerifyMethod = Literal["auto", "exact", "brute"]
+#: The values of :data:`VerifyMethod`.
+VERIFY_METHODS: tuple[VerifyMethod, ...] = get_args(VerifyMethod)
 
 
 def verify_gains(
@@ -280,7 +287,7 @@ def verify_gains(
     gains: Mapping[str, ArrayLike],
     *,
     designs: Iterable[str] = DESIGNS,
-    method: Literal["auto", "exact", "brute"] = "auto",
+    method: VerifyMethod = "auto",
     margin: float = DEFAULT_MARGIN,
     rtol: float | None = WELL_POSED_RTOL,
     max_brute: int = 22,

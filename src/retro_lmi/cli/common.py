@@ -30,13 +30,20 @@ import traceback
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Annotated, Any, NoReturn
+from typing import Annotated, Any, NoReturn, TypeVar
 
 import typer
 
 from .. import io as rio
-from ..exceptions import RetroLMIError, SolverError, UndecidedError, VerificationError
+from ..exceptions import (
+    InvalidOptionError,
+    RetroLMIError,
+    SolverError,
+    UndecidedError,
+    VerificationError,
+)
 from ..numerics import FAILS, HOLDS, UNDECIDED_TEXT
+from ..options import one_of
 from ..system import Network
 
 try:  # typer >= 0.2x runs on its own copy of click
@@ -92,6 +99,18 @@ def _fail(message: str) -> NoReturn:
     """One line ``retro-lmi: error: MESSAGE`` on stderr, exit status 2."""
     typer.echo(f"retro-lmi: error: {message}", err=True)
     raise typer.Exit(EXIT_BAD_INPUT)
+
+
+_T = TypeVar("_T", bound=str)
+
+
+def _one_of(flag: str, value: str, allowed: tuple[_T, ...]) -> _T:
+    """The flag's value typed as its option's ``Literal`` alias; exit 2 (one line
+    ``FLAG 'VALUE': use A, B or C``) when it is not one of ``allowed``."""
+    try:
+        return one_of(flag, value, allowed)
+    except InvalidOptionError as exc:
+        _fail(str(exc))
 
 
 def _debug() -> bool:

@@ -23,6 +23,7 @@ from .common import (
     _fail,
     _first_line,
     _load_system,
+    _one_of,
     _print_json,
 )
 
@@ -140,6 +141,7 @@ def design(
     from ..exceptions import NotDetectableError
     from ..observers.designs import (
         NAIVE_MAX_SUBSYSTEMS,
+        NAIVE_SUBSETS,
         conventional_design,
         naive_design,
         retrofit_design,
@@ -169,8 +171,7 @@ def design(
         _fail(f"--max-subsystems {max_subsystems}: must be >= 1")
     if form is not None and form not in ("structured", "local"):
         _fail(f"--form {form!r}: use structured or local")
-    if subsets is not None and subsets not in ("all", "strongly_connected", "full"):
-        _fail(f"--subsets {subsets!r}: use all, strongly_connected or full")
+    family = _one_of("--subsets", "all" if subsets is None else subsets, NAIVE_SUBSETS)
     _check_parallel(1 if jobs is None else jobs, backend or "auto", scheduler)
     # combinations within a method
     if method == "retrofit":
@@ -220,7 +221,7 @@ def design(
                 d = conventional_design(net, method="structured", decay=decay,
                                         max_gain=max_gain)
         else:
-            d = naive_design(net, decay=decay, subsets=subsets or "all",  # type: ignore[arg-type]
+            d = naive_design(net, decay=decay, subsets=family,
                              max_subsystems=(NAIVE_MAX_SUBSYSTEMS if max_subsystems is None
                                              else max_subsystems), max_gain=max_gain)
     except NotDetectableError as exc:  # no observer can exist: a negative answer

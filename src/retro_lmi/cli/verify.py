@@ -20,6 +20,7 @@ from .common import (
     _fmt_num,
     _fmt_subset,
     _load_system,
+    _one_of,
     _print_json,
 )
 
@@ -44,18 +45,17 @@ def verify(
     the retrofit error stable on all of them), 1 when a sub-network is ill-posed or the
     retrofit error is unstable somewhere, 3 when undecided.
     """
-    from ..verify import verify_gains
+    from ..verify import VERIFY_METHODS, verify_gains
 
-    if method not in ("auto", "exact", "brute"):
-        _fail(f"--method {method!r}: use auto, exact or brute")
+    route = _one_of("--method", method, VERIFY_METHODS)
     _check_parallel(jobs, backend, scheduler)
     if not (budget > 0 and math.isfinite(budget)):
         _fail(f"--budget {budget}: must be a finite number of seconds > 0")
     net = _load_system(system, None)
-    if method == "brute":
+    if route == "brute":
         _check_brute_size(net, verify_gains, "max_brute")
     H = rio.read_gains(gains, net)
-    rep = verify_gains(net, H, method=method, jobs=jobs,  # type: ignore[arg-type]
+    rep = verify_gains(net, H, method=route, jobs=jobs,
                        backend=backend, scheduler=scheduler, budget=budget)
     verdict = rep.verdict
     ill = rep.ill_posed_subsets

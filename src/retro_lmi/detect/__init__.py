@@ -56,18 +56,28 @@ from .detections import (
     detections,
     peak_deviation,
 )
-from .detectors import Cusum, Detector, NormalizedThreshold, WindowChi2, make_detector
+from .detectors import (
+    TESTS,
+    Cusum,
+    Detector,
+    NormalizedThreshold,
+    TestKind,
+    WindowChi2,
+    make_detector,
+)
 from .gain import residual_dc_gain, residual_slices
 
 __all__ = [
     "ALREADY_IN_ALARM",
     "DETECTED",
     "NO_ALARM",
+    "TESTS",
     "Cusum",
     "DelayAtFalseAlarmRate",
     "Detector",
     "LocalDetection",
     "NormalizedThreshold",
+    "TestKind",
     "WindowChi2",
     "attack_onset",
     "calibrate_threshold",

@@ -16,7 +16,7 @@ from ..exceptions import InvalidOptionError
 from ..simulate import Simulator
 from .crossings import _upcrossings
 from .detections import attack_onset, detections
-from .detectors import make_detector
+from .detectors import TestKind, make_detector
 
 __all__ = ["DelayAtFalseAlarmRate", "calibrate_threshold", "delay_at_false_alarm_rate",
            "false_alarms_per_hour", "noise_only_residuals"]
@@ -115,7 +115,7 @@ def delay_at_false_alarm_rate(
     sim: Simulator,
     attack: Attack,
     *,
-    test: str,
+    test: TestKind,
     noise: Mapping[str, Any],
     target_per_hour: float,
     t_end: float,

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, Literal, Protocol, get_args
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -18,9 +18,14 @@ from ..exceptions import InvalidOptionError
 from ..simulate import Simulator
 from .gain import residual_dc_gain, residual_slices
 
-__all__ = ["Cusum", "Detector", "NormalizedThreshold", "WindowChi2", "make_detector"]
+__all__ = ["TESTS", "Cusum", "Detector", "NormalizedThreshold", "TestKind", "WindowChi2",
+           "make_detector"]
 
 FloatArray = NDArray[np.float64]
+#: The local tests :func:`make_detector` builds.
+TestKind = Literal["normalized", "chi2", "cusum"]
+#: The values of :data:`TestKind`.
+TESTS: tuple[TestKind, ...] = get_args(TestKind)
 
 
 class Detector(Protocol):
@@ -190,7 +195,7 @@ class Cusum:
         return step
 
 
-def make_detector(test: str, sim: Simulator, *, attack: Attack | None = None,
+def make_detector(test: TestKind, sim: Simulator, *, attack: Attack | None = None,
                   noise_residual: FloatArray | None = None, threshold: float = 0.95,
                   window: int = 20, drift: float | None = None) -> Detector:
     """Build a test by name: ``normalized`` (needs ``attack`` for ``gamma``), ``chi2`` or

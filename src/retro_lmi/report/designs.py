@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -28,6 +28,9 @@ from .cost import (
 from .options import BRUTE_UP_TO, DESIGN_FAILURES, STATUS_KINDS, ReportOptions
 from .results import DesignRow
 from .text import count_text, error_text, fmt_subset
+
+if TYPE_CHECKING:  # pragma: no cover - the annotation only
+    from ..verify import VerifyMethod
 
 __all__ = ["designs_section"]
 
@@ -65,7 +68,7 @@ def _row_from_verification(row: DesignRow, ver: Any, key: str) -> None:
         row.notes.append("smallest unstable sub-network " + fmt_subset(r.smallest_unstable))
 
 
-def _verify_row(network: Network, row: DesignRow, key: str, method: str,
+def _verify_row(network: Network, row: DesignRow, key: str, method: VerifyMethod,
                 cost: FamilyCost, budget: float) -> Any:
     """Verify ``row.gains`` as ``key`` (zero / conventional (eq. 2) / retrofit), or mark
     the row skipped when the predicted time exceeds ``budget``."""
@@ -79,7 +82,7 @@ def _verify_row(network: Network, row: DesignRow, key: str, method: str,
                                    + ("" if cost.complete else "+") + " sub-networks",
                                    predicted, budget, cost.complete)
         return None
-    ver = verify_gains(network, row.gains, designs=(key,), method=method)  # type: ignore[arg-type]
+    ver = verify_gains(network, row.gains, designs=(key,), method=method)
     _row_from_verification(row, ver, key)
     return ver
 
@@ -168,7 +171,7 @@ def designs_section(network: Network, gains: Mapping[str, ArrayLike] | None,
                           n_riccati=0, notes=["gains read from the gains file"])
     rows.append(retro)
 
-    method = "brute" if N <= BRUTE_UP_TO else "exact"
+    method: VerifyMethod = "brute" if N <= BRUTE_UP_TO else "exact"
     cost = family_cost(network, method, options.budget_s)
     notes: list[str] = []
     ill_posed: list[list[str]] = []

@@ -11,6 +11,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..resilience import Assumption1Report
+from ..simulate import DesignName
 from .options import STATUS_KINDS, ReportOptions
 from .text import count_text, finite_or_none
 
@@ -54,7 +55,7 @@ class DesignRow:
         ``{id: H_i}`` (not rendered).
     """
 
-    name: str
+    name: DesignName
     label: str
     status: str = "skipped"
     message: str = "not evaluated"

@@ -46,13 +46,15 @@ from .joint import SPARSE_DENSITY as SPARSE_DENSITY
 from .results import SimulationResult, column_names, subsystem_slices
 from .simulator import Simulator, simulate
 from .simulator import _merge_times as _merge_times
+from .size import DESIGN_NAMES, DesignName, TrajectorySize, trajectory_size
 from .size import MIN_DT as MIN_DT
 from .size import OBSERVER_KIND as OBSERVER_KIND
 from .size import ROW_BLOCK as ROW_BLOCK
-from .size import TrajectorySize, trajectory_size
 
 __all__ = [
+    "DESIGN_NAMES",
     "MAX_TRAJECTORY_BYTES",
+    "DesignName",
     "Event",
     "SimulationResult",
     "Simulator",

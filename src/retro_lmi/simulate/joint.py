@@ -17,7 +17,7 @@ import numpy as np
 import scipy.linalg as sla
 from numpy.typing import NDArray
 
-from ..observers.realize import observer
+from ..observers.realize import Kind, observer
 from ..system import Network
 
 __all__ = ["DROP_TOL", "SPARSE_DENSITY", "JointMatrices", "discretise", "flush_subnormal",
@@ -47,7 +47,7 @@ def _topology_network(network: Network, connected: frozenset[str]) -> Network:
 
 
 def joint_matrices(network: Network, connected: frozenset[str],
-                   gains: Mapping[str, FloatArray], kind: str) -> JointMatrices:
+                   gains: Mapping[str, FloatArray], kind: Kind) -> JointMatrices:
     """The joint plant + observer matrices with the subsystems ``connected`` coupled
     (the others run as islands).
 
@@ -72,7 +72,7 @@ def joint_matrices(network: Network, connected: frozenset[str],
     phi_inv = np.linalg.inv(sub.phi) if sub.phi.size else np.zeros((0, 0))
     Lw = sub.L @ sub.M @ phi_inv          # a_w -> x'
     Ew = sub.E @ sub.M @ phi_inv          # a_w -> y
-    obs = observer(net, gains, kind=kind)  # type: ignore[arg-type]
+    obs = observer(net, gains, kind=kind)
     Ao, Bo, Co, Do = obs.A, obs.B, obs.C, obs.D
     d = network.dims
     n, l_, q, m = d["n"], d["l"], d["q"], d["m"]

@@ -20,7 +20,7 @@ from ..system import Network
 from .events import Event
 from .joint import JointMatrices, discretise, flush_subnormal, joint_matrices, stepper
 from .results import SimulationResult, column_names, subsystem_slices
-from .size import MIN_DT, OBSERVER_KIND, ROW_BLOCK, TrajectorySize, trajectory_size
+from .size import MIN_DT, OBSERVER_KIND, ROW_BLOCK, DesignName, TrajectorySize, trajectory_size
 
 __all__ = ["Simulator", "simulate"]
 
@@ -77,7 +77,7 @@ class Simulator:
     """
 
     def __init__(self, network: Network, gains: Mapping[str, ArrayLike] | None = None, *,
-                 design: str = "retrofit", dt: float = 0.01) -> None:
+                 design: DesignName = "retrofit", dt: float = 0.01) -> None:
         if design not in OBSERVER_KIND:
             raise InvalidOptionError(f"design {design!r}: use {', '.join(OBSERVER_KIND)}")
         if not (isinstance(dt, int | float) and math.isfinite(dt) and dt > 0):
@@ -473,7 +473,7 @@ class Simulator:
 
 
 def simulate(network: Network, gains: Mapping[str, ArrayLike] | None, t_end: float, *,
-             design: str = "retrofit", dt: float = 0.01, **kw: Any) -> SimulationResult:
+             design: DesignName = "retrofit", dt: float = 0.01, **kw: Any) -> SimulationResult:
     """One-call simulation: ``Simulator(network, gains, design=design, dt=dt).run(...)``.
 
     Examples

@@ -5,13 +5,17 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any, Literal, get_args
 
 from ..attacks import Attack
 from ..system import Network
 from .events import Event
 
-__all__ = ["MIN_DT", "OBSERVER_KIND", "ROW_BLOCK", "TrajectorySize", "trajectory_size"]
+if TYPE_CHECKING:  # pragma: no cover - the annotation only
+    from ..observers.realize import Kind
+
+__all__ = ["DESIGN_NAMES", "MIN_DT", "OBSERVER_KIND", "ROW_BLOCK", "DesignName", "TrajectorySize",
+           "trajectory_size"]
 
 #: The smallest step (s): event and attack times are matched to ``TIME_TOL`` (1e-9 s),
 #: so a step must be much longer than that.
@@ -19,8 +23,14 @@ MIN_DT = 1e-7   # 100 TIME_TOL
 #: Rows per block when per-step arrays are formed from the stored states (bounds the
 #: temporaries of a long run to a few MB).
 ROW_BLOCK = 8192
-OBSERVER_KIND = {"retrofit": "retrofit", "zero": "eq2", "conventional": "eq2",
-                 "naive": "eq2", "eq2": "eq2"}
+#: The observer a run simulates: ``zero`` (eq. 2 with ``H_i = 0``), ``conventional``,
+#: ``naive`` and ``eq2`` (eq. 2 with the gains), ``retrofit`` (eq. 6).
+DesignName = Literal["retrofit", "zero", "conventional", "naive", "eq2"]
+#: The values of :data:`DesignName`.
+DESIGN_NAMES: tuple[DesignName, ...] = get_args(DesignName)
+#: The realisation (:func:`retro_lmi.observers.realize.observer` ``kind``) of each.
+OBSERVER_KIND: dict[DesignName, Kind] = {"retrofit": "retrofit", "zero": "eq2",
+                                         "conventional": "eq2", "naive": "eq2", "eq2": "eq2"}
 
 
 
@@ -82,7 +92,7 @@ def trajectory_size(network: Network, t_end: float, dt: float, *, design: str = 
     """
     d = network.dims
     n, l_, q, m = d["n"], d["l"], d["q"], d["m"]
-    no = n * (2 if OBSERVER_KIND.get(design) == "retrofit" else 1)
+    no = n * (2 if design == "retrofit" else 1)   # the eq. 6 compensator states
     steps = int(math.floor(t_end / dt + 1e-9)) + 2
     steps += len(events) + sum(len(a.breakpoints()) for a in attacks)
     noise = noise or {}

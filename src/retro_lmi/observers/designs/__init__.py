@@ -85,12 +85,14 @@ from ..local import local_gains as local_gains
 from ..regions import Region as Region
 from .base import DESIGNS as DESIGNS
 from .base import Design as Design
+from .base import DesignMethod as DesignMethod
 from .base import LocalMethod as LocalMethod
 from .block_lmi import DEFAULT_LMI_MAX_GAIN as DEFAULT_LMI_MAX_GAIN
 from .block_lmi import MAX_DECAY_BRACKET as MAX_DECAY_BRACKET
 from .conventional import conventional_design as conventional_design
 from .naive import NAIVE_BYTES_PER_COEFFICIENT as NAIVE_BYTES_PER_COEFFICIENT
 from .naive import NAIVE_MAX_SUBSYSTEMS as NAIVE_MAX_SUBSYSTEMS
+from .naive import NAIVE_SUBSETS as NAIVE_SUBSETS
 from .naive import naive_design as naive_design
 from .naive import naive_memory_estimate as naive_memory_estimate
 from .retrofit import retrofit_design as retrofit_design
@@ -100,6 +102,7 @@ from .zero import zero_design as zero_design
 __all__ = [
     "DESIGNS",
     "Design",
+    "DesignMethod",
     "conventional_design",
     "design",
     "naive_design",
@@ -109,7 +112,7 @@ __all__ = [
 ]
 
 
-def design(network: Network, name: str, /, **options: Any) -> Design:
+def design(network: Network, name: DesignMethod, /, **options: Any) -> Design:
     """Run one of the four designs by name (``zero``, ``conventional``, ``naive``,
     ``retrofit``) with its keyword options.
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal, get_args
 
 import numpy as np
 
@@ -12,9 +12,12 @@ from ...results import ResultMixin
 from ..gain import FloatArray, LocalGain
 from ..local import LocalMethod
 
-__all__ = ["DESIGNS", "Design", "LocalMethod"]
+__all__ = ["DESIGNS", "Design", "DesignMethod", "LocalMethod"]
 
-DESIGNS = ("zero", "conventional", "naive", "retrofit")
+#: The four observer designs.
+DesignMethod = Literal["zero", "conventional", "naive", "retrofit"]
+#: The values of :data:`DesignMethod`.
+DESIGNS: tuple[DesignMethod, ...] = get_args(DesignMethod)
 
 
 @dataclass(repr=False)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 import os
 import time
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 import numpy as np
 
@@ -29,8 +29,14 @@ from .subnetworks import (
     _verify_error_stability,
 )
 
-__all__ = ["NAIVE_BYTES_PER_COEFFICIENT", "NAIVE_MAX_SUBSYSTEMS", "naive_design",
-           "naive_memory_estimate"]
+__all__ = ["NAIVE_BYTES_PER_COEFFICIENT", "NAIVE_MAX_SUBSYSTEMS", "NAIVE_SUBSETS", "NaiveSubsets",
+           "naive_design", "naive_memory_estimate"]
+
+#: The sub-networks of the naive design's LMIs: all ``2^N - 1``, the strongly
+#: connected ones, or the full network only.
+NaiveSubsets = Literal["all", "strongly_connected", "full"]
+#: The values of :data:`NaiveSubsets`.
+NAIVE_SUBSETS: tuple[NaiveSubsets, ...] = get_args(NaiveSubsets)
 
 #: The naive design refuses networks with more subsystems than this (2^N - 1 LMIs).
 NAIVE_MAX_SUBSYSTEMS = 12
@@ -131,7 +137,7 @@ def naive_design(
     network: Network,
     *,
     decay: float | None = None,
-    subsets: Literal["all", "strongly_connected", "full"] = "all",
+    subsets: NaiveSubsets = "all",
     max_subsystems: int = NAIVE_MAX_SUBSYSTEMS,
     max_memory: float | None = None,
     eps: float = DEFAULT_EPS,
