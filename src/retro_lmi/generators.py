@@ -18,11 +18,16 @@ from .system import Network, Subsystem
 
 __all__ = [
     "bundled_example_networks",
+    "dense_network",
     "fragile_triangle",
+    "hard_cluster",
     "ill_posed_triangle",
+    "plant_clusters",
+    "plant_unstable_pair",
     "radial_feeder",
     "random_network",
     "random_stable_matrix",
+    "random_tree_network",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -246,3 +251,346 @@ def bundled_example_networks() -> dict[str, Network]:
         "illposed3": ill_posed_triangle(),
         "algebraic_ring3": _algebraic_ring(),
     }
+
+
+
+# ------------------------------------------------------- networks with known truth (issue 13)
+def _unit(sid: str, order: int, g: np.random.Generator) -> Subsystem:
+    """A unit ``T (-d I + K) T^{-1}`` (``d`` in [1, 1.5], ``K`` skew) with ``L = T l``,
+    ``W = w T^{-1}`` (``l``, ``w`` unit vectors): in the coordinates ``T^{-1} x`` its
+    symmetric part is ``<= -I`` and its coupling ports have norm 1."""
+    d = g.uniform(1.0, 1.5)
+    r = g.standard_normal((order, order))
+    a0 = -d * np.eye(order) + 0.75 * (r - r.T)
+    q, _ = np.linalg.qr(g.standard_normal((order, order)))
+    t = q * g.uniform(0.7, 1.4, order)
+    ti = np.linalg.inv(t)
+    ell = g.standard_normal((order, 1))
+    w = g.standard_normal((1, order))
+    return Subsystem(sid, t @ a0 @ ti, t @ (ell / np.linalg.norm(ell)),
+                     (w / np.linalg.norm(w)) @ ti, g.standard_normal((1, order)),
+                     B=g.standard_normal((order, 1)))
+
+
+def _prufer_tree(N: int, g: np.random.Generator) -> list[tuple[int, int]]:
+    if N < 2:
+        return []
+    t = nx.from_prufer_sequence([int(x) for x in g.integers(0, N, N - 2)])
+    return [(int(i), int(j)) for i, j in t.edges()]
+
+
+def random_tree_network(N: int, *, order: int = 2, coupling: float = 0.8,
+                        seed: int | None = None, name: str | None = None) -> Network:
+    """A random labelled tree (uniform, from a Pruefer sequence) of two-way coupled units.
+
+    Unit ``i`` is ``A_i = T_i (-d_i I + K_i) T_i^{-1}`` (``d_i`` in [1, 1.5], ``K_i``
+    skew), ``L_i = T_i l_i``, ``W_i = w_i T_i^{-1}`` with unit vectors ``l_i, w_i``; an
+    edge ``{i, j}`` has ``M_ij = +-u coupling / sqrt(deg_i deg_j)``, ``u`` in [0.5, 1].
+    In the coordinates ``T^{-1} x`` the coupling part ``E`` of ``A_cl`` has
+    ``||E|| <= coupling * ||D^{-1/2} Adj D^{-1/2}|| = coupling``, so for
+    ``coupling < 1`` (default 0.8) the symmetric part of every ``A_cl(I)`` is
+    ``<= -(1 - coupling) I``: Assumption 1 holds, every sub-network has abscissa
+    ``<= -(1 - coupling)``, and ``P = blkdiag(T_i^{-T} T_i^{-1})`` is a block-diagonal
+    Lyapunov certificate.
+
+    Parameters
+    ----------
+    N : int
+        Number of subsystems (ids ``s1 .. sN``).
+    order : int
+        States per subsystem.
+    coupling : float
+        Coupling scale (``< 1``: certified as above).
+    seed : int, optional
+    name : str, optional
+
+    Returns
+    -------
+    Network
+
+    Examples
+    --------
+    >>> net = random_tree_network(6, seed=1)
+    >>> net.N, net.graph.number_of_edges(), net.is_symmetric
+    (6, 10, True)
+    """
+    if N < 1 or order < 1:
+        raise ValueError(f"N == {N}, order == {order}: both must be >= 1")
+    g = np.random.default_rng(seed)
+    edges = _prufer_tree(N, g)
+    subs = [_unit(f"s{k + 1}", order, g) for k in range(N)]
+    deg = np.zeros(N)
+    for i, j in edges:
+        deg[i] += 1
+        deg[j] += 1
+    cpl = {}
+    for i, j in edges:
+        for a, b in ((i, j), (j, i)):
+            u = g.choice([-1.0, 1.0]) * g.uniform(0.5, 1.0)
+            cpl[(f"s{a + 1}", f"s{b + 1}")] = [[u * coupling / np.sqrt(deg[a] * deg[b])]]
+    return Network(tuple(subs), cpl, name=name or f"random tree N={N}")
+
+
+def dense_network(N: int, *, order: int = 1, coupling: float = 0.8, unstable_pair: bool = False,
+                  seed: int | None = None, name: str | None = None) -> Network:
+    """A complete coupling graph of ``N`` units (scalar by default).
+
+    Units as in :func:`random_tree_network`; ``M_ij = coupling * u_ij / (N - 1)`` with
+    ``u_ij`` uniform in [-1, 1], so ``||E|| <= coupling`` and for ``coupling < 1``
+    Assumption 1 holds (every abscissa ``<= -(1 - coupling)``, block-diagonal Lyapunov
+    certificate). With ``unstable_pair`` one pair is made unstable by
+    :func:`plant_unstable_pair` (its ids are in the name); then Assumption 1 fails and
+    every smallest unstable sub-network has two members.
+
+    Parameters
+    ----------
+    N : int
+    order : int
+    coupling : float
+    unstable_pair : bool
+    seed : int, optional
+    name : str, optional
+
+    Returns
+    -------
+    Network
+
+    Examples
+    --------
+    >>> net = dense_network(5, seed=0)
+    >>> net.graph.number_of_edges()
+    20
+    """
+    if N < 1 or order < 1:
+        raise ValueError(f"N == {N}, order == {order}: both must be >= 1")
+    g = np.random.default_rng(seed)
+    subs = [_unit(f"s{k + 1}", order, g) for k in range(N)]
+    cpl = {(f"s{i + 1}", f"s{j + 1}"): [[coupling * g.uniform(-1.0, 1.0) / (N - 1)]]
+           for i in range(N) for j in range(N) if i != j}
+    net = Network(tuple(subs), cpl, name=name or f"complete graph N={N}")
+    if unstable_pair:
+        net, pair = plant_unstable_pair(net, rng=g)
+        net = Network(net.subsystems, net.couplings,
+                      name=f"{net.name} (unstable pair {pair[0]}, {pair[1]})")
+    return net
+
+
+# One hard cluster: found by a seeded random search (numpy seed 169, coupling scale 3,
+# rounded to 3 decimals); A_i = [[-a, w], [-w, -a]], L_i, W_i as listed, M_ij scalars.
+_HARD2_A = [(0.898, 1.341), (0.599, 1.891), (0.692, 1.628)]
+_HARD2_L = [(-0.198, 0.334), (1.081, 0.625), (0.034, 0.315)]
+_HARD2_W = [(0.497, -0.651), (0.462, -0.545), (-0.684, 0.823)]
+_HARD2_M = [[0.0, -5.346, 3.794], [1.362, 0.0, 3.897], [2.658, -5.306, 0.0]]
+# Scalar version (seed 73, coupling scale 2): A_i = a_i, L_i = W_i = 1.
+_HARD1_A = [-0.82, -0.381, -0.425]
+_HARD1_M = [[0.0, 3.614, -1.52], [-3.591, 0.0, 0.433], [0.691, -2.191, 0.0]]
+
+
+def hard_cluster(*, order: int = 2, prefix: str = "h", seed: int | None = None) -> Network:
+    """Three strongly coupled units: every sub-network stable, no block-diagonal certificate.
+
+    Every one of the 7 subsets is stable (order 2: worst abscissa -0.2311 on the full
+    cluster, the pairs -0.2352, -0.5939, -0.2430, the units -0.898, -0.599, -0.692;
+    order 1: worst -0.2329), yet no ``P = blkdiag(P_i) > 0`` has
+    ``A_cl^T P + P A_cl < 0``. The base data were found by a seeded random search
+    (numpy seeds 169 and 73) and verified as follows: the abscissas by
+    ``numpy.linalg.eigvals`` of the 7 principal block submatrices; the non-existence
+    by a dual (Farkas) witness ``Y >= 0``, ``tr Y = 1``, whose diagonal blocks of
+    ``A_cl Y + Y A_cl^T`` are all ``>= t I`` with ``t = 0.0556`` (order 2; 0.0262 for
+    order 1; CLARABEL, re-checked with ``eigvalsh``): then
+    ``tr((A^T P + P A) Y) = sum_i tr(P_i (A Y + Y A^T)_ii) > 0`` for every such ``P``.
+    :func:`~retro_lmi.resilience.lyapunov_certificate` fails on it.
+
+    ``seed`` applies a random state similarity ``T_i`` (singular values in [0.5, 2])
+    to each unit; ``order > 2`` adds ``order - 2`` decoupled stable states to each unit
+    before it. Neither changes a spectrum, a transfer function or the existence of a
+    block-diagonal certificate (``P_i -> T_i^T P_i T_i``; the principal block of a
+    certificate on the original states would certify the base), so the abscissas above
+    hold for every seed and order >= 2 (a seed's witness is ``T Y T^T``: ``t`` changes
+    but stays ``> 0``; tests/test_generators_search.py re-checks all of this).
+
+    Parameters
+    ----------
+    order : int
+        States per unit (1 or more).
+    prefix : str
+        Ids are ``prefix + "1"`` .. ``prefix + "3"``.
+    seed : int, optional
+        None: the base data unchanged.
+
+    Returns
+    -------
+    Network
+
+    Examples
+    --------
+    >>> net = hard_cluster()
+    >>> net.ids, round(net.subnetwork().spectral_abscissa(), 4)
+    (('h1', 'h2', 'h3'), -0.2311)
+    """
+    if order < 1:
+        raise ValueError(f"order == {order}, must be >= 1")
+    g = None if seed is None else np.random.default_rng(seed)
+    subs = []
+    for k in range(3):
+        if order == 1:
+            a, ell, w = np.array([[_HARD1_A[k]]]), np.ones((1, 1)), np.ones((1, 1))
+        else:
+            x, y = _HARD2_A[k]
+            a = np.zeros((order, order))
+            a[:2, :2] = [[-x, y], [-y, -x]]
+            for e in range(2, order):
+                a[e, e] = -1.0
+            ell = np.zeros((order, 1))
+            ell[:2, 0] = _HARD2_L[k]
+            w = np.zeros((1, order))
+            w[0, :2] = _HARD2_W[k]
+        c, b = np.ones((1, order)), np.ones((order, 1))
+        if g is not None:
+            q, _ = np.linalg.qr(g.standard_normal((order, order)))
+            t = q * np.exp(g.uniform(np.log(0.5), np.log(2.0), order))
+            ti = np.linalg.inv(t)
+            a, ell, w, c, b = t @ a @ ti, t @ ell, w @ ti, c @ ti, t @ b
+        subs.append(Subsystem(f"{prefix}{k + 1}", a, ell, w, c, B=b))
+    mm = _HARD1_M if order == 1 else _HARD2_M
+    cpl = {(f"{prefix}{i + 1}", f"{prefix}{j + 1}"): [[mm[i][j]]]
+           for i in range(3) for j in range(3) if i != j}
+    return Network(tuple(subs), cpl, name=f"hard cluster {prefix}")
+
+
+def plant_clusters(tree: Network, k: int, *, one_way: bool = True, gain: float | None = None,
+                   order: int = 2, seed: int | None = None) -> Network:
+    """Attach ``k`` hard clusters (:func:`hard_cluster`, ids ``c<m>_1 .. c<m>_3``) to ``tree``.
+
+    Cluster ``m`` is linked through one random unit to a distinct random subsystem
+    ``t`` of ``tree`` (first input/output channel). ``one_way``: only ``t`` hears
+    the cluster (``M_tu = gain``, default 0.5), so every sub-network's matrix is block
+    triangular and Assumption 1 holds iff it holds on ``tree`` and on each cluster (it
+    does on the clusters). Two-way (``M_tu = M_ut = gain``, default 0.1): for a
+    :func:`random_tree_network` with coupling ``c < 1`` the loop through the links has
+    gain ``<= gain^2 * H / (1 - c)``, ``H`` the largest H-infinity norm of a cluster
+    unit's transfer within a cluster subset (about 2.07 for order 2), so Assumption 1
+    holds when this is ``< 1`` (small gain; 0.104 by default).
+
+    Parameters
+    ----------
+    tree : Network
+        Needs at least ``k`` subsystems.
+    k : int
+        Number of clusters.
+    one_way : bool
+    gain : float, optional
+    order : int
+        Order of the cluster units.
+    seed : int, optional
+
+    Returns
+    -------
+    Network
+        ``tree``'s subsystems first, then the clusters'.
+
+    Examples
+    --------
+    >>> net = plant_clusters(random_tree_network(10, seed=0), 2, seed=0)
+    >>> net.N, net.ids[-1]
+    (16, 'c2_3')
+    """
+    if not 0 <= k <= tree.N:
+        raise ValueError(f"k == {k}: must be in 0 .. {tree.N}")
+    g = np.random.default_rng(seed)
+    gain = (0.5 if one_way else 0.1) if gain is None else gain
+    subs = list(tree.subsystems)
+    cpl: dict[tuple[str, str], FloatArray] = dict(tree.couplings)
+    hosts = g.choice(tree.N, size=k, replace=False)
+    for m in range(k):
+        h = hard_cluster(order=order, prefix=f"c{m + 1}_", seed=int(g.integers(2**31)))
+        subs.extend(h.subsystems)
+        cpl.update(h.couplings)
+        t, u = tree.subsystems[int(hosts[m])], h.subsystems[int(g.integers(3))]
+        cpl[(t.id, u.id)] = _channel(cpl.get((t.id, u.id)), t.p, u.q, gain)
+        if not one_way:
+            cpl[(u.id, t.id)] = _channel(cpl.get((u.id, t.id)), u.p, t.q, gain)
+    kind = "one way" if one_way else "two-way"
+    return Network(tuple(subs), cpl, name=f"{tree.name} + {k} hard clusters ({kind})")
+
+
+def _channel(old: FloatArray | None, p: int, q: int, value: float) -> FloatArray:
+    m = np.zeros((p, q)) if old is None else np.array(old, dtype=float)
+    m[0, 0] = value
+    return m
+
+
+def _peel_rank(network: Network) -> list[int]:
+    """The round in which repeated leaf removal takes each position (highest: the centre)."""
+    und = network.graph.to_undirected()
+    und.remove_edges_from(nx.selfloop_edges(und))
+    rank = [0] * network.N
+    rnd = 0
+    while und.number_of_nodes():
+        leaves = [v for v in und if und.degree(v) <= 1] or list(und)
+        for v in leaves:
+            rank[v] = rnd
+        und.remove_nodes_from(leaves)
+        rnd += 1
+    return rank
+
+
+def plant_unstable_pair(network: Network, pair: tuple[str, str] | None = None, *,
+                        strength: float = 2.0, rng: np.random.Generator | None = None,
+                        seed: int | None = None) -> tuple[Network, tuple[str, str]]:
+    """Make the pair ``{i, j}`` unstable, keeping every subsystem's own matrices.
+
+    The couplings between ``i`` and ``j`` are replaced by
+    ``M_ij = g e1 e1^T``, ``M_ji = sigma g e1 e1^T`` with
+    ``sigma = sign(G_i(0) G_j(0))``, ``g = strength / sqrt(|G_i(0) G_j(0)|)``,
+    ``G_i(s) = W_i (sI - A_i)^{-1} L_i`` (first channel). The pair's characteristic
+    function ``1 - sigma g^2 G_i(s) G_j(s)`` is ``1 - strength^2 < 0`` at ``s = 0`` and
+    tends to 1 as ``s -> +inf``: a real positive eigenvalue (``strength > 1``). Every
+    singleton is unchanged (stable if it was) and so is every subset without both.
+
+    Parameters
+    ----------
+    network : Network
+    pair : (id, id), optional
+        Default: "deep inside": the subsystem taken last by repeated leaf removal (a
+        tree's centre) and its neighbour taken last (a random pair on a graph whose
+        peeling is one round, e.g. a complete graph).
+    strength : float
+        ``> 1``.
+    rng, seed
+        Randomness for the default pair of a complete graph.
+
+    Returns
+    -------
+    (Network, (id, id))
+
+    Examples
+    --------
+    >>> net, pair = plant_unstable_pair(random_tree_network(7, seed=2))
+    >>> bool(net.subnetwork(pair).spectral_abscissa() > 0)
+    True
+    """
+    if not strength > 1:
+        raise ValueError(f"strength == {strength}, must be > 1")
+    if pair is None:
+        rank = _peel_rank(network)
+        if max(rank) == 0:
+            a, b = (int(x) for x in _rng(rng, seed).choice(network.N, size=2, replace=False))
+        else:
+            a = max(range(network.N), key=lambda v: (rank[v], -v))
+            und = network.graph.to_undirected()
+            nbs = [v for v in und.neighbors(a) if v != a]
+            if not nbs:
+                raise ValueError(f"subsystem {network.ids[a]!r} has no neighbour")
+            b = max(nbs, key=lambda v: (rank[v], -v))
+        pair = (network.ids[a], network.ids[b])
+    i, j = network[pair[0]], network[pair[1]]
+    gi = float((i.W @ np.linalg.solve(-i.A, i.L))[0, 0])
+    gj = float((j.W @ np.linalg.solve(-j.A, j.L))[0, 0])
+    if abs(gi * gj) < 1e-12:
+        raise ValueError(f"pair {pair}: G_i(0) G_j(0) == {gi * gj:.3g}, cannot destabilise")
+    gain = strength / np.sqrt(abs(gi * gj))
+    cpl = dict(network.couplings)
+    cpl[(i.id, j.id)] = _channel(np.zeros((i.p, j.q)), i.p, j.q, gain)
+    cpl[(j.id, i.id)] = _channel(np.zeros((j.p, i.q)), j.p, i.q, float(np.sign(gi * gj)) * gain)
+    return Network(network.subsystems, cpl, name=network.name), (pair[0], pair[1])
