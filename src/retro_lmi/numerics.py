@@ -145,6 +145,31 @@ STABLE, UNDECIDED, UNSTABLE = 1, 0, -1
 HOLDS, FAILS, UNDECIDED_TEXT = "holds", "fails", "undecided"
 VERDICTS = (HOLDS, FAILS, UNDECIDED_TEXT)
 
+# --- search (issue 13): caps and thresholds of the certificate-guided search
+#: A strongly connected component with at most this many strongly connected subsets is
+#: decided by exact enumeration (no certificate).
+SEARCH_EXACT_SUBSETS = 4096
+#: Local hardness test: neighbourhoods of at most this many subsystems (a larger
+#: closed neighbourhood keeps the subsystem and its strongest neighbours).
+SEARCH_LOCAL_SIZE = 6
+#: Largest hard cluster handed to the pattern certificate (2^size patterns each).
+SEARCH_MAX_CLUSTER = 8
+#: A branch-and-bound node (F, S) is enumerated exactly when ``|S \ F|`` is at most this.
+SEARCH_NODE_FREE = 10
+#: A witness is minimised by enumerating its strongly connected subsets when it has at
+#: most this many members.
+SEARCH_WITNESS_SIZE = 18
+#: "Smallest unstable proved": at most this many strongly connected subsets of the
+#: smaller sizes are enumerated over the whole network.
+SEARCH_SMALLEST_CAP = 200_000
+#: Steps of greedy growth of a near-unstable set (best candidate / witness hunt).
+SEARCH_GROW_STEPS = 8
+#: Default bisection steps on the decay rate for the certified margin.
+SEARCH_MARGIN_STEPS = 6
+#: Seconds between two checkpoint writes of the search.
+SEARCH_CHECKPOINT_SECONDS = 2.0
+# --- end search
+
 
 def singular_rtol(q: int) -> float:
     """Threshold on ``sigma_min / sigma_max`` below which a ``q x q`` matrix is

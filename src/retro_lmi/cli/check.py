@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, cast
 
 import typer
 
@@ -34,7 +34,8 @@ from .common import (
 def check(
     system: SystemArg = None,
     example: ExampleOpt = None,
-    method: Annotated[str, typer.Option(help="auto | exact | brute | certificate")] = "auto",
+    method: Annotated[str, typer.Option(help="auto | exact | brute | certificate | "
+                                           "search")] = "auto",
     jobs: Annotated[int, typer.Option(help="Worker processes (>= 1).")] = 1,
     margin: Annotated[float, typer.Option(help="Stable means spectral abscissa "
                                           "< -margin (>= 0).")] = DEFAULT_MARGIN,
@@ -59,12 +60,13 @@ def check(
 ) -> None:
     """Check Assumption 1: every sub-network is well-posed and stable.
 
-    Exit status 0 holds, 1 fails, 3 undecided (with the reason and what to try).
+    Exit status 0 holds, 1 fails, 2 bad input, 3 undecided (with the reason and what
+    to try). ``--method search``: the certificate-guided search for large networks.
     """
-    from ..resilience import check_assumption1
+    from ..resilience import METHODS, Method, check_assumption1
 
-    if method not in ("auto", "exact", "brute", "certificate"):
-        _fail(f"--method {method!r}: use auto, exact, brute or certificate")
+    if method not in METHODS:
+        _fail(f"--method {method!r}: use auto, exact, brute, certificate or search")
     if not (math.isfinite(margin) and margin >= 0):
         _fail(f"--margin {margin}: must be a finite number >= 0")
     _positive(budget, "--budget")
@@ -84,7 +86,7 @@ def check(
 
         _check_brute_size(net, check_brute_force, "max_subsystems")
     with _progress(not quiet, "checking sub-networks") as prog:
-        report = check_assumption1(net, method=method, jobs=jobs,  # type: ignore[arg-type]
+        report = check_assumption1(net, method=cast(Method, method), jobs=jobs,
                                    margin=margin, progress=prog, backend=backend,
                                    scheduler=scheduler, checkpoint=checkpoint,
                                    first_failure=first_failure, budget=budget,
@@ -106,7 +108,8 @@ def check(
             if report.undecided_subset:
                 typer.echo(f"  undecided at:      {_fmt_subset(report.undecided_subset)}")
         typer.echo(f"  method:            {report.method} ({report.seconds:.3g} s)"
-                   + (f", decided by {report.decided_by}" if report.decided_by else ""))
+                   + (f", decided by {report.decided_by_text}" if report.decided_by
+                      else ""))
         typer.echo(f"  sub-networks:      {report.subsets_checked:,} checked of "
                    f"{report.subsets_total:,}")
         kind = "upper bound" if report.worst_is_bound else "at " + _fmt_subset(
@@ -122,6 +125,24 @@ def check(
                        f"({report.n_unstable:,} unstable sub-networks checked)")
         if report.n_undecided:
             typer.echo(f"  undecided:         {report.n_undecided:,} sub-networks")
+        if report.certified_margin is not None:
+            typer.echo(f"  certified margin:  {_fmt_num(report.certified_margin)} (every "
+                       "sub-network has abscissa <= -margin)")
+        if report.components is not None:
+            typer.echo(f"  components:        {report.components:,} strongly connected")
+        if report.witness is not None:
+            w = report.witness
+            typer.echo(f"  witness:           {_fmt_subset(w['subsystems'])} (abscissa "
+                       f"{_fmt_num(w['abscissa'] if w['abscissa'] is not None else math.nan)}"
+                       f"; {'minimal' if w['minimal'] else 'not proved minimal'}"
+                       f"{', smallest proved' if w['smallest_proved'] else ''})")
+        for part in report.open_parts:
+            typer.echo(f"  open part:         {len(part['subsystems'])} subsystems "
+                       f"({part['reason']})")
+        if report.best_candidate is not None:
+            b = report.best_candidate
+            typer.echo(f"  best candidate:    {_fmt_subset(b['subsystems'])} (abscissa "
+                       f"{_fmt_num(b['abscissa'] if b['abscissa'] is not None else math.nan)})")
         for note in report.notes:
             typer.echo(f"  note: {note}")
     raise typer.Exit(EXIT_OF_VERDICT[verdict])

@@ -34,8 +34,13 @@ Layout
     :mod:`~retro_lmi.resilience.summary` (the mergeable subset summary, also used by
     :mod:`retro_lmi.verify`), :mod:`~retro_lmi.resilience.runner` (chunks, checkpoints,
     budgets, progress), :mod:`~retro_lmi.resilience.routes` (exact, brute force,
-    ``auto``) and :mod:`~retro_lmi.resilience.certificates` (Lyapunov, dissipativity;
-    their LMI building blocks are in :mod:`retro_lmi.lmi`). Importing this package
+    ``auto``), :mod:`~retro_lmi.resilience.certificates` (Lyapunov, dissipativity;
+    their LMI building blocks are in :mod:`retro_lmi.lmi`), and the search route for
+    large networks: :mod:`~retro_lmi.resilience.search` (parts, branch and bound),
+    :mod:`~retro_lmi.resilience.witness` (sets, minimal witnesses),
+    :mod:`~retro_lmi.resilience.bounds` (certificates with a decay rate),
+    :mod:`~retro_lmi.resilience.search_state` (checkpoint) and
+    :mod:`~retro_lmi.resilience.search_report`. Importing this package
     loads no solver: cvxpy is imported only when a certificate is solved.
 """
 
@@ -52,6 +57,7 @@ from .routes import AUTO_EXACT_FIRST_S as AUTO_EXACT_FIRST_S
 from .routes import AUTO_MAX_SUBSETS as AUTO_MAX_SUBSETS
 from .routes import BRUTE_CHUNK as BRUTE_CHUNK
 from .routes import EXACT_CHUNK as EXACT_CHUNK
+from .routes import METHODS as METHODS
 from .routes import SECONDS_PER_SUBSET as SECONDS_PER_SUBSET
 from .routes import SECONDS_PER_UNIT_FLOOR as SECONDS_PER_UNIT_FLOOR
 from .routes import Method as Method
@@ -60,12 +66,15 @@ from .routes import check_brute_force as check_brute_force
 from .routes import check_exact as check_exact
 from .runner import CHECKPOINT_FORMAT as CHECKPOINT_FORMAT
 from .runner import CHUNK_COST as CHUNK_COST
+from .search import check_search as check_search
+from .search_state import SEARCH_CHECKPOINT_FORMAT as SEARCH_CHECKPOINT_FORMAT
 from .summary import MAX_LISTED as MAX_LISTED
 from .summary import WORST_DECIMALS as WORST_DECIMALS
 from .summary import Subset as Subset
 from .summary import _Summary as _Summary
 from .summary import summarise_mask_range as summarise_mask_range
 from .summary import summarise_values as summarise_values
+from .witness import Witness as Witness
 
 #: The hand-built CLARABEL form that :func:`lyapunov_certificate` solves; looked up here
 #: at call time, like the two certificates that :func:`check_assumption1` calls, so that
@@ -80,6 +89,7 @@ __all__ = [
     "check_assumption1",
     "check_brute_force",
     "check_exact",
+    "check_search",
     "dissipativity_certificate",
     "lyapunov_certificate",
 ]

@@ -71,10 +71,28 @@ class Assumption1Report(ResultMixin):
         Sub-networks whose abscissa sign the arithmetic could not decide.
     undecided_subset : list of str or None
         One of them (fewest members, then the largest upper bound).
-    decided_by : str
+    decided_by : str or list of dict
         What decided: "exhaustive check", "brute force", "block-diagonal Lyapunov
         certificate", "dissipativity certificate", "witness" (an unstable or ill-posed
-        sub-network found by the quick tests), or "" when undecided.
+        sub-network found by the quick tests), or "" when undecided. For the search
+        route (``method == "search"``) a list of records, one per decided part:
+        ``{"subsystems", "by", "clusters", "margin", "sets"}``.
+    certified_margin : float or None
+        Every sub-network has spectral abscissa ``<= -certified_margin`` (when the
+        answer holds and a bound is known: the certificate's decay bound, or the
+        upper enclosure of the worst abscissa of an exact or brute-force check).
+    components : int or None
+        Strongly connected components of the coupling graph (search route).
+    witness : dict or None
+        Search route: ``{"subsystems", "abscissa", "minimal", "smallest_proved"}`` of
+        an unstable or ill-posed sub-network (``minimal``: none of its proper
+        sub-networks is; ``smallest_proved``: none with fewer members is).
+    open_parts : list of dict
+        Search route, undecided: ``{"subsystems", "clusters", "reason"}`` per part left
+        open.
+    best_candidate : dict or None
+        Search route, undecided: ``{"subsystems", "abscissa"}`` of the set with the
+        largest abscissa seen.
     """
 
     holds: bool
@@ -96,7 +114,20 @@ class Assumption1Report(ResultMixin):
     advice: str = ""
     n_undecided: int = 0
     undecided_subset: list[str] | None = None
-    decided_by: str = ""
+    decided_by: str | list[dict[str, Any]] = ""
+    certified_margin: float | None = None
+    components: int | None = None
+    witness: dict[str, Any] | None = None
+    open_parts: list[dict[str, Any]] = field(default_factory=list)
+    best_candidate: dict[str, Any] | None = None
+
+    @property
+    def decided_by_text(self) -> str:
+        """``decided_by`` as one line (the records of the search route joined)."""
+        if isinstance(self.decided_by, str):
+            return self.decided_by
+        return "; ".join(f"{r['by']} on {len(r['subsystems'])} subsystem(s)"
+                         for r in self.decided_by)
 
     def __post_init__(self) -> None:
         if not self.verdict:
@@ -113,7 +144,8 @@ class Assumption1Report(ResultMixin):
             "advice": self.advice,
             "n_undecided": self.n_undecided,
             "undecided_subset": self.undecided_subset,
-            "decided_by": self.decided_by,
+            "decided_by": self.decided_by if isinstance(self.decided_by, str)
+            else [dict(r) for r in self.decided_by],
             "well_posed": self.well_posed,
             "worst_abscissa": _finite_or_none(self.worst_abscissa),
             "worst_subset": list(self.worst_subset),
@@ -127,12 +159,19 @@ class Assumption1Report(ResultMixin):
             "seconds": self.seconds,
             "worst_is_bound": self.worst_is_bound,
             "notes": list(self.notes),
+            "certified_margin": None if self.certified_margin is None
+            else _finite_or_none(self.certified_margin),
+            "components": self.components,
+            "witness": None if self.witness is None else dict(self.witness),
+            "open_parts": [dict(p) for p in self.open_parts],
+            "best_candidate": None if self.best_candidate is None
+            else dict(self.best_candidate),
         }
 
 
     def _summary(self) -> list[tuple[str, Any]]:
         return [("verdict", self.verdict), ("method", self.method),
-                ("decided_by", self.decided_by),
+                ("decided_by", self.decided_by_text),
                 ("worst_abscissa", self.worst_abscissa), ("worst_subset", self.worst_subset),
                 ("smallest_unstable", self.smallest_unstable),
                 ("n_unstable", self.n_unstable), ("n_ill_posed", self.n_ill_posed),
@@ -158,7 +197,7 @@ class Assumption1Report(ResultMixin):
             "subsets_checked": self.subsets_checked,
             "subsets_total": self.subsets_total,
             "method": self.method,
-            "decided_by": self.decided_by,
+            "decided_by": self.decided_by_text,
             "seconds": self.seconds,
         }]
 
@@ -202,6 +241,8 @@ def _report_from(network: Network, s: _Summary, method: str, seconds: float,
         verdict = HOLDS
     decided_by = {"exact": "exhaustive check of the strongly connected sub-networks",
                   "brute": "brute force over all sub-networks"}.get(method, method)
+    certified = (_upper_enclosure(network, worst) if verdict == HOLDS and worst is not None
+                 and method in ("exact", "brute") else None)
     return Assumption1Report(
         holds=verdict == HOLDS,
         well_posed=s.n_ill_posed == 0,
@@ -222,5 +263,23 @@ def _report_from(network: Network, s: _Summary, method: str, seconds: float,
         n_undecided=s.n_undecided,
         undecided_subset=names(s.undecided[0]) if s.undecided else None,
         decided_by="" if verdict == UNDECIDED_TEXT else decided_by,
+        certified_margin=None if certified is None else -certified,
     )
+
+
+def _upper_enclosure(network: Network, subset: Subset) -> float | None:
+    """Upper enclosure of the spectral abscissa of ``Sigma_I`` (the largest over the
+    strongly connected components of ``G[I]``; None when not well-posed)."""
+    import networkx as nx
+
+    from ..kernels import closed_loop_batches
+
+    comps = [tuple(sorted(int(x) for x in c)) for c in
+             nx.strongly_connected_components(network.graph.subgraph(subset))]
+    up = -math.inf
+    for batch in closed_loop_batches(network, comps):
+        if not bool(batch.well_posed.all()):
+            return None
+        up = max(up, float(batch.bounds().upper.max()))
+    return up if math.isfinite(up) else None
 

@@ -32,6 +32,7 @@ __all__ = [
     "AUTO_MAX_SUBSETS",
     "BRUTE_CHUNK",
     "EXACT_CHUNK",
+    "METHODS",
     "Method",
     "check_assumption1",
     "check_brute_force",
@@ -43,7 +44,9 @@ EXACT_CHUNK = 4096
 #: Bitmasks per chunk in the brute-force check.
 BRUTE_CHUNK = 1 << 16
 
-Method = Literal["auto", "exact", "brute", "certificate"]
+Method = Literal["auto", "exact", "brute", "certificate", "search"]
+#: The accepted values of ``method``.
+METHODS: tuple[Method, ...] = ("auto", "exact", "brute", "certificate", "search")
 
 
 def _certificates() -> tuple[Callable[..., LyapunovCertificate],
@@ -281,7 +284,7 @@ def check_assumption1(
     Parameters
     ----------
     network : Network
-    method : {"auto", "exact", "brute", "certificate"}
+    method : {"auto", "exact", "brute", "certificate", "search"}
         ``exact``: strongly connected sub-networks only (decides). ``brute``: all
         ``2^N - 1`` subsets. ``certificate``: the block-diagonal Lyapunov LMI (when
         ``Z = 0``), then the dissipativity certificate, then ``exact`` within the budget
@@ -289,9 +292,10 @@ def check_assumption1(
         decided). ``auto``: cheap decisive tests first (every singleton, every two-way
         coupled pair, the strongly connected components of the full network: an
         unstable or ill-posed one fails at once), then the exact check when its
-        predicted cost is small, then the certificates, then the exact check when its
-        predicted cost (subsets x measured cost per subset) fits the budget and
-        ``max_subsets``; otherwise "undecided" with the partial result.
+        predicted cost is small, then the certificates, then the certificate-guided
+        search (:func:`~retro_lmi.resilience.search.check_search`: strongly connected
+        components, exact enumeration of the small ones, pattern certificates, branch
+        and bound) within the budget. ``search``: that search directly.
     margin, rtol, jobs, backend, scheduler, checkpoint, first_failure, progress
         As for :func:`check_exact`.
     solver : str, optional
@@ -319,9 +323,9 @@ def check_assumption1(
     >>> check_assumption1(net).verdict
     'holds'
     """
-    if method not in ("auto", "exact", "brute", "certificate"):
-        raise InvalidOptionError(f"method == {method!r}, must be auto, exact, brute or "
-                                 "certificate")
+    if method not in METHODS:
+        raise InvalidOptionError(f"method == {method!r}, must be auto, exact, brute, "
+                                 "certificate or search")
     _check_options(margin, jobs)
     _check_budget(budget)
     if max_subsets is not None and not (isinstance(max_subsets, int) and max_subsets >= 1):
@@ -342,6 +346,12 @@ def check_assumption1(
         if on_total is not None and network.N <= 20:
             on_total(_subsets.count_strongly_connected_subsets(network.graph))
         return check_exact(network, budget=budget, **kw)
+    if method == "search":
+        from .search import check_search
+
+        return check_search(network, margin=margin, rtol=rtol, budget=budget,
+                            checkpoint=checkpoint, progress=progress, on_total=on_total,
+                            solver=solver)
     if method == "brute":
         if on_total is not None and network.N <= 62:
             on_total(_subsets.total_subsets(network.N))
@@ -400,6 +410,7 @@ def check_assumption1(
                                f"({cert.solver}, {cert.status}); worst_abscissa is the "
                                "certified upper bound max eig(A^T P + P A) / (2 max eig P)"],
                 decided_by="block-diagonal Lyapunov certificate",
+                certified_margin=-cert.decay_bound,
             )
         reasons.append(f"Lyapunov: {cert.reason}")
     dcert = dissipativity_certificate(network, solver=solver)
@@ -414,28 +425,19 @@ def check_assumption1(
                            f"{dcert.status}); it proves stability and well-posedness of "
                            "every sub-network but gives no decay rate (worst_abscissa 0 "
                            "is only the stability bound)"],
-            decided_by="dissipativity certificate")
+            decided_by="dissipativity certificate", certified_margin=0.0)
     reasons.append(f"dissipativity: {dcert.reason}")
     why = f"certificates did not decide ({'; '.join(reasons)})"
     if method == "auto":
-        fits = finished and predicted <= (left() or math.inf)
-        if not fits:
-            rep = _report_from(network, qs, "auto", time.perf_counter() - t0, notes,
-                               complete=False,
-                               incomplete_reason=(
-                                   f"{why}, and the exact check needs {size_text}, more "
-                                   f"than the budget of {budget} s or --max-subsets {cap:,} "
-                                   "allows"),
-                               incomplete_advice=(
-                                   "give a larger --budget (and --max-subsets), with "
-                                   "--checkpoint FILE to make the run resumable; or "
-                                   "--method exact to enumerate regardless"))
-            rep.notes.append("counts cover only the quick tests (singletons, two-way pairs, "
-                             "the full network's strongly connected components): none "
-                             "was unstable or ill-posed")
-            return rep
-        if on_total is not None:
-            on_total(count)
+        from .search import check_search
+
+        rep = check_search(network, margin=margin, rtol=rtol, budget=left(),
+                           checkpoint=checkpoint, progress=progress, on_total=on_total,
+                           solver=solver, skip_whole=True,
+                           notes=notes + [f"{why}; the certificate-guided search ran "
+                                          f"(the exact check needs {size_text})"])
+        rep.seconds = time.perf_counter() - t0
+        return rep
     report = check_exact(network, budget=left(), **kw)
     report.notes[:0] = notes + [f"{why}; the exact check decided" if report.verdict != "undecided"
                                 else why]
