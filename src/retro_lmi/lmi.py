@@ -343,7 +343,8 @@ def block_lyapunov_clarabel(acl: Any, sizes: Sequence[int], eps: float
     Bypasses cvxpy (whose compilation dominates for thousands of blocks): the PSD
     constraints are written in CLARABEL's scaled upper-triangle format from sparse
     matrices, so the large cone keeps the coupling graph's sparsity for the chordal
-    decomposition. ``P = blkdiag(P_i)``.
+    decomposition. ``P = blkdiag(P_i)``. Built with :class:`retro_lmi.sdp.SparseSDP`
+    (one Lyapunov cone, one normalisation cone per block, objective ``trace P``).
 
     Parameters
     ----------
@@ -363,7 +364,8 @@ def block_lyapunov_clarabel(acl: Any, sizes: Sequence[int], eps: float
     Raises
     ------
     RuntimeError
-        CLARABEL did not report a solution.
+        CLARABEL did not report a solution (:class:`~retro_lmi.exceptions.SolverError`,
+        a ``RuntimeError``).
 
     Examples
     --------
@@ -371,87 +373,24 @@ def block_lyapunov_clarabel(acl: Any, sizes: Sequence[int], eps: float
     >>> status, [round(float(p[0, 0]), 4) for p in P]
     ('optimal', [1.0, 1.0])
     """
-    import clarabel
     import scipy.sparse as sp
 
-    acl = sp.csr_matrix(acl)
+    from .sdp import SparseSDP
+
+    acl = sp.csr_matrix(acl, dtype=float)
     n = acl.shape[0]
     offs = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
-    var_rows, var_cols = [], []          # (a, b) of each variable, global indices
-    for k, nk in enumerate(sizes):
-        o = int(offs[k])
-        for b in range(nk):
-            for a in range(b + 1):
-                var_rows.append(o + a)
-                var_cols.append(o + b)
-    nv = len(var_rows)
-    r2 = math.sqrt(2.0)
-    # big cone: s = svec(-(A^T P + P A) - eps I) = b - A x with A x = svec(S(x))
-    rows, cols, vals = [], [], []
-    acl_csc = acl.tocsc()
-    for v in range(nv):
-        a, b = var_rows[v], var_cols[v]
-        # B = E_ab + E_ba (or E_aa); S_v = B Acl + Acl^T B
-        parts = [(a, acl.getrow(b))] if a == b else [(a, acl.getrow(b)), (b, acl.getrow(a))]
-        Sv = None
-        for r, row in parts:
-            m = sp.csr_matrix((row.data, (np.full(row.nnz, r), row.indices)), shape=(n, n))
-            Sv = m if Sv is None else Sv + m
-        assert Sv is not None
-        Sv = (Sv + Sv.T).tocoo()
-        keep = Sv.row <= Sv.col
-        i, j, x = Sv.row[keep], Sv.col[keep], Sv.data[keep]
-        x = np.where(i == j, x, r2 * x)
-        rows.append(svec_index(i, j))
-        cols.append(np.full(i.size, v))
-        vals.append(x)
-    del acl_csc
-    big = n * (n + 1) // 2
-    A_big = sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                          shape=(big, nv))
-    b_big = np.zeros(big)
-    diag = svec_index(np.arange(n), np.arange(n))
-    b_big[diag] = -eps
-    # small cones: s = svec(P_i - I) = b - A x with A = -svec map, b = -svec(I)
-    As, bs, cones = [A_big], [b_big], [clarabel.PSDTriangleConeT(n)]
-    v0 = 0
-    for k, nk in enumerate(sizes):
-        dim = nk * (nk + 1) // 2
-        Ak = sp.lil_matrix((dim, nv))
-        bk = np.zeros(dim)
-        for t in range(dim):
-            a, b = var_rows[v0 + t] - int(offs[k]), var_cols[v0 + t] - int(offs[k])
-            idx = svec_index(np.array([a]), np.array([b]))[0]
-            Ak[idx, v0 + t] = -1.0 if a == b else -r2
-            if a == b:
-                bk[idx] = -1.0
-        As.append(Ak.tocsc())
-        bs.append(bk)
-        cones.append(clarabel.PSDTriangleConeT(nk))
-        v0 += dim
-    A = sp.vstack(As, format="csc")
-    bvec = np.concatenate(bs)
-    q = np.array([1.0 if var_rows[v] == var_cols[v] else 0.0 for v in range(nv)])
-    settings = clarabel.DefaultSettings()
-    settings.verbose = False
-    settings.chordal_decomposition_merge_method = "parent_child"
-    solver = clarabel.DefaultSolver(sp.csc_matrix((nv, nv)), q, A, bvec, cones, settings)
-    sol = solver.solve()
-    status = str(sol.status)
-    if "Solved" not in status:
-        raise RuntimeError(f"CLARABEL status {status}")
-    x = np.asarray(sol.x)
-    blocks = []
-    v0 = 0
-    for k, nk in enumerate(sizes):
-        Pk = np.zeros((nk, nk))
-        for t in range(nk * (nk + 1) // 2):
-            a, b = var_rows[v0 + t] - int(offs[k]), var_cols[v0 + t] - int(offs[k])
-            Pk[a, b] = Pk[b, a] = x[v0 + t]
-        blocks.append(Pk)
-        v0 += nk * (nk + 1) // 2
-    return blocks, "optimal" if status.endswith("Solved") and "Almost" not in status \
-        else "optimal_inaccurate"
+    if int(offs[-1]) != n or acl.shape[1] != n:
+        raise InvalidOptionError(f"block sizes sum to {int(offs[-1])}, the matrix is "
+                                 f"{acl.shape[0]} x {acl.shape[1]}")
+    sdp = SparseSDP()
+    blocks = [sdp.add_block(int(nk), trace_weight=1.0) for nk in sizes]
+    # -(A^T P + P A) - eps I >= 0
+    sdp.add_block_row_cone(blocks, offs[:-1], -acl, -eps * sp.identity(n, format="csr"))
+    for t in blocks:
+        sdp.add_lower_bound(t, 1.0)
+    res = sdp.solve()
+    return res.blocks, res.status
 
 
 def verified_max_eig(S: Any) -> float:

@@ -60,6 +60,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = [
+    "CERTIFICATE_MARGIN_FRACTION",
     "DECAY_BISECTION_RTOL",
     "DEFAULT_MARGIN",
     "EIG_BACKWARD_FACTOR",
@@ -138,6 +139,13 @@ PSD_RTOL = 1e-10
 #: A block of a structured matrix counts as zero when its norm is below this times the
 #: norm of the matrix (the eq. 6 structure check, the retrofit condition).
 BLOCK_ZERO_RTOL = 1e-10
+
+# --- pattern certificate (issue 13)
+#: A Lyapunov-type certificate (the pattern certificate) holds when its numpy re-check
+#: keeps this fraction of the requested margins: ``P >= frac I`` for the normalisation
+#: ``P >= I`` and ``max eig < -frac eps`` for cones written ``<= -eps I`` (as
+#: :func:`~retro_lmi.resilience.lyapunov_certificate` does with its literal 0.5).
+CERTIFICATE_MARGIN_FRACTION = 0.5
 
 #: Per-block verdict codes.
 STABLE, UNDECIDED, UNSTABLE = 1, 0, -1
