@@ -15,8 +15,8 @@ indented), by language:
 * ``json``: parsed; ``retro-lmi/system@1`` and ``retro-lmi/gains@1`` documents are
   read with the package's own readers (gains against the page's last system) and
   ``retro-lmi/checkpoint@1`` documents are checked for their keys;
-* ``text``: plain-text mathematics and illustrations, not run, except after the
-  output marker below.
+* ``text``: plain-text illustrations, not run, except after the output marker below
+  (mathematics is written as ``$...$`` / ``$$...$$``, rendered by MathJax);
 
 Any other language (or none) fails the test. Markers, on the line just before a fence:
 
@@ -299,6 +299,16 @@ def test_cli_reference_lists_every_flag() -> None:
         flags = {opt for p in cmd.params for opt in (*p.opts, *p.secondary_opts)
                  if opt.startswith("-")} - {"--help"}
         assert flags == sections[name], (name, sorted(flags ^ sections[name]))
+
+
+def test_theory_page_writes_mathematics_as_math() -> None:
+    """theory.md renders its mathematics (``$...$`` and ``$$...$$``, pymdownx.arithmatex
+    with the bundled MathJax): its only ``text`` blocks are the printed outputs."""
+    blocks = parse_blocks((PAGES / "theory.md").read_text(encoding="utf-8"))
+    plain = [b.line for b in blocks if b.lang == "text" and not b.output]
+    assert not plain, f"theory.md: plain-text mathematics at lines {plain}"
+    text = (PAGES / "theory.md").read_text(encoding="utf-8")
+    assert text.count("$$") >= 20 and "A_{\\mathrm{cl}}(I)" in text
 
 
 def test_docs_build_strict(tmp_path: Path) -> None:
