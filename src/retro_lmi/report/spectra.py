@@ -14,17 +14,13 @@ from numpy.typing import NDArray
 
 from .. import subsets as _subsets
 from ..kernels import closed_loop_batches
+from ..observers.realize import retrofit_error_blocks, stack_blocks
 from ..system import Network
 from .cost import states
 from .options import EIG_SECONDS_PER_CUBE, SECONDS_PER_SUBSET, SPECTRA_MAX_SUBSETS
 from .results import DesignRow, FloatArray
 
 __all__ = ["error_eigs", "spectra_section"]
-
-
-def _stack_blocks(rows_of_blocks: Sequence[Sequence[FloatArray]]) -> FloatArray:
-    """A batch of block matrices ``(b, sum rows, sum cols)`` from ``(b, r, c)`` blocks."""
-    return np.concatenate([np.concatenate(list(r), axis=2) for r in rows_of_blocks], axis=1)
 
 
 def _spectra_family(network: Network, n_work: float, budget: float
@@ -92,14 +88,11 @@ def error_eigs(network: Network, family: Sequence[tuple[int, ...]],
         ix, iy = b.x_index[ok], b.y_index[ok]
         Acl, Ccl = b.A_cl[ok], b.C_cl[ok]
         H = Hfull[ix[:, :, None], iy[:, None, :]]
-        HC = H @ Ccl
         if kind == "retrofit":
             Aloc = st["A"][ix[:, :, None], ix[:, None, :]]
             Cloc = st["C"][iy[:, :, None], ix[:, None, :]]
-            HCd = H @ (Cloc - Ccl)
-            E = _stack_blocks([[Acl + HC, Aloc - Acl + HCd], [HC, Aloc + HCd]])
-            d = Acl.shape[-1]
-            E11, E12, E21, E22 = (E[:, :d, :d], E[:, :d, d:], E[:, d:, :d], E[:, d:, d:])
+            E11, E12, E21, E22 = retrofit_error_blocks(Acl, Ccl, H, Aloc, Cloc)
+            E = stack_blocks([[E11, E12], [E21, E22]])
             top, bottom = E11 - E21, E21 + E22
             zero_block = (E11 - E21) + (E12 - E22)
             scale = np.maximum(np.linalg.norm(E, ord="fro", axis=(1, 2)), 1.0)
@@ -108,7 +101,7 @@ def error_eigs(network: Network, family: Sequence[tuple[int, ...]],
             out.append(np.asarray(np.linalg.eigvals(top), dtype=complex).ravel())
             out.append(np.asarray(np.linalg.eigvals(bottom), dtype=complex).ravel())
         else:
-            out.append(np.asarray(np.linalg.eigvals(Acl + HC), dtype=complex).ravel())
+            out.append(np.asarray(np.linalg.eigvals(Acl + H @ Ccl), dtype=complex).ravel())
     eigs = np.concatenate(out) if out else np.zeros(0, dtype=complex)
     return eigs, offdiag
 
