@@ -271,6 +271,11 @@ BAD = [
     (["--threshold", "0.5"], r"--threshold applies to the detection test, which needs an "
                              r"--attack"),
     (["--noise", "y=0.01", "--far", "10"], r"--far needs an --attack"),
+    (["--attack", "s4:r[0]:step:1@1", "--noise", "y=0.01", "--calibration-seconds", "60"],
+     r"--calibration-seconds applies to the thresholds of --far; give --far or drop "
+     r"--calibration-seconds"),
+    (["--attack", "s4:r[0]:step:1@1", "--noise", "y=0.01", "--far", "10",
+      "--calibration-seconds", "0"], r"--calibration-seconds 0.0: must be a finite number > 0"),
     (["--attack", "s4:r[0]:step:1@1", "--noise", "y=0", "--far", "10"],
      r"--far needs --noise with a standard deviation > 0"),
     # values, checked at the boundary with the flag's name (not target_per_hour == -1.0)

@@ -84,6 +84,44 @@ def test_compare_designs_with_noise_equals_simulate_json(path6: dict[str, Any]) 
     assert rec["delay_at_far_cusum"] == cli["delay_at_far"]["cusum"]["median_delay"]
 
 
+def test_calibration_seconds_reaches_the_calibration_and_the_cli(path6: dict[str, Any]
+                                                               ) -> None:
+    """``calibration_seconds`` is passed to the calibration (the same numbers as
+    ``delay_at_false_alarm_rate`` with it, and as ``--calibration-seconds``), recorded
+    in the settings, with a note when it is shorter than ``3600 / far``."""
+    from retro_lmi.detect import delay_at_false_alarm_rate
+    from retro_lmi.simulate import Simulator
+
+    attack = Attack("s2", "r", 0, "step", 1.0, start=1.0)
+    cmp = compare_designs(path6["net"], path6["H"], designs=["retrofit"], attacks=[attack],
+                          t_end=4.0, noise={"y": 0.01}, seed=3, far=2.0, runs=2,
+                          calibration_seconds=40.0)
+    got = cmp.rows[0].delay_at_far["cusum"]
+    sim = Simulator(path6["net"], path6["H"], design="retrofit", dt=0.01)
+    want = delay_at_false_alarm_rate(sim, attack, test="cusum", noise={"y": 0.01},
+                                     target_per_hour=2.0, t_end=4.0,
+                                     calibration_seconds=40.0, runs=2, seed=3)
+    assert got.threshold == want.threshold and got.delays == want.delays
+    d = cmp.to_dict()
+    assert d["calibration_seconds"] == 40.0 and cmp.calibration_seconds == 40.0
+    assert len(cmp.notes) == 1 and "calibrated on 40 s of noise" in cmp.notes[0]
+    assert d["notes"] == cmp.notes and "calibrated on 40 s of noise" in repr(cmp)
+    rc, out, err = invoke("simulate", path6["system"], path6["gains"], "--design",
+                          "retrofit", "--attack", "s2:r[0]:step:1@1", "--t-end", "4",
+                          "--noise", "y=0.01", "--seed", "3", "--far", "2", "--runs", "2",
+                          "--calibration-seconds", "40", "--json", "-q")
+    assert rc == 0, err
+    assert _json(cmp.rows[0].to_dict()) == json.loads(out)["designs"]["retrofit"]
+    long = compare_designs(path6["net"], path6["H"], designs=["zero"], attacks=[attack],
+                           t_end=4.0, noise={"y": 0.01}, far=2.0, runs=1,
+                           calibration_seconds=1800.0)
+    assert long.notes == [] and long.to_dict()["calibration_seconds"] == 1800.0
+    for bad in (0.0, -1.0, math.nan, math.inf, True):
+        with pytest.raises(InvalidOptionError, match="calibration_seconds"):
+            compare_designs(path6["net"], path6["H"], designs=["zero"], attacks=[attack],
+                            calibration_seconds=bad)
+
+
 def test_default_attacks_are_the_cli_runs_one_per_subsystem(path6: dict[str, Any]) -> None:
     net = path6["net"]
     assert [a.label for a in default_attacks(net)] == [f"s{k}:r[0]:step:1@1"

@@ -21,7 +21,7 @@ For each design and each attack scenario, :func:`compare_designs` does what
 4. With ``far`` (and noise), the Monte Carlo delay of the normalised, chi-squared
    and CUSUM tests at a threshold calibrated for ``far`` false alarms per hour
    (:func:`retro_lmi.detect.delay_at_false_alarm_rate`, on the scenario's first
-   attack).
+   attack), calibrated on ``calibration_seconds`` of noise (default an hour).
 
 A scenario is one attack or several at once; the first is measured and normalises.
 """
@@ -205,6 +205,11 @@ class Comparison:
     far : float or None
         False alarms per hour of the Monte Carlo delays (None: not measured).
     runs, seed : int
+    calibration_seconds : float
+        Seconds of noise-only simulation that calibrate each threshold for ``far``.
+    notes : list of str
+        What the numbers depend on beyond the settings (e.g. a calibration shorter
+        than the mean time between false alarms).
     """
 
     system: str
@@ -217,6 +222,8 @@ class Comparison:
     far: float | None = None
     runs: int = 10
     seed: int = 0
+    calibration_seconds: float = 3600.0
+    notes: list[str] = field(default_factory=list)
 
     def row(self, design: str, attacked: str | None = None) -> ComparisonRow:
         """The row of ``design`` under the attack on ``attacked`` (default: the first
@@ -237,7 +244,8 @@ class Comparison:
         return {"system": self.system, "t_end": self.t_end, "dt": self.dt,
                 "threshold": self.threshold, "designs": list(self.designs),
                 "noise": dict(self.noise), "far": self.far, "runs": self.runs,
-                "seed": self.seed,
+                "seed": self.seed, "calibration_seconds": self.calibration_seconds,
+                "notes": list(self.notes),
                 "rows": [{"design": r.design, "attacked": r.attacked,
                           "attack": [a.label for a in r.attacks], **r.to_dict()}
                          for r in self.rows]}
@@ -274,9 +282,12 @@ class Comparison:
         head = (f"Comparison({self.system or 'system'}: {len(self.designs)} design(s), "
                 f"{len(self.rows)} row(s), t_end {self.t_end:g} s, dt {self.dt:g} s, "
                 f"threshold {self.threshold:g}"
-                + (f", {self.far:g} false alarms/h" if self.far is not None else "") + ")")
+                + (f", {self.far:g} false alarms/h (calibrated on "
+                   f"{self.calibration_seconds:g} s of noise)" if self.far is not None
+                   else "") + ")")
         lines = [head] + ["  " + "  ".join(v.ljust(w) for v, w in zip(r, width, strict=True))
                           for r in [cols, *body]]
+        lines += [f"  note: {n}" for n in self.notes]
         return "\n".join(line.rstrip() for line in lines)
 
     def _repr_html_(self) -> str:
@@ -441,6 +452,7 @@ def compare_designs(
     seed: int = 0,
     threshold: float = 0.95,
     *,
+    calibration_seconds: float = 3600.0,
     events: Sequence[Event] = (),
     auto_disconnect: bool = False,
     restore_after: float | None = None,
@@ -479,6 +491,12 @@ def compare_designs(
         Seed of the noise (every run, and the Monte Carlo).
     threshold : float
         Threshold of the normalised test.
+    calibration_seconds : float
+        With ``far``: seconds of noise-only simulation (in runs of ``t_end``) on which
+        each test's threshold is calibrated; default an hour. Shorter is faster but
+        coarser: below ``3600 / far`` s no false alarm is expected in the calibration,
+        and the threshold is the largest noise-only value (recorded in
+        :attr:`Comparison.notes`).
     events : sequence of Event, optional
         Disconnections and reconnections of every run with attacks.
     auto_disconnect : bool
@@ -497,8 +515,9 @@ def compare_designs(
     Raises
     ------
     InvalidOptionError
-        Bad numbers, ``far`` without noise or without an attack, ``auto_disconnect``
-        on a scenario without an attack, ``restore_after`` without
+        Bad numbers (``calibration_seconds`` must be finite and > 0), ``far``
+        without noise or without an attack, ``auto_disconnect`` on a scenario without
+        an attack, ``restore_after`` without
         ``auto_disconnect``, an unknown design or attack.
     BadInputError
         A joint plant + observer system that is not stable (no DC gain to normalise
@@ -522,6 +541,11 @@ def compare_designs(
                                  "alarms per hour)")
     if not (isinstance(runs, int) and runs >= 1):
         raise InvalidOptionError(f"runs == {runs!r}, must be an integer >= 1")
+    if not (isinstance(calibration_seconds, int | float) and not isinstance(
+            calibration_seconds, bool) and math.isfinite(calibration_seconds)
+            and calibration_seconds > 0):
+        raise InvalidOptionError(f"calibration_seconds == {calibration_seconds!r}, must be "
+                                 "a finite number > 0 (seconds of noise)")
     if restore_after is not None and not auto_disconnect:
         raise InvalidOptionError("restore_after applies to auto_disconnect")
     scenarios = _scenarios(network, attacks, t_end)
@@ -540,15 +564,24 @@ def compare_designs(
         for scenario in scenarios:
             rows.append(_compare_one(
                 sim, list(scenario), t_end=t_end, events=events, noise=noise_d, seed=seed,
-                threshold=threshold, far=far, runs=runs, auto_disconnect=auto_disconnect,
+                threshold=threshold, far=far, runs=runs,
+                calibration_seconds=float(calibration_seconds), auto_disconnect=auto_disconnect,
                 restore_after=restore_after, keep=keep_results, progress=progress))
+    notes = []
+    if far is not None and calibration_seconds * far < 3600.0:
+        notes.append(f"the thresholds for {far:g} false alarms/h are calibrated on "
+                     f"{calibration_seconds:g} s of noise, less than the mean time between "
+                     f"false alarms ({3600.0 / far:g} s): each is the largest noise-only "
+                     "value of its test (conservative); raise calibration_seconds for the "
+                     "rate itself")
     return Comparison(network.name, float(t_end), float(dt), float(threshold), designs,
-                      rows, noise_d, far, runs, seed)
+                      rows, noise_d, far, runs, seed, float(calibration_seconds), notes)
 
 
 def _compare_one(sim: Simulator, attacks: list[Attack], *, t_end: float,
                  events: Sequence[Event], noise: dict[str, Any], seed: int,
-                 threshold: float, far: float | None, runs: int, auto_disconnect: bool,
+                 threshold: float, far: float | None, runs: int,
+                 calibration_seconds: float, auto_disconnect: bool,
                  restore_after: float | None, keep: bool,
                  progress: Callable[[str, int, int], None] | None) -> ComparisonRow:
     """One design (``sim``) under one scenario: the steps of the module docstring."""
@@ -595,7 +628,7 @@ def _compare_one(sim: Simulator, attacks: list[Attack], *, t_end: float,
     for k, test in enumerate(FAR_TESTS, 1):
         row.delay_at_far[test] = delay_at_false_alarm_rate(
             sim, first, test=test, noise=noise, target_per_hour=far, t_end=t_end,
-            runs=runs, seed=seed)
+            calibration_seconds=calibration_seconds, runs=runs, seed=seed)
         if progress is not None:
             progress(sim.design, k, len(FAR_TESTS))
     return row

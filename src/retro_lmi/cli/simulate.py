@@ -93,6 +93,9 @@ def simulate(
                                               "Carlo).")] = None,
     runs: Annotated[int | None, typer.Option(help="Monte Carlo runs for --far (default "
                                              "10).", show_default=False)] = None,
+    calibration_seconds: Annotated[float | None, typer.Option(
+        "--calibration-seconds", help="Seconds of noise that calibrate each threshold for "
+        "--far (default 3600).", show_default=False)] = None,
     t_end: Annotated[float, typer.Option("--t-end", help="Horizon (s).")] = 10.0,
     dt: Annotated[float, typer.Option(help="Step (s).")] = 0.01,
     output: Annotated[Path | None, typer.Option("-o", "--output", help="Write the "
@@ -147,6 +150,9 @@ def simulate(
         _fail(f"--far {far}: must be a finite number > 0 (false alarms per hour)")
     if runs is not None and runs < 1:
         _fail(f"--runs {runs}: must be >= 1")
+    if calibration_seconds is not None and not (math.isfinite(calibration_seconds)
+                                                and calibration_seconds > 0):
+        _fail(f"--calibration-seconds {calibration_seconds}: must be a finite number > 0")
     if seed is not None and seed < 0:
         _fail(f"--seed {seed}: must be an integer >= 0")
     with _errors():
@@ -170,6 +176,9 @@ def simulate(
         _fail("--far needs an --attack (the delay is measured from its start)")
     if runs is not None and far is None:
         _fail("--runs applies to the Monte Carlo of --far; give --far or drop --runs")
+    if calibration_seconds is not None and far is None:
+        _fail("--calibration-seconds applies to the thresholds of --far; give --far or "
+              "drop --calibration-seconds")
     if seed is not None and noise is None:
         _fail("--seed seeds the noise generator; give --noise or drop --seed")
     if auto_disconnect and not attacks:
@@ -192,11 +201,12 @@ def simulate(
     _check_output(plot, "--plot")
     thr = 0.95 if threshold is None else threshold
     n_runs = 10 if runs is None else runs
+    cal_s = 3600.0 if calibration_seconds is None else calibration_seconds
     seed_v = 0 if seed is None else seed
     # memory, before anything of the run's length is allocated: the runs held at once
     # (each design's result when it is written or plotted, else one; the attack-free
     # reference run; one Monte Carlo run) and, with --far, the calibration residuals
-    # (one hour of samples) with their statistic
+    # (--calibration-seconds of samples, an hour by default) with their statistic
     size = max((trajectory_size(net, t_end, dt, design=d, attacks=attacks, noise=noise_d,
                                 events=evs) for d in designs), key=lambda s: s.nbytes)
     held = ((len(designs) if (outputs or plot is not None) else 1) + bool(attacks)
@@ -204,7 +214,7 @@ def simulate(
     need = held * size.nbytes
     what = f"{held} run(s) x {size.steps:,} steps x {size.width} values"
     if far is not None:
-        cal = math.ceil(3600.0 / dt) + math.ceil(3600.0 / t_end) + 1
+        cal = math.ceil(cal_s / dt) + math.ceil(cal_s / t_end) + 1
         need += cal * (net.dims["l"] + net.N + 3) * 8
         what += f" and {cal:,} calibration samples for --far"
     if need > MAX_TRAJECTORY_BYTES:
@@ -233,7 +243,7 @@ def simulate(
 
         comparison = compare_designs(
             net, H, designs, attacks=[attacks], t_end=t_end, dt=dt, noise=noise_d, far=far,
-            runs=n_runs, seed=seed_v, threshold=thr, events=evs,
+            runs=n_runs, seed=seed_v, threshold=thr, calibration_seconds=cal_s, events=evs,
             auto_disconnect=auto_disconnect, restore_after=restore_after,
             keep_results=bool(outputs) or plot is not None, progress=tick)
     results = {row.design: row for row in comparison.rows}
