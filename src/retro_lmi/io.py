@@ -41,6 +41,7 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from ._process_state import current_umask
 from .exceptions import DimensionError, FormatError, InvalidOptionError, RetroLMIError
 from .system import MATRIX_NAMES, Network, Subsystem
 
@@ -411,9 +412,7 @@ def _file_mode(target: Path) -> int:
     try:
         return target.stat().st_mode & 0o777
     except FileNotFoundError:
-        umask = os.umask(0)
-        os.umask(umask)
-        return 0o666 & ~umask
+        return 0o666 & ~current_umask()
 
 
 def _read_json(path: str | os.PathLike[str]) -> Any:

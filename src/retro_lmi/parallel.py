@@ -105,21 +105,13 @@ def map_chunks(
         # fresh (spawned) workers with one BLAS thread each: N workers with several
         # BLAS threads each oversubscribe the cores and run slower than one process
         import multiprocessing as mp
-        import os
 
-        saved = {k: os.environ.get(k) for k in _THREAD_VARS}
-        os.environ.update({k: "1" for k in _THREAD_VARS})
-        try:
-            with ProcessPoolExecutor(max_workers=jobs, initializer=_init_worker,
-                                     initargs=(network,),
-                                     mp_context=mp.get_context("spawn")) as pool:
-                yield from _drain(lambda a: pool.submit(_call, func, a), tasks, limit)
-        finally:
-            for k, v in saved.items():
-                if v is None:
-                    os.environ.pop(k, None)
-                else:
-                    os.environ[k] = v
+        from ._process_state import environ_set
+
+        with environ_set({k: "1" for k in _THREAD_VARS}), ProcessPoolExecutor(
+                max_workers=jobs, initializer=_init_worker, initargs=(network,),
+                mp_context=mp.get_context("spawn")) as pool:
+            yield from _drain(lambda a: pool.submit(_call, func, a), tasks, limit)
         return
     yield from _dask_map(network, func, tasks, jobs, scheduler, limit)
 
