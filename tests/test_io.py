@@ -571,7 +571,7 @@ def test_validation_errors_of_the_model_are_format_errors(monkeypatch):
         def boom(*args: Any, exc: Exception = raised, **kwargs: Any) -> Any:
             raise exc
 
-        monkeypatch.setattr(rio, "Subsystem", boom)
+        monkeypatch.setattr(rio.system_format, "Subsystem", boom)  # where it is used
         with pytest.raises(ValueError) as info:
             rio.system_from_dict(doc, source="f.json")
         assert type(info.value) is expected
