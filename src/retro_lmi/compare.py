@@ -318,52 +318,9 @@ class Comparison:
         -------
         matplotlib.figure.Figure
         """
-        from matplotlib.figure import Figure
+        from .plotting import plot_comparison
 
-        kind = kind or ("residuals" if self.rows and all(r.result is not None
-                                                         for r in self.rows) else "delays")
-        if kind == "residuals":
-            return self._plot_residuals(attacked)
-        if kind != "delays":
-            raise InvalidOptionError(f"plot kind {kind!r}: use residuals or delays")
-        fig = Figure(figsize=(7.5, 3.6), layout="constrained")
-        ax = fig.add_subplot()
-        targets = list(dict.fromkeys(r.attacked for r in self.rows if r.attacked))
-        width = 0.8 / max(len(self.designs), 1)
-        for k, d in enumerate(self.designs):
-            ys = [next((r.detection_delay for r in self.rows if r.design == d
-                        and r.attacked == sid), math.nan) for sid in targets]
-            ax.bar(np.arange(len(targets)) + k * width, ys, width, label=d)
-        ax.set_xticks(np.arange(len(targets)) + width * (len(self.designs) - 1) / 2,
-                      targets)
-        ax.set_xlabel("attacked subsystem")
-        ax.set_ylabel("detection delay [s]")
-        ax.set_title(f"detection delay at threshold {self.threshold:g}")
-        ax.legend(fontsize=8)
-        return fig
-
-    def _plot_residuals(self, attacked: str | None) -> Any:
-        from matplotlib.figure import Figure
-
-        from .plotting import plot_residuals
-
-        first = self.rows[0].attacked if self.rows and attacked is None else attacked
-        rows = [r for r in self.rows if r.attacked == first]
-        if not rows or any(r.result is None for r in rows):
-            raise InvalidOptionError("plot('residuals') needs the trajectories: run "
-                                     "compare_designs with keep_results=True")
-        fig = Figure(figsize=(7.5, 3.2 * len(rows)), layout="constrained")
-        axes = fig.subplots(len(rows), 1, squeeze=False)[:, 0]
-        for ax, r in zip(axes, rows, strict=True):
-            a = r.attack
-            scale = 1.0 / abs(a.amplitude) if a is not None and a.amplitude else 1.0
-            assert r.result is not None
-            plot_residuals(r.result, gamma=r.gamma or None, scale=scale,
-                           threshold=self.threshold if r.gamma else None,
-                           detections={k: v.time for k, v in r.detections.items()
-                                       if math.isfinite(v.time)},
-                           ax=ax, title=f"{r.design} observer")
-        return fig
+        return plot_comparison(self, kind, attacked=attacked)
 
 
 def default_attacks(network: Network, start: float = ATTACK_START_S) -> list[Attack]:

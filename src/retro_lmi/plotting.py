@@ -11,17 +11,22 @@ from __future__ import annotations
 import io
 import math
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from .exceptions import InvalidOptionError
 from .simulate import SimulationResult
 from .system import Network
+
+if TYPE_CHECKING:
+    from .compare import Comparison
 
 __all__ = [
     "figure_png",
     "plot_attack_residuals",
+    "plot_comparison",
     "plot_coupling_graph",
     "plot_error_spectra",
     "plot_outputs",
@@ -403,4 +408,67 @@ def plot_attack_residuals(curves: Mapping[str, Mapping[str, Curve]],
         ax.legend(fontsize=7, loc="lower right")
     for ax in axes[len(shown):]:
         ax.set_axis_off()
+    return fig
+
+
+def plot_comparison(comparison: Comparison, kind: str | None = None, *,
+                    attacked: str | None = None) -> Any:
+    """The figure of :meth:`retro_lmi.compare.Comparison.plot` (matplotlib, pyplot-free).
+
+    Parameters
+    ----------
+    comparison : Comparison
+    kind : {"residuals", "delays"}, optional
+        See :meth:`~retro_lmi.compare.Comparison.plot`.
+    attacked : str, optional
+        The scenario of the ``residuals`` figure (default the first).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    from matplotlib.figure import Figure
+
+    kind = kind or ("residuals" if comparison.rows and all(r.result is not None
+                                                     for r in comparison.rows) else "delays")
+    if kind == "residuals":
+        return _plot_comparison_residuals(comparison, attacked)
+    if kind != "delays":
+        raise InvalidOptionError(f"plot kind {kind!r}: use residuals or delays")
+    fig = Figure(figsize=(7.5, 3.6), layout="constrained")
+    ax = fig.add_subplot()
+    targets = list(dict.fromkeys(r.attacked for r in comparison.rows if r.attacked))
+    width = 0.8 / max(len(comparison.designs), 1)
+    for k, d in enumerate(comparison.designs):
+        ys = [next((r.detection_delay for r in comparison.rows if r.design == d
+                    and r.attacked == sid), math.nan) for sid in targets]
+        ax.bar(np.arange(len(targets)) + k * width, ys, width, label=d)
+    ax.set_xticks(np.arange(len(targets)) + width * (len(comparison.designs) - 1) / 2,
+                  targets)
+    ax.set_xlabel("attacked subsystem")
+    ax.set_ylabel("detection delay [s]")
+    ax.set_title(f"detection delay at threshold {comparison.threshold:g}")
+    ax.legend(fontsize=8)
+    return fig
+
+
+def _plot_comparison_residuals(comparison: Comparison, attacked: str | None) -> Any:
+    from matplotlib.figure import Figure
+
+    first = comparison.rows[0].attacked if comparison.rows and attacked is None else attacked
+    rows = [r for r in comparison.rows if r.attacked == first]
+    if not rows or any(r.result is None for r in rows):
+        raise InvalidOptionError("plot('residuals') needs the trajectories: run "
+                                 "compare_designs with keep_results=True")
+    fig = Figure(figsize=(7.5, 3.2 * len(rows)), layout="constrained")
+    axes = fig.subplots(len(rows), 1, squeeze=False)[:, 0]
+    for ax, r in zip(axes, rows, strict=True):
+        a = r.attack
+        scale = 1.0 / abs(a.amplitude) if a is not None and a.amplitude else 1.0
+        assert r.result is not None
+        plot_residuals(r.result, gamma=r.gamma or None, scale=scale,
+                       threshold=comparison.threshold if r.gamma else None,
+                       detections={k: v.time for k, v in r.detections.items()
+                                   if math.isfinite(v.time)},
+                       ax=ax, title=f"{r.design} observer")
     return fig
