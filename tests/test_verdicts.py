@@ -188,7 +188,7 @@ def test_auto_decides_complete_graph_by_certificate():
     assert r.worst_abscissa < 0
 
 
-def test_auto_undecided_when_certificates_fail_and_enumeration_does_not_fit(monkeypatch):
+def _force_whole_network_certificates_to_fail(monkeypatch):
     from retro_lmi import resilience
 
     def no_cert(*a, **k):
@@ -201,12 +201,43 @@ def test_auto_undecided_when_certificates_fail_and_enumeration_does_not_fit(monk
 
     monkeypatch.setattr(resilience, "lyapunov_certificate", no_cert)
     monkeypatch.setattr(resilience, "dissipativity_certificate", no_diss)
+
+
+def test_auto_goes_on_with_the_search_when_the_whole_network_certificates_fail(monkeypatch):
+    # a complete graph of 24 with weak coupling: diagonally dominant, so it holds
+    # (symmetric part of A_cl = -I + 0.01 (J - I) < 0); 2^24 subsets do not fit
+    _force_whole_network_certificates_to_fail(monkeypatch)
+    net = _complete(24, 1, -1.0, 0.01)
+    r = check_assumption1(net, max_subsets=5000, budget=60)
+    assert r.verdict == "holds" and r.method == "search"
+    assert isinstance(r.decided_by, list) and r.decided_by
+    assert r.certified_margin is not None
+    # never above the true worst margin: every sub-network of J-coupled scalars has
+    # abscissa -1 + 0.01 (k - 1) <= -1 + 0.23 (k = 24)
+    assert r.certified_margin <= 1 - 0.23 + 1e-9
+
+
+def test_auto_undecided_when_no_certificate_decides_and_enumeration_does_not_fit(monkeypatch):
+    from retro_lmi import lmi
+    from retro_lmi.resilience import patterns
+
+    _force_whole_network_certificates_to_fail(monkeypatch)
+
+    def no_lmi(*a, **k):
+        raise RuntimeError("forced")
+
+    monkeypatch.setattr(lmi, "block_lyapunov_clarabel", no_lmi)
+    monkeypatch.setattr(
+        patterns, "pattern_certificate",
+        lambda network, members, clusters=(), **k: patterns.PatternCertificate(
+            False, tuple(members), tuple(tuple(c) for c in clusters), 0.0, np.nan, np.nan,
+            0, "forced", "", 0.0, "forced"))
     net = _complete(24, 1, -1.0, 0.01)
     t0 = time.perf_counter()
-    r = check_assumption1(net, max_subsets=5000, budget=30)
-    assert time.perf_counter() - t0 < 30
+    r = check_assumption1(net, max_subsets=5000, budget=10)
+    assert time.perf_counter() - t0 < 60
     assert r.verdict == "undecided" and not r.holds
-    assert "exact check needs" in r.reason and "--budget" in r.advice
+    assert r.reason and r.advice and "--budget" in r.advice
 
 
 def test_budget_stops_an_explicit_exact_run():

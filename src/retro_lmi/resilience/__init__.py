@@ -39,7 +39,8 @@ Layout
     large networks: :mod:`~retro_lmi.resilience.search` (parts, branch and bound),
     :mod:`~retro_lmi.resilience.witness` (sets, minimal witnesses),
     :mod:`~retro_lmi.resilience.bounds` (certificates with a decay rate),
-    :mod:`~retro_lmi.resilience.search_state` (checkpoint) and
+    :mod:`~retro_lmi.resilience.search_state` (checkpoint),
+    :mod:`~retro_lmi.resilience.patterns` (the pattern certificate) and
     :mod:`~retro_lmi.resilience.search_report`. Importing this package
     loads no solver: cvxpy is imported only when a certificate is solved.
 """
@@ -52,6 +53,9 @@ from .certificates import DissipativityCertificate as DissipativityCertificate
 from .certificates import LyapunovCertificate as LyapunovCertificate
 from .certificates import dissipativity_certificate as dissipativity_certificate
 from .certificates import lyapunov_certificate as lyapunov_certificate
+from .patterns import MAX_CLUSTER as MAX_CLUSTER
+from .patterns import PatternCertificate as PatternCertificate
+from .patterns import pattern_certificate as pattern_certificate
 from .report import Assumption1Report as Assumption1Report
 from .routes import AUTO_EXACT_FIRST_S as AUTO_EXACT_FIRST_S
 from .routes import AUTO_MAX_SUBSETS as AUTO_MAX_SUBSETS
@@ -89,7 +93,9 @@ __all__ = [
     "check_assumption1",
     "check_brute_force",
     "check_exact",
+    "PatternCertificate",
     "check_search",
+    "pattern_certificate",
     "dissipativity_certificate",
     "lyapunov_certificate",
 ]
