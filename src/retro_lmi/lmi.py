@@ -37,7 +37,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .exceptions import InaccurateSolutionWarning, InfeasibleError, InvalidOptionError, SolverError
-from .numerics import EIG_BACKWARD_FACTOR, EPS, SCS_EPS, lmi_holds, lmi_tolerance
+from .numerics import (
+    DENSE_CONE_MAX_STATES,
+    EIG_BACKWARD_FACTOR,
+    EPS,
+    SCS_EPS,
+    lmi_holds,
+    lmi_tolerance,
+)
 
 if TYPE_CHECKING:  # cvxpy is imported when a problem is solved (it is slow to import)
     import cvxpy as cp
@@ -220,8 +227,13 @@ def solve(
     attempts: list[str] = []
     t0 = time.perf_counter()
     infeasible_seen: str | None = None
+    largest = _largest_psd_cone(problem)
     for name, opts in _ATTEMPTS[first]:
         label = f"{name} {opts}" if opts else name
+        if opts.get("chordal_decomposition_enable") is False and largest > DENSE_CONE_MAX_STATES:
+            attempts.append(f"{label}: skipped (a PSD cone of {largest} states would be held "
+                            f"dense; limit {DENSE_CONE_MAX_STATES})")
+            continue
         try:
             problem.solve(solver=name, verbose=verbose, warm_start=False, **opts)
         except (KeyboardInterrupt, SystemExit):
@@ -257,6 +269,14 @@ def solve(
         f"{context}: every solver failed after {seconds:.2f} s ({'; '.join(attempts)}). "
         "Try another solver or rescale the problem."
     )
+
+
+def _largest_psd_cone(problem: Any) -> int:
+    """Size of the largest PSD constraint of a cvxpy problem (0 without one)."""
+    from cvxpy.constraints import PSD
+
+    return max((int(c.shape[0]) for c in problem.constraints if isinstance(c, PSD)),
+               default=0)
 
 
 def max_eig_sym(x: FloatArray) -> float:

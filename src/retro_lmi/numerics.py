@@ -153,6 +153,12 @@ STABLE, UNDECIDED, UNSTABLE = 1, 0, -1
 HOLDS, FAILS, UNDECIDED_TEXT = "holds", "fails", "undecided"
 VERDICTS = (HOLDS, FAILS, UNDECIDED_TEXT)
 
+#: Largest PSD cone (states) that is ever solved without CLARABEL's chordal
+#: decomposition: without it CLARABEL holds the cone's svec x svec block dense
+#: (d = 120: 7,260^2 doubles, 0.4 GB; d = 400: 45 GB, an allocation failure that aborts
+#: the process). A fallback without the decomposition is skipped above this size.
+DENSE_CONE_MAX_STATES = 120
+
 # --- search (issue 13): caps and thresholds of the certificate-guided search
 #: A strongly connected component with at most this many strongly connected subsets is
 #: decided by exact enumeration (no certificate).
@@ -162,6 +168,9 @@ SEARCH_EXACT_SUBSETS = 4096
 SEARCH_LOCAL_SIZE = 6
 #: Largest hard cluster handed to the pattern certificate (2^size patterns each).
 SEARCH_MAX_CLUSTER = 8
+#: Rounds in which the search grows each cluster by its most strongly coupled neighbour
+#: when the pattern certificate with the minimal hard cores fails.
+SEARCH_GROW_ROUNDS = 3
 #: A branch-and-bound node (F, S) is enumerated exactly when ``|S \ F|`` is at most this.
 SEARCH_NODE_FREE = 10
 #: A witness is minimised by enumerating its strongly connected subsets when it has at

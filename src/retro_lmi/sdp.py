@@ -139,6 +139,11 @@ class SparseSDP:
         return len(self._cones)
 
     @property
+    def cone_sizes(self) -> list[int]:
+        """Size ``d`` of every PSD cone (``d x d`` matrices), in the order added."""
+        return [int(c[0]) for c in self._cones]
+
+    @property
     def n_variables(self) -> int:
         """Number of scalar unknowns (``sum_t b_t (b_t + 1) / 2``)."""
         return self._nv

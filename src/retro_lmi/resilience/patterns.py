@@ -41,13 +41,19 @@ from numpy.typing import NDArray
 
 from ..exceptions import InfeasibleError, InvalidOptionError
 from ..lmi import min_eig_sym, verified_max_eig
-from ..numerics import CERTIFICATE_MARGIN_FRACTION, EIG_BACKWARD_FACTOR, EPS
+from ..numerics import (
+    CERTIFICATE_MARGIN_FRACTION,
+    DENSE_CONE_MAX_STATES,
+    EIG_BACKWARD_FACTOR,
+    EPS,
+    SEARCH_MAX_CLUSTER,
+)
 from ..system import Network
 
 __all__ = ["MAX_CLUSTER", "PatternCertificate", "pattern_certificate"]
 
 #: Largest hard cluster: a cluster of ``h`` subsystems adds ``2^h`` cones.
-MAX_CLUSTER = 8
+MAX_CLUSTER = SEARCH_MAX_CLUSTER
 
 FloatArray = NDArray[np.float64]
 
@@ -350,7 +356,11 @@ def pattern_certificate(network: Network, members: Sequence[int],
 
     notes: list[str] = []
     res = None
-    for chordal in (True, False):
+    # without the chordal decomposition CLARABEL holds every cone's svec x svec block
+    # dense (a 400-state cone: 45 GB, an abort that no except clause catches): the retry
+    # without it is made only for small cones
+    retry = max(sdp.cone_sizes) <= DENSE_CONE_MAX_STATES
+    for chordal in (True, False) if retry else (True,):
         try:
             res = sdp.solve(chordal=chordal)
             break
@@ -364,7 +374,10 @@ def pattern_certificate(network: Network, members: Sequence[int],
             notes.append(f"pattern certificate: CLARABEL "
                          f"{'with' if chordal else 'without'} chordal decomposition failed "
                          f"({type(exc).__name__}: {msg})"
-                         + ("; retried without it" if chordal else ""))
+                         + ("; retried without it" if chordal and retry else
+                            "" if not chordal else
+                            "; not retried without it (a cone of "
+                            f"{max(sdp.cone_sizes)} states would be held dense)"))
     if res is None:
         return failed("failed", "CLARABEL (direct)", "the solver failed: " + notes[-1], notes)
     if res.status == "optimal_inaccurate":

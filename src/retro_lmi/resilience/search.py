@@ -40,6 +40,7 @@ from ..numerics import (
     DEFAULT_MARGIN,
     SEARCH_CHECKPOINT_SECONDS,
     SEARCH_EXACT_SUBSETS,
+    SEARCH_GROW_ROUNDS,
     SEARCH_LOCAL_SIZE,
     SEARCH_MARGIN_STEPS,
     SEARCH_MAX_CLUSTER,
@@ -179,7 +180,9 @@ class _Search:
             self.state.current = {"part": self.part_index, "stage": "pattern",
                                   "hard": list(hard), "summary": self.ev.summary.to_json()}
             return "open", ("budget", clusters)
-        if clusters:
+        for _round in range(SEARCH_GROW_ROUNDS + 1):
+            if not clusters or self.late():
+                break
             r = solve(clusters)(self.margin)
             self.notes.extend(r.notes)
             if r.holds:
@@ -187,10 +190,36 @@ class _Search:
                                   self.deadline)
                 return "holds", self.record(members, "pattern certificate", m, 0, clusters)
             self.notes.append(f"part of {len(members)} subsystems: pattern certificate "
-                              f"with {len(clusters)} clusters failed ({r.reason})")
+                              f"with clusters of sizes {[len(c) for c in clusters]} failed "
+                              f"({r.reason})")
+            grown = self.grow_clusters(clusters, set(members))
+            if grown == clusters:
+                break
+            clusters = grown
         return self.bnb(members, zero_z, {"stack": [[[], list(members)]], "memo": [],
                                           "margin": None, "sets": 0, "hard": list(hard),
                                           "clusters": [list(c) for c in clusters]})
+
+    def strength(self, k: int, j: int) -> float:
+        """Size of the coupling between subsystems ``k`` and ``j`` (both directions)."""
+        ids, cpl = self.network.ids, self.network.couplings
+        return sum(float(np.linalg.norm(cpl[key])) for key in
+                   ((ids[k], ids[j]), (ids[j], ids[k])) if key in cpl)
+
+    def grow_clusters(self, clusters: list[Subset], within: set[int]) -> list[Subset]:
+        """Each cluster grown by its most strongly coupled neighbour (in ``within``, not
+        in another cluster, while it has fewer than :data:`SEARCH_MAX_CLUSTER` members);
+        clusters that become adjacent are merged (when the merged one is small enough)."""
+        taken = set().union(*map(set, clusters))
+        out = []
+        for c in clusters:
+            nb = sorted(set().union(*(self.sg.nbr[k] for k in c)) & within - taken)
+            if nb and len(c) < SEARCH_MAX_CLUSTER:
+                j = max(nb, key=lambda x: (sum(self.strength(k, x) for k in c), -x))
+                taken.add(j)
+                c = tuple(sorted((*c, j)))
+            out.append(c)
+        return self.clusters(tuple(sorted(set().union(*map(set, out)))))
 
     def bad_of(self, part: _Summary, sets: list[Subset]) -> Subset | None:
         """A bad set among evaluated ones (ill-posed or unstable), fewest members."""
@@ -203,13 +232,7 @@ class _Search:
     def neighbourhood(self, k: int, within: set[int]) -> Subset:
         nb = sorted((self.sg.nbr[k] & within) - {k})
         if len(nb) >= SEARCH_LOCAL_SIZE:
-            ids, cpl = self.network.ids, self.network.couplings
-
-            def strength(j: int) -> float:
-                return sum(float(np.linalg.norm(cpl[key])) for key in
-                           ((ids[k], ids[j]), (ids[j], ids[k])) if key in cpl)
-
-            nb = sorted(nb, key=lambda j: (-strength(j), j))[:SEARCH_LOCAL_SIZE - 1]
+            nb = sorted(nb, key=lambda j: (-self.strength(k, j), j))[:SEARCH_LOCAL_SIZE - 1]
         return tuple(sorted([k, *nb]))
 
     def hardness(self, members: Subset, zero_z: bool) -> tuple[Subset, Subset | None]:
@@ -235,8 +258,25 @@ class _Search:
             bad = _bad_sets(self.ev, sets)
             if bad:
                 return tuple(sorted(hard)), bad[0]
-            hard |= set(nb)
+            hard |= set(self.core(nb) if zero_z else nb)
         return tuple(sorted(hard)), None
+
+    def core(self, nb: Subset) -> Subset:
+        """A minimal part of the neighbourhood ``nb`` (whose block-diagonal certificate
+        failed) that still has none: members are dropped one at a time while the
+        certificate keeps failing and the rest stays connected. The hard subsystems are
+        then the strongly coupled units themselves, not every neighbour of them (which
+        would merge nearby clusters into one with ``2^8`` patterns)."""
+        core = list(nb)
+        for j in list(nb):
+            if len(core) <= 2 or self.late():
+                break
+            trial = [x for x in core if x != j]
+            if not nx.is_connected(self.sg.graph.subgraph(trial).to_undirected()):
+                continue
+            if not block_certificate(self.cl, tuple(trial), decay=self.margin).holds:
+                core = trial
+        return tuple(core)
 
     def clusters(self, hard: Subset) -> list[Subset]:
         """Connected groups of hard subsystems (adjacent ones merged), 2 to
