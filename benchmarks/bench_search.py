@@ -52,7 +52,7 @@ QUICK_TREE_N = [50, 100]
 QUICK_DENSE_N = [30]
 EXACT_MAX_N = 100
 COLUMNS = ["case", "N", "truth", "method", "verdict", "seconds", "LMIs", "eig evals",
-           "decided by"]
+           "certified_margin", "decided by"]
 #: Report keys (``to_dict()``) that may carry the counts, first match wins.
 LMI_KEYS = ("lmis_solved", "n_lmis", "lmis", "lmi_count", "cones")
 EIG_KEYS = ("eig_evaluations", "eigenvalue_evaluations", "n_eig", "eig_evals")
@@ -150,6 +150,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--exact-budget", type=float, default=None,
                     help="seconds per exact run (default 60; quick 10)")
     ap.add_argument("--out", default=None, help="write the rows as JSON (atomically)")
+    ap.add_argument("--methods", default="search,certificate,exact",
+                    help="comma-separated subset of search, certificate, exact")
     args = ap.parse_args(argv)
     budget = args.budget or (60.0 if args.quick else 180.0)
     ebudget = args.exact_budget or (10.0 if args.quick else 60.0)
@@ -164,7 +166,11 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print(_row(COLUMNS))
     print(_row(["---"] * len(COLUMNS)))
-    methods = (["search"] if have_search else []) + ["certificate", "exact"]
+    wanted = [m.strip() for m in args.methods.split(",") if m.strip()]
+    bad = [m for m in wanted if m not in ("search", "certificate", "exact")]
+    if bad:
+        ap.error(f"--methods: unknown {', '.join(bad)}")
+    methods = [m for m in wanted if m != "search" or have_search]
     rows: list[dict[str, Any]] = []
     agree = True
     tree_n = QUICK_TREE_N if args.quick else TREE_N

@@ -111,7 +111,7 @@ def test_assumption1_to_dict_keys_unchanged() -> None:
             "decided_by", "well_posed", "worst_abscissa", "worst_subset",
             "smallest_unstable", "ill_posed_subsets", "n_ill_posed", "n_unstable",
             "subsets_checked", "subsets_total", "method", "seconds", "worst_is_bound",
-            "notes", "certified_margin", "components", "witness", "open_parts",
+            "notes", "certified_margin", "lmis_solved", "components", "witness", "open_parts",
             "best_candidate"}
     rep = rl.check(_stable_pair())
     assert isinstance(rep, Assumption1Report)

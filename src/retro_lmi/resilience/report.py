@@ -81,6 +81,9 @@ class Assumption1Report(ResultMixin):
         Every sub-network has spectral abscissa ``<= -certified_margin`` (when the
         answer holds and a bound is known: the certificate's decay bound, or the
         upper enclosure of the worst abscissa of an exact or brute-force check).
+    lmis_solved : int or None
+        Search route: the LMIs solved (part certificates, local hardness tests,
+        bisection steps of the certified margin).
     components : int or None
         Strongly connected components of the coupling graph (search route).
     witness : dict or None
@@ -116,6 +119,7 @@ class Assumption1Report(ResultMixin):
     undecided_subset: list[str] | None = None
     decided_by: str | list[dict[str, Any]] = ""
     certified_margin: float | None = None
+    lmis_solved: int | None = None
     components: int | None = None
     witness: dict[str, Any] | None = None
     open_parts: list[dict[str, Any]] = field(default_factory=list)
@@ -161,6 +165,7 @@ class Assumption1Report(ResultMixin):
             "notes": list(self.notes),
             "certified_margin": None if self.certified_margin is None
             else _finite_or_none(self.certified_margin),
+            "lmis_solved": self.lmis_solved,
             "components": self.components,
             "witness": None if self.witness is None else dict(self.witness),
             "open_parts": [dict(p) for p in self.open_parts],

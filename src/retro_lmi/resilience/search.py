@@ -83,6 +83,8 @@ class _Search:
         self.state = SearchState("")
         self.last_save = time.perf_counter()
         self.part_index = -1
+        #: LMIs solved (certificates of parts, local hardness tests, cores, bisection)
+        self.lmis = 0
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -101,6 +103,7 @@ class _Search:
                 decay: float, full: Subset = ()) -> PartBound:
         """The certificate for every strongly connected ``I`` with
         ``full <= I <= members`` at ``decay``."""
+        self.lmis += 1
         if not zero_z:
             return dissipativity_bound(self.network, members, decay=decay,
                                        solver=self.solver)
@@ -247,6 +250,7 @@ class _Search:
             nb = self.neighbourhood(k, within)
             if len(nb) < 2 or any(set(nb) <= c for c in covered):
                 continue
+            self.lmis += 1
             r = (block_certificate(self.cl, nb, decay=self.margin) if zero_z else
                  dissipativity_bound(self.network, nb, decay=self.margin,
                                      solver=self.solver))
@@ -274,6 +278,7 @@ class _Search:
             trial = [x for x in core if x != j]
             if not nx.is_connected(self.sg.graph.subgraph(trial).to_undirected()):
                 continue
+            self.lmis += 1
             if not block_certificate(self.cl, tuple(trial), decay=self.margin).holds:
                 core = trial
         return tuple(core)
@@ -520,5 +525,7 @@ def check_search(
              if run.state.parts[i]["by"] != "undecided"]
     if resumed:
         run.notes.append(f"resumed from a checkpoint ({resumed} parts already decided)")
-    return search_report(network, total, parts, open_parts, witness, candidate,
-                         len(comps), run.notes, time.perf_counter() - t0, budget, checkpoint)
+    rep = search_report(network, total, parts, open_parts, witness, candidate,
+                        len(comps), run.notes, time.perf_counter() - t0, budget, checkpoint)
+    rep.lmis_solved = run.lmis
+    return rep
