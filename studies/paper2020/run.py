@@ -44,7 +44,6 @@ import numpy as np
 
 from retro_lmi.attacks import Attack
 from retro_lmi.compare import Comparison, compare_designs
-from retro_lmi.detect import delay_at_false_alarm_rate, residual_dc_gain
 from retro_lmi.grids import FeederModel, cigre_lv_five
 from retro_lmi.observers.designs import retrofit_design
 from retro_lmi.plotting import plot_outputs, plot_residuals
@@ -393,18 +392,15 @@ def noise_study(model: FeederModel, gains: dict[str, Any], dt: float, *, quick: 
     amp = 100.0  # V^2: vbar_4 fabricated from 230 V to about 230.2 V
     a = _attack(amp)
     out: dict[str, Any] = {"sigma_y_var": sigma, "attack_v2": amp, "target_per_hour": 1.0}
-    # not compare_designs(..., far=1.0) yet: it has no calibration_seconds (300 s here
-    # in --quick mode, its default 3600 s otherwise)
+    comp = compare_designs(net, gains, ("zero", "conventional", "retrofit"), attacks=[a],
+                           t_end=8.0, dt=dt, noise={"y": sigma}, far=1.0,
+                           runs=3 if quick else 20, seed=seed,
+                           calibration_seconds=300.0 if quick else 3600.0)
     for d in ("zero", "conventional", "retrofit"):
-        sim = Simulator(net, gains, design=d, dt=dt)
-        out[d] = {"gamma_var_per_v2": float(residual_dc_gain(sim, a)[ATTACKED][0]),
-                  "snr_steady": float(abs(residual_dc_gain(sim, a)[ATTACKED][0]) * amp
-                                      / sigma)}
-        for test in ("normalized", "chi2", "cusum"):
-            r = delay_at_false_alarm_rate(
-                sim, a, test=test, noise={"y": sigma}, target_per_hour=1.0, t_end=8.0,
-                calibration_seconds=300.0 if quick else 3600.0, runs=3 if quick else 20,
-                seed=seed)
+        row = comp.row(d, ATTACKED)
+        gamma = float(row.gamma[ATTACKED][0])
+        out[d] = {"gamma_var_per_v2": gamma, "snr_steady": float(abs(gamma) * amp / sigma)}
+        for test, r in row.delay_at_far.items():
             out[d][test] = {"threshold": r.threshold,
                             "false_alarms_per_hour_calibration": r.achieved_per_hour,
                             "median_delay_s": r.median_delay,
