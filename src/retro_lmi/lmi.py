@@ -39,6 +39,7 @@ from numpy.typing import NDArray
 from .exceptions import InaccurateSolutionWarning, InfeasibleError, InvalidOptionError, SolverError
 from .numerics import (
     DENSE_CONE_MAX_STATES,
+    DENSE_EIG_MAX_STATES,
     EIG_BACKWARD_FACTOR,
     EPS,
     SCS_EPS,
@@ -416,7 +417,8 @@ def block_lyapunov_clarabel(acl: Any, sizes: Sequence[int], eps: float
 def verified_max_eig(S: Any) -> float:
     """An upper bound on the largest eigenvalue of the symmetric matrix ``S``.
 
-    Small matrices: ``eigvalsh``. Large sparse ones: an ARPACK estimate ``lam`` of the
+    Up to :data:`~retro_lmi.numerics.DENSE_EIG_MAX_STATES` states: ``eigvalsh``. Larger
+    ones: an ARPACK estimate ``lam`` of the
     largest eigenvalue, then a Cholesky factorisation of ``(lam + delta) I - S`` (which
     succeeds only if every eigenvalue is below ``lam + delta``) makes the bound rigorous
     up to rounding; ``delta = 1e-6 (1 + |lam|)``.
@@ -441,7 +443,7 @@ def verified_max_eig(S: Any) -> float:
     import scipy.sparse.linalg as spla
 
     n = S.shape[0]
-    if n <= 600:
+    if n <= DENSE_EIG_MAX_STATES:
         dense = S.toarray() if sp.issparse(S) else np.asarray(S)
         return max_eig_sym(dense)
     S = sp.csr_matrix((S + S.T) / 2)

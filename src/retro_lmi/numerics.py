@@ -158,6 +158,11 @@ VERDICTS = (HOLDS, FAILS, UNDECIDED_TEXT)
 #: (d = 120: 7,260^2 doubles, 0.4 GB; d = 400: 45 GB, an allocation failure that aborts
 #: the process). A fallback without the decomposition is skipped above this size.
 DENSE_CONE_MAX_STATES = 120
+#: Symmetric matrices up to this size get their largest eigenvalue from a dense
+#: ``eigvalsh`` (2,000 states: ~1 s); larger ones from ARPACK and a Cholesky check
+#: (ARPACK needed 800,000 iterations, 140 s, on a tree of 1,000 order-2 subsystems whose
+#: Lyapunov matrix has clustered eigenvalues).
+DENSE_EIG_MAX_STATES = 3000
 
 # --- search (issue 13): caps and thresholds of the certificate-guided search
 #: A strongly connected component with at most this many strongly connected subsets is
@@ -183,6 +188,13 @@ SEARCH_SMALLEST_CAP = 200_000
 SEARCH_GROW_STEPS = 8
 #: Default bisection steps on the decay rate for the certified margin.
 SEARCH_MARGIN_STEPS = 6
+#: Sets with more states than this are screened by their plain eigenvalues before the
+#: rigorous enclosure (eigenvectors and their inverse: ~250 s for 2,000 states on a busy
+#: 2-core machine); only a screen above ``-SEARCH_SCREEN_SLACK * ||A||_1`` is enclosed.
+#: The screen never decides "stable": such a set is covered by a certificate or by
+#: the enumeration of the node that contains it.
+SEARCH_SCREEN_STATES = 400
+SEARCH_SCREEN_SLACK = 1e-6
 #: Seconds between two checkpoint writes of the search.
 SEARCH_CHECKPOINT_SECONDS = 2.0
 # --- end search

@@ -45,6 +45,7 @@ from ..numerics import (
     SEARCH_MARGIN_STEPS,
     SEARCH_MAX_CLUSTER,
     SEARCH_NODE_FREE,
+    SEARCH_SCREEN_STATES,
     WELL_POSED_RTOL,
 )
 from ..system import Network
@@ -113,7 +114,9 @@ class _Search:
 
     def top_decay(self, members: Subset) -> float:
         """No decay above ``-(largest abscissa of a set evaluated in the part)``."""
-        vals = [self.ev.value((k,))[0] for k in members] + [self.ev.value(members)[0]]
+        vals = [self.ev.value((k,))[0] for k in members] + [
+            self.ev.screen(members) if self.ev.states(members) > SEARCH_SCREEN_STATES
+            else self.ev.value(members)[0]]
         return -max(vals)
 
     def save(self, complete: bool = False, force: bool = False) -> None:
@@ -149,7 +152,7 @@ class _Search:
         if self.late():
             return "open", ("budget", [])
         hi = self.top_decay(members)
-        if self.ev.value(members)[2]:
+        if self.ev.maybe_bad(members):
             return "bad", members
 
         def solve(clusters: list[Subset]) -> Callable[[float], PartBound]:
@@ -342,7 +345,7 @@ class _Search:
                 if not set(F) <= set(inside[0]):
                     continue  # F is split: no strongly connected I contains it
                 S = inside[0]
-            if self.ev.value(S)[2]:
+            if self.ev.maybe_bad(S):
                 return "bad", S
             free = [k for k in S if k not in set(F)]
             if len(free) <= SEARCH_NODE_FREE:
@@ -466,6 +469,9 @@ def check_search(
         run.checkpoint = checkpoint
         run.state = SearchState.load(checkpoint, fp)
     quick = _quick_subsets(network)
+    big = [c for c in quick if run.ev.states(c) > SEARCH_SCREEN_STATES]
+    quick = [c for c in quick if run.ev.states(c) <= SEARCH_SCREEN_STATES] + [
+        c for c in big if run.ev.maybe_bad(c)]
     qpart, _ = run.ev.run(quick)
     quick_summary, run.ev.summary = run.ev.summary, _Summary()
     comps = _components(network)

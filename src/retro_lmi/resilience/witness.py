@@ -24,7 +24,14 @@ import numpy as np
 
 from .. import subsets as _subsets
 from ..kernels import closed_loop_batches
-from ..numerics import SEARCH_GROW_STEPS, SEARCH_SMALLEST_CAP, SEARCH_WITNESS_SIZE, UNSTABLE
+from ..numerics import (
+    SEARCH_GROW_STEPS,
+    SEARCH_SCREEN_SLACK,
+    SEARCH_SCREEN_STATES,
+    SEARCH_SMALLEST_CAP,
+    SEARCH_WITNESS_SIZE,
+    UNSTABLE,
+)
 from ..system import Network
 from .summary import Subset, _Summary, summarise_values
 
@@ -123,6 +130,8 @@ class Evaluator:
     cache: dict[Subset, tuple[float, float, bool]] = field(default_factory=dict)
     #: called with the number of sets evaluated after each evaluation
     progress: Callable[[int], None] | None = None
+    #: subset -> plain largest real eigenvalue part (:meth:`screen`)
+    screens: dict[Subset, float] = field(default_factory=dict)
 
     def run(self, subsets: Sequence[Subset], *, keep: bool = True,
             count: bool = True) -> tuple[_Summary, float]:
@@ -157,6 +166,37 @@ class Evaluator:
         if s not in self.cache:
             self.run([s])
         return self.cache[s]
+
+    def states(self, s: Subset) -> int:
+        """Number of states of the set ``s``."""
+        off = self.network.offsets["n"]
+        return int(sum(int(off[k + 1] - off[k]) for k in s))
+
+    def screen(self, s: Subset) -> float:
+        """The plain largest real part of the eigenvalues of ``A_cl(s)`` (no enclosure;
+        ``inf`` when ill-posed): a screen for large sets, whose rigorous enclosure costs
+        an eigenvector matrix and its inverse. Only a value above
+        ``-SEARCH_SCREEN_SLACK`` (relative) sends the set to :meth:`value`."""
+        if s in self.cache:
+            return self.cache[s][0] if self.cache[s][1] < math.inf else math.inf
+        if s not in self.screens:
+            batch = next(iter(closed_loop_batches(self.network, [s], rtol=self.rtol)))
+            self.screens[s] = (float(np.linalg.eigvals(batch.A_cl[0]).real.max())
+                               if bool(batch.well_posed[0]) else math.inf)
+        return self.screens[s]
+
+    def maybe_bad(self, s: Subset) -> bool:
+        """Whether ``s`` is bad (unstable or ill-posed), evaluated rigorously only when
+        it is small or its screen is near or above zero (large sets far inside the
+        stable region are left to the certificates and the enumeration that cover
+        them)."""
+        if s in self.cache or self.states(s) <= SEARCH_SCREEN_STATES:
+            return self.value(s)[2]
+        v = self.screen(s)
+        scale = float(np.linalg.norm(self.network.stacked["A"], 1)) or 1.0
+        if v < -SEARCH_SCREEN_SLACK * scale:
+            return False
+        return self.value(s)[2]
 
 
 def _bad_sets(ev: Evaluator, sets: Iterable[Subset]) -> list[Subset]:
