@@ -45,24 +45,26 @@ __version__ = "0.1.0"
 
 
 def __getattr__(name: str) -> object:
-    """``rl.report`` and ``rl.compare_designs`` are imported on first use (they bring
-    jinja2 and the simulator), so that ``import retro_lmi`` stays light."""
+    """``rl.report``, ``rl.compare_designs`` and ``rl.isolate`` are imported on first use
+    (they bring jinja2 and the simulator), so that ``import retro_lmi`` stays light."""
     import importlib
 
     if name == "report":
         return importlib.import_module(".report", __name__)
     if name in ("compare_designs", "Comparison"):
         return getattr(importlib.import_module(".compare", __name__), name)
+    if name in ("isolate", "Isolation"):
+        return getattr(importlib.import_module(".isolation", __name__), name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 __all__ = [
     "Assumption1Report", "BadInputError", "Comparison", "DimensionError", "FormatError",
     "IllPosedError", "InaccurateSolutionWarning", "InfeasibleError", "InvalidOptionError",
-    "Network", "NotDetectableError", "RetroLMIError", "SolverError", "SubNetwork",
+    "Isolation", "Network", "NotDetectableError", "RetroLMIError", "SolverError", "SubNetwork",
     "Subsystem", "VerificationError", "VerificationReport", "api", "check",
     "check_assumption1", "check_brute_force", "check_exact", "cigre_lv_five",
-    "compare_designs", "design", "grid_from_pandapower", "load_example",
+    "compare_designs", "design", "grid_from_pandapower", "isolate", "load_example",
     "lyapunov_certificate", "read_gains", "read_system", "report",
     "strongly_connected_subsets", "verify", "write_gains", "write_system",
 ]

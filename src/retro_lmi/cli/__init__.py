@@ -22,18 +22,18 @@ machinery (the Typer app, the exit statuses, loading, progress, option checks) i
 :mod:`retro_lmi.cli.common`.
 
 Layout: one module per command (:mod:`~retro_lmi.cli.check`, :mod:`~retro_lmi.cli.design`,
-:mod:`~retro_lmi.cli.verify`, :mod:`~retro_lmi.cli.simulate`, :mod:`~retro_lmi.cli.grid`,
-:mod:`~retro_lmi.cli.examples`, :mod:`~retro_lmi.cli.report`), each a thin caller of the
-library that imports only :mod:`retro_lmi.cli.common` and the library. This module
-registers them on the app, in the order ``retro-lmi --help`` lists them, and defines
-:func:`main` (the ``retro-lmi`` console script).
+:mod:`~retro_lmi.cli.verify`, :mod:`~retro_lmi.cli.simulate`, :mod:`~retro_lmi.cli.isolate`,
+:mod:`~retro_lmi.cli.grid`, :mod:`~retro_lmi.cli.examples`, :mod:`~retro_lmi.cli.report`),
+each a thin caller of the library that imports only :mod:`retro_lmi.cli.common` and the
+library. This module registers them on the app, in the order ``retro-lmi --help`` lists
+them, and defines :func:`main` (the ``retro-lmi`` console script).
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-from . import check, design, examples, grid, report, simulate, verify
+from . import check, design, examples, grid, isolate, report, simulate, verify
 from .common import (  # noqa: F401 - re-exported for scripts and tests
     EXIT_BAD_INPUT,
     EXIT_INTERNAL,
@@ -71,6 +71,7 @@ app.command()(check.check)
 app.command()(design.design)
 app.command()(verify.verify)
 app.command()(simulate.simulate)
+app.command()(isolate.isolate)
 app.command()(grid.grid)
 app.command("examples")(examples.examples_cmd)
 app.command("report")(report.report)

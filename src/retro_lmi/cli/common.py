@@ -392,3 +392,22 @@ def _check_brute_size(net: Network, func: Any, limit_name: str) -> None:
 
 def _fmt_num(x: float | None, spec: str = ".6g") -> str:
     return "n/a" if x is None or not math.isfinite(x) else format(x, spec)
+
+
+def _parse_noise(text: str | None) -> dict[str, float]:
+    """``--noise 'y=SIGMA,x=SIGMA'`` as ``{"y": sigma, "x": sigma}`` (bad input: one
+    line naming the item)."""
+    if not text:
+        return {}
+    out: dict[str, float] = {}
+    for item in text.split(","):
+        key, sep, val = item.strip().partition("=")
+        if not sep or key not in ("y", "x"):
+            _fail(f"--noise item {item!r}: expected y=SIGMA and/or x=SIGMA")
+        try:
+            out[key] = float(val)
+        except ValueError:
+            _fail(f"--noise item {item!r}: {val!r} is not a number")
+        if not (math.isfinite(out[key]) and out[key] >= 0):
+            _fail(f"--noise item {item!r}: sigma must be a finite number >= 0")
+    return out

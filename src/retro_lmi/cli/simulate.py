@@ -19,6 +19,7 @@ from .common import (
     _errors,
     _fail,
     _load_system,
+    _parse_noise,
     _print_json,
     _progress,
 )
@@ -38,23 +39,6 @@ def _parse_timed_ids(text: str, flag: str, net: Network) -> tuple[list[str], flo
             _fail(f"{flag} {text!r}: unknown subsystem id {sid!r}; known ids: "
                   f"{', '.join(net.ids)}")
     return ids, t
-
-
-def _parse_noise(text: str | None) -> dict[str, float]:
-    if not text:
-        return {}
-    out: dict[str, float] = {}
-    for item in text.split(","):
-        key, sep, val = item.strip().partition("=")
-        if not sep or key not in ("y", "x"):
-            _fail(f"--noise item {item!r}: expected y=SIGMA and/or x=SIGMA")
-        try:
-            out[key] = float(val)
-        except ValueError:
-            _fail(f"--noise item {item!r}: {val!r} is not a number")
-        if not (math.isfinite(out[key]) and out[key] >= 0):
-            _fail(f"--noise item {item!r}: sigma must be a finite number >= 0")
-    return out
 
 
 @_errors()

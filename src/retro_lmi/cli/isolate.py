@@ -1,0 +1,150 @@
+"""The ``retro-lmi isolate`` command: which local test alarms first for an attack on
+each subsystem (:func:`retro_lmi.isolation.isolate`).
+
+Exit status: 0 every first alarm is at the attacked subsystem (and, with
+``--auto-disconnect``, no healthy subsystem is cut); 1 some isolation is wrong (a
+healthy subsystem alarms first, or at the same time) or a healthy subsystem is cut; 2
+bad input; 3 undecided (some attacked subsystem's test never alarms, or was already in
+alarm at the attack start, and nothing alarmed wrongly); 4 internal error.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from .. import io as rio
+from .common import (
+    EXIT_NEGATIVE,
+    EXIT_UNDECIDED,
+    JsonOpt,
+    _errors,
+    _fail,
+    _load_system,
+    _parse_noise,
+    _print_json,
+)
+
+DESIGNS = ("retrofit", "conventional", "naive", "zero", "eq2")
+
+
+@_errors()
+def isolate(
+    system: Annotated[Path, typer.Argument(help="System file (retro-lmi/system@1).")],
+    gains: Annotated[Path | None, typer.Argument(help="Gains file (retro-lmi/gains@1); "
+                                                 "not needed for --design zero.")] = None,
+    design: Annotated[list[str] | None, typer.Option(help="retrofit | conventional | naive "
+                                                     "| zero (repeat or comma-separate; "
+                                                     "default zero,conventional,retrofit)."
+                                                     )] = None,
+    attack: Annotated[list[str] | None, typer.Option(help="ID:CHANNEL[INDEX]:KIND:PARAMS"
+                                                     "@START, one scenario each "
+                                                     "(repeatable; default a unit step at "
+                                                     "1 s on each subsystem).")] = None,
+    noise: Annotated[str | None, typer.Option(help="Noise standard deviations, e.g. "
+                                              "'y=0.01,x=0.001'.")] = None,
+    far: Annotated[float | None, typer.Option(help="With --noise: calibrate each test's "
+                                              "threshold for this many false alarms per "
+                                              "hour (Monte Carlo).")] = None,
+    runs: Annotated[int | None, typer.Option(help="Monte Carlo runs for --far (default "
+                                             "10).", show_default=False)] = None,
+    seed: Annotated[int | None, typer.Option(help="Seed of the noise generator (needs "
+                                             "--noise; default 0).", show_default=False)
+                    ] = None,
+    auto_disconnect: Annotated[bool, typer.Option("--auto-disconnect", help="Disconnect "
+                                                  "Sigma_i when its local test fires; "
+                                                  "report the healthy ones cut.")] = False,
+    t_end: Annotated[float, typer.Option("--t-end", help="Horizon (s).")] = 10.0,
+    dt: Annotated[float, typer.Option(help="Step (s).")] = 0.01,
+    json_out: JsonOpt = False,
+) -> None:
+    """Which local test alarms first, and when, for an attack on each subsystem.
+
+    The first alarm of every detector (each subsystem's local test, normalised as in
+    simulate), their order, and whether the first is at the attacked subsystem. Exit 0:
+    every first alarm correct; 1: some isolation wrong or a healthy subsystem cut; 3:
+    undecided (no alarm at the attacked subsystem).
+    """
+    from ..attacks import parse_attack
+    from ..isolation import isolate as run_isolation
+
+    net = _load_system(system, None)
+    designs = [d.strip() for item in (design or ["zero,conventional,retrofit"])
+               for d in item.split(",") if d.strip()]
+    for d in designs:
+        if d not in DESIGNS:
+            _fail(f"--design {d!r}: use retrofit, conventional, naive or zero")
+    H = None
+    if gains is not None:
+        with _errors():
+            H = rio.read_gains(gains, net)
+    elif any(d != "zero" for d in designs):
+        _fail("GAINS.json is needed unless --design zero")
+    if not (math.isfinite(t_end) and t_end > 0):
+        _fail(f"--t-end {t_end}: must be a finite number > 0")
+    if not (math.isfinite(dt) and 0 < dt <= t_end):
+        _fail(f"--dt {dt}: must be > 0 and <= --t-end")
+    if far is not None and not (math.isfinite(far) and far > 0):
+        _fail(f"--far {far}: must be a finite number > 0 (false alarms per hour)")
+    if runs is not None and runs < 1:
+        _fail(f"--runs {runs}: must be >= 1")
+    if seed is not None and seed < 0:
+        _fail(f"--seed {seed}: must be an integer >= 0")
+    noise_d = _parse_noise(noise)
+    if far is not None and not any(noise_d.values()):
+        _fail("--far needs --noise with a standard deviation > 0 (false alarms need "
+              "noise)")
+    if runs is not None and far is None:
+        _fail("--runs applies to the Monte Carlo of --far; give --far or drop --runs")
+    if seed is not None and noise is None:
+        _fail("--seed seeds the noise generator; give --noise or drop --seed")
+    if far is not None and auto_disconnect:
+        _fail("--far with --auto-disconnect is not supported (the Monte Carlo runs are "
+              "open loop); drop one of them")
+    with _errors():
+        scenarios = None if not attack else [[parse_attack(a)] for a in attack]
+        result = run_isolation(net, H, designs, attacks=scenarios, t_end=t_end, dt=dt,
+                               noise=noise_d, far=far, runs=10 if runs is None else runs,
+                               seed=0 if seed is None else seed,
+                               auto_disconnect=auto_disconnect)
+    report = result.to_dict()
+    if json_out:
+        _print_json(report)
+    else:
+        _print_text(report, list(net.ids))
+    if result.any_wrong:
+        raise typer.Exit(EXIT_NEGATIVE)
+    if not result.all_correct:
+        raise typer.Exit(EXIT_UNDECIDED)
+
+
+def _print_text(report: dict[str, Any], ids: list[str]) -> None:
+    """A table per design: a row per attacked subsystem, a column per detector."""
+    s = report["settings"]
+    typer.echo(f"isolation on {report['system'] or 'system'} ({s['t_end']:g} s, dt "
+               f"{s['dt']:g}" + (f", {s['far']:g} false alarms/h" if s["far"] else
+                                 f", threshold {s['threshold']:g}") + ")")
+    for d, rows in report["matrix"].items():
+        cols = ["attacked", *ids, "first", "margin", "status"]
+        body = []
+        for a, times in rows.items():
+            order = report["order"][d][a]
+            margin = report["margin"][d][a]
+            status = report["status"][d][a]
+            cut = report["wrong_cuts"][d][a]
+            body.append([a, *("-" if times[k] is None else f"{times[k]:.4g}" for k in ids),
+                         order[0] if order else "-",
+                         "-" if margin is None else f"{margin:+.3g}",
+                         status + (f", cut {','.join(cut)}" if cut else "")
+                         + (f" ({report['correct_fraction'][d][a]:.0%} of runs correct)"
+                            if s["far"] else "")])
+        width = [max(len(c), *(len(r[k]) for r in body)) for k, c in enumerate(cols)]
+        typer.echo(f"  {d}: first alarm (s) of each detector")
+        for r in [cols, *body]:
+            typer.echo(("    " + "  ".join(v.ljust(w) for v, w in zip(r, width, strict=True)))
+                       .rstrip())
+    for n in report["notes"]:
+        typer.echo(f"  note: {n}")
