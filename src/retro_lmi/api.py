@@ -59,13 +59,18 @@ def check(network: Network, method: Method = "auto", **options: Any) -> Assumpti
     return check_assumption1(network, method=method, **options)
 
 
-def design(network: Network, method: DesignMethod = "retrofit", **options: Any) -> Design:
+def design(network: Network, method: DesignMethod = "retrofit", *,
+           noise_cov: Mapping[str, Any] | None = None, **options: Any) -> Design:
     """Design observer gains.
 
     Parameters
     ----------
     network : Network
     method : {"retrofit", "conventional", "naive", "zero"}
+    noise_cov : mapping, optional
+        ``retrofit``: per subsystem id ``{"process": W_i, "sensor": V_i}`` (and/or a
+        shared ``"default"``); the local gains are then the Kalman-Bucy gains of these
+        covariances (:func:`retro_lmi.observers.kalman.kalman_gain`).
     **options
         The design's options (``decay``, ``region``, ``lqr_q``, ``lqr_r``, ...; see
         :mod:`retro_lmi.observers.designs`). Unknown options raise.
@@ -83,6 +88,8 @@ def design(network: Network, method: DesignMethod = "retrofit", **options: Any) 
     """
     from .observers.designs import design as _design
 
+    if noise_cov is not None:
+        options["noise_cov"] = noise_cov
     return _design(network, method, **options)
 
 

@@ -83,7 +83,7 @@ def _parse_region(text: str | None, decay: float | None) -> Any:
 _DESIGN_OPTIONS = {
     "zero": set(),
     "retrofit": {"--decay", "--region", "--lqr-q", "--lqr-r", "--max-gain", "--max-decay",
-                 "--jobs", "--backend", "--scheduler"},
+                 "--jobs", "--backend", "--scheduler", "--noise-cov"},
     "conventional": {"--form", "--decay", "--max-gain", "--lqr-q", "--lqr-r"},
     "naive": {"--decay", "--max-gain", "--subsets", "--max-subsystems"},
 }
@@ -121,6 +121,10 @@ def design(
     max_subsystems: Annotated[int | None, typer.Option(help="Naive --subsets all: refuse "
                                                        "N above this (>= 1; default 12).")
                               ] = None,
+    noise_cov: Annotated[Path | None, typer.Option("--noise-cov", help="Retrofit: local "
+                                                   "Kalman-Bucy gains from the process and "
+                                                   "sensor noise covariances in this JSON "
+                                                   "file (retro-lmi/noise@1).")] = None,
     output: Annotated[Path | None, typer.Option("-o", "--output", help="Write the gains "
                                                 "(retro-lmi/gains@1).")] = None,
     jobs: Annotated[int | None, typer.Option(help="Retrofit: workers for the local "
@@ -154,7 +158,8 @@ def design(
         ("--decay", decay), ("--region", region), ("--lqr-q", lqr_q), ("--lqr-r", lqr_r),
         ("--max-gain", max_gain), ("--max-decay", max_decay or None), ("--form", form),
         ("--subsets", subsets), ("--max-subsystems", max_subsystems), ("--jobs", jobs),
-        ("--backend", backend), ("--scheduler", scheduler)) if value is not None}
+        ("--backend", backend), ("--scheduler", scheduler), ("--noise-cov", noise_cov))
+        if value is not None}
     where = f"--method {method}" + (f" --subsets {subsets}" if method == "naive" and subsets
                                     else "")
     for flag in sorted(given - _DESIGN_OPTIONS[method]):
@@ -175,6 +180,11 @@ def design(
     _check_parallel(1 if jobs is None else jobs, backend or "auto", scheduler)
     # combinations within a method
     if method == "retrofit":
+        clash = sorted(given & {"--decay", "--region", "--lqr-q", "--lqr-r", "--max-gain",
+                                "--max-decay"})
+        if noise_cov is not None and clash:
+            _fail(f"--noise-cov (Kalman-Bucy gains from the covariances) excludes {clash[0]} "
+                  "(it sets the Riccati weights Q = W, R = V itself)")
         if max_decay and given & {"--decay", "--region", "--lqr-q", "--lqr-r"}:
             _fail("--max-decay maximises the decay rate: it excludes --decay, --region, "
                   "--lqr-q and --lqr-r")
@@ -204,11 +214,19 @@ def design(
     Q = _parse_weight(lqr_q, "--lqr-q")
     R = _parse_weight(lqr_r, "--lqr-r")
     reg = _parse_region(region, decay) if method == "retrofit" else None
+    cov = None
+    if noise_cov is not None:
+        from ..observers.kalman import read_noise_cov
+
+        with _bad_input():
+            cov = read_noise_cov(noise_cov)
     try:
         if method == "zero":
             d = zero_design(net)
         elif method == "retrofit":
-            if max_decay:
+            if cov is not None:
+                d = retrofit_design(net, method="riccati", noise_cov=cov, **par)
+            elif max_decay:
                 d = retrofit_design(net, method="max-decay", max_gain=max_gain, **par)
             elif reg is not None:
                 d = retrofit_design(net, method="lmi", region=reg, max_gain=max_gain, **par)

@@ -35,7 +35,8 @@ class LocalGain:
     abscissa : float
         Spectral abscissa of ``A_i + H_i C_i`` (``< 0``).
     method : str
-        ``riccati``, ``lmi`` or ``zero``.
+        ``riccati``, ``kalman`` (Kalman-Bucy, :mod:`~retro_lmi.observers.kalman`), ``lmi`` or
+        ``zero``.
     status, solver : str
     seconds : float
     P : ndarray or None

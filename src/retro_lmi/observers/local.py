@@ -12,6 +12,8 @@ shape, or in chunks on workers); the parts are
 * :mod:`~retro_lmi.observers.detectability`: the PBH test (:func:`check_detectable`);
 * :mod:`~retro_lmi.observers.riccati`: **Riccati / LQR** (the paper's choice),
   :func:`riccati_gain` and :func:`riccati_gains_batch`;
+* :mod:`~retro_lmi.observers.kalman`: **Kalman-Bucy** gains from process and sensor
+  noise covariances (``noise_cov``), :func:`kalman_gain` and :func:`kalman_gains`;
 * :mod:`~retro_lmi.observers.local_lmi`: **LMI** (Chilali & Gahinet D-regions),
   :func:`lmi_gain`, :func:`max_decay_gain` and the compiled
   :class:`LocalLMISynthesizer` (with the direct CLARABEL form of
@@ -24,6 +26,7 @@ recorded in :attr:`LocalGain.notes`.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any, Literal
 
 import numpy as np
@@ -41,6 +44,8 @@ from .detectability import unobservable_modes as unobservable_modes
 from .gain import FloatArray as FloatArray
 from .gain import LocalGain as LocalGain
 from .gain import hurwitz_codes as hurwitz_codes
+from .kalman import kalman_gain as kalman_gain
+from .kalman import kalman_gains
 from .local_conic import _decay_lmi_direct as _decay_lmi_direct  # as solve, above
 from .local_lmi import DEFAULT_EPS as DEFAULT_EPS
 from .local_lmi import DEFAULT_MAX_GAIN as DEFAULT_MAX_GAIN
@@ -63,6 +68,7 @@ __all__ = [
     "eigen_radius",
     "format_mode",
     "hurwitz_codes",
+    "kalman_gain",
     "lmi_gain",
     "local_gains",
     "max_decay_gain",
@@ -104,6 +110,7 @@ def local_gains(
     chunk_size: int = 2000,
     backend: str = "auto",
     scheduler: str | None = None,
+    noise_cov: Mapping[str, Any] | None = None,
 ) -> dict[str, LocalGain]:
     """Local gains for every subsystem, each from its own ``(A_i, C_i)`` only.
 
@@ -125,6 +132,13 @@ def local_gains(
     backend, scheduler
         Where the chunks run (see :mod:`retro_lmi.parallel`): ``processes`` or
         ``dask`` (a LocalCluster of ``jobs`` workers, or the scheduler given).
+    noise_cov : mapping, optional
+        Per subsystem id ``{"process": W_i, "sensor": V_i}`` (and/or a shared
+        ``"default"``; see :func:`~retro_lmi.observers.kalman.resolve_noise_cov`): the
+        gains are then the local Kalman-Bucy gains
+        (:func:`~retro_lmi.observers.kalman.kalman_gain`, ``H_i = -S_i C_i^T V_i^{-1}``),
+        solved one by one (each a small Riccati equation). Only with
+        ``method="riccati"`` and without ``Q``, ``R``, ``region`` or ``decay``.
 
     Returns
     -------
@@ -135,6 +149,12 @@ def local_gains(
         raise InvalidOptionError("give either region or decay, not both")
     if decay is not None:
         region = Region(decay=decay)
+    if noise_cov is not None:
+        if method != "riccati" or region is not None or Q is not None or R is not None:
+            raise InvalidOptionError("noise_cov gives Kalman-Bucy gains (the Riccati route "
+                                     "with Q = W and R = V): it excludes method='lmi' / "
+                                     "'max-decay', region, decay, Q and R")
+        return kalman_gains(network, noise_cov)
     if method == "riccati" and region is not None:
         raise InvalidOptionError("a region or decay needs method='lmi' (Riccati takes Q and "
                                  "R)")

@@ -3,12 +3,16 @@
 Each gain is designed from ``(A_i, C_i)`` alone (:func:`retro_lmi.observers.local.local_gains`);
 the eq. 6 error spectrum on every sub-network is ``spec A_cl(I) U spec(A_i + H_i C_i)``.
 Every local loop ``A_i + H_i C_i`` is proved Hurwitz before the design is returned.
+With ``noise_cov`` the local gains are the Kalman-Bucy gains of the given process and
+sensor covariances (:mod:`retro_lmi.observers.kalman`); they are still local, so the
+theorem holds for them unchanged.
 """
 
 from __future__ import annotations
 
 import math
 import time
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -40,6 +44,7 @@ def retrofit_design(
     jobs: int = 1,
     backend: str = "auto",
     scheduler: str | None = None,
+    noise_cov: Mapping[str, Any] | None = None,
 ) -> Design:
     """The paper's retrofit design: local gains with ``A_i + H_i C_i`` Hurwitz.
 
@@ -52,6 +57,11 @@ def retrofit_design(
     network : Network
     method, region, decay, Q, R, max_gain, eps, solver, jobs, backend, scheduler
         See :func:`local_gains`.
+    noise_cov : mapping, optional
+        ``{id: {"process": W_i, "sensor": V_i}, "default": {...}}``: the local gains are
+        the Kalman-Bucy gains ``H_i = -S_i C_i^T V_i^{-1}`` of these covariances
+        (:func:`~retro_lmi.observers.kalman.kalman_gain`; excludes ``Q``, ``R`` and the
+        LMI routes). Recorded in ``settings`` and ``notes``.
 
     Returns
     -------
@@ -67,7 +77,7 @@ def retrofit_design(
     t0 = time.perf_counter()
     loc = local_gains(network, method=method, region=region, decay=decay, Q=Q, R=R,
                       max_gain=max_gain, eps=eps, solver=solver, jobs=jobs, backend=backend,
-                      scheduler=scheduler)
+                      scheduler=scheduler, noise_cov=noise_cov)
     verification = _verify_local_loops(network, loc)
     statuses = {g.status for g in loc.values()}
     solvers = {g.solver for g in loc.values() if g.solver}
@@ -75,7 +85,16 @@ def retrofit_design(
     settings: dict[str, Any] = {"method": method}
     if region is not None or decay is not None:
         settings["region"] = (region or Region(decay=decay)).to_dict()
-    if method == "riccati":
+    kalman: list[str] = []
+    if noise_cov is not None:
+        settings["method"] = "kalman"
+        settings["local_gains"] = "kalman-bucy"
+        settings["noise_cov"] = _noise_repr(noise_cov)
+        kalman = ["local gains are Kalman-Bucy gains from the given noise covariances: "
+                  "H_i = -S_i C_i^T V_i^{-1}, A_i S_i + S_i A_i^T - S_i C_i^T V_i^{-1} C_i S_i "
+                  "+ W_i = 0 (process W_i, sensor V_i; Design.local[id].P = S_i, the "
+                  "steady-state error covariance of the local filter)"]
+    elif method == "riccati":
         settings["Q"] = _weight_repr(Q)
         settings["R"] = _weight_repr(R)
     if max_gain is not None:
@@ -91,9 +110,20 @@ def retrofit_design(
                "sub-network = spec A_cl(I) U spec(A_i + H_i C_i)",
                "every A_i + H_i C_i proved Hurwitz; stability on every sub-network also "
                "needs Assumption 1 (not checked here: run retro-lmi check)"]
-        + _local_notes(loc),
+        + kalman + _local_notes(loc),
         verification=verification,
     )
+
+
+def _noise_repr(noise_cov: Mapping[str, Any]) -> dict[str, Any]:
+    """The covariances as given, JSON-ready (numbers stay numbers, matrices lists)."""
+    def conv(v: Any) -> Any:
+        if isinstance(v, Mapping):
+            return {str(k): conv(x) for k, x in v.items()}
+        if isinstance(v, str):
+            return v
+        return _weight_repr(v)
+    return {str(k): conv(v) for k, v in noise_cov.items()}
 
 
 def _verify_local_loops(network: Network, loc: dict[str, LocalGain]) -> dict[str, Any]:
