@@ -39,23 +39,34 @@ def _fingerprint(network: Network, kind: str, margin: float, rtol: float | None,
     return hashlib.sha256(blob.encode()).hexdigest()
 
 
-def _load_checkpoint(path: Any, fingerprint: str) -> tuple[set[int], _Summary]:
+def read_checkpoint(path: Any, fmt: str, fingerprint: str) -> dict[str, Any] | None:
+    """The JSON of the checkpoint ``path`` in format ``fmt`` written for ``fingerprint``
+    (None when the file does not exist); a FormatError naming the file and the way out
+    when it is unreadable, of another format, or of another system or options."""
     import json
     from pathlib import Path
 
     p = Path(path)
     if not p.exists():
-        return set(), _Summary()
+        return None
     try:
         data = json.loads(p.read_text(encoding="utf-8"))
     except (OSError, ValueError) as exc:
         raise FormatError(f"checkpoint {p}: unreadable ({exc}); remove it to start over"
                          ) from None
-    if data.get("format") != CHECKPOINT_FORMAT:
-        raise FormatError(f"checkpoint {p}: not a {CHECKPOINT_FORMAT} file")
+    if not isinstance(data, dict) or data.get("format") != fmt:
+        raise FormatError(f"checkpoint {p}: not a {fmt} file")
     if data.get("fingerprint") != fingerprint:
         raise FormatError(f"checkpoint {p} belongs to another system, method or options; "
                          "remove it or give another --checkpoint file")
+    return data
+
+
+def _load_checkpoint(path: Any, fingerprint: str) -> tuple[set[int], _Summary]:
+    data = read_checkpoint(path, CHECKPOINT_FORMAT, fingerprint)
+    if data is None:
+        return set(), _Summary()
+    p = path
     summary = data.get("summary")
     missing = {"checked", "worst_value", "worst", "n_unstable", "smallest_unstable",
                "n_ill_posed", "ill_posed", "n_undecided", "undecided"} - set(summary or {})

@@ -46,22 +46,12 @@ class SearchState:
     @classmethod
     def load(cls, path: Any, fingerprint: str) -> SearchState:
         """The state saved in ``path`` (a fresh one when the file does not exist)."""
-        import json
-        from pathlib import Path
+        from .runner import read_checkpoint
 
-        p = Path(path)
-        if not p.exists():
+        data = read_checkpoint(path, SEARCH_CHECKPOINT_FORMAT, fingerprint)
+        if data is None:
             return cls(fingerprint)
-        try:
-            data = json.loads(p.read_text(encoding="utf-8"))
-        except (OSError, ValueError) as exc:
-            raise FormatError(f"checkpoint {p}: unreadable ({exc}); remove it to start over"
-                              ) from None
-        if data.get("format") != SEARCH_CHECKPOINT_FORMAT:
-            raise FormatError(f"checkpoint {p}: not a {SEARCH_CHECKPOINT_FORMAT} file")
-        if data.get("fingerprint") != fingerprint:
-            raise FormatError(f"checkpoint {p} belongs to another system, method or "
-                              "options; remove it or give another --checkpoint file")
+        p = path
         try:
             return cls(fingerprint, {int(k): v for k, v in data["parts"].items()},
                        _Summary.from_json(data["summary"]), data.get("current"))
