@@ -21,6 +21,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -121,7 +122,7 @@ def lyapunov_certificate(
     import scipy.sparse as sp
 
     from .. import resilience as package  # the CLARABEL form, substitutable there
-    from ..exceptions import SolverError
+    from ..exceptions import InfeasibleError, SolverError
 
     t0 = time.perf_counter()
     if not eps > 0:
@@ -143,8 +144,6 @@ def lyapunov_certificate(
             Pv, status = package._lyapunov_clarabel(Acl, sizes, eps)
             used = "CLARABEL (direct)"
             if status == "optimal_inaccurate":
-                import warnings
-
                 from ..exceptions import InaccurateSolutionWarning
 
                 warnings.warn("Lyapunov certificate: CLARABEL returned an inaccurate "
@@ -152,6 +151,14 @@ def lyapunov_certificate(
                               stacklevel=2)
         except (KeyboardInterrupt, SystemExit):
             raise
+        except InfeasibleError as exc:
+            # CLARABEL's certificate of infeasibility: no block-diagonal P exists (a
+            # re-solve through cvxpy would only repeat it)
+            return LyapunovCertificate(False, True, [], math.nan, math.nan, math.nan,
+                                       math.nan, "infeasible", "CLARABEL (direct)",
+                                       time.perf_counter() - t0,
+                                       f"no block-diagonal Lyapunov certificate: {exc}",
+                                       notes)
         except BaseException as exc:  # noqa: BLE001 - includes clarabel panics
             logger.info("direct CLARABEL Lyapunov LMI failed (%s); trying cvxpy", exc)
             notes.append(f"Lyapunov certificate: the direct CLARABEL solve failed "
@@ -329,10 +336,14 @@ def dissipativity_certificate(network: Network, *, solver: str | None = None,
             Sb = block_diag_expr(S, [(s.p, s.q) for s in subs])
             coup = coup + M.T @ Qb @ M + M.T @ Sb + Sb.T @ M
         cons.append((coup + coup.T) / 2 << -eps * np.eye(qt))
-    prob = cp.Problem(cp.Minimize(0), cons)
     try:
-        info = solve(prob, context="dissipativity certificate of Assumption 1",
-                     solver=solver)
+        with warnings.catch_warnings():
+            # cvxpy's advice on the coupling constraint (one affine expression per block
+            # pair): the problem is built once, the advice is noise on the CLI
+            warnings.filterwarnings("ignore", message=".*too many subexpressions.*")
+            prob = cp.Problem(cp.Minimize(0), cons)
+            info = solve(prob, context="dissipativity certificate of Assumption 1",
+                         solver=solver)
     except SolverError as exc:
         return DissipativityCertificate(False, [], [], [], [], math.nan, math.nan, math.nan,
                                         "infeasible_or_failed", "",
