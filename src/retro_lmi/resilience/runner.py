@@ -10,6 +10,7 @@ each summarised by a function returning a :class:`~retro_lmi.resilience.summary.
 
 from __future__ import annotations
 
+import copy
 import math
 import time
 from collections.abc import Callable, Iterable, Iterator
@@ -124,12 +125,17 @@ def _run_chunks(
     todo = ((tid, args) for tid, args in tasks if tid not in done)
     last = time.perf_counter()
     complete = False
+    # the merged summary and the finished chunks change together in ONE assignment: a
+    # signal (SIGTERM, Ctrl-C) raises between two bytecodes, and a checkpoint whose
+    # summary holds a chunk that "done" lacks (or the reverse, or a half-merged summary)
+    # would recount or lose that chunk on resume
+    state = (total, frozenset(done))
     try:
         if not stop:
             for tid, part in map_chunks(network, func, todo, jobs=jobs, backend=backend,
                                         scheduler=scheduler):
-                total.merge(part)
-                done.add(int(tid))
+                state = (copy.deepcopy(state[0]).merge(part), state[1] | {int(tid)})
+                total, done = state[0], set(state[1])
                 if progress is not None:
                     progress(part.checked)
                 if checkpoint is not None and time.perf_counter() - last > 2.0:
@@ -144,8 +150,8 @@ def _run_chunks(
         complete = not stop
     finally:
         if checkpoint is not None:
-            _save_checkpoint(checkpoint, fp, kind, done, total, complete)
-    return total, stop, resumed
+            _save_checkpoint(checkpoint, fp, kind, set(state[1]), state[0], complete)
+    return state[0], stop, resumed
 
 
 
