@@ -24,6 +24,10 @@ For each design and each attack scenario, :func:`compare_designs` does what
    attack), calibrated on ``calibration_seconds`` of noise (default an hour).
 
 A scenario is one attack or several at once; the first is measured and normalises.
+
+**Start-up** (``x0``, ``e0``, ``arm_after``; defaults change nothing): every run
+starts from ``x0`` with the error ``e0``, and alarms before ``arm_after`` are not
+counted; :mod:`retro_lmi.simulate.initial` says precisely what is counted.
 """
 
 from __future__ import annotations
@@ -53,7 +57,16 @@ from .detect import (
 )
 from .exceptions import InvalidOptionError
 from .options import one_of
-from .simulate import DESIGN_NAMES, Event, SimulationResult, Simulator
+from .simulate import (
+    DESIGN_NAMES,
+    Event,
+    InitialValue,
+    SimulationResult,
+    Simulator,
+    armed,
+    check_arm_after,
+    initial_vector,
+)
 from .system import Network
 
 __all__ = ["ATTACK_START_S", "FAR_TESTS", "Comparison", "ComparisonRow", "compare_designs",
@@ -417,6 +430,9 @@ def compare_designs(
     restore_after: float | None = None,
     keep_results: bool = False,
     progress: Callable[[str, int, int], None] | None = None,
+    x0: InitialValue = None,
+    e0: InitialValue = None,
+    arm_after: float = 0.0,
 ) -> Comparison:
     """Simulate each design under each attack scenario and compare the detection.
 
@@ -466,6 +482,13 @@ def compare_designs(
         Keep each run's trajectories in :attr:`ComparisonRow.result` (memory).
     progress : callable, optional
         ``progress(design, done, total)`` before and after each Monte Carlo test.
+    x0, e0 : array_like or mapping, optional
+        Initial plant state and estimation error ``e = x_hat - x`` of every run: the
+        stacked vector or ``{id: vector}`` (ids left out: zeros); default zeros. The
+        observers start at ``x0 + e0``.
+    arm_after : float
+        Detector arming time (s, >= 0; default 0): alarms before it are not counted
+        (see the module docstring).
 
     Returns
     -------
@@ -474,7 +497,8 @@ def compare_designs(
     Raises
     ------
     InvalidOptionError
-        Bad numbers (``calibration_seconds`` must be finite and > 0), ``far``
+        Bad numbers (``calibration_seconds`` must be finite and > 0, ``arm_after``
+        finite and >= 0), ``x0`` or ``e0`` of the wrong shape or not finite, ``far``
         without noise or without an attack, ``auto_disconnect`` on a scenario without
         an attack, ``restore_after`` without
         ``auto_disconnect``, an unknown design or attack.
@@ -507,6 +531,9 @@ def compare_designs(
                                  "a finite number > 0 (seconds of noise)")
     if restore_after is not None and not auto_disconnect:
         raise InvalidOptionError("restore_after applies to auto_disconnect")
+    arm = check_arm_after(arm_after)
+    x_0 = initial_vector(network, x0, "x0")
+    e_0 = initial_vector(network, e0, "e0")
     scenarios = _scenarios(network, attacks, t_end)
     if far is not None and not _noisy(noise_d):
         raise InvalidOptionError("far needs noise with a standard deviation > 0 (false "
@@ -527,7 +554,8 @@ def compare_designs(
                 sim, list(scenario), t_end=t_end, events=events, noise=noise_d, seed=seed,
                 threshold=threshold, far=far, runs=runs,
                 calibration_seconds=float(calibration_seconds), auto_disconnect=auto_disconnect,
-                restore_after=restore_after, keep=keep_results, progress=progress))
+                restore_after=restore_after, keep=keep_results, progress=progress,
+                start=(x_0, e_0), arm_after=arm))
     notes = []
     if far is not None and calibration_seconds * far < 3600.0:
         notes.append(f"the thresholds for {far:g} false alarms/h are calibrated on "
@@ -544,7 +572,9 @@ def _compare_one(sim: Simulator, attacks: list[Attack], *, t_end: float,
                  threshold: float, far: float | None, runs: int,
                  calibration_seconds: float, auto_disconnect: bool,
                  restore_after: float | None, keep: bool,
-                 progress: Callable[[str, int, int], None] | None) -> ComparisonRow:
+                 progress: Callable[[str, int, int], None] | None,
+                 start: tuple[FloatArray, FloatArray] | None = None,
+                 arm_after: float = 0.0) -> ComparisonRow:
     """One design (``sim``) under one scenario: the steps of the module docstring."""
     net = sim.network
     slices = residual_slices(net)
@@ -560,11 +590,13 @@ def _compare_one(sim: Simulator, attacks: list[Attack], *, t_end: float,
                if (moved := same_kind(first, sid, net)) is not None else gamma[sid]
                for sid in net.ids}
     scale = 1.0 / abs(first.amplitude) if first is not None and first.amplitude else 1.0
+    x0, e0 = start if start is not None else (None, None)
     on_step = None
     if auto_disconnect and first is not None:
-        on_step = NormalizedThreshold(slices, own, threshold, scale).online(sim.dt)
+        on_step = armed(NormalizedThreshold(slices, own, threshold, scale).online(sim.dt),
+                         arm_after)
     res = sim.run(t_end, attacks=attacks, events=events, noise=noise, seed=seed,
-                  on_step=on_step, restore_after=restore_after)
+                  on_step=on_step, restore_after=restore_after, x0=x0, e0=e0)
     row = ComparisonRow(sim.design, tuple(attacks), list(res.topology), res.alarms,
                         result=res if keep else None)
     if first is None:
@@ -573,11 +605,12 @@ def _compare_one(sim: Simulator, attacks: list[Attack], *, t_end: float,
     row.gamma = own
     row.detections = detections(
         res, det, start=first.start, onset=attack_onset(sim, res, first),
-        false_alarms_before=quiet_until if quiet_until < first.start else None)
+        false_alarms_before=quiet_until if quiet_until < first.start else None,
+        arm_after=arm_after)
     # the attack-free reference run has the same time grid (and so the same noise
     # samples): the attacks with zero amplitude
     nominal = sim.run(t_end, attacks=[zero_attack(a) for a in attacks], events=events,
-                      noise=noise, seed=seed)
+                      noise=noise, seed=seed, x0=x0, e0=e0)
     healthy = [sid for sid in net.ids if sid not in {a.subsystem for a in attacks}]
     row.peak_deviation_healthy = dict(peak_deviation(res, nominal, healthy))
     del nominal
@@ -589,7 +622,9 @@ def _compare_one(sim: Simulator, attacks: list[Attack], *, t_end: float,
     for k, test in enumerate(FAR_TESTS, 1):
         row.delay_at_far[test] = delay_at_false_alarm_rate(
             sim, first, test=test, noise=noise, target_per_hour=far, t_end=t_end,
-            calibration_seconds=calibration_seconds, runs=runs, seed=seed)
+            calibration_seconds=calibration_seconds, runs=runs, seed=seed, x0=x0, e0=e0,
+            arm_after=arm_after)
         if progress is not None:
             progress(sim.design, k, len(FAR_TESTS))
     return row
+

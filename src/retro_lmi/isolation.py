@@ -50,7 +50,7 @@ from .detect import (
 from .exceptions import InvalidOptionError
 from .options import one_of
 from .results import ResultMixin
-from .simulate import DESIGN_NAMES, Event, Simulator
+from .simulate import DESIGN_NAMES, Event, Simulator, initial_vector
 from .system import Network
 
 __all__ = ["Isolation", "IsolationEntry", "isolate"]
@@ -267,6 +267,9 @@ def isolate(
     test: TestKind = "normalized",
     calibration_seconds: float = 3600.0,
     events: Sequence[Event] = (),
+    x0: Any = None,
+    e0: Any = None,
+    arm_after: float = 0.0,
 ) -> Isolation:
     """Which local test alarms first, and when, for each design and attacked subsystem.
 
@@ -299,6 +302,14 @@ def isolate(
     calibration_seconds : float
         With ``far``: seconds of noise-only simulation for the calibration.
     events : sequence of Event, optional
+    x0, e0 : array_like or mapping, optional
+        Initial plant state and estimation error ``e = x_hat - x`` of every run
+        (stacked or ``{id: vector}``; default zeros), as for ``compare_designs``.
+    arm_after : float
+        Detector arming time (s, default 0): no first alarm before it, and in closed
+        loop no cut before it (see :mod:`retro_lmi.compare`). With ``far``, the
+        calibration runs start from zero and are not armed; the Monte Carlo runs start
+        from ``x0``/``e0`` and are.
 
     Returns
     -------
@@ -333,7 +344,8 @@ def isolate(
     # calibration is shared, below)
     cmp = compare_designs(network, gains, designs, attacks=scenarios, t_end=t_end, dt=dt,
                           noise=noise, far=None, runs=runs, seed=seed, threshold=threshold,
-                          events=events, auto_disconnect=auto_disconnect)
+                          events=events, auto_disconnect=auto_disconnect, x0=x0, e0=e0,
+                          arm_after=arm_after)
     if far is not None:
         if not (isinstance(far, int | float) and math.isfinite(far) and far > 0):
             raise InvalidOptionError(f"far == {far!r}, must be a finite number > 0")
@@ -360,7 +372,9 @@ def isolate(
             entries.append(_monte_carlo(
                 sim, first, labels, noise=dict(noise or {}), far=float(far), t_end=t_end,
                 runs=runs, seed=seed, test=test,
-                calibration_seconds=float(calibration_seconds)))
+                calibration_seconds=float(calibration_seconds),
+                x0=initial_vector(network, x0, "x0"), e0=initial_vector(network, e0, "e0"),
+                arm_after=float(arm_after)))
     settings = {"t_end": float(t_end), "dt": float(dt), "threshold": float(threshold),
                 "noise": dict(noise or {}), "far": far, "runs": runs, "seed": seed,
                 "test": test if far is not None else "normalized",
@@ -427,7 +441,8 @@ class _PerTestThreshold:
 
 def _monte_carlo(sim: Simulator, attack: Attack, labels: tuple[str, ...], *,
                  noise: dict[str, Any], far: float, t_end: float, runs: int, seed: int,
-                 test: TestKind, calibration_seconds: float) -> IsolationEntry:
+                 test: TestKind, calibration_seconds: float, x0: Any = None,
+                 e0: Any = None, arm_after: float = 0.0) -> IsolationEntry:
     """The entry with thresholds calibrated for ``far``: the calibration and the runs of
     :func:`retro_lmi.detect.delay_at_false_alarm_rate` (same seeds), every test."""
     dt = sim.dt
@@ -444,8 +459,10 @@ def _monte_carlo(sim: Simulator, attack: Attack, labels: tuple[str, ...], *,
     found: dict[str, list[float]] = {k: [] for k in ids}
     n_correct, n_wrong, n_tie, in_alarm = 0, 0, 0, False
     for _ in range(runs):
-        res = sim.run(t_end, attacks=[attack], noise=noise, seed=int(rng.integers(1 << 62)))
-        d = detections(res, per, start=attack.start, onset=attack_onset(sim, res, attack))
+        res = sim.run(t_end, attacks=[attack], noise=noise, seed=int(rng.integers(1 << 62)),
+                      x0=x0, e0=e0)
+        d = detections(res, per, start=attack.start, onset=attack_onset(sim, res, attack),
+                       arm_after=arm_after)
         times = {k: d[k].time for k in ids}
         for k in ids:
             if math.isfinite(times[k]):

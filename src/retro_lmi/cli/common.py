@@ -411,3 +411,59 @@ def _parse_noise(text: str | None) -> dict[str, float]:
         if not (math.isfinite(out[key]) and out[key] >= 0):
             _fail(f"--noise item {item!r}: sigma must be a finite number >= 0")
     return out
+
+
+#: ``--x0`` / ``--e0``: the initial plant state and estimation error.
+X0Opt = Annotated[str | None, typer.Option(
+    "--x0", help="Initial plant state: a JSON file or inline JSON {\"ID\": [..], ...} "
+    "(ids left out start at 0; default zeros).", show_default=False)]
+E0Opt = Annotated[str | None, typer.Option(
+    "--e0", help="Initial estimation error e = x_hat - x, same forms as --x0 (the "
+    "observers start at x0 + e0; default zeros).", show_default=False)]
+ArmAfterOpt = Annotated[float, typer.Option(
+    "--arm-after", help="Detector arming time (s): threshold crossings before it are "
+    "neither detections nor false alarms (nor cuts with --auto-disconnect).")]
+
+
+def _parse_initial(text: str | None, flag: str, net: Network) -> dict[str, list[float]] | None:
+    """``--x0`` / ``--e0``: a JSON file or inline JSON ``{"id": [values], ...}``,
+    checked against ``net`` (bad input: one line naming the flag and the subsystem)."""
+    if text is None:
+        return None
+    from ..simulate import initial_vector
+
+    src = text.strip()
+    if not src.startswith("{"):
+        path = Path(text)
+        if not path.is_file():
+            _fail(f"{flag} {text!r}: neither inline JSON {{\"ID\": [..]}} nor an existing "
+                  "file")
+        try:
+            src = path.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            _fail(f"{flag} {text}: cannot read: {exc}")
+    try:
+        data = json.loads(src)
+    except json.JSONDecodeError as exc:
+        _fail(f"{flag}: not valid JSON ({exc.msg} at line {exc.lineno} column {exc.colno})")
+    if not isinstance(data, dict):
+        _fail(f"{flag}: expected a JSON object {{\"ID\": [values], ...}}, got "
+              f"{type(data).__name__}")
+    out: dict[str, list[float]] = {}
+    for sid, val in data.items():
+        vals = val if isinstance(val, list) else [val]
+        if not all(isinstance(v, int | float) and not isinstance(v, bool) for v in vals):
+            _fail(f"{flag} {sid!r}: expected a list of numbers, got {json.dumps(val)}")
+        out[sid] = [float(v) for v in vals]
+    try:
+        initial_vector(net, out, flag)
+    except InvalidOptionError as exc:
+        _fail(_first_line(exc))
+    return out
+
+
+def _check_arm_after(arm_after: float) -> float:
+    """``--arm-after``: a finite number >= 0 (else exit 2 with one line)."""
+    if not (math.isfinite(arm_after) and arm_after >= 0):
+        _fail(f"--arm-after {arm_after}: must be a finite number >= 0 (seconds)")
+    return float(arm_after)

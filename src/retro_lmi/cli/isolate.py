@@ -20,10 +20,15 @@ from .. import io as rio
 from .common import (
     EXIT_NEGATIVE,
     EXIT_UNDECIDED,
+    ArmAfterOpt,
+    E0Opt,
     JsonOpt,
+    X0Opt,
+    _check_arm_after,
     _errors,
     _fail,
     _load_system,
+    _parse_initial,
     _parse_noise,
     _print_json,
 )
@@ -59,6 +64,9 @@ def isolate(
                                                   "report the healthy ones cut.")] = False,
     t_end: Annotated[float, typer.Option("--t-end", help="Horizon (s).")] = 10.0,
     dt: Annotated[float, typer.Option(help="Step (s).")] = 0.01,
+    x0: X0Opt = None,
+    e0: E0Opt = None,
+    arm_after: ArmAfterOpt = 0.0,
     json_out: JsonOpt = False,
 ) -> None:
     """Which local test alarms first, and when, for an attack on each subsystem.
@@ -66,7 +74,8 @@ def isolate(
     The first alarm of every detector (each subsystem's local test, normalised as in
     simulate), their order, and whether the first is at the attacked subsystem. Exit 0:
     every first alarm correct; 1: some isolation wrong or a healthy subsystem cut; 3:
-    undecided (no alarm at the attacked subsystem).
+    undecided (no alarm at the attacked subsystem). Every run starts from --x0 with the
+    estimation error --e0; no first alarm (nor cut) before --arm-after.
     """
     from ..attacks import parse_attack
     from ..isolation import isolate as run_isolation
@@ -94,6 +103,9 @@ def isolate(
     if seed is not None and seed < 0:
         _fail(f"--seed {seed}: must be an integer >= 0")
     noise_d = _parse_noise(noise)
+    arm = _check_arm_after(arm_after)
+    x_0 = _parse_initial(x0, "--x0", net)
+    e_0 = _parse_initial(e0, "--e0", net)
     if far is not None and not any(noise_d.values()):
         _fail("--far needs --noise with a standard deviation > 0 (false alarms need "
               "noise)")
@@ -109,7 +121,8 @@ def isolate(
         result = run_isolation(net, H, designs, attacks=scenarios, t_end=t_end, dt=dt,
                                noise=noise_d, far=far, runs=10 if runs is None else runs,
                                seed=0 if seed is None else seed,
-                               auto_disconnect=auto_disconnect)
+                               auto_disconnect=auto_disconnect, x0=x_0, e0=e_0,
+                               arm_after=arm)
     report = result.to_dict()
     if json_out:
         _print_json(report)

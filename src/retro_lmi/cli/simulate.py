@@ -12,13 +12,18 @@ import typer
 from .. import io as rio
 from ..system import Network
 from .common import (
+    ArmAfterOpt,
+    E0Opt,
     JsonOpt,
     QuietOpt,
+    X0Opt,
     _bad_input,
+    _check_arm_after,
     _check_output,
     _errors,
     _fail,
     _load_system,
+    _parse_initial,
     _parse_noise,
     _print_json,
     _progress,
@@ -82,6 +87,9 @@ def simulate(
         "--far (default 3600).", show_default=False)] = None,
     t_end: Annotated[float, typer.Option("--t-end", help="Horizon (s).")] = 10.0,
     dt: Annotated[float, typer.Option(help="Step (s).")] = 0.01,
+    x0: X0Opt = None,
+    e0: E0Opt = None,
+    arm_after: ArmAfterOpt = 0.0,
     output: Annotated[Path | None, typer.Option("-o", "--output", help="Write the "
                                                 "trajectories (.npz or .csv; one file per "
                                                 "design when several).")] = None,
@@ -94,6 +102,8 @@ def simulate(
 
     Detection: alarms before the attack starts are false alarms (counted per subsystem);
     a test already in alarm at the attack start has no detection delay (null), never 0.
+    Every run starts from --x0 with the estimation error --e0; alarms before
+    --arm-after are not counted at all.
     """
     from contextlib import ExitStack
 
@@ -139,6 +149,9 @@ def simulate(
         _fail(f"--calibration-seconds {calibration_seconds}: must be a finite number > 0")
     if seed is not None and seed < 0:
         _fail(f"--seed {seed}: must be an integer >= 0")
+    arm = _check_arm_after(arm_after)
+    x_0 = _parse_initial(x0, "--x0", net)
+    e_0 = _parse_initial(e0, "--e0", net)
     with _errors():
         attacks = validate_attacks(net, [parse_attack(a) for a in (attack or [])], t_end)
     events = []
@@ -229,7 +242,8 @@ def simulate(
             net, H, designs, attacks=[attacks], t_end=t_end, dt=dt, noise=noise_d, far=far,
             runs=n_runs, seed=seed_v, threshold=thr, calibration_seconds=cal_s, events=evs,
             auto_disconnect=auto_disconnect, restore_after=restore_after,
-            keep_results=bool(outputs) or plot is not None, progress=tick)
+            keep_results=bool(outputs) or plot is not None, progress=tick, x0=x_0, e0=e_0,
+            arm_after=arm)
     results = {row.design: row for row in comparison.rows}
     for row in comparison.rows:
         report["designs"][row.design] = row.to_dict()

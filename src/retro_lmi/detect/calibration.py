@@ -124,6 +124,9 @@ def delay_at_false_alarm_rate(
     seed: int = 0,
     reference: Any = None,
     window: int = 20,
+    x0: Any = None,
+    e0: Any = None,
+    arm_after: float = 0.0,
 ) -> DelayAtFalseAlarmRate:
     """Detection delay of the attacked subsystem's test at a calibrated threshold.
 
@@ -133,6 +136,11 @@ def delay_at_false_alarm_rate(
        (detection time at the attacked subsystem minus the attack start, see
        :func:`detections`; ``nan`` when there is no alarm, and ``nan`` when the test
        was already in alarm at the attack start, counted in ``in_alarm_at_start``).
+       These runs start from ``x0`` with the error ``e0`` (observers at ``x0 + e0``;
+       default zeros) and their alarms before ``arm_after`` are not counted (see
+       :func:`detections`). The calibration runs of step 1 start from zero (the
+       stationary noise-only statistic, no start-up transient): arming does not
+       apply to them.
 
     Returns
     -------
@@ -168,9 +176,9 @@ def delay_at_false_alarm_rate(
     in_alarm = 0
     for _ in range(runs):
         res = sim.run(t_end, attacks=[attack], noise=noise, seed=int(rng.integers(1 << 62)),
-                      reference=reference)
-        d = detections(res, det, start=attack.start,
-                       onset=attack_onset(sim, res, attack))[attack.subsystem]
+                      reference=reference, x0=x0, e0=e0)
+        d = detections(res, det, start=attack.start, onset=attack_onset(sim, res, attack),
+                       arm_after=arm_after)[attack.subsystem]
         in_alarm += d.in_alarm_at_start
         delays.append(d.time - attack.start)
     return DelayAtFalseAlarmRate(sim.design, test, det.threshold, target_per_hour, achieved,

@@ -12,7 +12,7 @@ import numpy as np
 
 from ..attacks import TIME_TOL, Attack
 from ..exceptions import InvalidOptionError
-from ..simulate import SimulationResult, Simulator
+from ..simulate import SimulationResult, Simulator, check_arm_after
 from .crossings import _false_alarms, first_crossing
 from .detectors import Detector
 from .gain import _attack_input, residual_slices
@@ -114,7 +114,8 @@ def attack_onset(sim: Simulator, result: SimulationResult, attack: Attack) -> di
 
 def detections(result: SimulationResult, detector: Detector, *, start: float,
                onset: Mapping[str, float] | None = None,
-               false_alarms_before: float | None = None) -> dict[str, LocalDetection]:
+               false_alarms_before: float | None = None,
+               arm_after: float = 0.0) -> dict[str, LocalDetection]:
     """Detection time, alarm state at the attack start and false alarms of each test.
 
     The semantics, for every subsystem's own test (attacked or not), with ``t_i`` the
@@ -131,6 +132,14 @@ def detections(result: SimulationResult, detector: Detector, *, start: float,
       ``time - start`` is the detection delay; for the others an alarm is the attack
       seen through the couplings (or a false alarm after the start).
 
+    **Arming** (``arm_after``, default 0): the detector is off on ``[0, arm_after)``;
+    samples before ``arm_after`` raise no alarm and count as nothing (neither false
+    alarm nor detection), as if the statistic were below the threshold there. A
+    statistic above the threshold at the first armed sample is an alarm at that
+    sample (a false alarm before ``t_i``, the detection time at or after it). A test
+    not armed at ``t_i`` is never "already in alarm at the attack start". With
+    ``arm_after = 0`` nothing changes.
+
     Parameters
     ----------
     result : SimulationResult
@@ -142,6 +151,8 @@ def detections(result: SimulationResult, detector: Detector, *, start: float,
     false_alarms_before : float, optional
         Count false alarms before this time instead of before ``t_i`` (the earliest
         start when another attack starts earlier).
+    arm_after : float
+        Arming time (s, >= 0): alarms before it are not counted.
 
     Returns
     -------
@@ -170,13 +181,15 @@ def detections(result: SimulationResult, detector: Detector, *, start: float,
     >>> d.time, d.note, d.false_alarms, d.first_false_alarm
     (nan, 'already in alarm at attack start', 1, 0.0)
     """
+    arm = check_arm_after(arm_after)
     dt = float(np.median(np.diff(result.t))) if result.t.size > 1 else 1.0
     stat = detector.statistic(result.residual, dt)
-    t = result.t
+    armed = result.t >= arm - TIME_TOL if arm > 0 else np.ones(result.t.size, dtype=bool)
+    t = result.t[armed]
     thr = float(detector.threshold)
     out = {}
     for k, sid in enumerate(detector.slices):
-        s = stat[:, k]
+        s = stat[armed, k]
         t_i = start if onset is None else float(onset.get(sid, start))
         before = t_i if false_alarms_before is None else false_alarms_before
         count, first = _false_alarms(t, s, thr, before)

@@ -41,6 +41,7 @@ from __future__ import annotations
 # the constants and _merge_times (imported "as" themselves) are names of the former
 # single module that stay importable from here
 from .events import Event, disconnect, reconnect, set_reference
+from .initial import InitialValue, armed, check_arm_after, initial_vector, observer_start
 from .joint import DROP_TOL as DROP_TOL
 from .joint import SPARSE_DENSITY as SPARSE_DENSITY
 from .results import SimulationResult, column_names, subsystem_slices
@@ -56,11 +57,16 @@ __all__ = [
     "MAX_TRAJECTORY_BYTES",
     "DesignName",
     "Event",
+    "InitialValue",
     "SimulationResult",
     "Simulator",
     "TrajectorySize",
+    "armed",
+    "check_arm_after",
     "column_names",
     "disconnect",
+    "initial_vector",
+    "observer_start",
     "reconnect",
     "set_reference",
     "simulate",

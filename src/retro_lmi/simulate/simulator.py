@@ -18,6 +18,7 @@ from ..exceptions import InvalidOptionError
 from ..io import check_gains
 from ..system import Network
 from .events import Event
+from .initial import InitialValue, observer_start
 from .joint import JointMatrices, discretise, flush_subnormal, joint_matrices, stepper
 from .results import SimulationResult, column_names, subsystem_slices
 from .size import MIN_DT, OBSERVER_KIND, ROW_BLOCK, DesignName, TrajectorySize, trajectory_size
@@ -148,16 +149,6 @@ class Simulator:
             raise InvalidOptionError("reference: values must be finite (found NaN or inf)")
         return vec
 
-    def _state(self, v: ArrayLike | None, size: int, name: str) -> FloatArray:
-        if v is None:
-            return np.zeros(size)
-        a = np.asarray(v, dtype=float).ravel()
-        if a.shape != (size,):
-            raise InvalidOptionError(f"{name}: expected {size} values, got {a.shape}")
-        if not np.all(np.isfinite(a)):
-            raise InvalidOptionError(f"{name}: values must be finite (found NaN or inf)")
-        return a
-
     def _noise_sigma(self, sigma: Any, size: str) -> FloatArray:
         net = self.network
         total = net.dims[size]
@@ -184,8 +175,9 @@ class Simulator:
         reference: Mapping[str, ArrayLike] | ArrayLike | None = None,
         attacks: Sequence[Attack] = (),
         events: Sequence[Event] = (),
-        x0: ArrayLike | None = None,
-        x_hat0: ArrayLike | None = None,
+        x0: InitialValue = None,
+        x_hat0: InitialValue = None,
+        e0: InitialValue = None,
         noise: Mapping[str, Any] | None = None,
         seed: int | None = None,
         on_step: Callable[[float, FloatArray], Iterable[str]] | None = None,
@@ -202,8 +194,16 @@ class Simulator:
         attacks : sequence of Attack
         events : sequence of Event
             Disconnections, reconnections, reference changes.
-        x0, x_hat0 : array_like, optional
-            Initial plant and observer states (default zeros; ``chi(0) = 0``).
+        x0 : array_like or mapping, optional
+            Initial plant state: the stacked vector or ``{id: x_i(0)}`` (default
+            zeros; ids left out start at zero).
+        e0 : array_like or mapping, optional
+            Initial estimation error ``e(0) = x_hat(0) - x(0)`` (same forms): the
+            observers start at ``x_hat0 = x0 + e0``.
+        x_hat0 : array_like or mapping, optional
+            The observers' initial state itself, instead of ``e0`` (not both). With
+            neither, the observers start at zero (``e(0) = -x0``, as before ``e0``
+            existed). The retrofit compensator always starts at ``chi(0) = 0``.
         noise : mapping, optional
             ``{"y": sigma, "x": sigma}`` (numbers or ``{id: number}``).
         seed : int, optional
@@ -233,8 +233,7 @@ class Simulator:
             raise InvalidOptionError(f"t_end == {t_end!r}, must be a finite number > 0")
         attacks = validate_attacks(net, attacks, t_end)
         r0 = self._reference_vector(reference)
-        x = self._state(x0, self.n, "x0")
-        xh = self._state(x_hat0, self.n, "x_hat0")
+        x, xh = observer_start(net, x0, e0, x_hat0)
         z = np.concatenate([x, xh, np.zeros(self.no - self.n)])
         for e in events:
             if not isinstance(e, Event):
