@@ -137,13 +137,18 @@ def dissipativity_bound(network: Network, members: Sequence[int], *, decay: floa
 def refine_margin(solve: Callable[[float], PartBound], start: PartBound, lo: float,
                   hi: float, steps: int, deadline: float) -> float:
     """Bisection on the decay in ``[lo, hi]`` (``start`` holds at ``lo``): the largest
-    certified margin ``-bound`` found in ``steps`` solves (stops at ``deadline``)."""
+    certified margin ``-bound`` found in ``steps`` solves (no solve is started that,
+    as long as the previous one, would end past ``deadline``)."""
     best = -start.bound
+    last = 0.0
     for _ in range(steps):
-        if not hi > lo or time.perf_counter() > deadline:
+        # stop when the next solve, as long as the last one, would end past the deadline
+        if not hi > lo or time.perf_counter() + last > deadline:
             break
         mid = 0.5 * (lo + hi)
+        t0 = time.perf_counter()
         r = solve(mid)
+        last = time.perf_counter() - t0
         if r.holds:
             lo, best = mid, max(best, -r.bound)
         else:

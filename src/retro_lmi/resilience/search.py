@@ -470,9 +470,14 @@ def check_search(
         run.state = SearchState.load(checkpoint, fp)
     quick = _quick_subsets(network)
     big = [c for c in quick if run.ev.states(c) > SEARCH_SCREEN_STATES]
-    quick = [c for c in quick if run.ev.states(c) <= SEARCH_SCREEN_STATES] + [
-        c for c in big if run.ev.maybe_bad(c)]
+    quick = [c for c in quick if run.ev.states(c) <= SEARCH_SCREEN_STATES]
     qpart, _ = run.ev.run(quick)
+    if not (qpart.n_unstable or qpart.n_ill_posed):
+        # the large quick sets (a whole strongly connected component) only when no small
+        # one is bad already: their rigorous enclosure is the costly part
+        more = [c for c in big if run.ev.maybe_bad(c)]
+        qpart = qpart.merge(run.ev.run(more)[0]) if more else qpart
+        quick += more
     quick_summary, run.ev.summary = run.ev.summary, _Summary()
     comps = _components(network)
     if on_total is not None:
