@@ -33,19 +33,17 @@ counted; :mod:`retro_lmi.simulate.initial` says precisely what is counted.
 from __future__ import annotations
 
 import dataclasses
-import html
 import math
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .attacks import Attack, channel_size, parse_attack, validate_attacks
+from .comparison import Comparison as Comparison
+from .comparison import ComparisonRow as ComparisonRow
 from .detect import (
-    DelayAtFalseAlarmRate,
-    LocalDetection,
     NormalizedThreshold,
     TestKind,
     attack_onset,
@@ -61,7 +59,6 @@ from .simulate import (
     DESIGN_NAMES,
     Event,
     InitialValue,
-    SimulationResult,
     Simulator,
     armed,
     check_arm_after,
@@ -80,262 +77,6 @@ FAR_TESTS: tuple[TestKind, ...] = ("normalized", "chi2", "cusum")
 Gains = Mapping[str, ArrayLike]
 
 
-def _json_float(x: float) -> float | None:
-    """``x``, or None when it is not finite (JSON has no nan)."""
-    return float(x) if math.isfinite(x) else None
-
-
-@dataclass
-class ComparisonRow:
-    """One design under one attack scenario.
-
-    Attributes
-    ----------
-    design : str
-    attacks : tuple of Attack
-        The scenario (empty: no attack); the first is the one measured.
-    topology, alarms
-        As in :class:`~retro_lmi.simulate.SimulationResult`.
-    gamma : dict
-        ``{id: gamma_i}``: each local test's normalisation (empty without an attack).
-    detections : dict
-        ``{id: LocalDetection}`` of every local test (empty without an attack).
-    peak_deviation_healthy : dict
-        ``{id: max_t |y_i - y_i^nominal|}`` of the subsystems not attacked.
-    residual_final : dict
-        ``{id: residual at t_end}``.
-    delay_at_far : dict
-        ``{test: DelayAtFalseAlarmRate}`` (with ``far``).
-    result : SimulationResult or None
-        The run's trajectories (``keep_results=True``).
-    """
-
-    design: str
-    attacks: tuple[Attack, ...]
-    topology: list[tuple[float, tuple[str, ...]]]
-    alarms: dict[str, float]
-    gamma: dict[str, FloatArray] = field(default_factory=dict)
-    detections: dict[str, LocalDetection] = field(default_factory=dict)
-    peak_deviation_healthy: dict[str, float] = field(default_factory=dict)
-    residual_final: dict[str, list[float]] = field(default_factory=dict)
-    delay_at_far: dict[str, DelayAtFalseAlarmRate] = field(default_factory=dict)
-    result: SimulationResult | None = field(default=None, repr=False)
-
-    @property
-    def attack(self) -> Attack | None:
-        """The measured attack (the scenario's first; None without an attack)."""
-        return self.attacks[0] if self.attacks else None
-
-    @property
-    def attacked(self) -> str | None:
-        """The measured attack's subsystem."""
-        return None if self.attack is None else self.attack.subsystem
-
-    @property
-    def detection_time(self) -> float:
-        """Detection time of the attacked subsystem's test (``nan``: none)."""
-        return math.nan if self.attacked is None else self.detections[self.attacked].time
-
-    @property
-    def detection_delay(self) -> float:
-        """``detection_time - start`` (``nan``: no alarm, or in alarm at the start)."""
-        a = self.attack
-        return math.nan if a is None else self.detections[a.subsystem].time - a.start
-
-    @property
-    def detection_note(self) -> str:
-        """``detected``, ``no alarm``, ``already in alarm at attack start`` or
-        ``no attack``."""
-        return "no attack" if self.attacked is None else self.detections[self.attacked].note
-
-    @property
-    def false_alarms(self) -> int:
-        """False alarms (up-crossings before the attack) summed over the local tests."""
-        return sum(d.false_alarms for d in self.detections.values())
-
-    def to_dict(self) -> dict[str, Any]:
-        """The design's entry of ``retro-lmi simulate --json`` (JSON-safe: ``nan`` is
-        ``None``)."""
-        entry: dict[str, Any] = {"topology": [[t, list(c)] for t, c in self.topology],
-                                 "alarms": self.alarms}
-        if self.attack is None:
-            entry["detection_delay"] = None
-            entry["detection_note"] = "no attack"
-            return entry
-        found = self.detections
-        entry["detection_times"] = {k: _json_float(v.time) for k, v in found.items()}
-        entry["detection_notes"] = {k: v.note for k, v in found.items()}
-        entry["gamma"] = {k: v.tolist() for k, v in self.gamma.items()}
-        entry["detection_delay"] = _json_float(self.detection_delay)
-        entry["detection_note"] = self.detection_note
-        entry["false_alarms"] = {k: {"count": v.false_alarms,
-                                     "first_time": _json_float(v.first_false_alarm)}
-                                 for k, v in found.items()}
-        entry["peak_deviation_healthy"] = self.peak_deviation_healthy
-        entry["residual_final"] = self.residual_final
-        if self.delay_at_far:
-            entry["delay_at_far"] = {test: {
-                "threshold": r.threshold,
-                "false_alarms_per_hour": r.achieved_per_hour,
-                "median_delay": _json_float(r.median_delay),
-                "detected_fraction": r.detected_fraction,
-                "runs_in_alarm_at_start": r.in_alarm_at_start}
-                for test, r in self.delay_at_far.items()}
-        return entry
-
-    def record(self) -> dict[str, Any]:
-        """The row of :meth:`Comparison.to_frame` (numbers; ``nan`` where undefined)."""
-        a = self.attacked
-        rec: dict[str, Any] = {
-            "design": self.design,
-            "attacked": a,
-            "attack": ", ".join(x.label for x in self.attacks),
-            "detection_time": self.detection_time,
-            "detection_delay": self.detection_delay,
-            "detection_note": self.detection_note,
-            "gamma": (float(np.linalg.norm(self.gamma[a])) if a is not None else math.nan),
-            "peak_deviation_healthy": (max(self.peak_deviation_healthy.values(), default=0.0)
-                                       if a is not None else math.nan),
-            "false_alarms": self.false_alarms,
-        }
-        for test, r in self.delay_at_far.items():
-            key = "delay_at_far" if test == "normalized" else f"delay_at_far_{test}"
-            rec[key] = r.median_delay
-        return rec
-
-
-@dataclass
-class Comparison:
-    """What :func:`compare_designs` found: one :class:`ComparisonRow` per (design,
-    attack scenario), designs in the order given, scenarios in order within each.
-
-    Attributes
-    ----------
-    system : str
-        The network's name.
-    t_end, dt, threshold : float
-    designs : tuple of str
-    rows : list of ComparisonRow
-    noise : dict
-    far : float or None
-        False alarms per hour of the Monte Carlo delays (None: not measured).
-    runs, seed : int
-    calibration_seconds : float
-        Seconds of noise-only simulation that calibrate each threshold for ``far``.
-    notes : list of str
-        What the numbers depend on beyond the settings (e.g. a calibration shorter
-        than the mean time between false alarms).
-    """
-
-    system: str
-    t_end: float
-    dt: float
-    threshold: float
-    designs: tuple[str, ...]
-    rows: list[ComparisonRow]
-    noise: dict[str, Any] = field(default_factory=dict)
-    far: float | None = None
-    runs: int = 10
-    seed: int = 0
-    calibration_seconds: float = 3600.0
-    notes: list[str] = field(default_factory=list)
-
-    def row(self, design: str, attacked: str | None = None) -> ComparisonRow:
-        """The row of ``design`` under the attack on ``attacked`` (default: the first
-        scenario)."""
-        for r in self.rows:
-            if r.design == design and (attacked is None or r.attacked == attacked):
-                return r
-        raise KeyError(f"no row for design {design!r}"
-                       + ("" if attacked is None else f" attacked at {attacked!r}"))
-
-    def records(self) -> list[dict[str, Any]]:
-        """The rows of :meth:`to_frame` as dicts."""
-        return [r.record() for r in self.rows]
-
-    def to_dict(self) -> dict[str, Any]:
-        """Everything as JSON-safe values: the settings and, per row, ``design``,
-        ``attacked``, ``attack`` and the entry of ``retro-lmi simulate --json``."""
-        return {"system": self.system, "t_end": self.t_end, "dt": self.dt,
-                "threshold": self.threshold, "designs": list(self.designs),
-                "noise": dict(self.noise), "far": self.far, "runs": self.runs,
-                "seed": self.seed, "calibration_seconds": self.calibration_seconds,
-                "notes": list(self.notes),
-                "rows": [{"design": r.design, "attacked": r.attacked,
-                          "attack": [a.label for a in r.attacks], **r.to_dict()}
-                         for r in self.rows]}
-
-    def to_frame(self) -> Any:
-        """One row per (design, attacked subsystem) as a pandas DataFrame (needs pandas).
-
-        Columns: ``design``, ``attacked``, ``attack``, ``detection_time``,
-        ``detection_delay``, ``detection_note``, ``gamma`` (``||gamma_i||`` of the
-        attacked subsystem's test), ``peak_deviation_healthy`` (the largest over the
-        healthy subsystems), ``false_alarms`` (summed over the local tests) and, with
-        ``far``, ``delay_at_far`` (median, normalised test), ``delay_at_far_chi2`` and
-        ``delay_at_far_cusum``.
-        """
-        try:
-            import pandas as pd
-        except ImportError:  # pragma: no cover - depends on the environment
-            raise ImportError("to_frame needs pandas (pip install pandas)") from None
-        return pd.DataFrame(self.records())
-
-    def _table(self) -> tuple[list[str], list[list[str]]]:
-        def num(x: Any) -> str:
-            return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else \
-                f"{x:.4g}" if isinstance(x, float) else str(x)
-
-        recs = self.records()
-        cols = ["design", "attacked", "detection_delay", "gamma", "peak_deviation_healthy",
-                "false_alarms"] + (["delay_at_far"] if self.far is not None else [])
-        return cols, [[num(rec.get(c)) for c in cols] for rec in recs]
-
-    def __repr__(self) -> str:
-        cols, body = self._table()
-        width = [max(len(c), *(len(r[k]) for r in body)) for k, c in enumerate(cols)]
-        head = (f"Comparison({self.system or 'system'}: {len(self.designs)} design(s), "
-                f"{len(self.rows)} row(s), t_end {self.t_end:g} s, dt {self.dt:g} s, "
-                f"threshold {self.threshold:g}"
-                + (f", {self.far:g} false alarms/h (calibrated on "
-                   f"{self.calibration_seconds:g} s of noise)" if self.far is not None
-                   else "") + ")")
-        lines = [head] + ["  " + "  ".join(v.ljust(w) for v, w in zip(r, width, strict=True))
-                          for r in [cols, *body]]
-        lines += [f"  note: {n}" for n in self.notes]
-        return "\n".join(line.rstrip() for line in lines)
-
-    def _repr_html_(self) -> str:
-        cols, body = self._table()
-        esc = html.escape
-        cap = esc(f"{self.system or 'system'}: t_end {self.t_end:g} s, dt {self.dt:g} s, "
-                  f"threshold {self.threshold:g}")
-        head = "".join(f"<th>{esc(c)}</th>" for c in cols)
-        rows = "".join("<tr>" + "".join(f"<td>{esc(v)}</td>" for v in r) + "</tr>"
-                       for r in body)
-        return (f"<table><caption>{cap}</caption><thead><tr>{head}</tr></thead>"
-                f"<tbody>{rows}</tbody></table>")
-
-    def plot(self, kind: str | None = None, *, attacked: str | None = None) -> Any:
-        """A figure (matplotlib, pyplot-free).
-
-        Parameters
-        ----------
-        kind : {"residuals", "delays"}, optional
-            ``residuals``: a panel per design, the normalised residuals of the scenario
-            on ``attacked``, threshold and detections (needs ``keep_results=True``);
-            ``delays``: the detection delay per attacked subsystem and design.
-            Default: ``residuals`` when the rows hold their trajectories.
-        attacked : str, optional
-            The scenario of the ``residuals`` figure (default the first).
-
-        Returns
-        -------
-        matplotlib.figure.Figure
-        """
-        from .plotting import plot_comparison
-
-        return plot_comparison(self, kind, attacked=attacked)
 
 
 def default_attacks(network: Network, start: float = ATTACK_START_S) -> list[Attack]:
