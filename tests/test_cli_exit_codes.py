@@ -108,6 +108,10 @@ class _FakeReport:
         self.subsets_checked, self.subsets_total = 5, 63
         self.method, self.seconds, self.worst_is_bound = "exact", 0.5, False
         self.notes: list[str] = []
+        # the search route's fields (None / empty for the other routes)
+        self.certified_margin = self.components = self.witness = None
+        self.best_candidate = self.lmis_solved = None
+        self.open_parts: list[dict[str, Any]] = []
 
     def to_dict(self) -> dict[str, Any]:
         return {"assumption1": self.holds, "verdict": self.verdict, "reason": self.reason,
