@@ -394,6 +394,39 @@ def _fmt_num(x: float | None, spec: str = ".6g") -> str:
     return "n/a" if x is None or not math.isfinite(x) else format(x, spec)
 
 
+#: The designs the time-domain commands (simulate, isolate) accept.
+RUN_DESIGNS = ("retrofit", "conventional", "naive", "zero", "eq2")
+
+
+def _designs_and_gains(net: Any, design: list[str] | None, gains: Any,
+                       default: str) -> tuple[list[str], Any]:
+    """``--design`` (repeatable, comma-separated; ``default`` when absent) checked
+    against :data:`RUN_DESIGNS`, and the gains file read against ``net`` (needed
+    unless every design is ``zero``); exit 2 with one line otherwise."""
+    from .. import io as rio
+
+    designs = [d.strip() for item in (design or [default]) for d in item.split(",")
+               if d.strip()]
+    for d in designs:
+        if d not in RUN_DESIGNS:
+            _fail(f"--design {d!r}: use retrofit, conventional, naive or zero")
+    H = None
+    if gains is not None:
+        with _errors():
+            H = rio.read_gains(gains, net)
+    elif any(d != "zero" for d in designs):
+        _fail("GAINS.json is needed unless --design zero")
+    return designs, H
+
+
+def _check_horizon(t_end: float, dt: float) -> None:
+    """``--t-end`` finite and > 0, ``--dt`` in (0, t_end]; exit 2 otherwise."""
+    if not (math.isfinite(t_end) and t_end > 0):
+        _fail(f"--t-end {t_end}: must be a finite number > 0")
+    if not (math.isfinite(dt) and 0 < dt <= t_end):
+        _fail(f"--dt {dt}: must be > 0 and <= --t-end")
+
+
 def _parse_noise(text: str | None) -> dict[str, float]:
     """``--noise 'y=SIGMA,x=SIGMA'`` as ``{"y": sigma, "x": sigma}`` (bad input: one
     line naming the item)."""

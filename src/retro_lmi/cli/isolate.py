@@ -16,7 +16,6 @@ from typing import Annotated, Any
 
 import typer
 
-from .. import io as rio
 from .common import (
     EXIT_NEGATIVE,
     EXIT_UNDECIDED,
@@ -25,6 +24,8 @@ from .common import (
     JsonOpt,
     X0Opt,
     _check_arm_after,
+    _check_horizon,
+    _designs_and_gains,
     _errors,
     _fail,
     _load_system,
@@ -32,8 +33,6 @@ from .common import (
     _parse_noise,
     _print_json,
 )
-
-DESIGNS = ("retrofit", "conventional", "naive", "zero", "eq2")
 
 
 @_errors()
@@ -81,21 +80,8 @@ def isolate(
     from ..isolation import isolate as run_isolation
 
     net = _load_system(system, None)
-    designs = [d.strip() for item in (design or ["zero,conventional,retrofit"])
-               for d in item.split(",") if d.strip()]
-    for d in designs:
-        if d not in DESIGNS:
-            _fail(f"--design {d!r}: use retrofit, conventional, naive or zero")
-    H = None
-    if gains is not None:
-        with _errors():
-            H = rio.read_gains(gains, net)
-    elif any(d != "zero" for d in designs):
-        _fail("GAINS.json is needed unless --design zero")
-    if not (math.isfinite(t_end) and t_end > 0):
-        _fail(f"--t-end {t_end}: must be a finite number > 0")
-    if not (math.isfinite(dt) and 0 < dt <= t_end):
-        _fail(f"--dt {dt}: must be > 0 and <= --t-end")
+    designs, H = _designs_and_gains(net, design, gains, "zero,conventional,retrofit")
+    _check_horizon(t_end, dt)
     if far is not None and not (math.isfinite(far) and far > 0):
         _fail(f"--far {far}: must be a finite number > 0 (false alarms per hour)")
     if runs is not None and runs < 1:

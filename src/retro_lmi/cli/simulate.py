@@ -9,7 +9,6 @@ from typing import Annotated, Any
 
 import typer
 
-from .. import io as rio
 from ..system import Network
 from .common import (
     ArmAfterOpt,
@@ -19,7 +18,9 @@ from .common import (
     X0Opt,
     _bad_input,
     _check_arm_after,
+    _check_horizon,
     _check_output,
+    _designs_and_gains,
     _errors,
     _fail,
     _load_system,
@@ -120,22 +121,8 @@ def simulate(
     from ..simulate import reconnect as ev_reconnect
 
     net = _load_system(system, None)
-    designs = [d.strip() for item in (design or ["retrofit"]) for d in item.split(",")
-               if d.strip()]
-    for d in designs:
-        if d not in ("retrofit", "conventional", "naive", "zero", "eq2"):
-            _fail(f"--design {d!r}: use retrofit, conventional, naive or zero")
-    H = None
-    if gains is not None:
-        with _errors():
-            H = rio.read_gains(gains, net)
-    elif any(d != "zero" for d in designs):
-        _fail("GAINS.json is needed unless --design zero")
-    # values, with the flag's name
-    if not (math.isfinite(t_end) and t_end > 0):
-        _fail(f"--t-end {t_end}: must be a finite number > 0")
-    if not (math.isfinite(dt) and 0 < dt <= t_end):
-        _fail(f"--dt {dt}: must be > 0 and <= --t-end")
+    designs, H = _designs_and_gains(net, design, gains, "retrofit")
+    _check_horizon(t_end, dt)
     if threshold is not None and not (math.isfinite(threshold) and threshold > 0):
         _fail(f"--threshold {threshold}: must be > 0")
     if restore_after is not None and not (math.isfinite(restore_after) and restore_after > 0):
