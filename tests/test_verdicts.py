@@ -130,10 +130,12 @@ def test_verify_fails_on_an_ill_posed_network():
 # ------------------------------------------------------------------ undecided
 def test_marginal_oscillator_is_undecided_not_stable():
     """A lossless oscillator: eigenvalues +-i exactly; the computed real parts are
-    rounding noise, so neither "holds" nor a sign is claimed."""
+    rounding noise, so the float enclosures claim neither "holds" nor a sign; the exact
+    step (issue 20) decides: abscissa exactly 0 is not < 0, so it fails."""
     subs = [Subsystem("o", [[0.0, 1.0], [-1.0, 0.0]], [[1.0], [0.0]], [[1.0, 0.0]],
                       [[1.0, 0.0]])]
-    r = check_exact(Network(subs, {}))
+    assert check_exact(Network(subs, {})).verdict == "fails"
+    r = check_exact(Network(subs, {}), exact_step=False)
     assert r.verdict == "undecided" and not r.holds
     assert r.n_undecided == 1 and r.undecided_subset == ["o"]
     assert "could not be decided" in r.reason and r.advice
@@ -156,8 +158,17 @@ def test_nearly_singular_feedthrough_is_undecided():
     if numerics.exact_det_is_zero(net.subnetwork().Z, net.subnetwork().M):
         pytest.skip("the rounding made the determinant exactly zero on this platform")
     assert np.linalg.svd(phi, compute_uv=False)[-1] < 1e-14
-    r = check_exact(net)
+    r = check_exact(net, exact_step=False)
     assert r.verdict == "undecided"
+    # the exact step (issue 20) decides from the exact data: with delta = det(I - Z M)
+    # = 1 - z^2 m (rationals of the floats), A_cl = -I + [[zm, 1], [m, zm]] / delta has
+    # the eigenvalues -1 + (zm +- sqrt(m)) / delta; zm - sqrt(m) ~ -sqrt(m) delta / 2,
+    # so one is ~ -1 - sqrt(m) / 2 < 0 and the other has the sign of delta
+    from fractions import Fraction
+
+    delta = 1 - Fraction(z) * Fraction(z) * Fraction(m)
+    assert delta != 0
+    assert check_exact(net).verdict == ("fails" if delta > 0 else "holds")
 
 
 # ------------------------------------------------------------------ finding 6

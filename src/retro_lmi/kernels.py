@@ -13,7 +13,8 @@ A *subset* is a sorted tuple of subsystem positions ``0..N-1``; a *row batch* is
 from __future__ import annotations
 
 from collections.abc import Iterable, Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -26,7 +27,6 @@ from .numerics import (
     WELL_POSED_RTOL,
     AbscissaBounds,
     abscissa_bounds,
-    exact_det_is_zero,
     singular_rtol,
     structurally_invertible,
 )
@@ -45,6 +45,7 @@ __all__ = [
     "adjacency_bitmasks",
     "bounds_where",
     "combine_components",
+    "exact_step_rows",
     "spectral_abscissa",
     "spectral_abscissa_batch",
 ]
@@ -157,6 +158,8 @@ class ClosedLoopBatch:
         Scale of the data ``A_cl(I)`` was formed from (``|| |A| + |L| |M Phi^-1 W| ||_F``,
         times ``1 / rcond`` with algebraic loops that no structure settles): the error
         radius of :func:`~retro_lmi.numerics.abscissa_bounds` is relative to it.
+    network : Network or None
+        The network the rows belong to (for the exact step of :meth:`bounds`).
     """
 
     rows: IntArray
@@ -167,11 +170,67 @@ class ClosedLoopBatch:
     x_index: IntArray | None = None
     y_index: IntArray | None = None
     scale: FloatArray | None = None
+    network: Network | None = field(default=None, repr=False, compare=False)
 
-    def bounds(self, margin: float = 0.0) -> AbscissaBounds:
+    def bounds(self, margin: float = 0.0, exact_step: bool = True) -> AbscissaBounds:
         """Abscissa enclosures of ``A_cl`` for the well-posed rows (ill-posed rows:
-        value NaN, interval ``(-inf, inf)``)."""
-        return bounds_where(self.A_cl, self.well_posed, self.scale, margin)
+        value NaN, interval ``(-inf, inf)``).
+
+        Parameters
+        ----------
+        margin : float
+            Stable means abscissa ``< -margin``.
+        exact_step : bool
+            Decide the well-posed rows the enclosures leave undecided (those whose
+            ``A_cl`` could not be formed in floats included) in exact rational
+            arithmetic (:func:`exact_step_rows`); needs :attr:`network`.
+
+        Returns
+        -------
+        AbscissaBounds
+        """
+        bd = bounds_where(self.A_cl, self.well_posed, self.scale, margin)
+        if not exact_step or self.network is None:
+            return bd
+        return exact_step_rows(self.network, self.rows, bd, self.well_posed, margin)
+
+
+def exact_step_rows(network: Network, rows: IntArray, bounds: AbscissaBounds,
+                    ok: NDArray[np.bool_], margin: float) -> AbscissaBounds:
+    """The exact step (:func:`retro_lmi.exact.decide_undecided`) on the rows ``ok`` of
+    a batch of strongly connected subsets that the float enclosures leave undecided:
+    ``A_cl(I)`` formed in exact rationals from the stored floats, then the Hurwitz
+    test of its characteristic polynomial shifted by the margin.
+
+    Parameters
+    ----------
+    network : Network
+    rows : int64 array (b, k)
+        The subsets (positions).
+    bounds : AbscissaBounds
+        Their float enclosures.
+    ok : bool array (b,)
+        Well-posed rows (the others are left as they are).
+    margin : float
+
+    Returns
+    -------
+    AbscissaBounds
+        With the exact verdicts (see :class:`~retro_lmi.numerics.AbscissaBounds`).
+    """
+    if rows.shape[0] == 0 or not np.any(bounds.classify(margin)[ok] == UNDECIDED):
+        return bounds
+    # python-flint is loaded only when a block needs it
+    from .exact import closed_loop_exact, decide_undecided
+
+    states = int(np.diff(network.offsets["n"])[rows[0]].sum())
+
+    def matrix_of(r: int) -> Any:
+        cl = closed_loop_exact(network, [int(x) for x in rows[r]])
+        return cl.A if cl.well_posed else None
+
+    return decide_undecided(bounds, margin, matrix_of, eligible=ok, states=states,
+                            loops=network.has_algebraic_loops)
 
 
 def bounds_where(stack: FloatArray, ok: NDArray[np.bool_], scale: FloatArray | None,
@@ -208,7 +267,7 @@ def _closed_loop_part(network: Network, rows: IntArray, rtol: float | None,
         ccl = full_c[iy[:, :, None], ix[:, None, :]] if iy is not None else None
         scale = _frob_rows(full_abs[ix[:, :, None], ix[:, None, :]])
         return ClosedLoopBatch(rows, np.ones(b), np.ones(b, dtype=bool), acl, ccl, ix, iy,
-                               scale)
+                               scale, network)
     iv = _gather(network, rows, "p")
     iw = _gather(network, rows, "q")
     A = st["A"][ix[:, :, None], ix[:, None, :]]
@@ -216,7 +275,7 @@ def _closed_loop_part(network: Network, rows: IntArray, rtol: float | None,
     q = iw.shape[1]
     if q == 0 or iv.shape[1] == 0:
         return ClosedLoopBatch(rows, np.ones(b), np.ones(b, dtype=bool), A, C, ix, iy,
-                               _frob_rows(A))
+                               _frob_rows(A), network)
     L = st["L"][ix[:, :, None], iv[:, None, :]]
     W = st["W"][iw[:, :, None], ix[:, None, :]]
     Z = st["Z"][iw[:, :, None], iv[:, None, :]]
@@ -237,12 +296,17 @@ def _closed_loop_part(network: Network, rows: IntArray, rtol: float | None,
                 continue
             if rcond[r] > singular_rtol(q):
                 continue  # provably invertible by its singular values
+            from .exact import exact_det_is_zero
+
             zero = exact_det_is_zero(Z[r], M[r])
             # exactly singular: ill-posed. A nonzero determinant (or one too large to
             # compute) of a matrix singular to working precision: invertible or not
             # known, and A_cl cannot be formed accurately: an unbounded error scale
-            # makes the abscissa interval (-inf, inf), so the verdict is undecided
-            ok[r] = zero is False
+            # makes the abscissa interval (-inf, inf), so the float verdict is
+            # undecided (the exact step of ClosedLoopBatch.bounds decides it). A
+            # determinant too large to compute (None) is not a proof of ill-posedness:
+            # such a row stays "well-posed unknown" with an undecided abscissa
+            ok[r] = zero is not True
             amplify[r] = np.inf
     acl = np.full_like(A, np.nan)
     ccl = None if C is None else np.full_like(C, np.nan)
@@ -262,7 +326,7 @@ def _closed_loop_part(network: Network, rows: IntArray, rtol: float | None,
         if ccl is not None and C is not None and iy is not None:
             E = st["E"][iy[form][:, :, None], iv[form][:, None, :]]
             ccl[form] = C[form] + E @ x
-    return ClosedLoopBatch(rows, rcond, ok, acl, ccl, ix, iy, scale)
+    return ClosedLoopBatch(rows, rcond, ok, acl, ccl, ix, iy, scale, network)
 
 
 def _solve_rows(phi: FloatArray, rhs: FloatArray) -> FloatArray:
@@ -498,8 +562,12 @@ class ComponentValues:
     value, lower, upper : ndarray (u,)
         Computed abscissa and its enclosure (NaN / infinite where ill-posed).
     code : int8 array (u,)
-        :data:`~retro_lmi.numerics.STABLE`, ``UNDECIDED`` or ``UNSTABLE``.
+        :data:`~retro_lmi.numerics.STABLE`, ``UNDECIDED`` or ``UNSTABLE`` (the float
+        enclosures, then the exact step).
     ill_posed : bool array (u,)
+    exact_skipped : (int, float) or None
+        ``(states, predicted seconds)`` of the largest component the exact step did not
+        attempt (over its budget).
     """
 
     masks: IntArray
@@ -508,6 +576,7 @@ class ComponentValues:
     upper: FloatArray
     code: NDArray[np.int8]
     ill_posed: NDArray[np.bool_]
+    exact_skipped: tuple[int, float] | None = None
 
     def lookup(self, comp: IntArray) -> IntArray:
         """Index of each component mask of ``comp`` (any shape) in :attr:`masks`."""
@@ -515,7 +584,8 @@ class ComponentValues:
 
 
 def evaluate_components(network: Network, masks: IntArray, *, margin: float = 0.0,
-                        rtol: float | None = None) -> ComponentValues:
+                        rtol: float | None = None, exact_step: bool = True
+                        ) -> ComponentValues:
     """Abscissa enclosures of ``A_cl(C)`` for strongly connected subsets ``C``.
 
     Parameters
@@ -525,6 +595,9 @@ def evaluate_components(network: Network, masks: IntArray, *, margin: float = 0.
         Bitmasks of strongly connected subsets (duplicates allowed; 0 ignored).
     margin, rtol
         See :func:`~retro_lmi.numerics.classify` and :func:`closed_loop_batches`.
+    exact_step : bool
+        Decide what the float enclosures leave open exactly (see
+        :meth:`ClosedLoopBatch.bounds`).
 
     Returns
     -------
@@ -537,15 +610,20 @@ def evaluate_components(network: Network, masks: IntArray, *, margin: float = 0.
     lower = np.full(u, -np.inf)
     upper = np.full(u, np.inf)
     ill = np.zeros(u, dtype=bool)
+    code = np.full(u, UNDECIDED, dtype=np.int8)
+    skipped: tuple[int, float] | None = None
     for k, (rows, _) in masks_to_rows(uniq, network.N).items():
         # batches may be regrouped by signal totals: locate their rows by mask
         for batch in closed_loop_batches(network, {k: rows}, rtol=rtol):
             sel = np.searchsorted(uniq, rows_to_masks(batch.rows))
-            bd = batch.bounds(margin)
+            bd = batch.bounds(margin, exact_step=exact_step)
             value[sel], lower[sel], upper[sel] = bd.value, bd.lower, bd.upper
+            code[sel] = bd.classify(margin)
             ill[sel] = ~batch.well_posed
-    code = classify_codes(lower, upper, margin)
-    return ComponentValues(uniq, value, lower, upper, code, ill)
+            if bd.exact_skipped is not None and (skipped is None or bd.exact_skipped
+                                                 > skipped):
+                skipped = bd.exact_skipped
+    return ComponentValues(uniq, value, lower, upper, code, ill, skipped)
 
 
 def classify_codes(lower: FloatArray, upper: FloatArray, margin: float) -> NDArray[np.int8]:

@@ -41,9 +41,16 @@ Well-posedness
     determinant is 1, whatever the values). Otherwise its singular values decide:
     ``sigma_min > SINGULAR_FACTOR * q * EPS * sigma_max`` proves it invertible; below
     that, or below :data:`WELL_POSED_RTOL` whichever is larger, the determinant is
-    computed exactly in rational arithmetic from the given floats (up to
+    computed exactly in rational arithmetic from the given floats (python-flint, up to
     :data:`EXACT_DET_MAX` channels): zero is ill-posed, nonzero is well-posed, and the
     conditioning ``1 / rcond`` widens the abscissa interval of the block.
+Exact step
+    The stored floats are exact rationals, so a block the enclosures leave undecided is
+    decided by :mod:`retro_lmi.exact` (rational closed loop, characteristic polynomial,
+    Hurwitz determinants) within the budget :data:`EXACT_MAX_STATES`,
+    :data:`EXACT_BLOCK_SECONDS` and the cost model :data:`EXACT_COST_S`,
+    :data:`EXACT_COST_POWER`; its verdicts ride in :attr:`AbscissaBounds.exact`, which
+    :meth:`AbscissaBounds.classify` honours.
 LMI re-checks
     A solver answer is accepted only when its inequalities hold in numpy with a margin
     relative to the scale of the matrices (:func:`lmi_holds`).
@@ -53,7 +60,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from fractions import Fraction
 from typing import Any
 
 import numpy as np
@@ -65,7 +71,12 @@ __all__ = [
     "DEFAULT_MARGIN",
     "EIG_BACKWARD_FACTOR",
     "EPS",
+    "EXACT_BLOCK_SECONDS",
+    "EXACT_COST_LOOP_FACTOR",
+    "EXACT_COST_POWER",
+    "EXACT_COST_S",
     "EXACT_DET_MAX",
+    "EXACT_MAX_STATES",
     "HENRICI_MAX_DIM",
     "FAILS",
     "HOLDS",
@@ -110,8 +121,28 @@ WELL_POSED_RTOL = 1e-10
 #: Henrici's eigenvalue bound (eigenvalues only, no eigenvectors) is tried first on
 #: blocks up to this size; its ``theta^(1/d)`` term makes it weak for larger ones.
 HENRICI_MAX_DIM = 8
-#: Exact rational determinants are computed up to this many channels.
-EXACT_DET_MAX = 40
+#: Exact rational determinants (python-flint ``fmpq_mat.det``) are computed up to this
+#: many channels (was 40 with Fractions). Measured on dense random ``I - Z M``: 0.01 s
+#: for 40 channels, 0.2 s for 100, 0.7 s for 200, 5 s for 400.
+EXACT_DET_MAX = 200
+# --- exact step (issue 20): :mod:`retro_lmi.exact` decides the blocks the float
+# enclosures leave open, in rational arithmetic on the stored floats
+#: Largest block (states) the exact step attempts, whatever the cost model predicts.
+EXACT_MAX_STATES = 200
+#: Largest predicted time (seconds) of the exact step on one block.
+EXACT_BLOCK_SECONDS = 10.0
+#: Cost model of the exact step: ``EXACT_COST_S * states ** EXACT_COST_POWER`` seconds,
+#: times :data:`EXACT_COST_LOOP_FACTOR` when ``I - Z_I M_II`` must be solved. Measured
+#: by ``benchmarks/bench_exact.py`` on near-marginal dense float blocks (the slowest
+#: family: every Hurwitz determinant is computed) on a busy 2-core machine: 0.08 s at
+#: 40 states, 1.4 s at 80, 8.6 s at 120 (a fit ``~ n^4.3``; the model rounds up).
+EXACT_COST_S = 5e-9
+EXACT_COST_POWER = 4.5
+#: With algebraic loops the exact solve makes the denominators long: near-marginal
+#: blocks with dense loops (``q = n`` channels, the worst case) took 0.17 s at 16
+#: states, 1.3 s at 24, 4.5 s at 32, 15 s at 40: 130-190 times the plain cost.
+EXACT_COST_LOOP_FACTOR = 200.0
+# --- end exact step
 #: LMI re-checks: a strict inequality ``S < 0`` holds when ``max eig S <= -LMI_RTOL * scale``.
 LMI_RTOL = 1e-9
 #: Detectability (PBH): ``[A - lambda I; C]`` counts as rank deficient when its smallest
@@ -291,41 +322,18 @@ def structurally_invertible(z_pattern: NDArray[np.bool_], m_pattern: NDArray[np.
 
 
 def exact_det_is_zero(Z: FloatArray, M: FloatArray) -> bool | None:
-    """Whether ``det(I - Z M) == 0`` exactly, in rational arithmetic on the given floats.
-
-    Returns None when the matrix is larger than :data:`EXACT_DET_MAX` (not computed).
+    """Whether ``det(I - Z M) == 0`` exactly, in rational arithmetic on the given floats:
+    :func:`retro_lmi.exact.exact_det_is_zero` (python-flint), kept here under its old
+    name. None when the matrix is larger than :data:`EXACT_DET_MAX` (not computed).
 
     Examples
     --------
-    >>> exact_det_is_zero(np.eye(2) / 2, np.eye(2))
-    False
     >>> exact_det_is_zero(np.ones((2, 2)) / 2, np.eye(2))   # I - Z M = [[.5, -.5], [-.5, .5]]
     True
-    >>> exact_det_is_zero(np.array([[0.0, 1.0], [1.0, 0.0]]), np.array([[0.0, 1.0], [1.0, 0.0]]))
-    True
     """
-    q = Z.shape[0]
-    if q == 0:
-        return False
-    if q > EXACT_DET_MAX:
-        return None
-    zf = [[Fraction(float(x)) for x in row] for row in Z]
-    mf = [[Fraction(float(x)) for x in row] for row in M]
-    p = M.shape[0]
-    a = [[(Fraction(1) if i == j else Fraction(0))
-          - sum((zf[i][k] * mf[k][j] for k in range(p)), Fraction(0))
-          for j in range(q)] for i in range(q)]
-    for col in range(q):
-        piv = next((r for r in range(col, q) if a[r][col] != 0), None)
-        if piv is None:
-            return True
-        a[col], a[piv] = a[piv], a[col]
-        for r in range(col + 1, q):
-            f = a[r][col] / a[col][col]
-            if f:
-                for c in range(col, q):
-                    a[r][c] -= f * a[col][c]
-    return False
+    from .exact import exact_det_is_zero as _flint_det_is_zero
+
+    return _flint_det_is_zero(Z, M)
 
 
 @dataclass(frozen=True)
@@ -342,16 +350,40 @@ class AbscissaBounds:
     condition : ndarray (b,)
         Conditioning estimate: the largest eigenvalue condition number of the block (1
         where the screen decided; ``inf`` for a numerically singular eigenvector basis).
+    exact : int8 array (b,) or None
+        Verdicts of the exact step (:mod:`retro_lmi.exact`) against ``exact_margin``:
+        ``STABLE`` (abscissa ``< -exact_margin``), ``UNSTABLE`` (``>= -exact_margin``) or
+        ``UNDECIDED`` (not decided exactly). None: the exact step did not run.
+    exact_margin : float or None
+        The margin the exact verdicts were decided for.
+    exact_skipped : (int, float) or None
+        ``(states, predicted seconds)`` of the largest block the exact step did not
+        attempt because it was over its budget (see :func:`retro_lmi.exact.skip_reason`).
     """
 
     value: FloatArray
     lower: FloatArray
     upper: FloatArray
     condition: FloatArray
+    exact: NDArray[np.int8] | None = None
+    exact_margin: float | None = None
+    exact_skipped: tuple[int, float] | None = None
 
     def classify(self, margin: float = DEFAULT_MARGIN) -> NDArray[np.int8]:
-        """Per-block verdict: :data:`STABLE`, :data:`UNSTABLE` or :data:`UNDECIDED`."""
-        return classify(self.lower, self.upper, margin)
+        """Per-block verdict: :data:`STABLE`, :data:`UNSTABLE` or :data:`UNDECIDED`.
+
+        The enclosures decide first; exact verdicts then decide what they leave open:
+        stable at ``exact_margin`` is stable at every ``margin <= exact_margin``,
+        unstable at ``exact_margin`` is unstable at every ``margin >= exact_margin``.
+        """
+        out = classify(self.lower, self.upper, margin)
+        if self.exact is not None and self.exact_margin is not None:
+            open_ = out == UNDECIDED
+            if margin <= self.exact_margin:
+                out[open_ & (self.exact == STABLE)] = STABLE
+            if margin >= self.exact_margin:
+                out[open_ & (self.exact == UNSTABLE)] = UNSTABLE
+        return out
 
 
 def classify(lower: Any, upper: Any, margin: float = DEFAULT_MARGIN) -> NDArray[np.int8]:
@@ -561,3 +593,12 @@ def _component_lower(lam: NDArray[np.complex128], rho: float) -> float:
         member[idx] = True
         frontier.extend(int(i) for i in idx)
     return float(lam.real[member].min() - rho)
+
+
+# --- certified margins (issue 20)
+#: The certified margin of a certificate is bisected on the decay rate until it is within
+#: this fraction of the largest decay the bracket allows (minus the largest abscissa of a
+#: single subsystem or of the set), or the budget ends.
+CERTIFIED_MARGIN_RTOL = 1e-2
+#: At most this many bisection steps for a certified margin.
+CERTIFIED_MARGIN_STEPS = 10

@@ -20,7 +20,10 @@ blocks of the components, each with the enclosure of
 :func:`retro_lmi.numerics.abscissa_bounds`; a sub-network is stable, unstable or
 undecided by those enclosures. The ``exact`` method (strongly connected sub-networks)
 covers all ``2^N - 1`` subsets; ``brute`` lists them all, splitting each into its
-components with bitsets.
+components with bitsets. What the enclosures leave undecided is decided exactly
+(:mod:`retro_lmi.exact`, in rational arithmetic on the stored floats): ``A_cl(I)``,
+``A_cl(I) + H_I C_cl(I)`` and each ``A_i + H_i C_i`` (the retrofit spectrum is the
+union of those of ``A_cl(I)`` and the ``A_i + H_i C_i``).
 """
 
 from __future__ import annotations
@@ -45,17 +48,18 @@ from .kernels import (
     closed_loop_batches,
     combine_components,
     component_masks,
+    exact_step_rows,
     rows_to_masks,
 )
 from .numerics import (
     BLOCK_ZERO_RTOL,
     DEFAULT_MARGIN,
     FAILS,
+    UNDECIDED,
     UNDECIDED_TEXT,
     WELL_POSED_RTOL,
     AbscissaBounds,
     abscissa_bounds,
-    classify,
 )
 from .observers.realize import retrofit_condition_markov, retrofit_error_blocks, stack_blocks
 from .parallel import map_chunks
@@ -295,6 +299,7 @@ def verify_gains(
     backend: str = "auto",
     scheduler: str | None = None,
     budget: float | None = None,
+    exact_step: bool = True,
 ) -> VerificationReport:
     """Spectral abscissa of each observer's error dynamics on every sub-network.
 
@@ -319,6 +324,9 @@ def verify_gains(
     budget : float, optional
         Seconds; the run stops after the chunk that exceeds it, and the report is then
         incomplete (``complete`` False, verdict "undecided" unless a failure was found).
+    exact_step : bool
+        Decide the blocks the float enclosures leave open in exact rational arithmetic
+        (:mod:`retro_lmi.exact`); False: they stay undecided.
 
     Returns
     -------
@@ -352,10 +360,11 @@ def verify_gains(
                 f"brute-force verification over 2^{network.N} - 1 subsets refused "
                 f"(N > max_brute = {max_brute}); use method='exact'")
         tasks: Iterable[Any] = (
-            (k, (("masks", start, start + (1 << 16)), Hblob, wanted, margin, rtol))
+            (k, (("masks", start, start + (1 << 16)), Hblob, wanted, margin, rtol,
+                 exact_step))
             for k, start in enumerate(range(1, 1 << network.N, 1 << 16)))
     elif method == "exact":
-        tasks = ((k, (("subsets", c), Hblob, wanted, margin, rtol)) for k, c in
+        tasks = ((k, (("subsets", c), Hblob, wanted, margin, rtol, exact_step)) for k, c in
                  enumerate(_subsets.chunked(
                      _subsets.strongly_connected_subsets(network.graph), 4096)))
     else:
@@ -384,8 +393,8 @@ def verify_gains(
             summaries[d].merge(sums[d])
     complete = not left_out
     Hmats = _gain_blocks(network, Hblob)
-    local = _local_bounds(network, Hmats, margin)
-    full = _full_network_values(network, Hmats, local, wanted, margin, rtol)
+    local = _local_bounds(network, Hmats, margin, exact_step)
+    full = _full_network_values(network, Hmats, local, wanted, margin, rtol, exact_step)
     ids = network.ids
 
     def names(sub: tuple[int, ...] | None) -> list[str] | None:
@@ -429,9 +438,10 @@ def _gain_blocks(network: Network, Hmats: Mapping[str, FloatArray]) -> list[Floa
     return [np.asarray(Hmats[k], dtype=float) for k in network.ids]
 
 
-def _local_bounds(network: Network, H: Sequence[FloatArray], margin: float
-                  ) -> AbscissaBounds:
-    """Abscissa enclosures of ``A_i + H_i C_i`` per subsystem (network order)."""
+def _local_bounds(network: Network, H: Sequence[FloatArray], margin: float,
+                  exact_step: bool = True) -> AbscissaBounds:
+    """Abscissa enclosures of ``A_i + H_i C_i`` per subsystem (network order), then the
+    exact step on those they leave open."""
     n = network.N
     value, lower, upper, cond = (np.empty(n) for _ in range(4))
     for k, s in enumerate(network.subsystems):
@@ -441,7 +451,17 @@ def _local_bounds(network: Network, H: Sequence[FloatArray], margin: float
         b = abscissa_bounds(m[None], np.array([scale]), margin=margin)
         value[k], lower[k], upper[k], cond[k] = b.value[0], b.lower[0], b.upper[0], \
             b.condition[0]
-    return AbscissaBounds(value, lower, upper, cond)
+    out = AbscissaBounds(value, lower, upper, cond)
+    if not exact_step or not np.any(out.classify(margin) == UNDECIDED):
+        return out
+    from .exact import decide_undecided, fmpq_matrix
+
+    subs = network.subsystems
+
+    def local_exact(k: int) -> Any:
+        return fmpq_matrix(subs[k].A) + fmpq_matrix(H[k]) * fmpq_matrix(subs[k].C)
+
+    return decide_undecided(out, margin, local_exact)
 
 
 def _frob(stack: FloatArray) -> FloatArray:
@@ -450,11 +470,14 @@ def _frob(stack: FloatArray) -> FloatArray:
 
 def _component_values(network: Network, comps: NDArray[np.int64] | Sequence[Any],
                       H: Sequence[FloatArray], local: AbscissaBounds,
-                      wanted: Sequence[str], margin: float, rtol: float | None
+                      wanted: Sequence[str], margin: float, rtol: float | None,
+                      exact_step: bool = True
                       ) -> tuple[dict[str, ComponentValues], float]:
     """Per design, the verdict data of strongly connected sub-networks (given as sorted
     unique bitmasks, or as position tuples when ``N > 62``), and the largest relative
-    error of the eq. 6 structure check."""
+    error of the eq. 6 structure check. ``exact_step``: decide what the enclosures
+    leave open in exact arithmetic (``A_cl(I)``, ``A_cl(I) + H_I C_cl(I)``; the local
+    blocks come decided in ``local``)."""
     if isinstance(comps, np.ndarray):
         groups: Any = {}
         from .kernels import masks_to_rows
@@ -467,6 +490,8 @@ def _component_values(network: Network, comps: NDArray[np.int64] | Sequence[Any]
         keys = np.arange(len(groups), dtype=np.int64)
     u = keys.size
     out = {d: [np.full(u, np.nan), np.full(u, -np.inf), np.full(u, np.inf)] for d in wanted}
+    codes = {d: np.full(u, UNDECIDED, dtype=np.int8) for d in wanted}
+    local_code = local.classify(margin)
     ill = np.zeros(u, dtype=bool)
     err = 0.0
     Hfull = block_diag(list(H))
@@ -482,9 +507,13 @@ def _component_values(network: Network, comps: NDArray[np.int64] | Sequence[Any]
         assert b.C_cl is not None and b.x_index is not None and b.y_index is not None
         ix, iy = b.x_index, b.y_index
         plant = bounds_where(b.A_cl, ok, b.scale, margin)
+        if exact_step:
+            plant = exact_step_rows(network, b.rows, plant, ok, margin)
+        plant_code = plant.classify(margin)
         if "zero" in wanted:
             for t, arr in enumerate((plant.value, plant.lower, plant.upper)):
                 out["zero"][t][sel] = arr
+            codes["zero"][sel] = plant_code
         if not np.any(ok):
             continue
         Hb = Hfull[ix[:, :, None], iy[:, None, :]]
@@ -495,8 +524,11 @@ def _component_values(network: Network, comps: NDArray[np.int64] | Sequence[Any]
             assert b.scale is not None
             sc = b.scale + _frob(Hb) * _frob(np.abs(Ccl))
             conv = bounds_where(Acl + HC, ok, sc, margin)
+            if exact_step:
+                conv = _conventional_exact(network, b.rows, Hb, conv, ok, margin)
             for t, arr in enumerate((conv.value, conv.lower, conv.upper)):
                 out["conventional"][t][sel] = arr
+            codes["conventional"][sel] = conv.classify(margin)
         if "retrofit" in wanted:
             Aloc = st["A"][ix[:, :, None], ix[:, None, :]]
             Cloc = st["C"][iy[:, :, None], ix[:, None, :]]
@@ -515,12 +547,37 @@ def _component_values(network: Network, comps: NDArray[np.int64] | Sequence[Any]
                 vals.append(v)
             for t in range(3):
                 out["retrofit"][t][sel] = vals[t]
+            # stable iff A_cl(I) and every member's A_i + H_i C_i are; unstable iff one
+            # of them is (the codes order UNSTABLE < UNDECIDED < STABLE)
+            loc_code = np.where(member, local_code[None, :], np.int8(1)).min(axis=1)
+            rcode = np.minimum(plant_code, loc_code).astype(np.int8)
+            rcode[~ok] = UNDECIDED
+            codes["retrofit"][sel] = rcode
     res = {}
     for d in wanted:
         v, lo, up = out[d]
-        code = classify(lo, up, margin)
-        res[d] = ComponentValues(keys, v, lo, up, code, ill.copy())
+        res[d] = ComponentValues(keys, v, lo, up, codes[d], ill.copy())
     return res, err
+
+
+def _conventional_exact(network: Network, rows: NDArray[np.int64], Hb: FloatArray,
+                        conv: AbscissaBounds, ok: NDArray[np.bool_], margin: float
+                        ) -> AbscissaBounds:
+    """The exact step on the eq. 2 error matrices ``A_cl(I) + H_I C_cl(I)`` the
+    enclosures leave open (every matrix formed in exact rationals)."""
+    if rows.shape[0] == 0 or not np.any(conv.classify(margin)[ok] == UNDECIDED):
+        return conv
+    from .exact import closed_loop_exact, decide_undecided, fmpq_matrix
+
+    def matrix_of(r: int) -> Any:
+        cl = closed_loop_exact(network, [int(x) for x in rows[r]], with_output=True)
+        if not cl.well_posed or cl.A is None or cl.C is None:
+            return None
+        return cl.A + fmpq_matrix(Hb[r]) * cl.C
+
+    states = int(Hb.shape[1])
+    return decide_undecided(conv, margin, matrix_of, eligible=ok, states=states,
+                            loops=network.has_algebraic_loops)
 
 
 def _retrofit_structure_error(Acl: FloatArray, Ccl: FloatArray, H: FloatArray,
@@ -539,13 +596,13 @@ def _retrofit_structure_error(Acl: FloatArray, Ccl: FloatArray, H: FloatArray,
 
 
 def _full_network_values(network: Network, H: Sequence[FloatArray], local: AbscissaBounds,
-                         wanted: Sequence[str], margin: float, rtol: float | None
-                         ) -> dict[str, float]:
+                         wanted: Sequence[str], margin: float, rtol: float | None,
+                         exact_step: bool = True) -> dict[str, float]:
     """Abscissa of each design's error matrix on the full network (over the strongly
     connected components of the coupling graph; NaN when a component is ill-posed)."""
     comps = [tuple(sorted(int(x) for x in c))
              for c in nx.strongly_connected_components(network.graph)]
-    vals, _ = _component_values(network, comps, H, local, wanted, margin, rtol)
+    vals, _ = _component_values(network, comps, H, local, wanted, margin, rtol, exact_step)
     out = {}
     for d in wanted:
         cv = vals[d]
@@ -555,11 +612,11 @@ def _full_network_values(network: Network, H: Sequence[FloatArray], local: Absci
 
 
 def _verify_chunk(network: Network, spec: tuple[Any, ...], Hmats: Mapping[str, FloatArray],
-                  wanted: Sequence[str], margin: float, rtol: float | None
-                  ) -> tuple[dict[str, _Summary], float]:
+                  wanted: Sequence[str], margin: float, rtol: float | None,
+                  exact_step: bool = True) -> tuple[dict[str, _Summary], float]:
     """Summaries of one chunk (subsets or a bitmask range) for every design."""
     H = _gain_blocks(network, Hmats)
-    local = _local_bounds(network, H, margin)
+    local = _local_bounds(network, H, margin, exact_step)
     sums = {d: _Summary() for d in wanted}
     if spec[0] == "masks":
         lo, hi = max(int(spec[1]), 1), min(int(spec[2]), 1 << network.N)
@@ -568,12 +625,14 @@ def _verify_chunk(network: Network, spec: tuple[Any, ...], Hmats: Mapping[str, F
         masks = np.arange(lo, hi, dtype=np.int64)
         comp = component_masks(adjacency_bitmasks(network), masks)
         uniq = np.unique(comp[comp != 0])
-        vals, err = _component_values(network, uniq, H, local, wanted, margin, rtol)
+        vals, err = _component_values(network, uniq, H, local, wanted, margin, rtol,
+                                      exact_step)
         for d in wanted:
             sums[d] = summarise_mask_range(network, lo, hi, combine_components(comp, vals[d]))
         return sums, err
     chunk = [tuple(int(x) for x in c) for c in spec[1]]
-    vals, err = _component_values(network, chunk, H, local, wanted, margin, rtol)
+    vals, err = _component_values(network, chunk, H, local, wanted, margin, rtol,
+                                  exact_step)
     for size, idx in _by_size(chunk).items():
         rows = np.asarray([chunk[i] for i in idx], dtype=np.int64).reshape(len(idx), size)
         for d in wanted:

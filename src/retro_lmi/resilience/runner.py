@@ -29,14 +29,17 @@ CHECKPOINT_FORMAT = "retro-lmi/checkpoint@1"
 
 
 def _fingerprint(network: Network, kind: str, margin: float, rtol: float | None,
-                 chunk: int) -> str:
+                 chunk: int, exact_step: bool = True) -> str:
     import hashlib
     import json
 
     from ..io import system_to_dict
 
-    blob = json.dumps({"system": system_to_dict(network), "kind": kind, "margin": margin,
-                       "rtol": rtol, "chunk": chunk}, sort_keys=True)
+    options: dict[str, Any] = {"system": system_to_dict(network), "kind": kind,
+                               "margin": margin, "rtol": rtol, "chunk": chunk}
+    if not exact_step:   # (the default keeps the fingerprints of older checkpoints)
+        options["exact_step"] = False
+    blob = json.dumps(options, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()
 
 
@@ -102,17 +105,19 @@ def _run_chunks(
     first_failure: bool,
     progress: Callable[[int], None] | None,
     deadline: float | None = None,
+    exact_step: bool = True,
 ) -> tuple[_Summary, str, int]:
     """Run the chunk tasks, merging summaries; checkpoint and stop early on request.
 
     ``deadline`` (a ``time.perf_counter()`` value) stops the run after the chunk that
-    passes it. Returns the merged summary, why the run stopped early (``""``,
+    passes it; ``exact_step`` (part of the checkpoint's fingerprint) is the option the
+    tasks were built with. Returns the merged summary, why the run stopped early (``""``,
     ``"first_failure"`` or ``"budget"``), and how many chunks were taken from the
     checkpoint.
     """
     from ..parallel import map_chunks
 
-    fp = _fingerprint(network, kind, margin, rtol, chunk)
+    fp = _fingerprint(network, kind, margin, rtol, chunk, exact_step)
     done: set[int] = set()
     total = _Summary()
     if checkpoint is not None:

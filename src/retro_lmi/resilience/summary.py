@@ -73,6 +73,9 @@ class _Summary:
     #: an undecided subset (fewest members, then the largest upper bound) with its
     #: abscissa enclosure ``(subset, lower, upper)``
     undecided: tuple[Subset, float, float] | None = None
+    #: ``(states, predicted seconds)`` of the largest block the exact step did not
+    #: attempt (over its budget, :func:`retro_lmi.exact.skip_reason`)
+    exact_skipped: tuple[int, float] | None = None
 
     def merge(self, other: _Summary) -> _Summary:
         self.checked += other.checked
@@ -94,6 +97,9 @@ class _Summary:
                 self.undecided is None or _undecided_key(other.undecided)
                 < _undecided_key(self.undecided)):
             self.undecided = other.undecided
+        if other.exact_skipped is not None and (self.exact_skipped is None or tuple(
+                other.exact_skipped) > tuple(self.exact_skipped)):
+            self.exact_skipped = other.exact_skipped
         return self
 
     def to_json(self) -> dict[str, Any]:
@@ -111,6 +117,8 @@ class _Summary:
             "undecided": None if self.undecided is None else
             [list(self.undecided[0]), _json_num(self.undecided[1]),
              _json_num(self.undecided[2])],
+            "exact_skipped": None if self.exact_skipped is None else
+            [int(self.exact_skipped[0]), float(self.exact_skipped[1])],
         }
 
     @classmethod
@@ -119,6 +127,7 @@ class _Summary:
         su = d.get("smallest_unstable")
         w = d.get("worst")
         ud = d.get("undecided")
+        sk = d.get("exact_skipped")
         return cls(
             checked=int(d["checked"]),
             worst_value=-math.inf if d["worst_value"] is None else float(d["worst_value"]),
@@ -132,6 +141,7 @@ class _Summary:
             undecided=None if ud is None else (tuple(int(x) for x in ud[0]),
                                                _from_json_num(ud[1]),
                                                _from_json_num(ud[2])),
+            exact_skipped=None if sk is None else (int(sk[0]), float(sk[1])),
         )
 
     @property
@@ -158,11 +168,13 @@ def _from_json_num(x: float | str) -> float:
 def summarise_values(rows: NDArray[np.int64], alpha: NDArray[np.float64],
                      well_posed: NDArray[np.bool_], code: NDArray[np.int8],
                      lower: NDArray[np.float64] | None = None,
-                     upper: NDArray[np.float64] | None = None) -> _Summary:
+                     upper: NDArray[np.float64] | None = None,
+                     exact_skipped: tuple[int, float] | None = None) -> _Summary:
     """Summary of one batch of equally sized subsets with abscissas ``alpha`` and
     verdict codes ``code`` (:mod:`retro_lmi.numerics`); entries of ill-posed rows are
     ignored. ``lower``/``upper`` are the abscissa enclosures (for the undecided
-    example)."""
+    example); ``exact_skipped`` is the largest block the exact step did not attempt
+    (kept when some row is undecided)."""
     out = _Summary(checked=int(rows.shape[0]))
     bad = np.nonzero(~well_posed)[0]
     if bad.size:
@@ -179,6 +191,7 @@ def summarise_values(rows: NDArray[np.int64], alpha: NDArray[np.float64],
     und = np.nonzero(code == UNDECIDED)[0]
     out.n_undecided = int(und.size)
     if und.size:
+        out.exact_skipped = exact_skipped
         best_u = min(und, key=lambda i: (-up[i], tuple(rows[i])))
         out.undecided = (tuple(int(x) for x in rows[best_u]), float(lo[best_u]),
                          float(up[best_u]))
@@ -200,24 +213,26 @@ def summarise_values(rows: NDArray[np.int64], alpha: NDArray[np.float64],
     return out
 
 
-def _summarise(batch: ClosedLoopBatch, margin: float) -> _Summary:
+def _summarise(batch: ClosedLoopBatch, margin: float, exact_step: bool = True
+               ) -> _Summary:
     """Summary of a batch whose rows are strongly connected (each is one block)."""
-    bd = batch.bounds(margin)
+    bd = batch.bounds(margin, exact_step=exact_step)
     return summarise_values(batch.rows, bd.value, batch.well_posed, bd.classify(margin),
-                            bd.lower, bd.upper)
+                            bd.lower, bd.upper, bd.exact_skipped)
 
 
 def _summarise_subsets(network: Network, subsets: Sequence[Subset], margin: float,
-                       rtol: float | None) -> _Summary:
-    """Summary of strongly connected subsets (the exact route)."""
+                       rtol: float | None, exact_step: bool = True) -> _Summary:
+    """Summary of strongly connected subsets (the exact route); ``exact_step``: decide
+    what the float enclosures leave open in exact arithmetic."""
     total = _Summary()
     for batch in closed_loop_batches(network, subsets, rtol=rtol):
-        total.merge(_summarise(batch, margin))
+        total.merge(_summarise(batch, margin, exact_step))
     return total
 
 
 def _summarise_masks(network: Network, start: int, stop: int, margin: float,
-                     rtol: float | None) -> _Summary:
+                     rtol: float | None, exact_step: bool = True) -> _Summary:
     """Summary of every subset with a bitmask in ``[start, stop)`` (brute force): each
     subset is split into the strongly connected components of its induced coupling
     graph (bitset reachability), the distinct components are evaluated once, and a
@@ -228,8 +243,12 @@ def _summarise_masks(network: Network, start: int, stop: int, margin: float,
         return total
     masks = np.arange(lo, hi, dtype=np.int64)
     comp = component_masks(adjacency_bitmasks(network), masks)
-    cv = evaluate_components(network, comp[comp != 0], margin=margin, rtol=rtol)
-    return summarise_mask_range(network, lo, hi, combine_components(comp, cv))
+    cv = evaluate_components(network, comp[comp != 0], margin=margin, rtol=rtol,
+                             exact_step=exact_step)
+    out = summarise_mask_range(network, lo, hi, combine_components(comp, cv))
+    if out.n_undecided:
+        out.exact_skipped = cv.exact_skipped
+    return out
 
 
 def summarise_mask_range(network: Network, lo: int, hi: int, sv: SubsetValues

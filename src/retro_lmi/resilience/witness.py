@@ -3,7 +3,8 @@
 :class:`SetGraph` answers the graph questions of the search (strongly connected
 components of an induced subgraph, the strongly connected subsets of a set, those up
 to a size); :class:`Evaluator` evaluates sets exactly (the enclosures of
-:func:`retro_lmi.numerics.abscissa_bounds`) and merges them into a summary. The
+:func:`retro_lmi.numerics.abscissa_bounds`, then the exact step of
+:mod:`retro_lmi.exact` on what they leave open) and merges them into a summary. The
 witness functions turn any unstable or ill-posed set into a minimal one: shrink
 greedily (remove a member, keep a bad strongly connected component of the rest), then
 enumerate its strongly connected subsets: a smallest bad one among them has no bad
@@ -132,6 +133,9 @@ class Evaluator:
     progress: Callable[[int], None] | None = None
     #: subset -> plain largest real eigenvalue part (:meth:`screen`)
     screens: dict[Subset, float] = field(default_factory=dict)
+    #: decide what the float enclosures leave open in exact arithmetic
+    #: (:meth:`~retro_lmi.kernels.ClosedLoopBatch.bounds`)
+    exact_step: bool = True
 
     def run(self, subsets: Sequence[Subset], *, keep: bool = True,
             count: bool = True) -> tuple[_Summary, float]:
@@ -142,10 +146,10 @@ class Evaluator:
         upper = max((self.cache[s][1] for s in subsets if s in self.cache),
                     default=-math.inf)
         for batch in closed_loop_batches(self.network, todo, rtol=self.rtol):
-            bd = batch.bounds(self.margin)
+            bd = batch.bounds(self.margin, exact_step=self.exact_step)
             code = bd.classify(self.margin)
             part.merge(summarise_values(batch.rows, bd.value, batch.well_posed, code,
-                                        bd.lower, bd.upper))
+                                        bd.lower, bd.upper, bd.exact_skipped))
             wp = batch.well_posed
             if np.any(wp):
                 upper = max(upper, float(np.max(bd.upper[wp])))
