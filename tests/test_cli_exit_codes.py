@@ -112,6 +112,7 @@ class _FakeReport:
         self.certified_margin = self.components = self.witness = None
         self.best_candidate = self.lmis_solved = None
         self.open_parts: list[dict[str, Any]] = []
+        self.certificate = self.evidence = None
 
     def to_dict(self) -> dict[str, Any]:
         return {"assumption1": self.holds, "verdict": self.verdict, "reason": self.reason,
@@ -543,7 +544,13 @@ def test_undecided_error_anywhere_is_exit_three(monkeypatch):
         "retro-lmi: undecided: the abscissa lies in [-1e-17, 1e-15]; give a --margin"]
 
 
-def test_marginal_oscillator_check_exits_three(tmp_path):
+def test_marginal_oscillator_check_exits_one_exactly_three_without_the_exact_step(tmp_path):
+    """A harmonic oscillator (eigenvalues exactly +-i, abscissa exactly 0): the float
+    enclosure cannot tell the sign, the exact step can (s^2 + 1 has Hurwitz determinant
+    Delta_1 = a_1 = 0, so it is not strictly Hurwitz: unstable, exit 1); with the exact step
+    switched off the answer is undecided (exit 3) with the reason and the advice."""
+    import json
+
     from retro_lmi.io import write_system
     from retro_lmi.system import Network, Subsystem
 
@@ -551,9 +558,11 @@ def test_marginal_oscillator_check_exits_three(tmp_path):
                              [[1.0, 0.0]])], {})
     path = write_system(tmp_path / "osc.json", net)
     rc, out, err = invoke("check", str(path), "-q", "--json")
+    assert rc == 1, (out, err)
+    d = json.loads(out)
+    assert d["verdict"] == "fails" and d["smallest_unstable"] == ["o"]
+    rc, out, err = invoke("check", str(path), "-q", "--json", "--no-exact-step")
     assert rc == 3
-    import json
-
     d = json.loads(out)
     assert d["verdict"] == "undecided" and d["assumption1"] is False
     assert d["undecided_subset"] == ["o"] and d["reason"] and d["advice"]

@@ -31,13 +31,18 @@ if TYPE_CHECKING:  # pragma: no cover - imports for the annotations only
 __all__ = ["check", "cigre_lv_five", "design", "grid_from_pandapower", "report", "verify"]
 
 
-def check(network: Network, method: Method = "auto", **options: Any) -> Assumption1Report:
+def check(network: Network, method: Method = "auto", *,
+          certificate: str | os.PathLike[str] | None = None,
+          **options: Any) -> Assumption1Report:
     """Decide Assumption 1: every sub-network stable and well-posed.
 
     Parameters
     ----------
     network : Network
-    method : {"auto", "exact", "brute", "certificate"}
+    method : {"auto", "exact", "brute", "certificate", "search"}
+    certificate : path, optional
+        Write the proof of the verdict there (``retro-lmi/certificate@1`` JSON, see
+        :mod:`retro_lmi.evidence`); re-check it with :func:`retro_lmi.auditor.audit`.
     **options
         Passed to :func:`retro_lmi.resilience.check_assumption1` (``margin``,
         ``budget``, ``jobs``, ``checkpoint``, ...).
@@ -46,7 +51,7 @@ def check(network: Network, method: Method = "auto", **options: Any) -> Assumpti
     -------
     Assumption1Report
         ``.holds``, ``.verdict`` (holds | fails | undecided), ``.worst_abscissa``,
-        ``.worst_subset``, ``.smallest_unstable``, ``.to_dict()``.
+        ``.worst_subset``, ``.smallest_unstable``, ``.certificate``, ``.to_dict()``.
 
     Examples
     --------
@@ -54,9 +59,18 @@ def check(network: Network, method: Method = "auto", **options: Any) -> Assumpti
     >>> rl.check(rl.load_example("path6")).verdict
     'holds'
     """
+    from .numerics import DEFAULT_MARGIN
     from .resilience import check_assumption1
 
-    return check_assumption1(network, method=method, **options)
+    report = check_assumption1(network, method=method, **options)
+    if certificate is not None:
+        from .evidence import write_certificate
+
+        write_certificate(certificate, network, report,
+                          margin=float(options.get("margin", DEFAULT_MARGIN)),
+                          budget=options.get("budget", 60.0))
+        report.certificate = str(certificate)
+    return report
 
 
 def design(network: Network, method: DesignMethod = "retrofit", *,
@@ -128,7 +142,8 @@ def verify(network: Network, design_or_gains: Any, **options: Any) -> Verificati
 
 def report(network: Network, gains: Any = None, options: ReportOptions | None = None, *,
            path: str | os.PathLike[str] | None = None, format: Format | None = None,
-           command: str | None = None) -> Report:
+           command: str | None = None,
+           inputs: Mapping[str, str | os.PathLike[str] | None] | None = None) -> Report:
     """Build a design-verification report (and write it when ``path`` is given).
 
     Parameters
@@ -145,6 +160,9 @@ def report(network: Network, gains: Any = None, options: ReportOptions | None = 
         Override the format given by the suffix.
     command : str, optional
         The command line to print in the report.
+    inputs : mapping, optional
+        ``{role: path}`` of the files the network and gains were read from
+        (``"system"``, ``"gains"``): the report lists each with the SHA-256 of its bytes.
 
     Returns
     -------
@@ -153,7 +171,7 @@ def report(network: Network, gains: Any = None, options: ReportOptions | None = 
     from .report import build_report, write_report
 
     rep = build_report(network, None if gains is None else _gains_of(gains), command=command,
-                       options=options)
+                       options=options, inputs=inputs)
     if path is not None:
         write_report(rep, path, format)
     return rep

@@ -55,6 +55,13 @@ def check(
                                                     "interrupted run from it.")] = None,
     first_failure: Annotated[bool, typer.Option("--first-failure", help="Stop at the "
                                                 "first counterexample.")] = False,
+    no_exact_step: Annotated[bool, typer.Option(
+        "--no-exact-step", help="Do not decide in exact rational arithmetic what the "
+                                "float enclosures leave open (those sub-networks stay "
+                                "undecided).")] = False,
+    certificate: Annotated[Path | None, typer.Option(
+        help="Write the proof of the verdict to this file (retro-lmi/certificate@1 JSON; "
+             "re-check it with retro-lmi audit SYSTEM FILE).")] = None,
     json_out: JsonOpt = False,
     quiet: QuietOpt = False,
 ) -> None:
@@ -80,6 +87,10 @@ def check(
         _fail("--checkpoint does not apply with --method certificate (a certificate is "
               "one solve, nothing to resume); drop --checkpoint or use --method exact")
     _check_output(checkpoint, "--checkpoint")
+    _check_output(certificate, "--certificate")
+    if certificate is not None and checkpoint is not None and \
+            Path(certificate).resolve() == Path(checkpoint).resolve():
+        _fail("--certificate and --checkpoint name the same file")
     net = _load_system(system, example)
     if method == "brute":
         from ..resilience import check_brute_force
@@ -90,9 +101,19 @@ def check(
                                    margin=margin, progress=prog, backend=backend,
                                    scheduler=scheduler, checkpoint=checkpoint,
                                    first_failure=first_failure, budget=budget,
-                                   max_subsets=max_subsets,
+                                   max_subsets=max_subsets, exact_step=not no_exact_step,
                                    on_total=None if prog is None else prog.set_total)
     verdict = report.verdict
+    cert_error = ""
+    if certificate is not None:
+        from ..evidence import write_certificate
+        from ..exceptions import InvalidOptionError
+
+        try:
+            write_certificate(certificate, net, report, margin=margin, budget=budget)
+            report.certificate = str(certificate)
+        except (InvalidOptionError, TimeoutError) as exc:
+            cert_error = f"--certificate {certificate}: not written: {exc}"
     if json_out:
         d = report.to_dict()
         d["system"] = net.name
@@ -143,7 +164,13 @@ def check(
             b = report.best_candidate
             typer.echo(f"  best candidate:    {_fmt_subset(b['subsystems'])} (abscissa "
                        f"{_fmt_num(b['abscissa'] if b['abscissa'] is not None else math.nan)})")
+        if report.certificate is not None:
+            typer.echo(f"  certificate:       {report.certificate} (re-check: retro-lmi "
+                       "audit SYSTEM CERTIFICATE)")
         for note in report.notes:
             typer.echo(f"  note: {note}")
+    if cert_error:
+        typer.echo(cert_error, err=True)
+        raise typer.Exit(2)
     raise typer.Exit(EXIT_OF_VERDICT[verdict])
 

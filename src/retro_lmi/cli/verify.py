@@ -14,6 +14,7 @@ from .common import (
     EXIT_OF_VERDICT,
     JsonOpt,
     _check_brute_size,
+    _check_output,
     _check_parallel,
     _errors,
     _fail,
@@ -36,6 +37,12 @@ def verify(
                                                   "tcp://HOST:PORT.")] = None,
     budget: Annotated[float, typer.Option(help="Seconds (> 0); past it the verification "
                                           "stops, incomplete (exit 3).")] = 60.0,
+    margin: Annotated[float, typer.Option(help="Stable means spectral abscissa "
+                                          "< -margin (>= 0).")] = 0.0,
+    certificate: Annotated[Path | None, typer.Option(
+        help="Write the proof of the retrofit verification to this file "
+             "(retro-lmi/certificate@1; re-check it with retro-lmi audit SYSTEM FILE).")
+    ] = None,
     json_out: JsonOpt = False,
 ) -> None:
     """Verify the same gains as zero, eq. 2 (conventional) and eq. 6 (retrofit) on
@@ -51,13 +58,25 @@ def verify(
     _check_parallel(jobs, backend, scheduler)
     if not (budget > 0 and math.isfinite(budget)):
         _fail(f"--budget {budget}: must be a finite number of seconds > 0")
+    if not (math.isfinite(margin) and margin >= 0):
+        _fail(f"--margin {margin}: must be a finite number >= 0")
+    _check_output(certificate, "--certificate")
     net = _load_system(system, None)
     if route == "brute":
         _check_brute_size(net, verify_gains, "max_brute")
     H = rio.read_gains(gains, net)
-    rep = verify_gains(net, H, method=route, jobs=jobs,
+    rep = verify_gains(net, H, method=route, jobs=jobs, margin=margin,
                        backend=backend, scheduler=scheduler, budget=budget)
     verdict = rep.verdict
+    cert_line = ""
+    if certificate is not None:
+        from ..evidence import build_verification_certificate
+        from ..io import write_json_atomic
+
+        cert = build_verification_certificate(net, H, margin=margin, budget=budget)
+        write_json_atomic(certificate, cert)
+        cert_line = (f"  certificate: {certificate} ({cert['verdict']}; re-check: retro-lmi "
+                     "audit SYSTEM CERTIFICATE)")
     ill = rep.ill_posed_subsets
     if json_out:
         _print_json(rep.to_dict())
@@ -83,5 +102,7 @@ def verify(
                    f"retrofit condition max {_fmt_num(rr.retrofit_condition_max, '.2e')}")
         for note in rep.notes:
             typer.echo(f"  note: {note}")
+        if cert_line:
+            typer.echo(cert_line)
     raise typer.Exit(EXIT_OF_VERDICT[verdict])
 

@@ -24,27 +24,32 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any, TypeVar
 
 import numpy as np
 import scipy.sparse as sp
 
 from ..numerics import EIG_BACKWARD_FACTOR, EPS
-from ..system import Network, Subsystem
+from ..system import Network
 
-__all__ = ["PartBound", "block_certificate", "dissipativity_bound", "pattern_bound",
-           "refine_margin"]
+__all__ = ["PartBound", "bisect_decay", "block_certificate", "dissipativity_bound",
+           "pattern_bound", "refine_margin"]
+
+T = TypeVar("T")
 
 
 @dataclass
 class PartBound:
     """Outcome of one certificate on a part: ``holds`` and the certified abscissa bound
-    (``nan`` when it does not hold)."""
+    (``nan`` when it does not hold); ``evidence``: the blocks a certificate file needs
+    (the pattern certificate's, positions and arrays; never written to a checkpoint)."""
 
     holds: bool
     bound: float
     by: str
     reason: str = ""
     notes: list[str] = field(default_factory=list)
+    evidence: dict[str, Any] | None = field(default=None, repr=False, compare=False)
 
 
 class ClosedLoop:
@@ -91,7 +96,9 @@ def block_certificate(cl: ClosedLoop, members: Sequence[int], full: Sequence[int
     if not ok:
         return PartBound(False, math.nan, by, f"numpy re-check failed (min eig P {pmin:.3g}, "
                          f"max eig {lmax:.3g}, {status})")
-    return PartBound(True, -decay + (lmax + 2 * pmax * form) / (2 * pmax), by)
+    ev = {"kind": "lyapunov", "decay": float(decay), "members": tuple(members),
+          "full": tuple(full), "order": tuple(order), "blocks": list(blocks)}
+    return PartBound(True, -decay + (lmax + 2 * pmax * form) / (2 * pmax), by, evidence=ev)
 
 
 def pattern_bound(network: Network, members: Sequence[int],
@@ -109,15 +116,18 @@ def pattern_bound(network: Network, members: Sequence[int],
     by = "pattern certificate" if clusters else "lyapunov certificate"
     if not cert.holds:
         return PartBound(False, math.nan, by, cert.reason or cert.status, list(cert.notes))
-    return PartBound(True, min(float(cert.decay_bound), -decay), by, "", list(cert.notes))
+    blocks = getattr(cert, "blocks", None)
+    ev = None if blocks is None or not clusters else dict(
+        blocks, kind="pattern", decay=float(decay), members=tuple(cert.members),
+        clusters=[tuple(c) for c in cert.clusters])
+    return PartBound(True, min(float(cert.decay_bound), -decay), by, "", list(cert.notes),
+                     ev)
 
 
 def _shifted(network: Network, decay: float) -> Network:
-    if decay == 0:
-        return network
-    subs = [Subsystem(s.id, s.A + decay * np.eye(s.n), s.L, s.W, s.C, B=s.B, Z=s.Z, U=s.U,
-                      E=s.E, D=s.D) for s in network.subsystems]
-    return Network(tuple(subs), network.couplings, name=network.name)
+    from .certificates import shifted_network
+
+    return shifted_network(network, decay)
 
 
 def dissipativity_bound(network: Network, members: Sequence[int], *, decay: float = 0.0,
@@ -131,7 +141,9 @@ def dissipativity_bound(network: Network, members: Sequence[int], *, decay: floa
     by = "dissipativity certificate"
     if not cert.holds:
         return PartBound(False, math.nan, by, cert.reason, list(cert.notes))
-    return PartBound(True, -decay, by, "", list(cert.notes))
+    ev = {"kind": "dissipativity", "decay": float(decay), "members": tuple(members),
+          **{key: list(getattr(cert, key)) for key in ("P", "Q", "S", "R")}}
+    return PartBound(True, -decay, by, "", list(cert.notes), ev)
 
 
 def refine_margin(solve: Callable[[float], PartBound], start: PartBound, lo: float,
@@ -139,18 +151,56 @@ def refine_margin(solve: Callable[[float], PartBound], start: PartBound, lo: flo
     """Bisection on the decay in ``[lo, hi]`` (``start`` holds at ``lo``): the largest
     certified margin ``-bound`` found in ``steps`` solves (no solve is started that,
     as long as the previous one, would end past ``deadline``)."""
-    best = -start.bound
+    best, _ = bisect_decay(solve, lambda r: -r.bound, start, lo, hi, steps=steps,
+                           deadline=deadline)
+    return best
+
+
+def bisect_decay(solve: Callable[[float], T], proved: Callable[[T], float], start: T,
+                 lo: float, hi: float, *, steps: int, deadline: float,
+                 rtol: float = 0.0) -> tuple[float, T]:
+    """Bisection on the decay rate of a certificate.
+
+    Parameters
+    ----------
+    solve : callable
+        ``solve(a)``: the certificate at decay ``a`` (an object with ``holds``).
+    proved : callable
+        The decay a holding certificate proves (``>= a``).
+    start : object
+        A holding certificate at decay ``lo``.
+    lo, hi : float
+        The bracket (``hi``: no certificate can prove more, e.g. minus the largest
+        abscissa of a sub-network).
+    steps : int
+        At most this many solves.
+    deadline : float
+        ``time.perf_counter()`` value: no solve is started that, as long as the previous
+        one, would end past it.
+    rtol : float
+        Stop when ``hi - best < rtol * |hi|`` (the margin is then within ``rtol`` of the
+        largest the family of certificates can prove in the bracket).
+
+    Returns
+    -------
+    (float, object)
+        The largest decay proved and the certificate that proves it.
+    """
+    best, best_cert = proved(start), start
     last = 0.0
     for _ in range(steps):
-        # stop when the next solve, as long as the last one, would end past the deadline
         if not hi > lo or time.perf_counter() + last > deadline:
+            break
+        if rtol and hi - best <= rtol * abs(hi):
             break
         mid = 0.5 * (lo + hi)
         t0 = time.perf_counter()
         r = solve(mid)
         last = time.perf_counter() - t0
-        if r.holds:
-            lo, best = mid, max(best, -r.bound)
+        if getattr(r, "holds", False):
+            lo = mid
+            if proved(r) > best:
+                best, best_cert = proved(r), r
         else:
             hi = mid
-    return best
+    return best, best_cert

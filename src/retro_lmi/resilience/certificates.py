@@ -61,13 +61,15 @@ class LyapunovCertificate:
     p_min_eig, p_max_eig : float
         Extreme eigenvalues of ``P``.
     decay_bound : float
-        ``lyapunov_max_eig / (2 p_max_eig)``: an upper bound on the spectral abscissa
-        of every sub-network.
+        ``lyapunov_max_eig / (2 p_max_eig) - decay``: an upper bound on the spectral
+        abscissa of every sub-network.
     status, solver : str
         Solver outcome.
     seconds : float
     reason : str
         Why the certificate does not decide, when it does not.
+    decay : float
+        The decay rate ``a`` the inequality was solved for.
     """
 
     holds: bool
@@ -82,6 +84,7 @@ class LyapunovCertificate:
     seconds: float
     reason: str = ""
     notes: list[str] = field(default_factory=list)
+    decay: float = 0.0
 
 
 def lyapunov_certificate(
@@ -89,8 +92,14 @@ def lyapunov_certificate(
     *,
     solver: str | None = None,
     eps: float = 1.0,
+    decay: float = 0.0,
 ) -> LyapunovCertificate:
-    """Search for ``P = blkdiag(P_i)`` with ``P >= I`` and ``A_cl^T P + P A_cl <= -eps I``.
+    """Search for ``P = blkdiag(P_i)`` with ``P >= I`` and
+    ``(A_cl + decay I)^T P + P (A_cl + decay I) <= -eps I``.
+
+    With ``decay = margin`` a certificate proves that every sub-network has spectral
+    abscissa ``< -margin``: ``A_cl(I) + decay I`` is the principal block submatrix of
+    ``A_cl + decay I``, so the argument below applies to the shifted matrices.
 
     The problem is homogeneous in ``P``, so the normalisation loses nothing: a
     certificate exists iff this LMI is feasible. The answer is re-verified with
@@ -103,6 +112,8 @@ def lyapunov_certificate(
     solver : {"CLARABEL", "SCS"}, optional
     eps : float
         Margin of the Lyapunov inequality (``> 0``).
+    decay : float
+        Decay rate the certificate must prove (``>= 0``; the user's ``margin``).
 
     Returns
     -------
@@ -127,6 +138,8 @@ def lyapunov_certificate(
     t0 = time.perf_counter()
     if not eps > 0:
         raise InvalidOptionError(f"eps == {eps!r}, must be > 0")
+    if not (math.isfinite(decay) and decay >= 0):
+        raise InvalidOptionError(f"decay == {decay!r}, must be a finite number >= 0")
     if network.has_algebraic_loops:
         return LyapunovCertificate(False, False, [], math.nan, math.nan, math.nan, math.nan,
                                    "not_applicable", "", time.perf_counter() - t0,
@@ -134,6 +147,8 @@ def lyapunov_certificate(
                                    "submatrix of A_cl; use the exact check")
     st = network.stacked
     acl = st["A"] + st["L"] @ st["M"] @ st["W"]
+    if decay:
+        acl = acl + decay * np.eye(acl.shape[0])
     Acl = sp.csr_matrix(acl)
     sizes = [s.n for s in network.subsystems]
     Pv: list[NDArray[np.float64]] | None = None
@@ -200,15 +215,35 @@ def lyapunov_certificate(
     # the exact A_cl differs from the computed one by the rounding made in forming it
     form = EIG_BACKWARD_FACTOR * acl.shape[0] * EPS * (
         float(np.linalg.norm(st["A"])) + float(np.linalg.norm(st["L"]))
-        * float(np.linalg.norm(st["M"])) * float(np.linalg.norm(st["W"])))
+        * float(np.linalg.norm(st["M"])) * float(np.linalg.norm(st["W"])) + decay)
     ok = bool(pmin > 0.5 and lmax + 2 * pmax * form < -0.5 * eps)
     reason = "" if ok else (
         f"solver answer failed the numpy re-check (min eig P = {pmin:.3g}, "
         f"max eig of A^T P + P A = {lmax:.3g})")
     return LyapunovCertificate(ok, True, Pv if ok else [], lmax, pmin, pmax,
-                               (lmax + 2 * pmax * form) / (2 * pmax), status, used,
-                               time.perf_counter() - t0, reason, notes)
+                               (lmax + 2 * pmax * form) / (2 * pmax) - decay, status, used,
+                               time.perf_counter() - t0, reason, notes, decay)
 
+
+
+def shifted_network(network: Network, decay: float) -> Network:
+    """The network with every ``A_i`` replaced by ``A_i + decay I`` (its sub-networks'
+    closed loops are ``A_cl(I) + decay I``).
+
+    Examples
+    --------
+    >>> from retro_lmi.system import Subsystem
+    >>> net = Network([Subsystem("a", [[-1.0]], [[1.0]], [[1.0]], [[1.0]])])
+    >>> float(shifted_network(net, 0.5).subsystems[0].A[0, 0])
+    -0.5
+    """
+    if decay == 0:
+        return network
+    from ..system import Subsystem
+
+    subs = [Subsystem(s.id, s.A + decay * np.eye(s.n), s.L, s.W, s.C, B=s.B, Z=s.Z, U=s.U,
+                      E=s.E, D=s.D) for s in network.subsystems]
+    return Network(tuple(subs), network.couplings, name=network.name)
 
 
 @dataclass
@@ -227,6 +262,8 @@ class DissipativityCertificate:
         the v-v blocks (``>= 0`` up to a margin the coupling absorbs).
     status, solver, reason : str
     seconds : float
+    decay : float
+        The decay rate ``a`` (every ``A_i`` shifted by ``a I``) it was solved for.
     """
 
     holds: bool
@@ -242,11 +279,17 @@ class DissipativityCertificate:
     seconds: float
     reason: str = ""
     notes: list[str] = field(default_factory=list)
+    decay: float = 0.0
 
 
 def dissipativity_certificate(network: Network, *, solver: str | None = None,
-                              eps: float = 1e-3) -> DissipativityCertificate:
+                              eps: float = 1e-3, decay: float = 0.0
+                              ) -> DissipativityCertificate:
     """Local storage functions and supply rates with one coupling inequality.
+
+    With ``decay > 0`` every ``A_i`` is replaced by ``A_i + decay I``: a certificate then
+    proves every sub-network well-posed with spectral abscissa ``< -decay`` (the
+    shifted network's ``A_cl(I)`` is ``A_cl(I) + decay I``).
 
     Find ``P_i >= I`` and supply rates ``s_i(v, w) = [v; w]^T Pi_i [v; w]`` with
     ``Pi_i = [[Q_i, S_i], [S_i^T, R_i]]``, ``Q_i >= 0`` (the v-v block), such that
@@ -279,6 +322,8 @@ def dissipativity_certificate(network: Network, *, solver: str | None = None,
     solver : {"CLARABEL", "SCS"}, optional
     eps : float
         Margin of the strict inequalities (``P_i >= I`` fixes the scale).
+    decay : float
+        Decay rate the certificate must prove (``>= 0``).
 
     Returns
     -------
@@ -297,6 +342,10 @@ def dissipativity_certificate(network: Network, *, solver: str | None = None,
     t0 = time.perf_counter()
     if not eps > 0:
         raise InvalidOptionError(f"eps == {eps!r}, must be > 0")
+    if not (math.isfinite(decay) and decay >= 0):
+        raise InvalidOptionError(f"decay == {decay!r}, must be a finite number >= 0")
+    if decay:
+        network = shifted_network(network, decay)
     subs = network.subsystems
     P: list[Any] = [cp.Variable((s.n, s.n), symmetric=True) for s in subs]
     Q: list[Any] = [cp.Variable((s.p, s.p), symmetric=True) if s.p else None for s in subs]
@@ -386,5 +435,5 @@ def dissipativity_certificate(network: Network, *, solver: str | None = None,
     return DissipativityCertificate(ok, Pv if ok else [], Qv if ok else [],
                                     Sv if ok else [], Rv if ok else [], local, coupling,
                                     qmin, info.status, info.solver,
-                                    time.perf_counter() - t0, reason, notes)
+                                    time.perf_counter() - t0, reason, notes, decay)
 

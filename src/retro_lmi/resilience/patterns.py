@@ -86,6 +86,12 @@ class PatternCertificate:
         Why it does not hold, when it does not.
     notes : list of str
         Solver fallbacks and inaccurate answers.
+    blocks : dict or None
+        When it holds, the re-checked blocks (positions), for a certificate file:
+        ``near`` (the ``N_m``), ``far`` (``F``), ``inter`` (the ``d_m``), ``radius``,
+        ``P_far`` ``{f: P_f}``, ``D`` (per cluster ``D_m``, None when ``d_m`` is empty)
+        and ``patterns``: ``(m, H', {j: P_j}, P_H')`` per pattern with a cone
+        (``P_H'`` None for the empty pattern).
     """
 
     holds: bool
@@ -100,6 +106,7 @@ class PatternCertificate:
     seconds: float
     reason: str = ""
     notes: list[str] = field(default_factory=list)
+    blocks: dict[str, Any] | None = field(default=None, repr=False, compare=False)
 
 
 def _positions(network: Network, items: Any, what: str) -> tuple[int, ...]:
@@ -426,8 +433,16 @@ def pattern_certificate(network: Network, members: Sequence[int],
             time.perf_counter() - t0,
             f"solver answer failed the numpy re-check (min eig P = {pmin:.3g}, worst cone "
             f"max eig = {worst:.3g}, needed < {-frac * eps:.3g})", notes)
+    kept: dict[str, Any] = {
+        "near": near, "far": far, "inter": inter, "radius": radius,
+        "P_far": {f: V[Pf[f]] for f in far},
+        "D": [V[Dm[m]] if d else None for m, d in enumerate(inter)],
+        "patterns": [(m, Hp, {j: V[t] for j, t in blk.items() if j != -1},
+                      V[blk[-1]] if Hp else None)
+                     for kind, _region, Hp, m, blk in records if kind == "pattern"]}
     return PatternCertificate(True, S, tuple(cl), a, -a + top / (2 * pmax), worst, n_cones,
-                              res.status, res.solver, time.perf_counter() - t0, "", notes)
+                              res.status, res.solver, time.perf_counter() - t0, "", notes,
+                              kept)
 
 
 def _blkdiag(parts: list[FloatArray]) -> FloatArray:

@@ -96,6 +96,12 @@ class Assumption1Report(ResultMixin):
     best_candidate : dict or None
         Search route, undecided: ``{"subsystems", "abscissa"}`` of the set with the
         largest abscissa seen.
+    evidence : list of dict or None
+        The evidence of the deciding route for a certificate file (positions and
+        arrays; not part of :meth:`to_dict`).
+    certificate : str or None
+        The certificate file written for this verdict (``certificate=`` of
+        :func:`retro_lmi.check`, ``retro-lmi check --certificate``).
     """
 
     holds: bool
@@ -124,6 +130,11 @@ class Assumption1Report(ResultMixin):
     witness: dict[str, Any] | None = None
     open_parts: list[dict[str, Any]] = field(default_factory=list)
     best_candidate: dict[str, Any] | None = None
+    #: The evidence that decided, for a certificate file
+    #: (:func:`retro_lmi.evidence.build_certificate`): records in positions, with the
+    #: Lyapunov or dissipativity blocks of a certificate route; not part of ``to_dict``.
+    evidence: list[dict[str, Any]] | None = field(default=None, compare=False)
+    certificate: str | None = None
 
     @property
     def decided_by_text(self) -> str:
@@ -171,6 +182,7 @@ class Assumption1Report(ResultMixin):
             "open_parts": [dict(p) for p in self.open_parts],
             "best_candidate": None if self.best_candidate is None
             else dict(self.best_candidate),
+            "certificate": self.certificate,
         }
 
 
@@ -234,6 +246,13 @@ def _report_from(network: Network, s: _Summary, method: str, seconds: float,
         advice = ("check that sub-network by hand (retro-lmi check on it alone, or "
                   "high-precision eigenvalues); ask for a decay margin (--margin) to "
                   "test a stricter property; rescale the model")
+        if s.exact_skipped is not None:
+            from ..exact import skip_reason
+
+            reason += "; " + skip_reason(*s.exact_skipped)
+            advice = ("the exact step (rational arithmetic on the stored floats) would "
+                      "decide it but is over its budget (EXACT_BLOCK_SECONDS, "
+                      "EXACT_MAX_STATES in retro_lmi.numerics): " + advice)
     elif not complete or s.checked == 0:
         verdict = UNDECIDED_TEXT
         reason = incomplete_reason or "no sub-network was checked"

@@ -19,8 +19,14 @@ import numpy as np
 
 from .. import subsets as _subsets
 from ..exceptions import InvalidOptionError
-from ..numerics import DEFAULT_MARGIN, WELL_POSED_RTOL
+from ..numerics import (
+    CERTIFIED_MARGIN_RTOL,
+    CERTIFIED_MARGIN_STEPS,
+    DEFAULT_MARGIN,
+    WELL_POSED_RTOL,
+)
 from ..system import Network
+from .bounds import bisect_decay
 from .report import Assumption1Report, _report_from
 from .runner import _check_budget, _cost_chunks, _finish, _run_chunks
 from .summary import Subset, _summarise_masks, _summarise_subsets
@@ -78,6 +84,7 @@ def check_exact(
     chunk: int = EXACT_CHUNK,
     progress: Callable[[int], None] | None = None,
     budget: float | None = None,
+    exact_step: bool = True,
 ) -> Assumption1Report:
     """Exact Assumption 1 check over the strongly connected induced sub-networks.
 
@@ -107,12 +114,16 @@ def check_exact(
     budget : float, optional
         Seconds; the run stops after the chunk that exceeds it and the verdict is then
         "undecided" unless a failure was found (resume with ``checkpoint``).
+    exact_step : bool
+        Decide the blocks the float enclosures leave open in exact rational arithmetic
+        (:mod:`retro_lmi.exact`); False: they stay undecided.
 
     Returns
     -------
     Assumption1Report
         Each strongly connected sub-network is one block; its abscissa is decided
-        with the enclosure of :func:`retro_lmi.numerics.abscissa_bounds`.
+        with the enclosure of :func:`retro_lmi.numerics.abscissa_bounds`, then the
+        exact step.
 
     Examples
     --------
@@ -129,14 +140,16 @@ def check_exact(
         raise InvalidOptionError(f"chunk == {chunk}, must be >= 1")
     _check_budget(budget)
     t0 = time.perf_counter()
-    tasks = ((k, (c, margin, rtol)) for k, c in enumerate(_cost_chunks(
+    tasks = ((k, (c, margin, rtol, exact_step)) for k, c in enumerate(_cost_chunks(
         network, _subsets.strongly_connected_subsets(network.graph), chunk)))
     s, stop, resumed = _run_chunks(
         network, "exact", tasks, _summarise_subsets, margin=margin, rtol=rtol, chunk=chunk,
         jobs=jobs, backend=backend, scheduler=scheduler, checkpoint=checkpoint,
         first_failure=first_failure, progress=progress,
-        deadline=None if budget is None else t0 + budget)
-    return _finish(network, s, "exact", t0, stop, resumed, budget, checkpoint)
+        deadline=None if budget is None else t0 + budget, exact_step=exact_step)
+    rep = _finish(network, s, "exact", t0, stop, resumed, budget, checkpoint)
+    _certify_margin(network, rep, margin, t0, budget)
+    return rep
 
 
 
@@ -154,6 +167,7 @@ def check_brute_force(
     max_subsystems: int = 30,
     progress: Callable[[int], None] | None = None,
     budget: float | None = None,
+    exact_step: bool = True,
 ) -> Assumption1Report:
     """Assumption 1 by the literal enumeration of all ``2^N - 1`` sub-networks.
 
@@ -161,6 +175,8 @@ def check_brute_force(
     ----------
     network : Network
     margin, rtol, jobs, backend, scheduler, checkpoint, first_failure, progress, budget
+        As for :func:`check_exact`.
+    exact_step : bool
         As for :func:`check_exact`.
     chunk : int
         Bitmasks per chunk.
@@ -205,15 +221,108 @@ def check_brute_force(
     t0 = time.perf_counter()
     _check_budget(budget)
     end = 1 << n
-    tasks = ((k, (start, min(end, start + chunk), margin, rtol))
+    tasks = ((k, (start, min(end, start + chunk), margin, rtol, exact_step))
              for k, start in enumerate(range(1, end, chunk)))
     s, stop, resumed = _run_chunks(
         network, "brute", tasks, _summarise_masks, margin=margin, rtol=rtol, chunk=chunk,
         jobs=jobs, backend=backend, scheduler=scheduler, checkpoint=checkpoint,
         first_failure=first_failure, progress=progress,
-        deadline=None if budget is None else t0 + budget)
-    return _finish(network, s, "brute", t0, stop, resumed, budget, checkpoint)
+        deadline=None if budget is None else t0 + budget, exact_step=exact_step)
+    rep = _finish(network, s, "brute", t0, stop, resumed, budget, checkpoint)
+    _certify_margin(network, rep, margin, t0, budget)
+    return rep
 
+
+
+def _certify_margin(network: Network, rep: Assumption1Report, margin: float, t0: float,
+                    budget: float | None) -> None:
+    """The certified margin of a holding enumeration (in place): a second pass over the
+    strongly connected sub-networks with enclosures tight enough to prove
+    ``(1 - CERTIFIED_MARGIN_RTOL)`` of the worst abscissa
+    (:func:`retro_lmi.evidence.enumeration_margin`), when it fits the budget."""
+    from ..evidence import enumeration_margin
+
+    if not rep.holds:
+        return
+    elapsed = time.perf_counter() - t0
+    deadline = math.inf if budget is None else t0 + budget
+    proved = None
+    if time.perf_counter() + elapsed <= deadline:
+        proved = enumeration_margin(
+            network, _subsets.strongly_connected_subsets(network.graph),
+            worst=rep.worst_abscissa, margin=margin, deadline=deadline)
+    if proved is not None and proved >= margin:
+        rep.certified_margin = proved
+        return
+    rep.certified_margin = margin if margin > 0 else None
+    rep.notes.append(
+        "certified margin: the second pass that encloses every sub-network tightly did "
+        + ("not fit the time budget" if proved is None else "not prove more")
+        + (f"; every sub-network has abscissa < -{margin:g} (the margin asked for)"
+           if margin > 0 else "; only stability (abscissa < 0) is proved") )
+
+
+def _check_checkpoint(network: Network, checkpoint: Any, margin: float,
+                      rtol: float | None) -> None:
+    """Under ``auto`` a checkpoint is read only by the route that enumerates; refuse at
+    once one that belongs to another system or options (FormatError, exit 2), whatever
+    route decides."""
+    import json
+    from pathlib import Path
+
+    from ..exceptions import FormatError
+    from ..numerics import SEARCH_MARGIN_STEPS
+    from .runner import CHECKPOINT_FORMAT, _fingerprint, read_checkpoint
+    from .search_state import SEARCH_CHECKPOINT_FORMAT
+
+    p = Path(checkpoint)
+    if not p.exists():
+        return
+    try:
+        fmt = json.loads(p.read_text(encoding="utf-8")).get("format")
+    except (OSError, ValueError, AttributeError) as exc:
+        raise FormatError(f"checkpoint {p}: unreadable ({exc}); remove it to start over"
+                          ) from None
+    if fmt == SEARCH_CHECKPOINT_FORMAT:
+        read_checkpoint(p, fmt, _fingerprint(network, "search", margin, rtol,
+                                             SEARCH_MARGIN_STEPS))
+    else:
+        read_checkpoint(p, CHECKPOINT_FORMAT,
+                        _fingerprint(network, "exact", margin, rtol, EXACT_CHUNK))
+
+
+def _probe(solve: Callable[[float], Any], notes: list[str], what: str
+           ) -> Callable[[float], Any]:
+    """``solve`` for the bisection of the certified margin: a probe near the edge of
+    feasibility often comes back inaccurate; its warning is recorded in ``notes``
+    (every answer is re-verified in numpy, and a probe that fails the re-check only ends
+    the bisection there) instead of being raised once per probe."""
+    import warnings
+
+    def run(a: float) -> Any:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            out = solve(a)
+        if caught:
+            notes.append(f"certified margin: the {what} probe at decay {a:.6g} warned "
+                         f"({caught[0].message}); its answer was re-verified in numpy")
+        notes.extend(getattr(out, "notes", []))
+        return out
+
+    return run
+
+
+def _top_decay(network: Network, margin: float) -> float:
+    """No certificate proves a decay above ``-(largest abscissa of a subsystem alone)``:
+    the upper end of the bisection for the certified margin."""
+    from ..kernels import closed_loop_batches
+
+    worst = -math.inf
+    for batch in closed_loop_batches(network, [(k,) for k in range(network.N)]):
+        vals = batch.bounds(margin).value
+        if np.any(np.isfinite(vals)):
+            worst = max(worst, float(np.nanmax(vals)))
+    return max(-worst, margin) if math.isfinite(worst) else margin
 
 
 def _quick_subsets(network: Network) -> list[Subset]:
@@ -278,6 +387,7 @@ def check_assumption1(
     budget: float | None = 60.0,
     max_subsets: int | None = None,
     on_total: Callable[[int], None] | None = None,
+    exact_step: bool = True,
 ) -> Assumption1Report:
     """Decide Assumption 1 with the requested method; never runs past ``budget``.
 
@@ -308,6 +418,9 @@ def check_assumption1(
     on_total : callable, optional
         Called once with the number of sub-networks the enumeration will evaluate,
         when it is known (for a progress bar with a total and an ETA).
+    exact_step : bool
+        Decide the blocks the float enclosures leave open in exact rational arithmetic
+        (every enumerating route and the quick tests; see :func:`check_exact`).
 
     Returns
     -------
@@ -333,11 +446,28 @@ def check_assumption1(
     if checkpoint is not None and method == "certificate":
         raise InvalidOptionError("a checkpoint does not apply to method='certificate' "
                                  "(nothing is enumerated)")
+    if method == "search" and (jobs != 1 or backend not in ("auto", "serial")
+                               or scheduler is not None):
+        given = ", ".join(x for x, bad in (("jobs", jobs != 1),
+                                           ("backend", backend not in ("auto", "serial")),
+                                           ("scheduler", scheduler is not None)) if bad)
+        raise InvalidOptionError(f"method='search' runs in this process and cannot honour "
+                                 f"{given}; drop {given} or use method='exact' or 'brute' "
+                                 "for a parallel enumeration")
+    if solver is not None and method in ("exact", "brute"):
+        raise InvalidOptionError(f"solver applies to the certificates (method auto, "
+                                 f"certificate or search), not to method={method!r}")
+    if max_subsets is not None and method != "auto":
+        raise InvalidOptionError(f"max_subsets applies to method='auto' only (method == "
+                                 f"{method!r})")
+    if checkpoint is not None and method == "auto":
+        _check_checkpoint(network, checkpoint, margin, rtol)
     t0 = time.perf_counter()
     deadline = math.inf if budget is None else t0 + budget
     kw: dict[str, Any] = dict(margin=margin, rtol=rtol, jobs=jobs, backend=backend,
                               scheduler=scheduler, checkpoint=checkpoint,
-                              first_failure=first_failure, progress=progress)
+                              first_failure=first_failure, progress=progress,
+                              exact_step=exact_step)
 
     def left() -> float | None:
         return None if budget is None else max(deadline - time.perf_counter(), 1e-3)
@@ -351,7 +481,7 @@ def check_assumption1(
 
         return check_search(network, margin=margin, rtol=rtol, budget=budget,
                             checkpoint=checkpoint, progress=progress, on_total=on_total,
-                            solver=solver)
+                            solver=solver, exact_step=exact_step)
     if method == "brute":
         if on_total is not None and network.N <= 62:
             on_total(_subsets.total_subsets(network.N))
@@ -361,7 +491,7 @@ def check_assumption1(
     if method == "auto":
         quick = _quick_subsets(network)
         tq = time.perf_counter()
-        qs = _summarise_subsets(network, quick, margin, rtol)
+        qs = _summarise_subsets(network, quick, margin, rtol, exact_step)
         elapsed = time.perf_counter() - tq
         unit = max(unit, (elapsed - SECONDS_PER_SUBSET * len(quick))
                    / max(_work(network, quick), 1.0))
@@ -396,36 +526,57 @@ def check_assumption1(
                      "stopped)")
     reasons = []
     lyapunov_certificate, dissipativity_certificate = _certificates()
+    top = _top_decay(network, margin)
     if not network.has_algebraic_loops:
-        cert = lyapunov_certificate(network, solver=solver)
+        cert = lyapunov_certificate(network, solver=solver, decay=margin)
         notes.extend(cert.notes)
         if cert.holds:
-            return Assumption1Report(
-                holds=True, well_posed=True, worst_abscissa=cert.decay_bound,
+            proved, cert = bisect_decay(
+                _probe(lambda a: lyapunov_certificate(network, solver=solver, decay=a),
+                       notes, "Lyapunov"),
+                lambda c: -c.decay_bound, cert, margin, top,
+                steps=CERTIFIED_MARGIN_STEPS, deadline=deadline, rtol=CERTIFIED_MARGIN_RTOL)
+            # the decay the file states: 99.9 % of the slack the inequality leaves above
+            # the decay it was solved at, so that the stated inequality holds strictly
+            stated = cert.decay + (1.0 - 0.1 * CERTIFIED_MARGIN_RTOL) * max(
+                proved - cert.decay, 0.0)
+            rep = Assumption1Report(
+                holds=True, well_posed=True, worst_abscissa=-stated,
                 worst_subset=[], smallest_unstable=None, ill_posed_subsets=[],
                 n_ill_posed=0, n_unstable=0, subsets_checked=0,
                 subsets_total=_subsets.total_subsets(network.N), method="certificate",
                 seconds=time.perf_counter() - t0, worst_is_bound=True,
                 notes=notes + [f"decided by a block-diagonal Lyapunov certificate "
-                               f"({cert.solver}, {cert.status}); worst_abscissa is the "
-                               "certified upper bound max eig(A^T P + P A) / (2 max eig P)"],
+                               f"({cert.solver}, {cert.status}) of (A_cl + a I)^T P + "
+                               f"P (A_cl + a I) < 0 at decay a = {stated:.6g}"
+                               "; worst_abscissa is the certified upper bound"],
                 decided_by="block-diagonal Lyapunov certificate",
-                certified_margin=-cert.decay_bound,
-            )
+                certified_margin=stated)
+            rep.evidence = [{"kind": "lyapunov", "decay": stated,
+                             "P": list(cert.P)}]
+            return rep
         reasons.append(f"Lyapunov: {cert.reason}")
-    dcert = dissipativity_certificate(network, solver=solver)
+    dcert = dissipativity_certificate(network, solver=solver, decay=margin)
     notes.extend(dcert.notes)
     if dcert.holds:
-        return Assumption1Report(
-            holds=True, well_posed=True, worst_abscissa=0.0, worst_subset=[],
+        dproved, dcert = bisect_decay(
+            _probe(lambda a: dissipativity_certificate(network, solver=solver, decay=a),
+                   notes, "dissipativity"),
+            lambda c: float(c.decay), dcert, margin, top,
+            steps=CERTIFIED_MARGIN_STEPS, deadline=deadline, rtol=CERTIFIED_MARGIN_RTOL)
+        rep = Assumption1Report(
+            holds=True, well_posed=True, worst_abscissa=-dproved, worst_subset=[],
             smallest_unstable=None, ill_posed_subsets=[], n_ill_posed=0, n_unstable=0,
             subsets_checked=0, subsets_total=_subsets.total_subsets(network.N),
             method="certificate", seconds=time.perf_counter() - t0, worst_is_bound=True,
             notes=notes + [f"decided by a dissipativity certificate ({dcert.solver}, "
-                           f"{dcert.status}); it proves stability and well-posedness of "
-                           "every sub-network but gives no decay rate (worst_abscissa 0 "
-                           "is only the stability bound)"],
-            decided_by="dissipativity certificate", certified_margin=0.0)
+                           f"{dcert.status}) with every A_i shifted by a = {dproved:.6g}: "
+                           "every sub-network is well-posed with abscissa < -a "
+                           "(worst_abscissa is that bound)"],
+            decided_by="dissipativity certificate", certified_margin=dproved)
+        rep.evidence = [{"kind": "dissipativity", "decay": dproved, "P": list(dcert.P),
+                         "Q": list(dcert.Q), "S": list(dcert.S), "R": list(dcert.R)}]
+        return rep
     reasons.append(f"dissipativity: {dcert.reason}")
     why = f"certificates did not decide ({'; '.join(reasons)})"
     if method == "auto":
@@ -433,7 +584,7 @@ def check_assumption1(
 
         rep = check_search(network, margin=margin, rtol=rtol, budget=left(),
                            checkpoint=checkpoint, progress=progress, on_total=on_total,
-                           solver=solver, skip_whole=True,
+                           solver=solver, skip_whole=True, exact_step=exact_step,
                            notes=notes + [f"{why}; the certificate-guided search ran "
                                           f"(the exact check needs {size_text})"])
         rep.seconds = time.perf_counter() - t0

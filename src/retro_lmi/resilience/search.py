@@ -52,6 +52,7 @@ from ..system import Network
 from .bounds import (
     ClosedLoop,
     PartBound,
+    bisect_decay,
     block_certificate,
     dissipativity_bound,
     pattern_bound,
@@ -73,10 +74,11 @@ class _Search:
 
     def __init__(self, network: Network, margin: float, rtol: float | None,
                  deadline: float, margin_steps: int, solver: str | None,
-                 exact_subsets: int, progress: Callable[[int], None] | None) -> None:
+                 exact_subsets: int, progress: Callable[[int], None] | None,
+                 exact_step: bool = True) -> None:
         self.network, self.margin, self.deadline = network, margin, deadline
         self.margin_steps, self.solver, self.exact_subsets = margin_steps, solver, exact_subsets
-        self.ev = Evaluator(network, margin, rtol, progress=progress)
+        self.ev = Evaluator(network, margin, rtol, progress=progress, exact_step=exact_step)
         self.sg = SetGraph(network)
         self._cl: ClosedLoop | None = None
         self.notes: list[str] = []
@@ -86,6 +88,10 @@ class _Search:
         self.part_index = -1
         #: LMIs solved (certificates of parts, local hardness tests, cores, bisection)
         self.lmis = 0
+        #: part index -> the evidence of its holding pattern certificate or its branch
+        #: and bound tree (positions and arrays, for a certificate file; kept out of
+        #: the checkpoint)
+        self.evidence: dict[int, dict[str, Any]] = {}
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -126,6 +132,19 @@ class _Search:
             self.state.save(self.checkpoint, complete)
             self.last_save = time.perf_counter()
 
+    def tight(self, sets: list[Subset], part: _Summary, up: float) -> float:
+        """The margin an enumeration proves: enclosures tight to 1 % of the worst
+        abscissa (:func:`retro_lmi.evidence.enumeration_margin`), else ``-up``."""
+        from ..evidence import enumeration_margin
+
+        cached = [self.ev.cache[c][0] for c in sets if c in self.ev.cache]
+        worst = max([part.worst_value, *[v for v in cached if math.isfinite(v)]])
+        # no deadline: the sets were just evaluated (at most SEARCH_EXACT_SUBSETS of
+        # them, or one node's), and the second pass costs about as much; a margin that
+        # depended on the time left would differ between a run and its resumption
+        m = enumeration_margin(self.network, sets, worst=worst, margin=self.margin)
+        return -up if m is None else max(m, -up)
+
     def record(self, members: Subset, by: str, margin: float | None, sets: int,
                clusters: list[Subset] | None = None) -> dict[str, Any]:
         return {"subsystems": list(members), "by": by,
@@ -148,7 +167,8 @@ class _Search:
                 return "bad", bad
             if part.n_undecided:
                 return "undecided", "the sign of an abscissa could not be decided"
-            return "holds", self.record(members, "exact", -up, len(sets))
+            return "holds", self.record(members, "exact", self.tight(sets, part, up),
+                                        len(sets))
         if self.late():
             return "open", ("budget", [])
         hi = self.top_decay(members)
@@ -192,8 +212,10 @@ class _Search:
             r = solve(clusters)(self.margin)
             self.notes.extend(r.notes)
             if r.holds:
-                m = refine_margin(solve(clusters), r, self.margin, hi, self.margin_steps,
-                                  self.deadline)
+                m, best = bisect_decay(solve(clusters), lambda b: -b.bound, r, self.margin,
+                                       hi, steps=self.margin_steps, deadline=self.deadline)
+                if best.evidence is not None:
+                    self.evidence[self.part_index] = best.evidence
                 return "holds", self.record(members, "pattern certificate", m, 0, clusters)
             self.notes.append(f"part of {len(members)} subsystems: pattern certificate "
                               f"with clusters of sizes {[len(c) for c in clusters]} failed "
@@ -319,6 +341,9 @@ class _Search:
         sets = int(st["sets"])
         hard = set(st["hard"])
         clusters = [tuple(c) for c in st["clusters"]]
+        # the visited nodes (F, S) -> split or leaf evidence, for a certificate file;
+        # not kept for a run resumed from a checkpoint (the tree would be partial)
+        tree: dict[tuple[Subset, Subset], dict[str, Any]] | None = {} if not memo else None
 
         def snapshot() -> dict[str, Any]:
             return {"stack": [[list(f), list(s)] for f, s in stack],
@@ -356,13 +381,17 @@ class _Search:
                     return "bad", bad
                 if part.n_undecided:
                     return "undecided", "the sign of an abscissa could not be decided"
-                margin, sets = min(margin, -up), sets + len(found)
+                margin, sets = min(margin, self.tight(found, part, up)), sets + len(found)
+                if tree is not None:
+                    tree[(F, S)] = {"sets": found}
                 continue
             root = not F and S == members
             r = None if root else self.certify(
                 S, zero_z, [c for c in clusters if set(c) <= set(S)], self.margin, F)
             if r is not None and r.holds:
                 margin = min(margin, -r.bound)
+                if tree is not None:
+                    tree[(F, S)] = {"leaf": r.evidence}
                 continue
             sf = set(F)
 
@@ -371,12 +400,17 @@ class _Search:
                         float(np.nan_to_num(self.ev.value((k,))[0], nan=math.inf)), -k)
 
             k = max(free, key=key)
+            if tree is not None:
+                tree[(F, S)] = {"split": k}
             stack.append((F, tuple(x for x in S if x != k)))
             stack.append((tuple(sorted((*F, k))), S))
             if self.checkpoint is not None:
                 self.state.current = dict(snapshot(), part=self.part_index)
                 self.save()
         self.state.current = None
+        if tree is not None:
+            self.evidence[self.part_index] = {"kind": "branch_and_bound",
+                                              "decay": self.margin, "tree": tree}
         return "holds", self.record(members, "branch and bound", margin, sets, clusters)
 
 
@@ -403,6 +437,7 @@ def check_search(
     exact_subsets: int = SEARCH_EXACT_SUBSETS,
     skip_whole: bool = False,
     notes: list[str] | None = None,
+    exact_step: bool = True,
 ) -> Assumption1Report:
     """Decide Assumption 1 by the certificate-guided search (see the module text).
 
@@ -430,6 +465,9 @@ def check_search(
         already tried it).
     notes : list of str, optional
         Notes to put first in the report.
+    exact_step : bool
+        Decide the sets the float enclosures leave open in exact rational arithmetic
+        (:mod:`retro_lmi.exact`).
 
     Returns
     -------
@@ -461,9 +499,9 @@ def check_search(
     t0 = time.perf_counter()
     deadline = math.inf if budget is None else t0 + budget
     run = _Search(network, margin, rtol, deadline, margin_steps, solver, exact_subsets,
-                  progress)
+                  progress, exact_step)
     run.notes.extend(notes or [])
-    fp = _fingerprint(network, "search", margin, rtol, margin_steps)
+    fp = _fingerprint(network, "search", margin, rtol, margin_steps, exact_step)
     run.state = SearchState(fp)
     if checkpoint is not None:
         run.checkpoint = checkpoint
@@ -539,4 +577,7 @@ def check_search(
     rep = search_report(network, total, parts, open_parts, witness, candidate,
                         len(comps), run.notes, time.perf_counter() - t0, budget, checkpoint)
     rep.lmis_solved = run.lmis
+    if rep.verdict == "holds" and run.evidence:
+        rep.evidence = [dict(ev, subsystems=list(run.state.parts[i]["subsystems"]))
+                        for i, ev in sorted(run.evidence.items()) if i in run.state.parts]
     return rep
