@@ -73,6 +73,7 @@ nav:
   - "How-to: my own pandapower grid": howto-grid.md
   - File formats: formats.md
   - Command line: cli.md
+  - Certificates and audit: certificates.md
   - "Example: comparing the designs": compare.md
   - Theory: theory.md
   - Architecture: architecture.md

@@ -23,7 +23,7 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "retro_lmi"
 UPPER = ("cli", "cli_report", "report", "reporting", "plotting", "grids")
 LOWER = ("system", "numerics", "kernels", "subsets", "resilience", "lmi", "observers",
          "verify", "verification", "simulate", "detect", "attacks", "exceptions",
-         "generators", "parallel")
+         "generators", "parallel", "evidence", "exact")
 
 
 def _module_name(path: Path) -> str:
@@ -111,3 +111,18 @@ def test_import_loads_no_solver(module):
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.strip()
     assert out == "[]", f"import {module} loads {out}"
+
+
+def test_audit_imports_nothing_of_the_checker():
+    """The audit is the second program of docs/pages/certificates.md: it imports no
+    retro_lmi module at all (not even inside functions), and no solver."""
+    path = SRC / "auditor.py"
+    if not path.exists():
+        pytest.skip("retro_lmi/auditor.py not present")
+    assert _imports(path, top_level_only=False) == set()
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    names = {a.name.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.Import)
+             for a in n.names}
+    names |= {(n.module or "").split(".")[0] for n in ast.walk(tree)
+              if isinstance(n, ast.ImportFrom) and not n.level}
+    assert not names & {"cvxpy", "clarabel", "scs", "control"}, names

@@ -45,10 +45,14 @@ __version__ = "0.1.0"
 
 
 def __getattr__(name: str) -> object:
-    """``rl.report``, ``rl.compare_designs`` and ``rl.isolate`` are imported on first use
-    (they bring jinja2 and the simulator), so that ``import retro_lmi`` stays light."""
+    """``rl.report``, ``rl.compare_designs``, ``rl.isolate`` and ``rl.audit`` are imported
+    on first use (they bring jinja2, the simulator, python-flint), so that ``import
+    retro_lmi`` stays light. ``rl.audit`` is :func:`retro_lmi.auditor.audit`, the
+    independent re-check of a certificate file."""
     import importlib
 
+    if name in ("audit", "AuditResult", "AuditInputError"):
+        return getattr(importlib.import_module(".auditor", __name__), name)
     if name == "report":
         return importlib.import_module(".report", __name__)
     if name in ("compare_designs", "Comparison"):
@@ -59,10 +63,11 @@ def __getattr__(name: str) -> object:
 
 
 __all__ = [
-    "Assumption1Report", "BadInputError", "Comparison", "DimensionError", "FormatError",
-    "IllPosedError", "InaccurateSolutionWarning", "InfeasibleError", "InvalidOptionError",
+    "Assumption1Report", "AuditInputError", "AuditResult", "BadInputError", "Comparison",
+    "DimensionError", "FormatError", "IllPosedError", "InaccurateSolutionWarning",
+    "InfeasibleError", "InvalidOptionError",
     "Isolation", "Network", "NotDetectableError", "RetroLMIError", "SolverError", "SubNetwork",
-    "Subsystem", "VerificationError", "VerificationReport", "api", "check",
+    "Subsystem", "VerificationError", "VerificationReport", "api", "audit", "check",
     "check_assumption1", "check_brute_force", "check_exact", "cigre_lv_five",
     "compare_designs", "design", "grid_from_pandapower", "isolate", "load_example",
     "lyapunov_certificate", "read_gains", "read_system", "report",

@@ -23,7 +23,8 @@ machinery (the Typer app, the exit statuses, loading, progress, option checks) i
 
 Layout: one module per command (:mod:`~retro_lmi.cli.check`, :mod:`~retro_lmi.cli.design`,
 :mod:`~retro_lmi.cli.verify`, :mod:`~retro_lmi.cli.simulate`, :mod:`~retro_lmi.cli.isolate`,
-:mod:`~retro_lmi.cli.grid`, :mod:`~retro_lmi.cli.examples`, :mod:`~retro_lmi.cli.report`),
+:mod:`~retro_lmi.cli.grid`, :mod:`~retro_lmi.cli.examples`, :mod:`~retro_lmi.cli.report`,
+:mod:`~retro_lmi.cli.audit`),
 each a thin caller of the library that imports only :mod:`retro_lmi.cli.common` and the
 library. This module registers them on the app, in the order ``retro-lmi --help`` lists
 them, and defines :func:`main` (the ``retro-lmi`` console script).
@@ -33,7 +34,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from . import check, design, examples, grid, isolate, report, simulate, verify
+from . import audit, check, design, examples, grid, isolate, report, simulate, verify
 from .common import (  # noqa: F401 - re-exported for scripts and tests
     EXIT_BAD_INPUT,
     EXIT_INTERNAL,
@@ -75,6 +76,7 @@ app.command()(isolate.isolate)
 app.command()(grid.grid)
 app.command("examples")(examples.examples_cmd)
 app.command("report")(report.report)
+app.command("audit")(audit.audit)
 
 
 def main() -> None:
