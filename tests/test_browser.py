@@ -155,3 +155,90 @@ def test_console_check_sees_script_errors(rendered):
     _, err = rendered["results"]["bad"]
     lines = _console_lines(err)
     assert any("Uncaught" in line and "undefinedFunction" in line for line in lines), err
+
+
+# ------------------------------------------------- the sections one signs (issue 20)
+#: The sections that make a report signable, and the ids each must hold in the DOM.
+SIGNABLE = {
+    "inputs": ["inputs-status", "inputs-table", "sha256-system", "sha256-gains",
+               "system-sha256"],
+    "assumption1": ["assumption1-status", "a1-verdict", "certificate-path"],
+    "gains": ["gains-status", "gains-table-conventional", "gains-naive"],
+    "provenance": ["provenance-status", "versions-table", "version-retro_lmi",
+                   "version-python", "version-python-flint"],
+}
+
+
+def _sections_page(report_html: str) -> str:
+    """The report's head and its signable sections only (as the report renders them)."""
+    head = report_html[:report_html.index("<body>") + len("<body>")]
+    parts = [re.search(rf'<section id="{sid}">.*?</section>', report_html, re.S)
+             for sid in SIGNABLE]
+    assert all(parts)
+    return head + "\n".join(p.group(0) for p in parts if p) + "\n</body></html>\n"
+
+
+@pytest.fixture(scope="module")
+def signable(tmp_path_factory):
+    from retro_lmi.io import write_gains, write_system
+    from retro_lmi.observers.designs import retrofit_design
+    from retro_lmi.report import ReportOptions
+
+    tmp = tmp_path_factory.mktemp("signable")
+    net = load_example("path6")
+    system = write_system(tmp / "path6.json", net)
+    gains = write_gains(tmp / "gains.json", retrofit_design(net, Q=2.0).gains)
+    try:
+        import retro_lmi.auditor  # noqa: F401
+        cert = tmp / "cert.json"
+    except ImportError:  # the lead's audit module is not there yet
+        cert = None
+    rep = build_report(net, retrofit_design(net, Q=2.0).gains, command="test_browser",
+                       inputs={"system": system, "gains": gains},
+                       options=ReportOptions(certificate=cert, figure_budget_s=5))
+    (report,) = write_report(rep, tmp / "report.html")
+    page = tmp / "sections.html"
+    page.write_text(_sections_page(report.read_text(encoding="utf-8")), encoding="utf-8")
+    shot = tmp / "sections.png"
+    procs = {
+        "shot": _start(tmp, "shot", f"--screenshot={shot}", "--window-size=1280,2400",
+                       page.as_uri()),
+        "dom": _start(tmp, "dom", "--enable-logging=stderr", "--v=0", "--dump-dom",
+                      report.as_uri()),
+    }
+    results = {k: _finish(p) for k, p in procs.items()}
+    yield {"report": rep, "shot": shot, "results": results, "certificate": cert}
+    shutil.rmtree(tmp, ignore_errors=True)
+
+
+def test_signable_sections_are_in_the_dom(signable):
+    dom, err = signable["results"]["dom"]
+    rep = signable["report"]
+    for sid, ids in SIGNABLE.items():
+        assert re.search(rf'<section id="{sid}">\s*<h2>', dom), sid
+        for ident in ids:
+            assert f'id="{ident}"' in dom, ident
+        # one status per section, the one the report computed
+        section = re.search(rf'<section id="{sid}">.*?</section>', dom, re.S)
+        assert section and section.group(0).count('class="section-status') == 1, sid
+    for f in rep.inputs["files"]:
+        assert f'id="sha256-{f["role"]}">{f["sha256"]}<' in dom
+    if signable["certificate"] is not None:
+        assert f'id="certificate-sha256">{rep.certificate["sha256"]}<' in dom
+        assert 'id="certificate-audit"' in dom
+    assert _console_lines(err) == [], _console_lines(err)
+
+
+def test_signable_sections_screenshot_is_not_blank(signable):
+    shot = signable["shot"]
+    assert shot.is_file() and shot.stat().st_size > 10_000
+    assert _png_size(shot.read_bytes()) == (1280, 2400)
+    from matplotlib.image import imread
+
+    img = np.asarray(imread(shot), dtype=float)[..., :3]
+    grey = img.mean(axis=2)
+    assert float(img.var()) > 1e-3, "blank screenshot"
+    assert np.unique(np.round(grey * 255)).size > 50
+    # text in the upper part (the inputs and Assumption 1 tables), not one colour
+    top = grey[:800]
+    assert 0.01 < float(np.mean(top < 0.9)) < 0.9

@@ -230,7 +230,8 @@ def independent_status(net: Any, gains: Any, kind: str) -> Expected:
     else:
         status, text = "stable", f"stable on all {n_ok:,} checked sub-networks"
     if n_ill:
-        text += f"; {n_ill:,} ill-posed sub-network{'s' if n_ill > 1 else ''} not checked"
+        text += (f"; {n_ill:,} ill-posed sub-network{'s' if n_ill > 1 else ''} "
+                 "(I - Z M singular: no error dynamics)")
     return Expected(status, text, n_un, n_ill, n_ok, worst, unstable)
 
 
@@ -407,7 +408,8 @@ def test_ill_posed_sub_networks_are_named_in_the_status(reports, html_files):
         want = independent_status(net, row.gains, "retrofit" if name == "retrofit" else "eq2")
         assert want.n_ill_posed == 2 and row.n_ill_posed == 2
         assert row.status_text == want.text
-        assert row.status_text.endswith("; 2 ill-posed sub-networks not checked")
+        assert row.status_text.endswith(
+            "; 2 ill-posed sub-networks (I - Z M singular: no error dynamics)")
     assert len(rep.verification["ill_posed_subsets"]) == 2
 
 
@@ -477,7 +479,8 @@ def test_naive_skipped_with_its_predicted_time(monkeypatch):
     naive = rep.design("naive")
     assert naive.status == "skipped" and naive.gains is None
     assert naive.status_text == (f"skipped: 2^N - 1 = 63 LMIs: predicted {predicted:.3g} s "
-                                 "> budget 0.01 s (raise the budget to run it)")
+                                 "> budget 0.01 s (raise --naive-budget "
+                                 "(ReportOptions.naive_budget_s) to run it)")
     assert naive.predicted_seconds == predicted
     assert rep.to_dict()["designs"][2]["status_text"] == naive.status_text
 
@@ -519,7 +522,7 @@ def test_time_bounds_skip_with_the_prediction(monkeypatch):
     assert nnz == 6 * 4 + 10 * 4
     assert rep.design("conventional").message == (
         f"one LMI of 12 states: predicted {CONVENTIONAL_SECONDS_PER_NNZ2 * nnz ** 2:.3g} s "
-        "> budget 0.0001 s (raise the budget to run it)")
+        "> budget 0.0001 s (raise --budget (ReportOptions.budget_s) to run it)")
     zero = rep.design("zero")
     cubes = sum(float(sum(net.subsystems[k].n for k in sub)) ** 3
                 for r in range(1, 7) for sub in itertools.combinations(range(6), r))
@@ -528,7 +531,7 @@ def test_time_bounds_skip_with_the_prediction(monkeypatch):
     assert f"{predicted:.3g} s > budget 0.0001 s" in zero.message
     assert rep.residuals["rows"] == []
     assert any(n.startswith("time bound: attacks on 0 of 6 subsystems; one attack on every "
-                            "design: predicted ") for n in rep.residuals["notes"])
+                            "design: predicted ") for n in rep.residuals["limits"])
     # spectra: the smallest sub-networks, as many as fit 0.3 ms (5 panels x 5e-5 s each)
     assert 0 < rep.spectra["subsets_plotted"] <= 3 < rep.spectra["subsets_family"]
     assert any(n.startswith("time bound") for n in rep.spectra["notes"])
@@ -635,7 +638,7 @@ def test_markdown_writes_md_and_pngs(reports, tmp_path):
     assert sorted(links) == sorted(f"report_files/{p.name}" for p in pngs)
     for sid in SECTION_IDS:
         assert f'<a id="{sid}"></a>' in text
-    assert "## 2. Assumption 1" in text and "data:image" not in text
+    assert "## 3. Assumption 1" in text and "data:image" not in text
     assert not list(tmp_path.rglob("*.tmp"))
 
 

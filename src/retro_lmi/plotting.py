@@ -357,23 +357,32 @@ def plot_error_spectra(panels: Sequence[tuple[str, NDArray[np.complex128]]],
     return fig
 
 
+#: Colour and line style of each design in the residual figure (conventional and
+#: naive often coincide: the naive line is dashed over the conventional one).
+RESIDUAL_STYLES = {"zero": ("#7f7f7f", "-"), "conventional": ("#1f77b4", "-"),
+                   "naive": ("#2ca02c", "--"), "retrofit": ("#d62728", "-")}
+
+
 def plot_attack_residuals(curves: Mapping[str, Mapping[str, Curve]],
                           attacks: Mapping[str, str], *, threshold: float,
-                          attack_start: float) -> Any:
-    """The attacked subsystem's normalised residual under each attack, for the zero and
-    retrofit observers, with the threshold, the attack start and the detection times.
+                          attack_start: float, designs: Sequence[str] | None = None) -> Any:
+    """The attacked subsystem's normalised residual under each attack, one line per
+    design, with the threshold, the attack start and the detection times.
 
     Parameters
     ----------
     curves : mapping
         ``{attacked id: {design: (t, statistic, detection time or None)}}``; one panel
-        per id, the designs ``zero`` and ``retrofit`` drawn.
+        per id.
     attacks : mapping
         ``{attacked id: attack label}`` (the panel titles).
     threshold : float
         Drawn dashed.
     attack_start : float
         Drawn dotted.
+    designs : sequence of str, optional
+        The designs to draw, in legend order (default: ``zero`` and ``retrofit``);
+        each panel's legend names the designs drawn in it.
 
     Returns
     -------
@@ -388,19 +397,20 @@ def plot_attack_residuals(curves: Mapping[str, Mapping[str, Curve]],
     1
     """
     shown = list(curves)
+    order = list(designs) if designs is not None else ["zero", "retrofit"]
     cols = 2 if len(shown) > 1 else 1
     nrows = math.ceil(len(shown) / cols)
     fig = _figure(10.0 if cols == 2 else 6.0, 2.8 * nrows)
     axes = fig.subplots(nrows, cols, squeeze=False).ravel()
-    colours = {"zero": "#7f7f7f", "retrofit": "#d62728"}
     for ax, sid in zip(axes, shown, strict=False):
-        for name in ("zero", "retrofit"):
+        for name in order:
             if name not in curves[sid]:
                 continue
+            colour, ls = RESIDUAL_STYLES.get(name, ("#9467bd", "-"))
             t, s, td = curves[sid][name]
-            ax.plot(t, s, color=colours[name], lw=1.4, label=f"{name} observer")
+            ax.plot(t, s, color=colour, ls=ls, lw=1.4, label=f"{name} observer")
             if td is not None:
-                ax.axvline(td, color=colours[name], ls="-.", lw=0.9)
+                ax.axvline(td, color=colour, ls="-.", lw=0.9)
         ax.axhline(threshold, color="k", ls="--", lw=0.9, label=f"threshold {threshold:g}")
         ax.axvline(attack_start, color="0.6", ls=":", lw=0.9)
         ax.set_title(f"attack {attacks[sid]}", fontsize=9)

@@ -13,6 +13,11 @@ Exit status. The command's job is to write the report, so by default:
 * 4 internal error (a bug: one line, ``--debug`` for the traceback). A design whose
   synthesis raises an expected retro_lmi failure is a ``failed`` row, not an error.
 
+``--certificate FILE`` writes the Assumption 1 certificate there and audits it; when
+the certificate cannot be written (as ``retro-lmi check --certificate``: an enumeration
+too large to list, or its enclosures out of time) the report is still written, says
+why, and the command exits 2 with that reason on stderr.
+
 With ``--strict`` the report is written and the status also says what it found:
 
 * 1 Assumption 1 fails, or a design is unstable on a checked sub-network, has ill-posed
@@ -23,6 +28,7 @@ With ``--strict`` the report is written and the status also says what it found:
 
 from __future__ import annotations
 
+import math
 import shlex
 import sys
 from pathlib import Path
@@ -33,6 +39,7 @@ import typer
 from .. import io as rio
 from ..system import Network
 from .common import (
+    EXIT_BAD_INPUT,
     EXIT_NEGATIVE,
     EXIT_OK,
     EXIT_UNDECIDED,
@@ -50,7 +57,8 @@ GRIDS = ("cigre-lv",)
 
 
 def _command_line(system: Path | None, gains: Path | None, example: str | None,
-                  grid: str | None, output: Path, fmt: str | None) -> str:
+                  grid: str | None, output: Path, fmt: str | None,
+                  certificate: Path | None = None) -> str:
     """The command as typed when run from a shell, else the equivalent command."""
     argv = sys.argv
     if "report" in argv[1:]:
@@ -64,6 +72,8 @@ def _command_line(system: Path | None, gains: Path | None, example: str | None,
     parts += ["-o", str(output)]
     if fmt is not None:
         parts += ["--format", fmt]
+    if certificate is not None:
+        parts += ["--certificate", str(certificate)]
     return shlex.join(parts)
 
 
@@ -130,12 +140,29 @@ def report(
                                                 "the naive design (2^N - 1 LMIs) runs only "
                                                 "when predicted to take at most this.")
                             ] = 30.0,
+    figure_budget: Annotated[float, typer.Option("--figure-budget", help="Seconds (> 0), "
+                                                 "each: the eigenvalue maps and the "
+                                                 "residual simulations; what is predicted "
+                                                 "to take longer is left out, with the "
+                                                 "prediction.")] = 30.0,
+    certificate: Annotated[Path | None, typer.Option("--certificate", help="Write the "
+                                                     "Assumption 1 certificate "
+                                                     "(retro-lmi/certificate@1) to FILE, "
+                                                     "audit it and show its path, SHA-256 "
+                                                     "and audit status; its folder must "
+                                                     "exist.", show_default=False)] = None,
+    margin: Annotated[float, typer.Option("--margin", help="Stable means spectral "
+                                          "abscissa < -margin (>= 0): the Assumption 1 "
+                                          "check, its certificate and every design's "
+                                          "verification.")] = 0.0,
     strict: Annotated[bool, typer.Option("--strict", help="Exit 1 when Assumption 1 fails "
                                          "or a design is unstable, ill-posed or failed; 3 "
                                          "when one is undecided (the report is written "
                                          "either way).")] = False,
 ) -> None:
-    """Write a report: Assumption 1, the four designs, spectra, residuals, provenance.
+    """Write a report: inputs and their SHA-256, Assumption 1 (with --certificate: its
+    audited certificate), the four designs and their gains, spectra, residuals,
+    provenance.
 
     Exit status 0 when the report is written (with --strict: 1 when it finds an
     unstable or failed design, 3 an undecided one), 2 bad input, 4 a bug.
@@ -156,15 +183,34 @@ def report(
         _fail("-o/--output is needed, e.g. -o report.html")
     _positive(budget, "--budget")
     _positive(naive_budget, "--naive-budget")
+    _positive(figure_budget, "--figure-budget")
+    if not (math.isfinite(margin) and margin >= 0):
+        _fail(f"--margin {margin}: must be a finite number >= 0")
     _check_output(output, "-o")
+    _check_output(certificate, "--certificate")
+    if certificate is not None and certificate.resolve() == output.resolve():
+        _fail(f"--certificate {certificate} is the report file (-o): give another file")
     out_format = format_for_path(output, fmt, path_name="-o", format_name="--format")
-    options = ReportOptions(naive_budget_s=naive_budget, budget_s=budget)
+    options = ReportOptions(naive_budget_s=naive_budget, budget_s=budget,
+                            figure_budget_s=figure_budget, certificate=certificate,
+                            margin=margin)
     net = _grid_network(grid) if grid is not None else _load_system(system, example)
-    command = _command_line(system, gains, example, grid, output, fmt)
+    command = _command_line(system, gains, example, grid, output, fmt, certificate)
     H = rio.read_gains(gains, net) if gains is not None else None
-    rep = build_report(net, H, command=command, options=options)
+    # the files the report hashes (a bundled example is a file too; a grid is not)
+    system_file = rio.example_path(example) if example is not None else system
+    rep = build_report(net, H, command=command, options=options,
+                       inputs={"system": system_file, "gains": gains})
     written = write_report(rep, output, format=out_format)
     typer.echo(f"report of {rep.network['name']} (N = {net.N}) written to {written[0]}"
                + (f" (+{len(written) - 1} figure files)" if len(written) > 1 else ""))
     typer.echo(f"  {rep.summary()}; {rep.seconds:.3g} s")
+    c = rep.certificate
+    if c is not None and c["written"]:
+        typer.echo(f"  certificate {c['path']} (SHA-256 {c['sha256']}): audit "
+                   f"{c['audit_status']}")
+    elif c is not None:  # as retro-lmi check: the report stands, the file is refused
+        typer.echo(f"retro-lmi: error: --certificate {c['path']}: not written: "
+                   f"{c['error']}", err=True)
+        raise typer.Exit(EXIT_BAD_INPUT)
     raise typer.Exit(strict_exit_status(rep) if strict else EXIT_OK)

@@ -9,11 +9,25 @@ and no JavaScript.
 
 Sections
 --------
+Every section has exactly one status (:class:`SectionStatus`, in
+:attr:`Report.statuses`): the Assumption 1 section the check's verdict, the others
+``complete``, ``partial`` or ``skipped``, each with its reason; a note says what was
+left out, why, and how to get it.
+
+``inputs``
+    The files the report was built from (``build_report(..., inputs={"system": ...,
+    "gains": ...})``; the CLI passes its files, a bundled example's file included), each
+    with the SHA-256 of its bytes (equal to ``sha256sum FILE``), and the system's
+    canonical SHA-256 (:func:`retro_lmi.evidence.system_sha256`).
 ``network``
     Name, size, coupling graph (drawn with networkx layouts and matplotlib).
 ``assumption1``
     :func:`~retro_lmi.resilience.check_assumption1` (``exact`` for ``N <= 40``, else
-    ``auto``), within :attr:`ReportOptions.budget_s`.
+    ``auto``), within :attr:`ReportOptions.budget_s`. With
+    :attr:`ReportOptions.certificate` the check is :func:`retro_lmi.api.check` with
+    ``certificate=PATH`` (a ``retro-lmi/certificate@1`` file), which
+    :func:`retro_lmi.auditor.audit` then re-checks; the section shows the file, its
+    SHA-256 and the audit's status and reason.
 ``designs``
     ``zero``, ``conventional`` (structured LMI), ``naive`` (all ``2^N - 1`` LMIs, only
     where its predicted time fits :attr:`ReportOptions.naive_budget_s`) and
@@ -21,6 +35,11 @@ Sections
     and retrofit (eq. 6) gains; each verified over the sub-networks with
     :func:`~retro_lmi.verify.verify_gains` where the predicted time fits
     :attr:`ReportOptions.budget_s`.
+``gains``
+    Each design's gains H_i as numbers (``repr`` of each float: the gains file's
+    numbers), at most :data:`GAINS_MAX_SUBSYSTEMS` subsystems per design and
+    :data:`GAINS_MAX_ENTRIES` entries per matrix; the section says what it left out and
+    where the rest is (the gains file, named with its SHA-256).
 ``spectra``
     Error-dynamics eigenvalues of each design over the strongly connected
     sub-networks (at most :data:`SPECTRA_MAX_SUBSETS` of them, and as many as fit
@@ -29,9 +48,13 @@ Sections
     Normalised residual of the attacked subsystem under a unit step attack on its
     first reference (or measurement), for each of the first
     :data:`RESIDUAL_MAX_SUBSYSTEMS` subsystems (as many as fit
-    :attr:`ReportOptions.figure_budget_s`), with detection delays.
+    :attr:`ReportOptions.figure_budget_s`), with detection delays; the figure draws
+    every design of the delay table, or says per attack why one is left out. The
+    horizon is the attack start plus six time constants of the plant's slowest
+    full-network mode (5 to 40 s; 10 s when the plant is unstable or not verified).
 ``provenance``
-    Command line, date, package versions.
+    Command line, date, platform, and the versions of retro_lmi, python and
+    :data:`VERSION_PACKAGES` (``importlib.metadata``; ``not installed`` when absent).
 
 Status of a design
 ------------------
@@ -45,10 +68,11 @@ table, the summary line and the JSON all use)::
     skipped: <reason>
 
 ``N`` counts the well-posed sub-networks the verification evaluated; ill-posed ones
-(no error dynamics exist there) are named after it (``...; 2 ill-posed sub-networks not
-checked``). ``failed`` is only an expected answer of a synthesis (a retro_lmi exception
-listed in :data:`DESIGN_FAILURES`: infeasible LMI, solver failure, undetectable or
-ill-posed network, failed re-check); any other exception is a bug and propagates.
+(no error dynamics exist there) are named after it (``...; 2 ill-posed sub-networks
+(I - Z M singular: no error dynamics)``). ``failed`` is only an expected answer of a
+synthesis (a retro_lmi exception listed in :data:`DESIGN_FAILURES`: infeasible LMI,
+solver failure, undetectable or ill-posed network, failed re-check); any other
+exception is a bug and propagates.
 
 Time bounds
 -----------
@@ -70,8 +94,10 @@ Layout
 constants), :mod:`~retro_lmi.report.results` (:class:`Report`, :class:`DesignRow`,
 :class:`ResidualRow`, :func:`design_status`), :mod:`~retro_lmi.report.cost` (the
 predicted times), one module per computed section
-(:mod:`~retro_lmi.report.designs`, :mod:`~retro_lmi.report.spectra`,
-:mod:`~retro_lmi.report.residuals`), :mod:`~retro_lmi.report.build`
+(:mod:`~retro_lmi.report.inputs`, :mod:`~retro_lmi.report.assumption1`,
+:mod:`~retro_lmi.report.designs`, :mod:`~retro_lmi.report.gains`,
+:mod:`~retro_lmi.report.spectra`, :mod:`~retro_lmi.report.residuals`),
+:mod:`~retro_lmi.report.status` (one status per section), :mod:`~retro_lmi.report.build`
 (:func:`build_report`), :mod:`~retro_lmi.report.text` (values as text, Markdown
 escaping), :mod:`~retro_lmi.report.render` (:func:`render_report`) and
 :mod:`~retro_lmi.report.write` (:func:`write_report`, :func:`format_for_path`). The
@@ -101,12 +127,15 @@ from .options import DESIGN_ORDER as DESIGN_ORDER
 from .options import DT_S as DT_S
 from .options import EIG_SECONDS_PER_CUBE as EIG_SECONDS_PER_CUBE
 from .options import EXACT_UP_TO as EXACT_UP_TO
+from .options import GAINS_MAX_ENTRIES as GAINS_MAX_ENTRIES
+from .options import GAINS_MAX_SUBSYSTEMS as GAINS_MAX_SUBSYSTEMS
 from .options import NAIVE_SECONDS_PER_ENTRY as NAIVE_SECONDS_PER_ENTRY
 from .options import NAIVE_SECONDS_PER_LMI as NAIVE_SECONDS_PER_LMI
 from .options import RESIDUAL_MAX_SUBSYSTEMS as RESIDUAL_MAX_SUBSYSTEMS
 from .options import RUN_SECONDS_PER_STEP_STATE2 as RUN_SECONDS_PER_STEP_STATE2
 from .options import SECONDS_PER_SUBSET as SECONDS_PER_SUBSET
 from .options import SECTION_IDS as SECTION_IDS
+from .options import SECTION_STATUS_KINDS as SECTION_STATUS_KINDS
 from .options import SOLVE_SECONDS_PER_CUBE as SOLVE_SECONDS_PER_CUBE
 from .options import SPECTRA_MAX_SUBSETS as SPECTRA_MAX_SUBSETS
 from .options import STATUS_KINDS as STATUS_KINDS
@@ -119,6 +148,7 @@ from .results import DesignRow as DesignRow
 from .results import FloatArray as FloatArray
 from .results import Report as Report
 from .results import ResidualRow as ResidualRow
+from .results import SectionStatus as SectionStatus
 from .results import design_status as design_status
 from .spectra import error_eigs
 from .write import SUFFIXES as SUFFIXES
@@ -140,6 +170,7 @@ __all__ = [
     "Report",
     "ReportOptions",
     "ResidualRow",
+    "SectionStatus",
     "build_report",
     "design_status",
     "format_for_path",

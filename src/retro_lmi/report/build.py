@@ -4,6 +4,7 @@ report into a :class:`~retro_lmi.report.results.Report` (figures as PNG bytes).
 
 from __future__ import annotations
 
+import os
 import platform
 import time
 from collections.abc import Mapping
@@ -14,14 +15,17 @@ from typing import Any
 from numpy.typing import ArrayLike
 
 from ..io import check_gains
-from ..resilience import check_assumption1
 from ..system import Network
+from .assumption1 import assumption1_section
 from .designs import designs_section
-from .options import EXACT_UP_TO, VERSION_PACKAGES, ReportOptions
+from .gains import gains_section
+from .inputs import inputs_section
+from .options import VERSION_PACKAGES, ReportOptions
 from .residuals import residuals_section
 from .results import Report
 from .roc import roc_section
 from .spectra import spectra_section
+from .status import section_statuses
 
 __all__ = ["build_report"]
 
@@ -48,13 +52,19 @@ def _network_figure(network: Network) -> bytes:
     return figure_png(plot_coupling_graph(network))
 
 
-def _versions() -> dict[str, str]:
-    out: dict[str, str] = {}
+#: A distribution :func:`importlib.metadata.version` does not find.
+NOT_INSTALLED = "not installed"
+
+
+def _versions(retro_lmi: str) -> dict[str, str]:
+    """``retro_lmi``, ``python`` and every :data:`VERSION_PACKAGES` distribution's
+    version (``not installed`` when it is absent)."""
+    out = {"retro_lmi": retro_lmi, "python": platform.python_version()}
     for name in VERSION_PACKAGES:
         try:
             out[name] = metadata.version(name)
         except metadata.PackageNotFoundError:
-            continue
+            out[name] = NOT_INSTALLED
     return out
 
 
@@ -69,7 +79,7 @@ def _provenance(command: str | None) -> dict[str, Any]:
         "retro_lmi": version,
         "python": platform.python_version(),
         "platform": platform.platform(),
-        "versions": _versions(),
+        "versions": _versions(version),
     }
 
 
@@ -80,6 +90,7 @@ def build_report(
     command: str | None = None,
     options: ReportOptions | None = None,
     comparison: Any = None,
+    inputs: Mapping[str, str | os.PathLike[str] | None] | None = None,
 ) -> Report:
     """Compute every section of a report of ``network``.
 
@@ -93,11 +104,15 @@ def build_report(
     command : str, optional
         The command line shown in the provenance section (default ``"python API"``).
     options : ReportOptions, optional
-        Time budgets (default :class:`ReportOptions()`).
+        Time budgets and the certificate file (default :class:`ReportOptions()`).
     comparison : Comparison, optional
         A :func:`~retro_lmi.compare.compare_designs` result; when it holds ROC curves
         (``far`` and ``roc=True``) the report gets an ROC section
         (:func:`~retro_lmi.report.roc.roc_section`).
+    inputs : mapping, optional
+        ``{role: path}`` of the files ``network`` and ``gains`` were read from
+        (``"system"``, ``"gains"``, ...): the inputs section lists each with the
+        SHA-256 of its bytes; the audit of a certificate reads the ``system`` file.
 
     Returns
     -------
@@ -105,6 +120,8 @@ def build_report(
 
     Raises
     ------
+    OSError
+        An ``inputs`` file cannot be read, or the certificate cannot be written.
     FormatError, DimensionError
         ``gains`` do not fit the network. Expected design failures
         (:data:`DESIGN_FAILURES`) do not raise: they are ``failed`` rows of the
@@ -121,11 +138,17 @@ def build_report(
     opts = ReportOptions() if options is None else options
     if gains is not None:
         check_gains(network, gains)
+    files = {} if inputs is None else {k: v for k, v in inputs.items() if v is not None}
     net_info = _network_section(network)
+    inputs_info = inputs_section(network, files, gains_given=gains is not None)
+    gains_file = next((f for f in inputs_info["files"] if f["role"] == "gains"), None)
     figures: dict[str, bytes] = {"network": _network_figure(network)}
-    a1 = check_assumption1(network, method="exact" if network.N <= EXACT_UP_TO else "auto",
-                           budget=opts.budget_s)
-    rows, ver = designs_section(network, gains, opts)
+    a1, certificate = assumption1_section(network, opts, system_path=files.get("system"))
+    source = ("" if gains_file is None else
+              f"read from the gains file {gains_file['name']} (SHA-256 {gains_file['sha256']})")
+    rows, ver = designs_section(network, gains, opts, assumption1=str(a1.verdict),
+                                gains_source=source)
+    gains_info = gains_section(network, rows, gains_file=gains_file)
     spectra, fig_s = spectra_section(network, rows, opts.figure_budget_s)
     if fig_s is not None:
         figures["spectra"] = fig_s
@@ -135,8 +158,13 @@ def build_report(
     roc, fig_roc = roc_section(comparison)
     if fig_roc is not None:
         figures["roc"] = fig_roc
+    statuses = section_statuses(inputs=inputs_info, assumption1=a1, certificate=certificate,
+                                rows=rows, gains=gains_info, spectra=spectra,
+                                residuals=residuals, figures=figures, network=net_info,
+                                roc=roc)
     return Report(
         title=f"retro_lmi report: {net_info['name']}",
         network=net_info, assumption1=a1, designs=rows, verification=ver,
         spectra=spectra, residuals=residuals, provenance=_provenance(command),
-        options=opts, figures=figures, seconds=time.perf_counter() - t0, roc=roc)
+        options=opts, figures=figures, seconds=time.perf_counter() - t0, roc=roc,
+        inputs=inputs_info, gains=gains_info, certificate=certificate, statuses=statuses)

@@ -20,6 +20,9 @@ from .options import (
 )
 
 __all__ = [
+    "BUDGET_KNOB",
+    "FIGURE_KNOB",
+    "NAIVE_KNOB",
     "VERIFY_FACTOR",
     "FamilyCost",
     "family_cost",
@@ -28,6 +31,12 @@ __all__ = [
     "predict_naive_seconds",
     "states",
 ]
+
+
+#: How to raise each budget: the CLI flag and the :class:`ReportOptions` field.
+BUDGET_KNOB = "--budget (ReportOptions.budget_s)"
+NAIVE_KNOB = "--naive-budget (ReportOptions.naive_budget_s)"
+FIGURE_KNOB = "--figure-budget (ReportOptions.figure_budget_s)"
 
 
 def states(network: Network) -> list[int]:
@@ -127,8 +136,10 @@ def family_cost(network: Network, method: str, limit: float) -> FamilyCost:
     return cost
 
 
-def over_budget(what: str, predicted: float, budget: float, complete: bool = True) -> str:
-    """The reason a step is skipped: ``<what>: predicted X s > budget Y s (...)``.
+def over_budget(what: str, predicted: float, budget: float, complete: bool = True, *,
+                knob: str = "the budget") -> str:
+    """The reason a step is skipped: ``<what>: predicted X s > budget Y s (raise <knob>
+    to run it)``.
 
     Parameters
     ----------
@@ -138,6 +149,8 @@ def over_budget(what: str, predicted: float, budget: float, complete: bool = Tru
         Seconds.
     complete : bool
         False: the prediction is a lower bound (``predicted more than X s``).
+    knob : str
+        The budget to raise (e.g. :data:`BUDGET_KNOB`).
 
     Returns
     -------
@@ -150,4 +163,4 @@ def over_budget(what: str, predicted: float, budget: float, complete: bool = Tru
     """
     more = "" if complete else "more than "
     return (f"{what}: predicted {more}{predicted:.3g} s > budget {budget:.3g} s "
-            "(raise the budget to run it)")
+            f"(raise {knob} to run it)")

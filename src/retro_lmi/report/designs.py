@@ -7,6 +7,7 @@ A synthesis failure listed in :data:`~retro_lmi.report.options.DESIGN_FAILURES` 
 
 from __future__ import annotations
 
+import re
 import time
 from collections.abc import Callable, Mapping
 from typing import TYPE_CHECKING, Any
@@ -18,6 +19,8 @@ from .. import subsets as _subsets
 from ..numerics import BLOCK_ZERO_RTOL
 from ..system import Network
 from .cost import (
+    BUDGET_KNOB,
+    NAIVE_KNOB,
     VERIFY_FACTOR,
     FamilyCost,
     family_cost,
@@ -69,7 +72,7 @@ def _row_from_verification(row: DesignRow, ver: Any, key: str) -> None:
 
 
 def _verify_row(network: Network, row: DesignRow, key: str, method: VerifyMethod,
-                cost: FamilyCost, budget: float) -> Any:
+                cost: FamilyCost, budget: float, margin: float = 0.0) -> Any:
     """Verify ``row.gains`` as ``key`` (zero / conventional (eq. 2) / retrofit), or mark
     the row skipped when the predicted time exceeds ``budget``."""
     from ..verify import verify_gains
@@ -80,14 +83,37 @@ def _verify_row(network: Network, row: DesignRow, key: str, method: VerifyMethod
         row.status = "skipped"
         row.message = over_budget(f"verification over {cost.count:,}"
                                    + ("" if cost.complete else "+") + " sub-networks",
-                                   predicted, budget, cost.complete)
+                                   predicted, budget, cost.complete, knob=BUDGET_KNOB)
         return None
-    ver = verify_gains(network, row.gains, designs=(key,), method=method)
+    ver = verify_gains(network, row.gains, designs=(key,), method=method, margin=margin)
     _row_from_verification(row, ver, key)
     return ver
 
 
-def _synthesise(row: DesignRow, make: Callable[[], Any]) -> None:
+#: A design's own note for callers that have not checked Assumption 1 (the report has):
+#: "(Assumption 1, not checked here: ...)" and "needs Assumption 1 (not checked here: ...)".
+_NOT_CHECKED_HERE = re.compile(r"(Assumption 1(, | \())?not checked here: run retro-lmi check")
+
+
+def _in_report(note: str, assumption1: str | None) -> str:
+    """A design's note as the report shows it: where the design says Assumption 1 is
+    "not checked here", the report names its own verdict."""
+    if assumption1 is None:
+        return note
+    see = "see this report's Assumption 1 section"
+
+    def verdict(m: re.Match[str]) -> str:
+        if m.group(2) == ", ":
+            return f"Assumption 1 {assumption1}: {see}"
+        if m.group(2) == " (":
+            return f"Assumption 1 (which {assumption1}: {see}"
+        return f"{assumption1} by this report's Assumption 1 check ({see})"
+
+    return _NOT_CHECKED_HERE.sub(verdict, note)
+
+
+def _synthesise(row: DesignRow, make: Callable[[], Any], assumption1: str | None = None
+                ) -> None:
     """Run a design; an expected failure (:data:`DESIGN_FAILURES`) becomes the row's
     ``failed: <reason>``, anything else propagates."""
     t0 = time.perf_counter()
@@ -100,11 +126,12 @@ def _synthesise(row: DesignRow, make: Callable[[], Any]) -> None:
     row.gains = d.gains
     row.seconds = d.seconds
     row.n_lmis, row.n_riccati = d.n_lmis, d.n_riccati
-    row.notes.extend(d.notes)
+    row.notes.extend(_in_report(n, assumption1) for n in d.notes)
 
 
 def designs_section(network: Network, gains: Mapping[str, ArrayLike] | None,
-                    options: ReportOptions) -> tuple[list[DesignRow], dict[str, Any]]:
+                    options: ReportOptions, *, assumption1: str | None = None,
+                    gains_source: str = "") -> tuple[list[DesignRow], dict[str, Any]]:
     """The four design rows, synthesised and verified within ``options``' budgets.
 
     Parameters
@@ -114,6 +141,12 @@ def designs_section(network: Network, gains: Mapping[str, ArrayLike] | None,
         ``{id: H_i}``: used as the conventional (eq. 2) and retrofit (eq. 6) gains
         instead of designing them.
     options : ReportOptions
+    assumption1 : str, optional
+        The report's Assumption 1 verdict: the designs' notes that say it is "not
+        checked here" name it instead.
+    gains_source : str
+        Where the given gains came from (``gains file g.json, SHA-256 ...``); default:
+        given by the caller.
 
     Returns
     -------
@@ -133,9 +166,10 @@ def designs_section(network: Network, gains: Mapping[str, ArrayLike] | None,
     N = network.N
     rows: list[DesignRow] = []
     given = None if gains is None else {k: np.asarray(v, dtype=float) for k, v in gains.items()}
+    source = gains_source or "given by the caller as a mapping (no file)"
 
     zero = DesignRow("zero", "H_i = 0 (no error feedback)")
-    _synthesise(zero, lambda: zero_design(network))
+    _synthesise(zero, lambda: zero_design(network), assumption1)
     rows.append(zero)
 
     if given is None:
@@ -143,32 +177,36 @@ def designs_section(network: Network, gains: Mapping[str, ArrayLike] | None,
                          predicted_seconds=predict_conventional_seconds(network))
         assert conv.predicted_seconds is not None
         if conv.predicted_seconds <= options.budget_s:
-            _synthesise(conv, lambda: conventional_design(network, method="structured"))
+            _synthesise(conv, lambda: conventional_design(network, method="structured"),
+                        assumption1)
         else:
             conv.message = over_budget(f"one LMI of {network.dims['n']:,} states",
-                                        conv.predicted_seconds, options.budget_s)
+                                        conv.predicted_seconds, options.budget_s,
+                                        knob=BUDGET_KNOB)
     else:
         conv = DesignRow("conventional", "given gains in eq. 2", gains=given, n_lmis=0,
-                         n_riccati=0, notes=["gains read from the gains file"])
+                         n_riccati=0, source=source)
     rows.append(conv)
 
     total = _subsets.total_subsets(N)
     naive = DesignRow("naive", "one LMI per sub-network, eq. 2", n_lmis=total)
     naive.predicted_seconds = predict_naive_seconds(network)
     if naive.predicted_seconds <= options.naive_budget_s:
-        _synthesise(naive, lambda: naive_design(network, subsets="all", max_subsystems=N))
+        _synthesise(naive, lambda: naive_design(network, subsets="all", max_subsystems=N),
+                    assumption1)
     else:
         count = f"{total:,}" if total < 10 ** 9 else f"{float(total):.3g}"
         naive.message = over_budget(f"2^N - 1 = {count} LMIs", naive.predicted_seconds,
-                                     options.naive_budget_s)
+                                     options.naive_budget_s, knob=NAIVE_KNOB)
     rows.append(naive)
 
     if given is None:
         retro = DesignRow("retrofit", "local Riccati gains (Q = R = 1), eq. 6")
-        _synthesise(retro, lambda: retrofit_design(network, method="riccati", Q=1.0, R=1.0))
+        _synthesise(retro, lambda: retrofit_design(network, method="riccati", Q=1.0, R=1.0),
+                    assumption1)
     else:
         retro = DesignRow("retrofit", "given gains in eq. 6", gains=given, n_lmis=0,
-                          n_riccati=0, notes=["gains read from the gains file"])
+                          n_riccati=0, source=source)
     rows.append(retro)
 
     method: VerifyMethod = "brute" if N <= BRUTE_UP_TO else "exact"
@@ -180,7 +218,7 @@ def designs_section(network: Network, gains: Mapping[str, ArrayLike] | None,
             continue
         key = {"zero": "zero", "conventional": "conventional", "naive": "conventional",
                "retrofit": "retrofit"}[row.name]
-        ver = _verify_row(network, row, key, method, cost, options.budget_s)
+        ver = _verify_row(network, row, key, method, cost, options.budget_s, options.margin)
         if ver is not None:
             notes = list(ver.notes)
             ill_posed = [list(s) for s in ver.ill_posed_subsets]

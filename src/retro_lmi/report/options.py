@@ -6,6 +6,7 @@ bounds are predicted from (:mod:`retro_lmi.report.cost`).
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 from typing import Literal
 
@@ -42,10 +43,23 @@ THRESHOLD = 0.95
 #: Attack start time (s) and simulation step (s) of the residual section.
 ATTACK_START_S = 1.0
 DT_S = 0.01
-#: Packages whose versions the provenance section lists.
+#: Distributions whose versions (:func:`importlib.metadata.version`) the provenance
+#: section lists, after ``retro_lmi`` and ``python``; one that is not installed is
+#: listed as ``not installed``.
 VERSION_PACKAGES = ("numpy", "scipy", "cvxpy", "clarabel", "control", "networkx",
-                    "matplotlib", "pandapower", "jinja2")
-SECTION_IDS = ("network", "assumption1", "designs", "spectra", "residuals", "provenance")
+                    "python-flint", "pandapower", "matplotlib", "jinja2")
+#: The gains section lists the matrices H_i of at most this many subsystems per design
+#: (the first ones in network order) ...
+GAINS_MAX_SUBSYSTEMS = 12
+#: ... and of each matrix at most this many entries (a larger H_i is named with its
+#: shape, not printed).
+GAINS_MAX_ENTRIES = 64
+#: The sections of every report, in order (``roc`` is added when ROC curves are given).
+SECTION_IDS = ("inputs", "network", "assumption1", "designs", "gains", "spectra",
+               "residuals", "provenance")
+#: The status of a section (:class:`~retro_lmi.report.results.SectionStatus`): the
+#: Assumption 1 section has the check's verdict, every other section one of these.
+SECTION_STATUS_KINDS = ("complete", "partial", "skipped")
 DESIGN_ORDER = ("zero", "conventional", "naive", "retrofit")
 #: The status of a design row is one of these (see :func:`design_status`).
 STATUS_KINDS = ("stable", "unstable", "undecided", "failed", "skipped")
@@ -104,11 +118,20 @@ class ReportOptions:
         and the verification of each design over the sub-networks, each.
     figure_budget_s : float
         Eigenvalue maps and residual simulations, each.
+    margin : float
+        The decay requirement (``>= 0``): stable means spectral abscissa ``< -margin``
+        for the Assumption 1 check, its certificate and every design's verification.
+    certificate : path-like or None
+        Where the Assumption 1 section writes its certificate
+        (``retro-lmi/certificate@1``, by :func:`retro_lmi.api.check`); the report then
+        audits that file (:func:`retro_lmi.auditor.audit`) and shows its path, SHA-256
+        and audit status. None (default): no certificate is written.
 
     Raises
     ------
     InvalidOptionError
-        A budget that is not a finite number > 0.
+        A budget that is not a finite number > 0, or a ``certificate`` that is not a
+        path.
 
     Examples
     --------
@@ -119,8 +142,19 @@ class ReportOptions:
     naive_budget_s: float = 30.0
     budget_s: float = 60.0
     figure_budget_s: float = 30.0
+    certificate: str | os.PathLike[str] | None = None
+    margin: float = 0.0
 
     def __post_init__(self) -> None:
+        if self.certificate is not None and (
+                not isinstance(self.certificate, str | os.PathLike)
+                or not os.fspath(self.certificate)):
+            raise InvalidOptionError(f"certificate == {self.certificate!r}, must be a file "
+                                     "path or None")
+        m = self.margin
+        if isinstance(m, bool) or not isinstance(m, int | float) or not (
+                math.isfinite(m) and m >= 0):
+            raise InvalidOptionError(f"margin == {m!r}, must be a finite number >= 0")
         for name in ("naive_budget_s", "budget_s", "figure_budget_s"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | float) or not (

@@ -17,7 +17,7 @@ from typing import Any
 
 from ..exceptions import InvalidOptionError
 from .options import SECTION_IDS, THRESHOLD, Format
-from .results import Report
+from .results import ILL_POSED_MEANING, Report
 from .text import fmt_num, fmt_seconds, fmt_subset, md_code_escape, md_escape
 
 __all__ = ["render_report"]
@@ -53,15 +53,22 @@ def _environment(fmt: Format) -> Any:
 def _context(report: Report, images: Mapping[str, str], fmt: Format) -> dict[str, Any]:
     a1 = report.assumption1
     res, prov = report.residuals, report.provenance
-    if fmt == "md":  # the template shows these two in code spans
+    inputs, cert = report.inputs, report.certificate
+    if fmt == "md":  # the template shows these in code spans
         res = dict(res)
         res["rows"] = [replace(r, attack=md_code_escape(r.attack)) for r in res["rows"]]
         prov = dict(prov)
         prov["command"] = _CodeSpanText(prov["command"])
+        inputs = dict(inputs)
+        inputs["files"] = [{**f, "path": _CodeSpanText(f["path"])} for f in inputs["files"]]
+        if cert is not None:
+            cert = {**cert, "path": _CodeSpanText(cert["path"])}
     return {"r": report, "a1": a1, "a1_verdict": report.assumption1_verdict,
             "net": report.network, "designs": report.designs,
             "ver": report.verification, "spectra": report.spectra,
             "res": res, "prov": prov, "images": images, "roc": report.roc,
+            "inputs": inputs, "cert": cert, "gains": report.gains,
+            "statuses": report.statuses, "ill_posed_meaning": ILL_POSED_MEANING,
             "threshold": THRESHOLD, "section_ids": SECTION_IDS,
             "ill_posed_shown": a1.ill_posed_subsets[:20],
             "ill_posed_more": max(0, a1.n_ill_posed - min(20, len(a1.ill_posed_subsets)))}

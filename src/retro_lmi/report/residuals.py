@@ -13,7 +13,7 @@ import numpy as np
 
 from ..exceptions import BadInputError
 from ..system import Network
-from .cost import over_budget
+from .cost import FIGURE_KNOB, over_budget
 from .options import (
     ATTACK_START_S,
     DT_S,
@@ -39,14 +39,33 @@ def _attack_for(network: Network, sid: str) -> Any:
     return None
 
 
-def _horizon(rows: Sequence[DesignRow]) -> tuple[float, str | None]:
-    """Attack start plus about six time constants of the slowest full-network mode (the
-    zero design's verified full-network abscissa), and a note when it is unknown."""
+#: The horizon after the attack: this many time constants of the slowest plant mode ...
+HORIZON_TIME_CONSTANTS = 6.0
+#: ... within these bounds (s); a fixed length when the plant's decay is unknown.
+HORIZON_MIN_S, HORIZON_MAX_S, HORIZON_DEFAULT_S = 5.0, 40.0, 10.0
+
+
+def _horizon(rows: Sequence[DesignRow]) -> tuple[float, str]:
+    """The simulation end: attack start plus :data:`HORIZON_TIME_CONSTANTS` time
+    constants of the slowest full-network plant mode (the zero design's verified
+    full-network abscissa), clipped, and the sentence saying how it was chosen."""
     alpha = next((r.full_abscissa for r in rows if r.name == "zero"), None)
+    start = f"the attack starts at t = {ATTACK_START_S:g} s and "
     if alpha is not None and math.isfinite(alpha) and alpha < 0:
-        return ATTACK_START_S + float(np.clip(6.0 / -alpha, 5.0, 40.0)), None
-    return ATTACK_START_S + 10.0, ("horizon 10 s after the attack: the full network is "
-                                   "unstable, or its stability was not verified")
+        raw = HORIZON_TIME_CONSTANTS / -alpha
+        length = float(np.clip(raw, HORIZON_MIN_S, HORIZON_MAX_S))
+        clip = ("" if length == raw else
+                f", raised to the {HORIZON_MIN_S:g} s minimum" if length > raw else
+                f", cut to the {HORIZON_MAX_S:g} s maximum")
+        return ATTACK_START_S + length, (
+            f"{start}the run lasts {HORIZON_TIME_CONSTANTS:g} time constants of the "
+            f"plant's slowest full-network mode ({HORIZON_TIME_CONSTANTS:g} / {-alpha:.4g} "
+            f"= {raw:.4g} s, from the zero design's full-network abscissa {alpha:.4g}"
+            f"{clip}), so that the residuals settle near their DC values")
+    return ATTACK_START_S + HORIZON_DEFAULT_S, (
+        f"{start}the run lasts a fixed {HORIZON_DEFAULT_S:g} s: the full network's plant "
+        "is unstable or its stability was not verified, so there is no time constant to "
+        "scale it by")
 
 
 def residuals_section(network: Network, rows: Sequence[DesignRow], budget: float
@@ -65,17 +84,24 @@ def residuals_section(network: Network, rows: Sequence[DesignRow], budget: float
     Returns
     -------
     info : dict
-        ``rows`` (list of ResidualRow), ``designs``, ``plotted``, ``t_end``, ``dt``,
-        ``threshold``, ``attack_start``, ``predicted_seconds_per_attack``, ``notes``.
+        ``rows`` (list of ResidualRow), ``designs`` (the delay table's columns),
+        ``plotted`` (designs drawn in some panel), ``panels`` (``{attacked id: designs
+        drawn}``), ``left_out`` (``{design: attacked ids whose panel lacks it}``),
+        ``figure_reasons`` (why each is left out), ``t_end``, ``horizon_reason``,
+        ``dt``, ``threshold``, ``attack_start``, ``predicted_seconds_per_attack``,
+        ``notes`` (subsystems not attacked) and ``limits`` (attacks left out: why and
+        how to run them).
     png : bytes or None
-        The zero and retrofit observers' residuals (None when neither was simulated).
+        Every design's residual, one panel per attack (None when nothing was
+        simulated).
     """
     from ..detect import NormalizedThreshold, detection_times, residual_dc_gain, residual_slices
     from ..simulate import Simulator
 
-    t_end, horizon_note = _horizon(rows)
+    t_end, horizon_reason = _horizon(rows)
     slices = residual_slices(network)
-    notes: list[str] = [horizon_note] if horizon_note else []
+    notes: list[str] = []
+    limits: list[str] = []
     plant = next((r.full_abscissa for r in rows if r.name == "zero"), None)
     n_states = network.dims["n"]
     steps = round(t_end / DT_S) + 1
@@ -101,18 +127,23 @@ def residuals_section(network: Network, rows: Sequence[DesignRow], budget: float
     candidates = [sid for sid in network.ids if _attack_for(network, sid) is not None]
     for sid in network.ids:
         if sid not in candidates:
-            notes.append(f"{sid}: no reference and no measurement to attack")
+            notes.append(f"{sid} not attacked: it has no reference and no measurement (there "
+                         "is no input to attack)")
     if not sims:
         candidates = []
     n_fit = len(candidates) if per_attack <= 0 else int(budget // per_attack)
     n_targets = min(RESIDUAL_MAX_SUBSYSTEMS, len(candidates), n_fit)
     targets = candidates[:n_targets]
+    how = ("; simulate any other subsystem with retro-lmi simulate SYSTEM GAINS --attack "
+           "ID:r[0]:step:1@1")
     if n_targets < min(RESIDUAL_MAX_SUBSYSTEMS, len(candidates)):
-        notes.append(over_budget(
+        limits.append(over_budget(
             f"time bound: attacks on {n_targets} of {len(candidates)} subsystems; one attack "
-            f"on every design", per_attack, budget))
+            f"on every design", per_attack, budget, knob=FIGURE_KNOB))
     elif len(candidates) > n_targets:
-        notes.append(f"attacks on the first {n_targets} of {len(candidates)} subsystems only")
+        limits.append(f"attacks on the first {n_targets} of {len(candidates)} subsystems only "
+                      f"(a report shows at most {RESIDUAL_MAX_SUBSYSTEMS}, to stay readable)"
+                      + how)
     table: list[ResidualRow] = []
     curves: dict[str, dict[str, tuple[FloatArray, FloatArray, float | None]]] = {}
     for sid in targets:
@@ -142,23 +173,43 @@ def residuals_section(network: Network, rows: Sequence[DesignRow], budget: float
             stat = det.statistic(res.residual, DT_S)[:, 0]
             curves[sid][name] = (res.t, stat, None if delay is None else float(t_det))
         table.append(rr)
+    designs = list(sims)
+    shown = [sid for sid in curves if curves[sid]]
+    # every design of the delay table is drawn in every panel, or the reason is given
+    left_out: dict[str, list[str]] = {}
+    reasons: list[str] = []
+    for rr in table:
+        if rr.subsystem not in shown:
+            reasons.append(f"no panel for the attack on {rr.subsystem}: no design's residual "
+                           "could be normalised (see the delay table)")
+            continue
+        for name in designs:
+            if name not in curves[rr.subsystem]:
+                left_out.setdefault(name, []).append(rr.subsystem)
+                reasons.append(f"{name} not drawn for the attack on {rr.subsystem}: "
+                               f"{rr.errors.get(name, 'no curve')}")
     info = {
         "rows": table,
-        "designs": list(sims),
-        "plotted": [d for d in ("zero", "retrofit") if d in sims],
+        "designs": designs,
+        "plotted": [d for d in designs if any(d in curves[sid] for sid in shown)],
+        "panels": {sid: [d for d in designs if d in curves[sid]] for sid in shown},
+        "left_out": left_out,
+        "figure_reasons": reasons,
         "t_end": t_end,
+        "horizon_reason": horizon_reason,
         "dt": DT_S,
         "threshold": THRESHOLD,
         "attack_start": ATTACK_START_S,
         "predicted_seconds_per_attack": per_attack,
         "notes": notes,
+        "limits": limits,
     }
-    shown = [sid for sid in curves if any(d in curves[sid] for d in ("zero", "retrofit"))]
     if not shown:
         return info, None
     from ..plotting import figure_png, plot_attack_residuals
 
     labels = {r.subsystem: r.attack for r in table}
     fig = plot_attack_residuals({sid: curves[sid] for sid in shown}, labels,
-                                threshold=THRESHOLD, attack_start=ATTACK_START_S)
+                                threshold=THRESHOLD, attack_start=ATTACK_START_S,
+                                designs=designs)
     return info, figure_png(fig)

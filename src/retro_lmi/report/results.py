@@ -4,6 +4,7 @@ one status sentence :func:`design_status`) and residual rows (:class:`ResidualRo
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -15,9 +16,44 @@ from ..simulate import DesignName
 from .options import STATUS_KINDS, ReportOptions
 from .text import count_text, finite_or_none
 
-__all__ = ["DesignRow", "Report", "ResidualRow", "design_status"]
+__all__ = ["DesignRow", "Report", "ResidualRow", "SectionStatus", "design_status"]
 
 FloatArray = NDArray[np.float64]
+
+#: What an ill-posed sub-network is, where a count of them is shown.
+ILL_POSED_MEANING = "I - Z M singular: no error dynamics"
+
+
+@dataclass(frozen=True)
+class SectionStatus:
+    """The one status of a report section, with its reason.
+
+    Attributes
+    ----------
+    kind : str
+        The Assumption 1 section: the verdict (``holds``, ``fails``, ``undecided``);
+        every other section one of :data:`SECTION_STATUS_KINDS` (``complete``: all of it
+        was computed; ``partial``: some was left out, the reason says what, why and how
+        to get it; ``skipped``: none of it could be computed).
+    reason : str
+
+    Examples
+    --------
+    >>> SectionStatus("partial", "3 of 6 subsystems attacked").text
+    'partial: 3 of 6 subsystems attacked'
+    """
+
+    kind: str
+    reason: str
+
+    @property
+    def text(self) -> str:
+        """``<kind>: <reason>``."""
+        return f"{self.kind}: {self.reason}" if self.reason else self.kind
+
+    def to_dict(self) -> dict[str, str]:
+        """JSON-ready dict."""
+        return {"kind": self.kind, "reason": self.reason}
 
 
 @dataclass
@@ -46,6 +82,9 @@ class DesignRow:
     n_lmis, n_riccati : int or None
     seconds : float or None
         Synthesis time (None for given gains).
+    source : str
+        Given gains: where they came from (``gains file g.json, SHA-256 ...`` or ``given
+        by the caller as a mapping (no file)``); empty for designed gains.
     predicted_seconds : float or None
         Predicted synthesis time (naive design).
     local_abscissa : float or None
@@ -73,6 +112,17 @@ class DesignRow:
     local_abscissa: float | None = None
     notes: list[str] = field(default_factory=list)
     gains: dict[str, FloatArray] | None = field(default=None, repr=False)
+    source: str = ""
+
+    @property
+    def synthesis_text(self) -> str:
+        """The synthesis-time cell: the time, where given gains came from, or why
+        there is no time."""
+        if self.seconds is not None:
+            return f"{float(self.seconds):.3g} s"
+        if self.source:
+            return "none: " + self.source
+        return "not run (see the status)"
 
     @property
     def status_text(self) -> str:
@@ -98,7 +148,8 @@ class DesignRow:
                 "subsets_evaluated": self.n_evaluated, "n_lmis": self.n_lmis,
                 "n_riccati": self.n_riccati, "seconds": self.seconds,
                 "predicted_seconds": self.predicted_seconds,
-                "local_abscissa": finite_or_none(self.local_abscissa), "notes": list(self.notes)}
+                "local_abscissa": finite_or_none(self.local_abscissa), "notes": list(self.notes),
+                "source": self.source}
 
 
 def design_status(row: DesignRow) -> str:
@@ -117,7 +168,8 @@ def design_status(row: DesignRow) -> str:
         ``stable on all N checked sub-networks``, ``unstable on k of N sub-networks``,
         ``undecided on k sub-networks``, ``failed: <reason>`` or
         ``skipped: <reason>``; ill-posed sub-networks (``n_ill_posed``) are named after
-        the first three (``; 2 ill-posed sub-networks not checked``).
+        the first three (``; 2 ill-posed sub-networks (I - Z M singular: no error
+        dynamics)``).
 
     Raises
     ------
@@ -151,7 +203,8 @@ def design_status(row: DesignRow) -> str:
     else:
         text = f"undecided on {count_text(row.n_undecided or 0, 'sub-network')}"
     if row.n_ill_posed:
-        text += f"; {count_text(row.n_ill_posed, 'ill-posed sub-network')} not checked"
+        text += (f"; {count_text(row.n_ill_posed, 'ill-posed sub-network')} "
+                 f"({ILL_POSED_MEANING})")
     return text
 
 
@@ -203,7 +256,9 @@ class Report:
     residuals : dict
         ``rows`` (list of :class:`ResidualRow`), ``designs``, ``t_end``, ``notes``.
     provenance : dict
-        ``command``, ``date``, ``retro_lmi``, ``python``, ``versions``.
+        ``command``, ``date``, ``retro_lmi``, ``python``, ``platform``, ``versions``
+        (``{name: version or "not installed"}``, starting with ``retro_lmi`` and
+        ``python``).
     options : ReportOptions
     figures : dict
         ``{name: PNG bytes}`` (``network``, ``spectra``, ``residuals``, ``roc``).
@@ -211,6 +266,17 @@ class Report:
     roc : dict or None
         The ROC section (:func:`~retro_lmi.report.roc.roc_section`; None: no ROC
         curves were given).
+    inputs : dict
+        The input files with their SHA-256 and the system's canonical SHA-256
+        (:func:`~retro_lmi.report.inputs.inputs_section`).
+    gains : dict
+        Each design's gains H_i (:func:`~retro_lmi.report.gains.gains_section`).
+    certificate : dict or None
+        The Assumption 1 certificate written and audited
+        (:func:`~retro_lmi.report.assumption1.assumption1_section`), None when
+        :attr:`ReportOptions.certificate` was not set.
+    statuses : dict
+        ``{section id: SectionStatus}``, one per section.
     """
 
     title: str
@@ -225,6 +291,10 @@ class Report:
     figures: dict[str, bytes] = field(default_factory=dict, repr=False)
     seconds: float = 0.0
     roc: dict[str, Any] | None = None
+    inputs: dict[str, Any] = field(default_factory=dict)
+    gains: dict[str, Any] = field(default_factory=dict)
+    certificate: dict[str, Any] | None = None
+    statuses: dict[str, SectionStatus] = field(default_factory=dict)
 
     def design(self, name: str) -> DesignRow:
         """The row of one design."""
@@ -262,5 +332,10 @@ class Report:
                 "residuals": res, "provenance": self.provenance,
                 "options": {"naive_budget_s": self.options.naive_budget_s,
                             "budget_s": self.options.budget_s,
-                            "figure_budget_s": self.options.figure_budget_s},
+                            "figure_budget_s": self.options.figure_budget_s,
+                            "margin": self.options.margin,
+                            "certificate": (None if self.options.certificate is None else
+                                            os.fspath(self.options.certificate))},
+                "inputs": self.inputs, "gains": self.gains, "certificate": self.certificate,
+                "statuses": {k: v.to_dict() for k, v in self.statuses.items()},
                 "seconds": self.seconds, **({"roc": self.roc} if self.roc else {})}

@@ -16,7 +16,7 @@ from .. import subsets as _subsets
 from ..kernels import closed_loop_batches
 from ..observers.realize import retrofit_error_blocks, stack_blocks
 from ..system import Network
-from .cost import states
+from .cost import FIGURE_KNOB, states
 from .options import EIG_SECONDS_PER_CUBE, SECONDS_PER_SUBSET, SPECTRA_MAX_SUBSETS
 from .results import DesignRow, FloatArray
 
@@ -40,7 +40,9 @@ def _spectra_family(network: Network, n_work: float, budget: float
         chosen = [pool[k] for k in pick]
         notes.append(f"capped: {len(chosen):,} sub-networks plotted (a seeded sample) of "
                      + (f"{family_size:,}" if family_size is not None else
-                        f"more than {25 * SPECTRA_MAX_SUBSETS:,}"))
+                        f"more than {25 * SPECTRA_MAX_SUBSETS:,}")
+                     + f" (a map shows at most {SPECTRA_MAX_SUBSETS:,}, to stay readable); "
+                       "the verification in the design table covers them all")
     else:
         chosen = pool
     chosen.sort(key=lambda s: (sum(ns[k] for k in s), s))
@@ -57,7 +59,8 @@ def _spectra_family(network: Network, n_work: float, budget: float
         big = sum((SECONDS_PER_SUBSET + EIG_SECONDS_PER_CUBE
                    * float(sum(ns[k] for k in s)) ** 3) * n_work for s in rest)
         notes.append(f"time bound: the {len(rest):,} largest of {len(chosen):,} sub-networks "
-                     f"left out (predicted {spent + big:.3g} s > budget {budget:.3g} s)")
+                     f"left out (predicted {spent + big:.3g} s > budget {budget:.3g} s; "
+                     f"raise {FIGURE_KNOB} to plot them)")
     return kept, family_size, notes
 
 
