@@ -602,3 +602,12 @@ def _component_lower(lam: NDArray[np.complex128], rho: float) -> float:
 CERTIFIED_MARGIN_RTOL = 1e-2
 #: At most this many bisection steps for a certified margin.
 CERTIFIED_MARGIN_STEPS = 10
+#: The tight second pass of an enumeration (:func:`retro_lmi.evidence.enumeration_margin`)
+#: costs about this many times the first pass (measured: 2.5 on ``radial_feeder(100)``,
+#: 18 s then 27 s: the tight enclosures need eigenvectors where the first pass settled
+#: for a Cholesky factorisation) ...
+CERTIFIED_MARGIN_PASS_FACTOR = 3.0
+#: ... and the exact and brute routes run it only when so predicted to take at most this
+#: many seconds (and to fit the budget); else the certified margin is the margin asked for
+#: (or left out), with a note. A certificate file always gets the tight pass.
+CERTIFIED_MARGIN_PASS_MAX_S = 10.0

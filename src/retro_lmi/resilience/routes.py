@@ -20,6 +20,8 @@ import numpy as np
 from .. import subsets as _subsets
 from ..exceptions import InvalidOptionError
 from ..numerics import (
+    CERTIFIED_MARGIN_PASS_FACTOR,
+    CERTIFIED_MARGIN_PASS_MAX_S,
     CERTIFIED_MARGIN_RTOL,
     CERTIFIED_MARGIN_STEPS,
     DEFAULT_MARGIN,
@@ -246,8 +248,10 @@ def _certify_margin(network: Network, rep: Assumption1Report, margin: float, t0:
         return
     elapsed = time.perf_counter() - t0
     deadline = math.inf if budget is None else t0 + budget
+    predicted = CERTIFIED_MARGIN_PASS_FACTOR * elapsed
     proved = None
-    if time.perf_counter() + elapsed <= deadline:
+    fits = predicted <= CERTIFIED_MARGIN_PASS_MAX_S
+    if fits and time.perf_counter() + predicted <= deadline:
         proved = enumeration_margin(
             network, _subsets.strongly_connected_subsets(network.graph),
             worst=rep.worst_abscissa, margin=margin, deadline=deadline)
@@ -256,8 +260,10 @@ def _certify_margin(network: Network, rep: Assumption1Report, margin: float, t0:
         return
     rep.certified_margin = margin if margin > 0 else None
     rep.notes.append(
-        "certified margin: the second pass that encloses every sub-network tightly did "
-        + ("not fit the time budget" if proved is None else "not prove more")
+        "certified margin: the second pass that encloses every sub-network tightly "
+        + (f"was not run (predicted {predicted:.3g} s > {CERTIFIED_MARGIN_PASS_MAX_S:g} s; "
+           "a certificate file, --certificate, gets it)" if not fits else
+           "did not fit the time budget" if proved is None else "did not prove more")
         + (f"; every sub-network has abscissa < -{margin:g} (the margin asked for)"
            if margin > 0 else "; only stability (abscissa < 0) is proved") )
 
