@@ -320,6 +320,15 @@ def test_over_budget_reason_reaches_report(monkeypatch):
     assert ev.exact_skipped is not None and ev.exact_skipped[0] == 2
 
 
+def test_time_cap_per_batch_leaves_the_rest_undecided_with_the_reason(monkeypatch):
+    # a cap already used up before the first block: nothing is attempted, the verdict is
+    # undecided (never a guess) and the reason names the cap
+    monkeypatch.setattr(exact, "EXACT_CALL_SECONDS", -1.0)
+    rep = check_exact(marginal_pair(EPS12))
+    assert rep.verdict == "undecided"
+    assert "left open after" in rep.reason and "per batch" in rep.reason
+
+
 def test_cli_no_exact_step(tmp_path):
     from cli_helpers import invoke
 

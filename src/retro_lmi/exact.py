@@ -75,6 +75,7 @@ project's ``numerics`` and ``system`` only.
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
@@ -85,6 +86,7 @@ from numpy.typing import NDArray
 
 from .numerics import (
     EXACT_BLOCK_SECONDS,
+    EXACT_CALL_SECONDS,
     EXACT_COST_LOOP_FACTOR,
     EXACT_COST_POWER,
     EXACT_COST_S,
@@ -420,7 +422,13 @@ def skip_reason(states: int, seconds: float) -> str:
     'exact step: block of 120 states would need about 40 s (limit 10 s)'
     >>> skip_reason(250, 5.0)
     'exact step: block of 250 states would need about 5 s (limit 200 states)'
+    >>> skip_reason(8, 2.0).startswith("exact step: the blocks of 8 states left open")
+    True
     """
+    if states <= EXACT_MAX_STATES and seconds <= EXACT_BLOCK_SECONDS:
+        return (f"exact step: the blocks of {states} states left open after "
+                f"{EXACT_CALL_SECONDS:g} s in one batch would need about {seconds:.2g} s "
+                f"more (limit {EXACT_CALL_SECONDS:g} s per batch)")
     limit = (f"{EXACT_MAX_STATES} states" if states > EXACT_MAX_STATES
              else f"{EXACT_BLOCK_SECONDS:g} s")
     return f"exact step: block of {states} states would need about {seconds:.2g} s " \
@@ -488,7 +496,14 @@ def decide_undecided(bounds: AbscissaBounds, margin: float,
         skipped = _larger(skipped, (int(states), exact_seconds(states, loops)))
         return replace(bounds, exact=exact, exact_margin=float(margin),
                        exact_skipped=skipped)
-    for r in idx.tolist():
+    t0 = time.perf_counter()
+    for pos, r in enumerate(idx.tolist()):
+        if time.perf_counter() - t0 > EXACT_CALL_SECONDS:
+            # the rest of this batch stays undecided: their predicted time in all
+            left = idx.size - pos
+            skipped = _larger(skipped, (int(states or 0), left * exact_seconds(
+                int(states or 1), loops)))
+            break
         m = matrix_of(r)
         if m is None:
             continue

@@ -72,6 +72,7 @@ __all__ = [
     "EIG_BACKWARD_FACTOR",
     "EPS",
     "EXACT_BLOCK_SECONDS",
+    "EXACT_CALL_SECONDS",
     "EXACT_COST_LOOP_FACTOR",
     "EXACT_COST_POWER",
     "EXACT_COST_S",
@@ -142,6 +143,10 @@ EXACT_COST_POWER = 4.5
 #: blocks with dense loops (``q = n`` channels, the worst case) took 0.17 s at 16
 #: states, 1.3 s at 24, 4.5 s at 32, 15 s at 40: 130-190 times the plain cost.
 EXACT_COST_LOOP_FACTOR = 200.0
+#: One call of the exact step (one batch of equally sized blocks) stops attempting blocks
+#: after this many seconds; the rest stay undecided with the reason (so that the exact
+#: step cannot run far past the route's budget, which is checked between batches).
+EXACT_CALL_SECONDS = 30.0
 # --- end exact step
 #: LMI re-checks: a strict inequality ``S < 0`` holds when ``max eig S <= -LMI_RTOL * scale``.
 LMI_RTOL = 1e-9
