@@ -592,7 +592,12 @@ def check_assumption1(
                            checkpoint=checkpoint, progress=progress, on_total=on_total,
                            solver=solver, skip_whole=True, exact_step=exact_step,
                            notes=notes + [f"{why}; the certificate-guided search ran "
-                                          f"(the exact check needs {size_text})"])
+                                          f"(the exact check needs {size_text})"] + (
+                               ["the search runs in this process: jobs, backend and "
+                                "scheduler were not used (they apply to the exact and "
+                                "brute-force enumerations)"]
+                               if jobs != 1 or backend not in ("auto", "serial")
+                               or scheduler is not None else []))
         rep.seconds = time.perf_counter() - t0
         return rep
     report = check_exact(network, budget=left(), **kw)
