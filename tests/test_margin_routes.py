@@ -151,3 +151,31 @@ def test_checkpoint_of_another_system_refused_under_auto(tmp_path, path6):
     # the same system's own checkpoint is accepted
     assert check_assumption1(other, method="auto", checkpoint=ck).verdict == "holds"
     assert json.loads(ck.read_text())["format"] == "retro-lmi/checkpoint@1"
+
+
+def test_auto_decides_an_unstable_singleton_before_enclosing_large_components(monkeypatch):
+    """Issue 21's network of 3,000 with one unstable subsystem spent minutes on the dense
+    enclosure of the whole tree (one strongly connected component) before the singleton
+    that decides it. The quick tests now run singletons and pairs first: no block larger
+    than a pair is enclosed when one of them is bad."""
+    from retro_lmi import kernels
+    from retro_lmi.generators import random_tree_network
+
+    tree = random_tree_network(60, seed=4)
+    subs = list(tree.subsystems)
+    bad = subs[17]
+    subs[17] = Subsystem(bad.id, bad.A + 5.0 * np.eye(bad.n), bad.L, bad.W, bad.C, B=bad.B)
+    net = Network(tuple(subs), tree.couplings)
+    # the reference: the subsystem alone is unstable (its own A)
+    assert np.linalg.eigvals(subs[17].A).real.max() > 0
+    sizes: list[int] = []
+    real = kernels.bounds_where
+
+    def spy(stack, ok, scale, margin):
+        sizes.append(int(stack.shape[-1]) if stack.ndim == 3 else 0)
+        return real(stack, ok, scale, margin)
+
+    monkeypatch.setattr(kernels, "bounds_where", spy)
+    r = check_assumption1(net, method="auto")
+    assert r.verdict == "fails" and r.smallest_unstable == [bad.id]
+    assert sizes and max(sizes) <= 2 * 2, sizes

@@ -496,11 +496,25 @@ def check_assumption1(
     unit = SECONDS_PER_UNIT_FLOOR
     if method == "auto":
         quick = _quick_subsets(network)
+        # singletons and two-way pairs first (cheap, and a bad one decides at once),
+        # then the full network's strongly connected components whose dense enclosure
+        # is predicted to take at most a quarter of the time left
+        pairs = [c for c in quick if len(c) <= 2]
         tq = time.perf_counter()
-        qs = _summarise_subsets(network, quick, margin, rtol, exact_step)
+        qs = _summarise_subsets(network, pairs, margin, rtol, exact_step)
         elapsed = time.perf_counter() - tq
-        unit = max(unit, (elapsed - SECONDS_PER_SUBSET * len(quick))
-                   / max(_work(network, quick), 1.0))
+        unit = max(unit, (elapsed - SECONDS_PER_SUBSET * len(pairs))
+                   / max(_work(network, pairs), 1.0))
+        if not (qs.n_unstable or qs.n_ill_posed):
+            room = 0.25 * (left() or math.inf)
+            big = [c for c in quick if len(c) > 2]
+            fit = [c for c in big if unit * _work(network, [c]) <= room]
+            if len(fit) < len(big):
+                notes.append(f"quick tests: {len(big) - len(fit)} strongly connected "
+                             "component(s) of the full network too large for a dense "
+                             "enclosure within the budget were left to the later routes")
+            if fit:
+                qs.merge(_summarise_subsets(network, fit, margin, rtol, exact_step))
         if qs.n_unstable or qs.n_ill_posed:
             rep = _report_from(network, qs, "auto", time.perf_counter() - t0)
             singles_done = True  # every singleton and pair was among the quick tests
