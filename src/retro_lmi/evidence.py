@@ -142,6 +142,15 @@ def _blocks(network: Network, subsets: Iterable[Sequence[int]], probe: float,
     return out
 
 
+def _probe_margin(worst: float, margin: float) -> float:
+    """The margin the tight pass encloses against: ``(1 - CERTIFIED_MARGIN_RTOL)`` of
+    the worst decay, never below the margin asked for (the margin itself when the worst
+    abscissa is not a known negative number)."""
+    if not (math.isfinite(worst) and worst < 0):
+        return margin
+    return max(margin, (1.0 - CERTIFIED_MARGIN_RTOL) * -worst)
+
+
 def enumeration_margin(network: Network, subsets: Iterable[Sequence[int]], *,
                        worst: float, margin: float, deadline: float = math.inf
                        ) -> float | None:
@@ -177,8 +186,7 @@ def enumeration_margin(network: Network, subsets: Iterable[Sequence[int]], *,
     >>> 0.84 < m < 0.8575547109563629
     True
     """
-    probe = margin if not (math.isfinite(worst) and worst < 0) else max(
-        margin, (1.0 - CERTIFIED_MARGIN_RTOL) * -worst)
+    probe = _probe_margin(worst, margin)
     blocks = _blocks(network, subsets, probe, deadline)
     if not blocks:
         return None
@@ -235,8 +243,7 @@ def _enumeration_part(network: Network, part: Subset, margin: float, worst: floa
             "sub-networks; use --method certificate (a Lyapunov or dissipativity "
             "certificate) for a certificate file of this network")
     budget_left[0] -= len(sets)
-    probe = margin if not (math.isfinite(worst) and worst < 0) else max(
-        margin, (1.0 - CERTIFIED_MARGIN_RTOL) * -worst)
+    probe = _probe_margin(worst, margin)
     blocks = _blocks(network, sets, probe, deadline)
     if blocks is not None and any(code != STABLE for *_, code in blocks):
         blocks = _blocks(network, sets, margin, deadline)
