@@ -18,15 +18,27 @@ Error radius of a block
     ``err = EIG_BACKWARD_FACTOR * d * EPS * scale`` with ``scale`` the norm of the block
     (or the larger formation scale the caller passes: ``||A|| + ||L|| ||M|| ||Phi^-1 W||``).
 Bounds on the abscissa
-    *Numerical abscissa* (cheap, rigorous): ``alpha(A) <= lambda_max((A + A^T) / 2)``;
-    a block whose symmetric part is negative definite with room for the error is
-    stable without any eigenvector (on large blocks this is proved by a Cholesky
-    factorisation of ``bound I - (A + A^T) / 2``, far cheaper than eigenvalues).
+    *Numerical abscissa* (cheap, rigorous): ``alpha(A) <= lambda_max((A + A^T) / 2)``.
     *Henrici* (blocks up to :data:`HENRICI_MAX_DIM`, eigenvalues only): every
     eigenvalue of the exact matrix is within ``max(theta, theta^(1/d))`` of a computed
     one, ``theta = err sum_{k<d} dep^k``, ``dep`` the departure from normality.
-    *Bauer-Fike* (rigorous, a posteriori): with the computed eigen decomposition
-    ``V diag(lambda) V^-1`` and its residual
+    *Schur form* (every larger block, and the small ones Henrici leaves open; no
+    eigenvector): LAPACK ``dgees`` without Schur vectors gives the real Schur form
+    ``T`` at the cost of the eigenvalues. The QR algorithm is backward stable, so the
+    exact matrix is ``Q (T + F) Q^T`` with ``Q`` orthogonal and ``||F|| <= err``. On a
+    line ``Re z = u``, ``sigma_min(zI - T) >= 1 / ||K^-1||_2`` for the comparison matrix
+    ``K`` of ``T`` (the distances of the diagonal blocks from the line, minus the norms
+    of the blocks above them: an M-matrix, whose inverse is bounded from two triangular
+    solves and their residuals). When ``err ||K^-1||_2 < 1`` no eigenvalue crosses the
+    line between ``T`` and the exact matrix: the number right of it is read off the
+    diagonal of ``T``. None: ``alpha(A) < u`` (stable for ``u <= -margin``); some:
+    ``alpha(A) > u`` (unstable for ``u >= -margin``). The lines are placed between the
+    computed abscissa and ``-margin``, the tightest that passes gives the bound
+    (:func:`_schur_count` gives the proof, rounding included). This tier decides the
+    blocks of random networks with a few matrix-vector products on top of the
+    eigenvalues (``benchmarks/bench_enclosure.py``).
+    *Bauer-Fike* (rigorous, a posteriori; where the Schur form cannot decide): with the
+    computed eigen decomposition ``V diag(lambda) V^-1`` and its residual
     ``F = A - V diag(lambda) V^-1``, every eigenvalue of ``A`` lies within
     ``rho = kappa_F(V) (||F||_F + err)`` of a computed one, and every connected component
     of those discs holds at least one true eigenvalue. Hence
@@ -35,6 +47,8 @@ Bounds on the abscissa
     defective blocks get a large ``kappa(V)``, hence a wide interval: an honest
     "undecided" rather than a wrong sign. Per-eigenvalue condition numbers
     ``||y_i|| ||x_i|| / |y_i^* x_i|`` are reported as the conditioning estimate.
+    Where a lower bound is finite, ``max(value - lower, upper - value)`` is an error
+    radius of the computed eigenvalues (Henrici's or Bauer-Fike's).
 Well-posedness
     ``I - Z_I M_II`` is invertible *by structure* when the channel graph of the pattern
     of ``Z_I M_II`` is acyclic (the matrix is unit triangular after a permutation: its
@@ -310,20 +324,20 @@ def structurally_invertible(z_pattern: NDArray[np.bool_], m_pattern: NDArray[np.
     >>> structurally_invertible(np.ones((1, 1), bool), np.ones((1, 1), bool))
     False
     """
-    zm = (z_pattern.astype(np.int64) @ m_pattern.astype(np.int64)) > 0
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    zm = sp.csr_matrix(sp.csr_matrix(z_pattern, dtype=np.int64)
+                       @ sp.csr_matrix(m_pattern, dtype=np.int64))
     q = zm.shape[0]
     if q == 0:
         return True
-    # nilpotent pattern <=> repeated removal of rows without entries empties the graph
-    alive = np.ones(q, dtype=bool)
-    while alive.any():
-        sub = zm[np.ix_(alive, alive)]
-        sinks = ~sub.any(axis=1)
-        if not sinks.any():
-            return False
-        idx = np.nonzero(alive)[0]
-        alive[idx[sinks]] = False
-    return True
+    # nilpotent pattern <=> the channel graph has no cycle: no self-loop and every
+    # strongly connected component a single channel
+    if np.any(zm.diagonal() != 0):
+        return False
+    n_comp, _ = connected_components(zm, directed=True, connection="strong")
+    return bool(n_comp == q)
 
 
 def exact_det_is_zero(Z: FloatArray, M: FloatArray) -> bool | None:
@@ -414,6 +428,17 @@ def _frob(stack: NDArray[Any]) -> FloatArray:
         return np.asarray(np.sqrt(np.sum(np.abs(stack) ** 2, axis=(-2, -1))), dtype=float)
 
 
+#: Tier counts of :func:`abscissa_bounds` (a benchmark sets a ``Counter`` here; None:
+#: not counted).
+_TIER_COUNTS: Any = None
+
+
+def _count(tier: str, n: int) -> None:
+    """Add ``n`` blocks decided by ``tier`` to :data:`_TIER_COUNTS` (when counting)."""
+    if _TIER_COUNTS is not None and n:
+        _TIER_COUNTS[tier] += int(n)
+
+
 def abscissa_bounds(stack: FloatArray, scale: FloatArray | None = None, *,
                     margin: float = DEFAULT_MARGIN) -> AbscissaBounds:
     """Spectral abscissa of each matrix of a ``(b, d, d)`` stack, with an enclosure.
@@ -425,8 +450,9 @@ def abscissa_bounds(stack: FloatArray, scale: FloatArray | None = None, *,
         Scale of the data the matrices were formed from (default: their Frobenius
         norms); the error radius is ``EIG_BACKWARD_FACTOR * d * EPS * scale``.
     margin : float
-        Blocks whose numerical abscissa is already below ``-margin`` (with room for the
-        error) skip the eigenvector step.
+        The verdicts to decide (stable: abscissa ``< -margin``): the Schur tier tests
+        lines between the computed abscissa and ``-margin``, and only the blocks it
+        leaves open take the eigenvector step (Bauer-Fike).
 
     Returns
     -------
@@ -457,6 +483,7 @@ def abscissa_bounds(stack: FloatArray, scale: FloatArray | None = None, *,
     lam = np.empty((nb, d), dtype=complex)
     value = np.full(nb, np.nan)
     upper = np.full(nb, np.inf)
+    lower = np.full(nb, -np.inf)
     rad = np.full(nb, np.inf)
     cond = np.ones(nb)
     decided = np.zeros(nb, dtype=bool)
@@ -468,24 +495,36 @@ def abscissa_bounds(stack: FloatArray, scale: FloatArray | None = None, *,
         rad[:] = _henrici(lam, norm, sc, err, d)
         upper[:] = value + rad
         decided = (upper < -margin) | (value - rad >= -margin)
+        _count("henrici", int(decided.sum()))
         rest = np.nonzero(~decided)[0]
         if rest.size:
             upper[rest] = np.minimum(upper[rest], _numerical_abscissa(stack[rest], err[rest]))
             decided[rest] = upper[rest] < -margin
-    else:
-        # larger blocks: a Cholesky factorisation proves the symmetric part below
-        # -margin (no eigenvector where it does), then the eigenvalues for the value
-        bound = -margin - 2 * err * (1 + d)
-        decided = _symmetric_part_below(stack, bound)
-        upper[decided] = bound[decided]
-        if np.any(decided):
-            lam[decided] = np.linalg.eigvals(stack[decided])
-            value[decided] = lam[decided].real.max(axis=-1)
+            _count("numerical", int(decided[rest].sum()))
+    # the Schur form without Schur vectors (the cost of the eigenvalues) and the
+    # comparison matrix of its triangular factor: no eigenvector
+    rest = np.nonzero(~decided)[0]
+    if rest.size:
+        T, lam_s, formed = _schur_forms(stack[rest])
+        if d > HENRICI_MAX_DIM:
+            lam[rest] = lam_s
+            value[rest] = np.where(formed, lam_s.real.max(axis=-1), np.nan)
+        code, bound = _schur_tier(T, formed, value[rest], err[rest], margin)
+        stable, unstable = rest[code == STABLE], rest[code == UNSTABLE]
+        upper[stable] = bound[code == STABLE]
+        decided[stable] = True
+        if unstable.size:
+            # upper - value stays a radius for every computed eigenvalue (Henrici)
+            rad[unstable] = _henrici(lam[unstable], norm[unstable], sc[unstable],
+                                     err[unstable], d)
+            upper[unstable] = value[unstable] + rad[unstable]
+            lower[unstable] = bound[code == UNSTABLE]
+            decided[unstable] = True
+        _count("schur", int(stable.size + unstable.size))
     todo = np.nonzero(~decided)[0]
-    # tier 3: Bauer-Fike with the computed eigenvectors, where still undecided
+    # last tier: Bauer-Fike with the computed eigenvectors, where still undecided
     if todo.size:
-        if d > HENRICI_MAX_DIM:   # the numerical abscissa still bounds these
-            upper[todo] = _numerical_abscissa(stack[todo], err[todo])
+        upper[todo] = np.minimum(upper[todo], _numerical_abscissa(stack[todo], err[todo]))
         lam3, rbest, c3 = _bauer_fike(stack[todo], norm[todo], sc[todo], err[todo], d)
         lam[todo] = lam3
         value[todo] = lam3.real.max(axis=-1)
@@ -493,32 +532,272 @@ def abscissa_bounds(stack: FloatArray, scale: FloatArray | None = None, *,
         rad[todo] = rbest
         cond[todo] = c3
     # lower bounds where they can matter (not proved stable)
-    lower = np.full(nb, -np.inf)
-    for t in np.nonzero(upper >= -margin)[0]:
+    for t in np.nonzero((upper >= -margin) & ~np.isfinite(lower))[0]:
         lower[t] = _component_lower(lam[t], float(rad[t]))
+    if _TIER_COUNTS is not None and todo.size:
+        code3 = classify(lower[todo], upper[todo], margin)
+        _count("bauer_fike", int(np.sum(code3 != UNDECIDED)))
+        _count("undecided", int(np.sum(code3 == UNDECIDED)))
     return AbscissaBounds(value, lower, upper, cond)
 
 
-def _symmetric_part_below(stack: FloatArray, bound: FloatArray) -> NDArray[np.bool_]:
-    """Whether ``lambda_max((A + A^T)/2) < bound`` for each matrix, proved by a
-    successful Cholesky factorisation of ``bound I - (A + A^T)/2`` (the caller's bound
-    leaves room for the factorisation's backward error)."""
-    d = stack.shape[-1]
-    shifted = np.asarray(bound)[:, None, None] * np.eye(d)[None] \
-        - (stack + np.swapaxes(stack, -1, -2)) / 2
-    try:
-        np.linalg.cholesky(shifted)
-        return np.ones(stack.shape[0], dtype=bool)
-    except np.linalg.LinAlgError:
-        return np.array([_factorises(m) for m in shifted], dtype=bool)
+def _no_select(re: float, im: float) -> int:  # pragma: no cover - LAPACK never calls it
+    return 0
 
 
-def _factorises(m: FloatArray) -> bool:
+def _schur_forms(stack: FloatArray) -> tuple[FloatArray, NDArray[np.complex128],
+                                             NDArray[np.bool_]]:
+    """Real Schur forms ``T`` (upper quasi-triangular, standardised 2 x 2 blocks) and
+    eigenvalues of each matrix: LAPACK ``dgees`` without Schur vectors (the cost of the
+    eigenvalues alone). ``formed`` is False where the QR algorithm did not converge."""
+    from scipy.linalg import lapack
+
+    nb, d = stack.shape[0], stack.shape[-1]
+    T = np.zeros_like(stack)
+    lam = np.zeros((nb, d), dtype=complex)
+    formed = np.ones(nb, dtype=bool)
+    for k in range(nb):
+        t, _, wr, wi, _, _, info = lapack.dgees(_no_select, stack[k], compute_v=0)
+        if info != 0:
+            formed[k] = False
+            continue
+        T[k] = t
+        lam[k].real, lam[k].imag = wr, wi
+    return T, lam, formed
+
+
+#: Fractions of the gap between the computed abscissa and ``-margin`` at which the
+#: Schur tier places its test lines, from the computed abscissa (the tightest line that
+#: passes gives the bound; the last is the most decisive).
+_SCHUR_FRACTIONS = (2.0**-20, 2.0**-6, 1.0 - 2.0**-10)
+#: Stand-in diagonal of the comparison matrix at the second index of a 2 x 2 block.
+_BIG = 1e300
+
+
+def _schur_tier(T: FloatArray, formed: NDArray[np.bool_], value: FloatArray,
+                err: FloatArray, margin: float) -> tuple[NDArray[np.int8], FloatArray]:
+    """Decide blocks from their real Schur forms (:func:`_schur_count`): a block whose
+    computed abscissa is left of ``-margin`` is tested against lines ``Re z = u``
+    between it and ``-margin`` (proved: ``alpha < u``, the smallest such ``u`` is the
+    upper bound); one right of it against lines between ``-margin`` and it (proved:
+    ``alpha > u``, the largest such ``u`` is the lower bound). Returns the verdict codes
+    and those bounds."""
+    nb = T.shape[0]
+    code = np.zeros(nb, dtype=np.int8)
+    bound = np.full(nb, np.nan)
+    ok = formed & np.isfinite(value) & np.isfinite(err)
+    if not np.any(ok):
+        return code, bound
+    m = -float(margin)
+    frac = np.asarray(_SCHUR_FRACTIONS)
+    with np.errstate(over="ignore", invalid="ignore"):
+        left = value < m
+        gap = np.abs(m - value)
+        # left: u = value + f gap (below -margin); right: u = value - f gap (>= -margin)
+        u = np.where(left[:, None], value[:, None] + frac[None, :] * gap[:, None],
+                     value[:, None] - frac[None, :] * gap[:, None])
+        u = np.where(left[:, None], np.minimum(u, np.nextafter(m, -np.inf)),
+                     np.maximum(u, m))
+        u = np.where(np.isfinite(u), u, m)
+    idx = np.nonzero(ok)[0]
+    res = _schur_count(T[idx], err[idx], u[idx])
+    # the first line that passes is the tightest
+    want = np.where(left[idx, None], STABLE, UNSTABLE).astype(np.int8)
+    hit = res == want
+    won = hit.any(axis=1)
+    first = hit.argmax(axis=1)
+    k = idx[won]
+    code[k] = want[won, 0]
+    bound[k] = u[k, first[won]]
+    return code, bound
+
+
+def _schur_count(T: FloatArray, err: FloatArray, u: FloatArray) -> NDArray[np.int8]:
+    """Whether ``A = Q (T + F) Q^T`` (``Q`` orthogonal, ``||F||_2 <= err``) has no
+    eigenvalue with ``Re z >= u`` (:data:`STABLE`) or one with ``Re z > u``
+    (:data:`UNSTABLE`), for each line ``u[:, j]``; :data:`UNDECIDED` where the bound
+    cannot tell.
+
+    Proof. Let ``T`` have the diagonal blocks ``T_kk`` (1 x 1, or 2 x 2 with a complex
+    pair) and ``z`` be on the line. ``||(zI - T)^-1||_2 <= ||K^-1||_2`` for the block
+    comparison matrix ``K = diag(s_k) - [n_kl]`` with ``s_k <= sigma_min(zI - T_kk)``
+    and ``n_kl >= ||T_kl||_2`` (``k < l``): block back substitution bounds the norm of
+    every block of the inverse by the entry of ``K^-1 >= 0`` (an upper triangular
+    M-matrix) and ``||X||_2 <= ||[||X_kl||_2]||_2``. For a 1 x 1 block,
+    ``|z - t| >= |u - t|``. For ``[[a, b], [c, e]]`` with ``bc < 0``, ``m = (a + e)/2``,
+    ``delta = |a - e|/2``, ``g = |u - m|``, ``omega = sqrt(-bc)``,
+    ``beta = max(|b|, |c|)``, ``rho = sqrt(g^2 + omega^2)``: with ``w = z - m`` and
+    ``S = [[0, b], [c, 0]]`` (``S^2 = -omega^2 I``), ``(wI - S)^-1 =
+    (wI + S) / (w^2 + omega^2)``, ``|w^2 + omega^2| = |w - i omega| |w + i omega| >= g
+    max(|w|, rho)`` and ``||wI + S|| <= |w| + beta``, so ``sigma_min >= g rho / (rho +
+    beta)``; ``S`` is similar to the skew-symmetric matrix of the same ``omega`` by a
+    diagonal matrix of condition ``beta / omega``, so ``sigma_min >= g omega / beta``;
+    ``s_k = g max(omega / beta, rho / (rho + beta)) - delta``. Norms are bounded by
+    sums of absolute values. For positive ``x``, ``y`` with ``K x >= c_x 1``,
+    ``K^T y >= c_y 1`` (``c > 0``): ``K^-1 1 <= x / c_x`` and ``K^-T 1 <= y / c_y``,
+    hence ``||K^-1||_2 <= sqrt(||K^-1||_1 ||K^-1||_inf) <= sqrt(max x max y / (c_x
+    c_y))``. When ``err ||K^-1||_2 < 1``, no ``T + tF`` (``0 <= t <= 1``) has an
+    eigenvalue on the line (there ``sigma_min(zI - T) > err``), so by continuity ``A``
+    has as many eigenvalues right of it as ``T`` (counted on its diagonal blocks): none
+    means ``alpha(A) < u``, some means ``alpha(A) > u``.
+
+    Rounding: ``x`` and ``y`` are any positive vectors (a back substitution); the
+    residuals ``K x`` are bounded below from the computed products (sums of
+    nonnegative terms, relative error ``<= gamma_d``, allowed for by ``(1 + 2 (d + 2)
+    EPS)``) and the computed differences; ``s_k`` are rounded down, ``n_kl`` up, and
+    the final product is inflated by ``1 + 64 EPS`` for the few scalar operations.
+    ``T`` must be quasi-triangular with separated 2 x 2 blocks with ``bc < 0``;
+    otherwise the block is undecided.
+    """
+    nb, d = T.shape[0], T.shape[-1]
+    nu = u.shape[1]
+    out = np.zeros((nb, nu), dtype=np.int8)
+    if nb == 0:
+        return out
+    ar = np.arange(d)
+    sub = T[:, ar[1:], ar[:-1]] if d > 1 else np.zeros((nb, 0))
+    pair = np.zeros((nb, d), dtype=bool)
+    pair[:, :-1] = sub != 0
+    bad = np.any(np.tril(T, -2) != 0, axis=(1, 2)) | np.any(pair[:, :-1] & pair[:, 1:],
+                                                            axis=1)
+    second = np.zeros((nb, d), dtype=bool)
+    second[:, 1:] = pair[:, :-1]
+    single = ~pair & ~second
+    diag = T[:, ar, ar]
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        # diagonal of K, per line: 1 x 1 blocks
+        uu = u[:, :, None]
+        s = np.abs(uu - diag[:, None, :]) * (1.0 - EPS)
+        count = np.sum(single[:, None, :] & (diag[:, None, :] > uu), axis=-1)
+        # 2 x 2 blocks (at their first index)
+        if np.any(pair):
+            a, e = diag, np.zeros_like(diag)
+            e[:, :-1] = diag[:, 1:]
+            b = np.zeros_like(diag)
+            c = np.zeros_like(diag)
+            b[:, :-1] = T[:, ar[:-1], ar[1:]]
+            c[:, :-1] = sub
+            bad |= np.any(pair & ~(b * c < 0), axis=1)
+            mid = (a + e) / 2
+            delta = np.abs(a - e) / 2 * (1.0 + EPS)
+            ab, ac = np.abs(b), np.abs(c)
+            om = np.sqrt(ab * ac)
+            beta = np.maximum(ab, ac)
+            g = np.abs(uu - mid[:, None, :]) * (1.0 - EPS) - EPS * np.abs(mid[:, None, :])
+            rho = np.hypot(g, om[:, None, :])
+            h = g * np.maximum((om / beta)[:, None, :], rho / (rho + beta[:, None, :]))
+            h = h * (1.0 - 16 * EPS) - delta[:, None, :]
+            s = np.where(pair[:, None, :], h, s)
+            count = count + 2 * np.sum(pair[:, None, :] & (mid[:, None, :] > uu), axis=-1)
+        s = np.where(second[:, None, :], _BIG, s)
+        valid = np.all(s > 0, axis=-1) & ~bad[:, None]
+        s = np.where(valid[:, :, None], s, 1.0)
+        # off-diagonal block norms (sums of absolute values), at the first indices
+        N = np.abs(np.triu(T, 1))
+        N[:, ar[:-1], ar[1:]] *= ~pair[:, :-1]
+        N[:, :-1, :] += pair[:, :-1, None] * N[:, 1:, :]
+        N[:, :, :-1] += pair[:, None, :-1] * N[:, :, 1:]
+        lead = ~second
+        N *= lead[:, :, None] & lead[:, None, :]
+        NT = np.ascontiguousarray(np.swapaxes(N, -1, -2))
+        sT = np.ascontiguousarray(np.swapaxes(s, -1, -2))
+        if d <= _SOLVE_MAX_DIM:
+            proved = valid & _batch_solved(sT, N, NT, err)
+        elif 20.0 * d <= nb * 3 * (20.0 + d * d / 1000.0):
+            proved = valid & _substituted(sT, N, NT, err)
+        else:
+            proved = valid & _solved(sT, N, NT, err, valid)
+    out[proved & (count == 0)] = STABLE
+    out[proved & (count > 0)] = UNSTABLE
+    return out
+
+
+#: Up to this size the comparison systems are solved by batched LU (numpy), above it by
+#: substitution loops or LAPACK's triangular solver.
+_SOLVE_MAX_DIM = 32
+
+
+def _batch_solved(sT: FloatArray, N: FloatArray, NT: FloatArray, err: FloatArray
+                  ) -> NDArray[np.bool_]:
+    """:func:`_comparison_passes` with ``x``, ``y`` from numpy's batched solver (small
+    blocks)."""
+    nb, d, nu = sT.shape
+    ar = np.arange(d)
+    K = np.repeat(-N[:, None], nu, axis=1)
+    K[:, :, ar, ar] = np.swapaxes(sT, -1, -2)
+    one = np.ones((nb, nu, d, 1))
     try:
-        np.linalg.cholesky(m)
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            x = np.linalg.solve(K, one)[..., 0]
+            y = np.linalg.solve(np.swapaxes(K, -1, -2), one)[..., 0]
     except np.linalg.LinAlgError:
-        return False
-    return True
+        return _substituted(sT, N, NT, err)
+    return _comparison_passes(sT, N, NT, np.swapaxes(x, -1, -2), np.swapaxes(y, -1, -2),
+                              err)
+
+
+def _substituted(sT: FloatArray, N: FloatArray, NT: FloatArray, err: FloatArray
+                 ) -> NDArray[np.bool_]:
+    """:func:`_comparison_passes` with ``x``, ``y`` from a back and forward substitution
+    vectorised over the batch and the lines (cheap for small blocks)."""
+    nb, d, nu = sT.shape
+    x = np.empty((nb, d, nu))
+    y = np.empty((nb, d, nu))
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        for i in range(d - 1, -1, -1):
+            x[:, i] = (1.0 + np.einsum("bj,bju->bu", N[:, i, i + 1:], x[:, i + 1:])) \
+                / sT[:, i]
+        for j in range(d):
+            y[:, j] = (1.0 + np.einsum("bi,biu->bu", NT[:, j, :j], y[:, :j])) / sT[:, j]
+    return _comparison_passes(sT, N, NT, x, y, err)
+
+
+def _solved(sT: FloatArray, N: FloatArray, NT: FloatArray, err: FloatArray,
+            valid: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    """:func:`_comparison_passes` with ``x``, ``y`` from LAPACK's triangular solver, one
+    matrix and one line at a time (cheap for large blocks): the most decisive line
+    first (when it fails, the block is undecided), then the others from the tightest
+    until one passes."""
+    from scipy.linalg import lapack
+
+    nb, d, nu = sT.shape
+    out = np.zeros((nb, nu), dtype=bool)
+    one = np.ones((d, 1))
+    ar = np.arange(d)
+    for k in range(nb):
+        for j in [nu - 1, *range(nu - 1)]:
+            if not valid[k, j]:
+                if j == nu - 1:
+                    break
+                continue
+            K = np.array(-N[k], order="F")
+            K[ar, ar] = sT[k, :, j]
+            x, i1 = lapack.dtrtrs(K, one)
+            y, i2 = lapack.dtrtrs(K, one, trans=1)
+            won = i1 == 0 and i2 == 0 and bool(_comparison_passes(
+                sT[k, :, j:j + 1], N[k], NT[k], x, y, err[k:k + 1])[0])
+            out[k, j] = won
+            if (j == nu - 1) != won:
+                break
+    return out
+
+
+def _comparison_passes(sT: FloatArray, N: FloatArray, NT: FloatArray, x: FloatArray,
+                       y: FloatArray, err: FloatArray) -> NDArray[np.bool_]:
+    """``err ||K^-1||_2 < 1`` proved for ``K = diag(s) - N`` (one per column of ``sT``,
+    shape ``(..., d, lines)``) from positive ``x``, ``y`` (see :func:`_schur_count`)."""
+    d = sT.shape[-2]
+    # the sums in the block norms (<= 4 terms) and in the products N x (d terms)
+    grow = (1.0 + 4 * EPS) * (1.0 + 2 * (d + 2) * EPS)
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        rx = (sT * x) * (1.0 - EPS) - (N @ x) * grow
+        ry = (sT * y) * (1.0 - EPS) - (NT @ y) * grow
+        cx = rx.min(axis=-2) * (1.0 - EPS)
+        cy = ry.min(axis=-2) * (1.0 - EPS)
+        kinv = np.sqrt(x.max(axis=-2) / cx * (y.max(axis=-2) / cy))
+        pos = (x.min(axis=-2) > 0) & (y.min(axis=-2) > 0)
+        return np.asarray(pos & (cx > 0) & (cy > 0)
+                          & (kinv * err[..., None] * (1.0 + 64 * EPS) < 1.0))
 
 
 def _numerical_abscissa(stack: FloatArray, err: FloatArray) -> FloatArray:
@@ -616,3 +895,17 @@ CERTIFIED_MARGIN_PASS_FACTOR = 3.0
 #: many seconds (and to fit the budget); else the certified margin is the margin asked for
 #: (or left out), with a note. A certificate file always gets the tight pass.
 CERTIFIED_MARGIN_PASS_MAX_S = 10.0
+
+
+# --- compositional certificates (issue 21)
+#: Networks (and search parts) of at most this many states try the whole-network SDP
+#: certificates (block-diagonal Lyapunov, dissipativity) before the compositional ones:
+#: there the SDPs take well under a second and prove the tighter margin; larger ones
+#: try the compositional certificates first (local work per subsystem, one sparse test).
+CERTIFICATE_SDP_FIRST_STATES = 100
+#: Subsystems per batched CLARABEL problem of the compositional certificate's local SDPs.
+COMPOSITIONAL_CHUNK = 512
+#: The weak diagonal dominance of the coupling form ``H`` is accepted in the numpy
+#: re-check when every row's slack exceeds the rounding bound plus this fraction of the
+#: row's diagonal entry.
+COMPOSITIONAL_SLACK_RTOL = 1e-9
