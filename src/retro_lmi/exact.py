@@ -232,21 +232,25 @@ def closed_loop_exact(network: Network, subset: Sequence[int], *,
     (True, [[-2/3, 2/3], [2/3, -2/3]])
     """
     members = [int(k) for k in subset]
-    st = network.stacked
+    st = network.sparse
+
+    def part(name: str, rows: Any, cols: Any) -> Any:
+        return np.asarray(st[name][rows][:, cols].toarray())
+
     ix = network.signal_indices(members, "n")
     iv = network.signal_indices(members, "p")
     iw = network.signal_indices(members, "q")
     iy = network.signal_indices(members, "l") if with_output else None
-    A = fmpq_matrix(st["A"][np.ix_(ix, ix)])
-    C = None if iy is None else fmpq_matrix(st["C"][np.ix_(iy, ix)])
+    A = fmpq_matrix(part("A", ix, ix))
+    C = None if iy is None else fmpq_matrix(part("C", iy, ix))
     if iv.size == 0 or iw.size == 0:
         return ExactClosedLoop(True, A, C)
-    Msub = st["M"][np.ix_(iv, iw)]
+    Msub = part("M", iv, iw)
     if not np.any(Msub):
         return ExactClosedLoop(True, A, C)
     M = fmpq_matrix(Msub)
-    W = fmpq_matrix(st["W"][np.ix_(iw, ix)])
-    Zsub = st["Z"][np.ix_(iw, iv)]
+    W = fmpq_matrix(part("W", iw, ix))
+    Zsub = part("Z", iw, iv)
     if np.any(Zsub):
         phi = _eye(iw.size) - fmpq_matrix(Zsub) * M
         if phi.det() == 0:
@@ -255,10 +259,10 @@ def closed_loop_exact(network: Network, subset: Sequence[int], *,
     else:
         X = W
     MX = M * X
-    Acl = A + fmpq_matrix(st["L"][np.ix_(ix, iv)]) * MX
+    Acl = A + fmpq_matrix(part("L", ix, iv)) * MX
     Ccl = None
     if C is not None and iy is not None:
-        Ccl = C + fmpq_matrix(st["E"][np.ix_(iy, iv)]) * MX
+        Ccl = C + fmpq_matrix(part("E", iy, iv)) * MX
     return ExactClosedLoop(True, Acl, Ccl)
 
 

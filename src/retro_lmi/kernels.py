@@ -38,6 +38,7 @@ __all__ = [
     "closed_loop_batches",
     "component_masks",
     "evaluate_components",
+    "gather_blocks",
     "group_by_size",
     "masks_to_rows",
     "rows_to_masks",
@@ -113,12 +114,49 @@ def _gather(network: Network, rows: IntArray, signal: str) -> IntArray:
         s = int(sizes[0])
         idx = (off[rows][:, :, None] + np.arange(s)[None, None, :]).reshape(b, -1)
         return idx.astype(np.int64)
-    member = np.zeros((b, network.N), dtype=bool)
-    member[np.arange(b)[:, None], rows] = True
-    expanded = np.repeat(member, sizes, axis=1)
-    r, c = np.nonzero(expanded)
-    total = int(sizes[rows[0]].sum()) if b else 0
-    return c.reshape(b, total).astype(np.int64)
+    # concatenated ranges, without any (b, N) intermediate
+    sz = sizes[rows].ravel()
+    starts = off[rows].ravel()
+    total = int(sz.sum())
+    first = np.cumsum(sz) - sz
+    idx = np.arange(total, dtype=np.int64) - np.repeat(first, sz) + np.repeat(starts, sz)
+    per = total // b if b else 0
+    return idx.reshape(b, per).astype(np.int64)
+
+
+def gather_blocks(matrix: Any, rix: IntArray, cix: IntArray) -> FloatArray:
+    """``matrix[rix[r]][:, cix[r]]`` for every row ``r``, as a dense ``(b, r, c)`` stack,
+    from a sparse (CSR) or dense matrix; memory linear in the stored entries touched.
+
+    Examples
+    --------
+    >>> import scipy.sparse as sp
+    >>> m = sp.csr_matrix(np.arange(9.0).reshape(3, 3))
+    >>> gather_blocks(m, np.array([[0, 2], [1, 2]]), np.array([[0, 2], [0, 1]])).tolist()
+    [[[0.0, 2.0], [6.0, 8.0]], [[3.0, 4.0], [6.0, 7.0]]]
+    """
+    import scipy.sparse as sp
+
+    b, r = rix.shape
+    c = cix.shape[1]
+    if not sp.issparse(matrix):
+        return np.asarray(matrix[rix[:, :, None], cix[:, None, :]], dtype=float)
+    out = np.zeros((b, r, c))
+    if b == 0 or r == 0 or c == 0:
+        return out
+    ncols = matrix.shape[1]
+    sub = matrix.tocsr()[rix.ravel()].tocoo()
+    if sub.nnz == 0:
+        return out
+    batch = sub.row // r
+    keys = (np.arange(b, dtype=np.int64)[:, None] * ncols + cix).ravel()
+    order = np.argsort(keys, kind="stable")
+    sorted_keys = keys[order]
+    want = batch.astype(np.int64) * ncols + sub.col
+    pos = np.minimum(np.searchsorted(sorted_keys, want), sorted_keys.size - 1)
+    hit = sorted_keys[pos] == want
+    out[batch[hit], sub.row[hit] % r, order[pos[hit]] % c] = sub.data[hit]
+    return out
 
 
 def _split_by_totals(network: Network, rows: IntArray) -> Iterator[IntArray]:
@@ -257,29 +295,29 @@ def _frob_rows(stack: FloatArray) -> FloatArray:
 
 def _closed_loop_part(network: Network, rows: IntArray, rtol: float | None,
                       with_output: bool = False) -> ClosedLoopBatch:
-    st = network.stacked
+    st = network.sparse
     ix = _gather(network, rows, "n")
     iy = _gather(network, rows, "l") if with_output else None
     b = ix.shape[0]
     if not network.has_algebraic_loops:
         full_a, full_c, full_abs = _full_closed_loop(network)
-        acl = full_a[ix[:, :, None], ix[:, None, :]]
-        ccl = full_c[iy[:, :, None], ix[:, None, :]] if iy is not None else None
-        scale = _frob_rows(full_abs[ix[:, :, None], ix[:, None, :]])
+        acl = gather_blocks(full_a, ix, ix)
+        ccl = gather_blocks(full_c, iy, ix) if iy is not None else None
+        scale = _frob_rows(gather_blocks(full_abs, ix, ix))
         return ClosedLoopBatch(rows, np.ones(b), np.ones(b, dtype=bool), acl, ccl, ix, iy,
                                scale, network)
     iv = _gather(network, rows, "p")
     iw = _gather(network, rows, "q")
-    A = st["A"][ix[:, :, None], ix[:, None, :]]
-    C = st["C"][iy[:, :, None], ix[:, None, :]] if iy is not None else None
+    A = gather_blocks(st["A"], ix, ix)
+    C = gather_blocks(st["C"], iy, ix) if iy is not None else None
     q = iw.shape[1]
     if q == 0 or iv.shape[1] == 0:
         return ClosedLoopBatch(rows, np.ones(b), np.ones(b, dtype=bool), A, C, ix, iy,
                                _frob_rows(A), network)
-    L = st["L"][ix[:, :, None], iv[:, None, :]]
-    W = st["W"][iw[:, :, None], ix[:, None, :]]
-    Z = st["Z"][iw[:, :, None], iv[:, None, :]]
-    M = st["M"][iv[:, :, None], iw[:, None, :]]
+    L = gather_blocks(st["L"], ix, iv)
+    W = gather_blocks(st["W"], iw, ix)
+    Z = gather_blocks(st["Z"], iw, iv)
+    M = gather_blocks(st["M"], iv, iw)
     phi = np.eye(q)[None, :, :] - Z @ M
     rcond = np.ones(b)
     ok = np.ones(b, dtype=bool)
@@ -324,7 +362,7 @@ def _closed_loop_part(network: Network, rows: IntArray, rtol: float | None,
         absx = _frob_rows(np.abs(A[form]) + np.abs(L[form]) @ np.abs(x))
         scale[form] = absx * np.maximum(amplify[form], 1.0)
         if ccl is not None and C is not None and iy is not None:
-            E = st["E"][iy[form][:, :, None], iv[form][:, None, :]]
+            E = gather_blocks(st["E"], iy[form], iv[form])
             ccl[form] = C[form] + E @ x
     return ClosedLoopBatch(rows, rcond, ok, acl, ccl, ix, iy, scale, network)
 
@@ -346,7 +384,7 @@ def _structurally_well_posed(network: Network) -> bool:
     every ``I - Z_I M_II``: the channel graph of a sub-network is a subgraph)."""
     cached = network.__dict__.get(_STRUCT_CACHE_ATTR)
     if cached is None:
-        st = network.stacked
+        st = network.sparse
         cached = structurally_invertible(st["Z"] != 0, st["M"] != 0)
         network.__dict__[_STRUCT_CACHE_ATTR] = cached
     return bool(cached)
@@ -355,16 +393,17 @@ def _structurally_well_posed(network: Network) -> bool:
 _FULL_CACHE_ATTR = "_retro_lmi_full_closed_loop"
 
 
-def _full_closed_loop(network: Network) -> tuple[FloatArray, FloatArray, FloatArray]:
+def _full_closed_loop(network: Network) -> tuple[Any, Any, Any]:
     """``A + L M W`` and ``C + E M W`` of the full network (principal blocks give
     ``A_cl(I)``, ``C_cl(I)`` when ``Z = 0``), and ``|A| + |L| |M| |W|`` (the scale of
-    the rounding made in forming them)."""
+    the rounding made in forming them), all sparse (CSR)."""
     cached = network.__dict__.get(_FULL_CACHE_ATTR)
     if cached is None:
-        st = network.stacked
-        mw = st["M"] @ st["W"]
-        absa = np.abs(st["A"]) + np.abs(st["L"]) @ (np.abs(st["M"]) @ np.abs(st["W"]))
-        cached = (st["A"] + st["L"] @ mw, st["C"] + st["E"] @ mw, absa)
+        st = network.sparse
+        mw = (st["M"] @ st["W"]).tocsr()
+        absa = abs(st["A"]) + abs(st["L"]) @ (abs(st["M"]) @ abs(st["W"]))
+        cached = ((st["A"] + st["L"] @ mw).tocsr(), (st["C"] + st["E"] @ mw).tocsr(),
+                  absa.tocsr())
         network.__dict__[_FULL_CACHE_ATTR] = cached
     return cached[0], cached[1], cached[2]
 

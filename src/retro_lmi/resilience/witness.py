@@ -197,7 +197,7 @@ class Evaluator:
         if s in self.cache or self.states(s) <= SEARCH_SCREEN_STATES:
             return self.value(s)[2]
         v = self.screen(s)
-        scale = float(np.linalg.norm(self.network.stacked["A"], 1)) or 1.0
+        scale = float(abs(self.network.sparse["A"]).sum(axis=0).max()) or 1.0
         if v < -SEARCH_SCREEN_SLACK * scale:
             return False
         return self.value(s)[2]

@@ -12,11 +12,33 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..exceptions import BadInputError, InvalidOptionError
-from .matrices import MATRIX_NAMES, FloatArray, _as_matrix, _check_shape, block_diag
+from .matrices import MATRIX_NAMES, FloatArray, _as_matrix, _check_shape
 from .subnetwork import SubNetwork
 from .subsystem import Subsystem
 
 __all__ = ["Network"]
+
+
+def _csr_from_blocks(blocks: list[tuple[int, int, FloatArray]], shape: tuple[int, int]
+                     ) -> Any:
+    """A CSR matrix with the nonzero entries of ``blocks`` (row offset, column offset,
+    dense block) placed at their offsets (blocks do not overlap)."""
+    import scipy.sparse as sp
+
+    rs, cs, vs = [], [], []
+    for r0, c0, b in blocks:
+        if b.size == 0:
+            continue
+        i, j = np.nonzero(b)
+        rs.append(i + int(r0))
+        cs.append(j + int(c0))
+        vs.append(b[i, j])
+    if not rs:
+        return sp.csr_matrix(shape, dtype=float)
+    out = sp.csr_matrix((np.concatenate(vs), (np.concatenate(rs), np.concatenate(cs))),
+                        shape=shape)
+    out.sum_duplicates()
+    return out
 
 
 def _normalise_couplings(
@@ -193,19 +215,48 @@ class Network:
     # ------------------------------------------------------------ full stacks
     @cached_property
     def stacked(self) -> dict[str, FloatArray]:
-        """Block-diagonal stacks of the nine matrices and the full coupling ``M``.
+        """Block-diagonal stacks of the nine matrices and the full coupling ``M`` (dense).
 
-        ``M`` is ``p_total x q_total`` with block ``(i, j)`` equal to ``M_ij``.
+        ``M`` is ``p_total x q_total`` with block ``(i, j)`` equal to ``M_ij``. Their
+        memory grows with the square of the network's size: the library's own routes
+        use :attr:`sparse` (the same matrices, compressed rows), which scales.
         """
-        out = {k: block_diag([getattr(s, k) for s in self.subsystems]) for k in MATRIX_NAMES}
-        off = self.offsets
-        M = np.zeros((self.dims["p"], self.dims["q"]))
-        for (to, frm), Mij in self.couplings.items():
-            i, j = self.index[to], self.index[frm]
-            M[off["p"][i] : off["p"][i + 1], off["q"][j] : off["q"][j + 1]] = Mij
-        out["M"] = M
+        out = {k: np.asarray(v.toarray()) for k, v in self.sparse.items()}
         for v in out.values():
             v.setflags(write=False)
+        return out
+
+    @cached_property
+    def sparse(self) -> dict[str, Any]:
+        """The stacks of :attr:`stacked` as ``scipy.sparse.csr_matrix`` (built from the
+        blocks in one vectorised pass; memory linear in the stored entries).
+
+        Examples
+        --------
+        >>> s = [Subsystem(k, [[-1.0]], [[1.0]], [[1.0]], [[1.0]]) for k in "ab"]
+        >>> net = Network(s, {("a", "b"): [[0.5]]})
+        >>> net.sparse["M"].toarray().tolist()
+        [[0.0, 0.5], [0.0, 0.0]]
+        """
+        import scipy.sparse as sp
+
+        off = self.offsets
+        rows_of = {"A": "n", "L": "n", "B": "n", "W": "q", "Z": "q", "U": "q",
+                   "C": "l", "E": "l", "D": "l"}
+        cols_of = {"A": "n", "L": "p", "B": "m", "W": "n", "Z": "p", "U": "m",
+                   "C": "n", "E": "p", "D": "m"}
+        out: dict[str, Any] = {}
+        for k in MATRIX_NAMES:
+            blocks = [(off[rows_of[k]][i], off[cols_of[k]][i], getattr(s, k))
+                      for i, s in enumerate(self.subsystems)]
+            out[k] = _csr_from_blocks(blocks, (self.dims[rows_of[k]],
+                                               self.dims[cols_of[k]]))
+        mb = [(off["p"][self.index[to]], off["q"][self.index[frm]], Mij)
+              for (to, frm), Mij in self.couplings.items()]
+        out["M"] = _csr_from_blocks(mb, (self.dims["p"], self.dims["q"]))
+        for v in out.values():
+            if not sp.issparse(v):  # pragma: no cover - _csr_from_blocks returns csr
+                raise TypeError("internal: a sparse stack is not sparse")
         return out
 
     def signal_indices(self, members: Iterable[int], signal: str) -> NDArray[np.int64]:

@@ -58,8 +58,8 @@ class SubNetwork:
         return {k: self.network.signal_indices(self.members, k) for k in "npqlm"}
 
     def _block(self, name: str, rows: str, cols: str) -> FloatArray:
-        full = self.network.stacked[name]
-        return full[np.ix_(self._idx[rows], self._idx[cols])]
+        full = self.network.sparse[name]
+        return np.asarray(full[self._idx[rows]][:, self._idx[cols]].toarray())
 
     @cached_property
     def A(self) -> FloatArray:  # noqa: N802
