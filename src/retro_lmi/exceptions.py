@@ -9,6 +9,8 @@ callers that do not know this package. All of them also subclass
   :class:`NotDetectableError`) are the user's input: exit status 2, one line;
 * :class:`SolverError` (and :class:`InfeasibleError`) and :class:`VerificationError` are
   a negative answer: exit status 1;
+* :class:`UndecidedError` (and :class:`SolverTimeLimit`, a solver stopped by its time
+  limit, the budget) is no answer: exit status 3;
 * any other exception, including a plain ``ValueError`` or
   ``numpy.linalg.LinAlgError``, is a bug: exit status 4.
 
@@ -29,6 +31,7 @@ __all__ = [
     "NotDetectableError",
     "RetroLMIError",
     "SolverError",
+    "SolverTimeLimit",
     "UndecidedError",
     "UnstableDesignError",
     "VerificationError",
@@ -98,6 +101,45 @@ class UndecidedError(RetroLMIError, RuntimeError):
 
     The message says why and what to try.
     """
+
+
+class SolverTimeLimit(UndecidedError):
+    """A solver stopped at its time limit (the budget) before it reached an answer.
+
+    Undecided (exit status 3), never infeasible: the problem may well be feasible with
+    more time. Not a :class:`SolverError`, so ``except SolverError`` (a negative answer)
+    does not catch it; callers that budget their work treat it as "undecided because
+    of the budget" and stop (a fallback solver would have no time left either).
+
+    Parameters
+    ----------
+    message : str
+        Why, and what to try (a larger budget).
+    time_limit : float, optional
+        The limit the solver was given, in seconds.
+    seconds : float, optional
+        Wall time spent before the solver stopped.
+
+    Examples
+    --------
+    >>> exc = SolverTimeLimit("Lyapunov certificate: time limit", time_limit=1.0)
+    >>> isinstance(exc, UndecidedError), isinstance(exc, SolverError), exc.time_limit
+    (True, False, 1.0)
+    """
+
+    def __init__(self, message: str, *, time_limit: float | None = None,
+                 seconds: float | None = None) -> None:
+        super().__init__(message)
+        self.time_limit = time_limit
+        self.seconds = seconds
+
+    def __reduce__(self) -> tuple[object, ...]:  # picklable across worker processes
+        return (_rebuild_time_limit, (str(self), self.time_limit, self.seconds))
+
+
+def _rebuild_time_limit(message: str, time_limit: float | None,
+                        seconds: float | None) -> SolverTimeLimit:
+    return SolverTimeLimit(message, time_limit=time_limit, seconds=seconds)
 
 
 class InaccurateSolutionWarning(UserWarning):

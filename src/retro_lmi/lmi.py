@@ -16,6 +16,13 @@ Conventions
   raises :class:`~retro_lmi.exceptions.InfeasibleError`; an inaccurate status warns
   with :class:`~retro_lmi.exceptions.InaccurateSolutionWarning`. Callers re-verify
   every answer in numpy before returning it.
+* Time limits: :func:`solve`, :func:`block_lyapunov_clarabel` and
+  :meth:`retro_lmi.sdp.SparseSDP.solve` take ``time_limit`` (seconds, all attempts
+  together), passed to CLARABEL's ``time_limit`` and SCS's ``time_limit_secs``. A solve
+  stopped by it raises :class:`~retro_lmi.exceptions.SolverTimeLimit` (undecided
+  because of the budget, never infeasible; no fallback is tried). CLARABEL checks its
+  clock once per iteration and counts its setup, which it cannot interrupt: a solve
+  can overrun its limit by one setup plus one iteration.
 * Where cvxpy's compilation dominates (thousands of blocks), the problem is written
   straight in CLARABEL's conic form (:func:`block_lyapunov_clarabel`: PSD cones in the
   scaled upper-triangle ``svec`` layout, :func:`svec_index`, from sparse matrices).
@@ -36,7 +43,13 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .exceptions import InaccurateSolutionWarning, InfeasibleError, InvalidOptionError, SolverError
+from .exceptions import (
+    InaccurateSolutionWarning,
+    InfeasibleError,
+    InvalidOptionError,
+    SolverError,
+    SolverTimeLimit,
+)
 from .numerics import (
     DENSE_CONE_MAX_STATES,
     DENSE_EIG_MAX_STATES,
@@ -63,6 +76,7 @@ __all__ = [
     "scs_options",
     "solve",
     "svec_index",
+    "time_limit_options",
     "sym",
     "verified_max_eig",
 ]
@@ -85,6 +99,51 @@ def scs_options(max_iters: int = 200_000) -> dict[str, Any]:
     10
     """
     return {"eps_abs": SCS_EPS, "eps_rel": SCS_EPS, "max_iters": max_iters}
+
+
+def time_limit_options(solver: str, seconds: float | None) -> dict[str, Any]:
+    """The solver option that limits a solve to ``seconds`` (none for ``None``).
+
+    CLARABEL: ``time_limit``; SCS: ``time_limit_secs`` (both in seconds).
+
+    Examples
+    --------
+    >>> time_limit_options("CLARABEL", 2.5), time_limit_options("SCS", 2.5)
+    ({'time_limit': 2.5}, {'time_limit_secs': 2.5})
+    >>> time_limit_options("SCS", None)
+    {}
+    """
+    if seconds is None:
+        return {}
+    key = {"CLARABEL": "time_limit", "SCS": "time_limit_secs"}.get(solver.upper())
+    if key is None:
+        raise InvalidOptionError(f"no time limit option known for solver {solver!r}")
+    return {key: max(float(seconds), 1e-3)}
+
+
+def check_time_limit(time_limit: float | None, name: str = "time_limit") -> None:
+    """Raise :class:`~retro_lmi.exceptions.InvalidOptionError` unless ``time_limit`` is
+    ``None`` or a number > 0 (``inf`` allowed: no limit).
+
+    Examples
+    --------
+    >>> check_time_limit(None); check_time_limit(0.5)
+    """
+    if time_limit is not None and not (isinstance(time_limit, int | float)
+                                       and not isinstance(time_limit, bool)
+                                       and time_limit > 0):
+        raise InvalidOptionError(f"{name} == {time_limit!r}, must be None or a number of "
+                                 "seconds > 0")
+
+
+def _time_limit_error(context: str, time_limit: float, seconds: float,
+                      attempts: Sequence[str] = ()) -> SolverTimeLimit:
+    done = f" ({'; '.join(attempts)})" if attempts else ""
+    return SolverTimeLimit(
+        f"{context}: the solver stopped at its time limit of {time_limit:.3g} s after "
+        f"{seconds:.3g} s{done}: undecided, not infeasible; give it more time (a larger "
+        "--budget)",
+        time_limit=time_limit, seconds=seconds)
 
 
 _ATTEMPTS: dict[str, list[tuple[str, dict[str, Any]]]] = {
@@ -188,6 +247,7 @@ def solve(
     context: str,
     solver: str | None = None,
     verbose: bool = False,
+    time_limit: float | None = None,
 ) -> SolveInfo:
     """Solve a cvxpy problem with fallbacks; raise or warn on a bad status.
 
@@ -200,6 +260,10 @@ def solve(
         First solver to try (default CLARABEL).
     verbose : bool
         Passed to the solver.
+    time_limit : float, optional
+        Seconds for all attempts together (cvxpy's compilation included): each attempt
+        is given what is left (CLARABEL ``time_limit``, SCS ``time_limit_secs``).
+        ``None`` (default): no limit.
 
     Returns
     -------
@@ -209,6 +273,11 @@ def solve(
     ------
     InfeasibleError
         The problem was reported infeasible (or unbounded).
+    SolverTimeLimit
+        The time limit ran out before an answer (an
+        :class:`~retro_lmi.exceptions.UndecidedError`, not a ``SolverError``): no
+        further fallback is tried, and an inaccurate infeasibility status reached at
+        the limit is not taken as infeasible.
     SolverError
         Every attempt failed.
 
@@ -225,8 +294,10 @@ def solve(
     first = (solver or DEFAULT_SOLVER).upper()
     if first not in _ATTEMPTS:
         raise InvalidOptionError(f"unknown solver {solver!r}; use CLARABEL or SCS")
+    check_time_limit(time_limit)
     attempts: list[str] = []
     t0 = time.perf_counter()
+    deadline = None if time_limit is None else t0 + float(time_limit)
     infeasible_seen: str | None = None
     largest = _largest_psd_cone(problem)
     for name, opts in _ATTEMPTS[first]:
@@ -235,19 +306,34 @@ def solve(
             attempts.append(f"{label}: skipped (a PSD cone of {largest} states would be held "
                             f"dense; limit {DENSE_CONE_MAX_STATES})")
             continue
+        left = None if deadline is None else deadline - time.perf_counter()
+        if left is not None and left <= 0:
+            assert time_limit is not None
+            raise _time_limit_error(context, time_limit, time.perf_counter() - t0, attempts)
+        limit = {} if left is None or math.isinf(left) else time_limit_options(name, left)
         try:
-            problem.solve(solver=name, verbose=verbose, warm_start=False, **opts)
+            problem.solve(solver=name, verbose=verbose, warm_start=False, **opts, **limit)
         except (KeyboardInterrupt, SystemExit):
             raise
         except BaseException as exc:  # clarabel panics are BaseExceptions
             kind = "panic" if _is_panic(exc) else type(exc).__name__
             attempts.append(f"{label}: {kind}: {str(exc).splitlines()[0] if str(exc) else ''}")
             logger.info("%s: %s", context, attempts[-1])
+            if deadline is not None and time.perf_counter() >= deadline:
+                assert time_limit is not None
+                raise _time_limit_error(context, time_limit, time.perf_counter() - t0,
+                                        attempts) from None
             continue
         status = str(problem.status)
         attempts.append(f"{label}: {status}")
+        timed_out = deadline is not None and time.perf_counter() >= deadline
         if status == cp.OPTIMAL:
             return SolveInfo(name, status, time.perf_counter() - t0, attempts)
+        if timed_out and status not in (cp.INFEASIBLE, cp.UNBOUNDED):
+            # an inaccurate status reached at the limit (SCS) is where the solver was
+            # stopped, not an answer: undecided
+            assert time_limit is not None
+            raise _time_limit_error(context, time_limit, time.perf_counter() - t0, attempts)
         if status == cp.OPTIMAL_INACCURATE:
             warnings.warn(
                 f"{context}: solver {name} returned an inaccurate solution "
@@ -357,7 +443,8 @@ def svec_index(i: NDArray[np.int64], j: NDArray[np.int64]) -> NDArray[np.int64]:
     return (j * (j + 1)) // 2 + i
 
 
-def block_lyapunov_clarabel(acl: Any, sizes: Sequence[int], eps: float
+def block_lyapunov_clarabel(acl: Any, sizes: Sequence[int], eps: float, *,
+                            time_limit: float | None = None
                             ) -> tuple[list[NDArray[np.float64]], str]:
     """Solve ``P_i >= I``, ``A^T P + P A <= -eps I``, min trace P, straight in CLARABEL.
 
@@ -375,6 +462,9 @@ def block_lyapunov_clarabel(acl: Any, sizes: Sequence[int], eps: float
         Sizes of the diagonal blocks ``P_i`` (summing to the size of ``acl``).
     eps : float
         Margin of the Lyapunov inequality.
+    time_limit : float, optional
+        Seconds for building and solving (CLARABEL's ``time_limit``); ``None``: no
+        limit.
 
     Returns
     -------
@@ -384,6 +474,9 @@ def block_lyapunov_clarabel(acl: Any, sizes: Sequence[int], eps: float
 
     Raises
     ------
+    SolverTimeLimit
+        The time limit ran out (undecided, not infeasible; catch it before
+        ``RuntimeError``, whose subclass it is).
     RuntimeError
         CLARABEL did not report a solution (:class:`~retro_lmi.exceptions.SolverError`,
         a ``RuntimeError``).
@@ -398,6 +491,8 @@ def block_lyapunov_clarabel(acl: Any, sizes: Sequence[int], eps: float
 
     from .sdp import SparseSDP
 
+    check_time_limit(time_limit)
+    t0 = time.perf_counter()
     acl = sp.csr_matrix(acl, dtype=float)
     n = acl.shape[0]
     offs = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
@@ -410,7 +505,15 @@ def block_lyapunov_clarabel(acl: Any, sizes: Sequence[int], eps: float
     sdp.add_block_row_cone(blocks, offs[:-1], -acl, -eps * sp.identity(n, format="csr"))
     for t in blocks:
         sdp.add_lower_bound(t, 1.0)
-    res = sdp.solve()
+    context = f"block-diagonal Lyapunov LMI ({n} states, {len(sizes)} blocks)"
+    left = None if time_limit is None else time_limit - (time.perf_counter() - t0)
+    try:
+        if left is not None and left <= 0:
+            raise SolverTimeLimit(context)
+        res = sdp.solve(time_limit=left)
+    except SolverTimeLimit:
+        assert time_limit is not None
+        raise _time_limit_error(context, time_limit, time.perf_counter() - t0) from None
     return res.blocks, res.status
 
 

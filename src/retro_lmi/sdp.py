@@ -373,7 +373,48 @@ class SparseSDP:
             np.add.at(q, idx, w)
         return A, np.concatenate(bs) if bs else np.zeros(0), q, dims
 
-    def solve(self, *, chordal: bool = True, merge_method: str = "parent_child") -> SDPResult:
+    def standard_form(self) -> tuple[Any, FloatArray, FloatArray, list[int]]:
+        """CLARABEL's data ``(A, b, q, cone sizes)``: minimise ``q^T x`` subject to
+        ``b - A x`` in the product of the PSD triangle cones (for callers that batch
+        many copies of one problem into one solve).
+
+        Examples
+        --------
+        >>> import scipy.sparse as sp
+        >>> s = SparseSDP(); t = s.add_block(1, trace_weight=1.0)
+        >>> _ = s.add_lower_bound(t, 2.0)
+        >>> A, b, q, dims = s.standard_form()
+        >>> A.toarray().tolist(), b.tolist(), q.tolist(), dims
+        ([[-1.0]], [-2.0], [1.0], [1])
+        """
+        return self._assemble()
+
+    def blocks_of(self, x: Any) -> list[FloatArray]:
+        """The block variables ``V_t`` of a solution vector ``x`` (in the layout of
+        :meth:`standard_form`); with a ``(B, n)`` array ``x`` of ``B`` solution vectors
+        (copies of one problem solved together), ``(B, size, size)`` stacks.
+
+        Examples
+        --------
+        >>> s = SparseSDP(); t = s.add_block(2)
+        >>> s.blocks_of(np.array([1.0, 2.0, 3.0]))[0].tolist()
+        [[1.0, 2.0], [2.0, 3.0]]
+        >>> s.blocks_of(np.array([[1.0, 2.0, 3.0], [0.0, 0.0, 1.0]]))[0][1].tolist()
+        [[0.0, 0.0], [0.0, 1.0]]
+        """
+        x = np.asarray(x, dtype=float)
+        blocks = []
+        for t, bsz in enumerate(self._sizes):
+            ii, jj = np.triu_indices(bsz)
+            vals = x[..., self._offsets[t] + _tri(ii.astype(np.int64), jj.astype(np.int64))]
+            V = np.zeros(x.shape[:-1] + (bsz, bsz))
+            V[..., ii, jj] = vals
+            V[..., jj, ii] = vals
+            blocks.append(V)
+        return blocks
+
+    def solve(self, *, chordal: bool = True, merge_method: str = "parent_child",
+              time_limit: float | None = None) -> SDPResult:
         """Solve in CLARABEL.
 
         Parameters
@@ -382,6 +423,10 @@ class SparseSDP:
             Chordal decomposition (default) or none.
         merge_method : {"parent_child", "none", "clique_graph"}
             CLARABEL's clique merging (``clique_graph``, its default, can panic).
+        time_limit : float, optional
+            Seconds for assembly and solve (CLARABEL's ``time_limit``, which counts its
+            setup and is checked once per iteration: the setup and one iteration can
+            overrun it). ``None`` (default): no limit.
 
         Returns
         -------
@@ -389,17 +434,32 @@ class SparseSDP:
 
         Raises
         ------
+        SolverTimeLimit
+            The time limit ran out first (CLARABEL status ``MaxTime``): undecided, not
+            infeasible (an :class:`~retro_lmi.exceptions.UndecidedError`; catch it
+            before ``RuntimeError``).
         InfeasibleError
             CLARABEL reports the problem (primal or dual) infeasible.
         SolverError
             Any other status without a solution (a ``RuntimeError``).
+
+        Examples
+        --------
+        >>> s = SparseSDP(); t = s.add_block(1, trace_weight=1.0)
+        >>> _ = s.add_lower_bound(t, 2.0)
+        >>> round(float(s.solve(time_limit=60.0).blocks[0][0, 0]), 6)
+        2.0
         """
         import clarabel
         import scipy.sparse as sp
 
+        from .lmi import _time_limit_error, check_time_limit
+
+        check_time_limit(time_limit)
         t0 = time.perf_counter()
         if not self._cones or not self._nv:
             raise InvalidOptionError("an SDP needs at least one block and one cone")
+        context = f"sparse SDP ({self._nv} unknowns, {len(self._cones)} cones)"
         A, b, q, dims = self._assemble()
         cones = [clarabel.PSDTriangleConeT(d) for d in dims]
         settings = clarabel.DefaultSettings()
@@ -408,10 +468,17 @@ class SparseSDP:
             settings.chordal_decomposition_merge_method = merge_method
         else:
             settings.chordal_decomposition_enable = False
+        if time_limit is not None and math.isfinite(time_limit):
+            left = time_limit - (time.perf_counter() - t0)
+            if left <= 0:
+                raise _time_limit_error(context, time_limit, time.perf_counter() - t0)
+            settings.time_limit = left
         solver = clarabel.DefaultSolver(sp.csc_matrix((self._nv, self._nv)), q, A, b,
                                         cones, settings)
         sol = solver.solve()
         status = str(sol.status)
+        if time_limit is not None and "MaxTime" in status:
+            raise _time_limit_error(context, time_limit, time.perf_counter() - t0)
         if "Solved" not in status:
             cls = InfeasibleError if "Infeasible" in status else SolverError
             raise cls(f"CLARABEL status {status}")

@@ -164,6 +164,111 @@ def _command_line(ctx: Any) -> str:
     return shlex.join(words[:2] + args + words[2:])
 
 
+# ------------------------------------------------------------ the run, for the watchdog
+#: What the watchdog (:func:`retro_lmi.cli.main`) needs to end the run itself with the
+#: right line: ``again`` (the command that resumes or reruns it), ``checkpoint`` (its
+#: path, or None), ``resumable`` (the command has ``--checkpoint``), ``budget`` (the
+#: hard budget in seconds, or None) and ``printed`` (the interrupted line was printed).
+_RUN_INFO: dict[str, Any] = {}
+#: Write end of the pipe to the supervising parent process (None: not supervised).
+_SUPERVISOR_FD: int | None = None
+
+
+def _tell_watchdog(**fields: Any) -> None:
+    """Record ``fields`` in :data:`_RUN_INFO` and send them (one JSON line) to the
+    supervising process, if any. Never blocks and never fails: a parent that is gone
+    is the watchdog's own concern."""
+    import os
+
+    _RUN_INFO.update(fields)
+    if _SUPERVISOR_FD is not None:
+        try:
+            os.write(_SUPERVISOR_FD, (json.dumps(fields, default=str) + "\n").encode())
+        except OSError:  # a full pipe (BlockingIOError) or a parent that is gone
+            pass
+
+
+def _note_command(ctx: Any) -> None:
+    """Tell the watchdog how to resume the command of ``ctx`` (once per context)."""
+    if ctx is None or _RUN_INFO.get("_ctx") == id(ctx) or ctx.command is None:
+        return
+    params = ctx.params
+    checkpoint = params.get("checkpoint")
+    _RUN_INFO["_ctx"] = id(ctx)
+    try:
+        again = _command_line(ctx)
+    except Exception:  # noqa: BLE001 - the watchdog then names the command as typed
+        again = shlex.join(["retro-lmi", *sys.argv[1:]])
+    _tell_watchdog(again=again, checkpoint=None if checkpoint is None else str(checkpoint),
+                   resumable="checkpoint" in params)
+
+
+def _hard_budget(budget: float | None) -> None:
+    """Arm the watchdog's last-resort stop of the run for ``--budget`` seconds.
+
+    The library keeps its budget itself (every solver call gets a time limit); the
+    watchdog ends a run that is still inside a long C call (a solver's setup, a big
+    sparse operation) at ``budget + max(10 %, 5 s)`` after the process started, with
+    exit status 3 (undecided) and one line (:func:`_budget_message`).
+    """
+    if budget is not None and math.isfinite(budget) and budget > 0:
+        _tell_watchdog(budget=float(budget))
+
+
+#: Seconds the watchdog keeps back from the hard budget for ending the run (the kill,
+#: the last line, the process exit).
+HARD_STOP_RESERVE = 1.0
+
+
+def hard_stop_seconds(budget: float) -> float:
+    """Seconds after the process started at which the watchdog ends a run of
+    ``--budget budget``: ``budget + max(0.1 budget, 5 s)`` (the most a run may take)
+    less :data:`HARD_STOP_RESERVE`.
+
+    Examples
+    --------
+    >>> hard_stop_seconds(5.0), hard_stop_seconds(100.0)
+    (9.0, 109.0)
+    """
+    return budget + max(0.1 * budget, 5.0) - HARD_STOP_RESERVE
+
+
+def _interrupted_message(info: dict[str, Any]) -> str:
+    """The one line of an interrupted run: what was saved and how to resume.
+
+    >>> print(_interrupted_message({"again": "retro-lmi x"}))
+    retro-lmi: interrupted; nothing was written; rerun with: retro-lmi x
+    """
+    checkpoint = info.get("checkpoint")
+    again = info.get("again") or "retro-lmi"
+    if checkpoint is not None and Path(checkpoint).is_file():
+        msg = f"interrupted; progress saved in {checkpoint}; resume with: {again}"
+    elif info.get("resumable"):
+        msg = (f"interrupted; nothing was saved; rerun with --checkpoint FILE to make it "
+               f"resumable: {again}")
+    else:
+        msg = f"interrupted; nothing was written; rerun with: {again}"
+    return f"retro-lmi: {msg}"
+
+
+def _budget_message(info: dict[str, Any], seconds: float) -> str:
+    """The one line of a run the watchdog stopped at its hard budget (exit status 3).
+
+    >>> _budget_message({"budget": 5.0, "again": "retro-lmi x"}, 9.5)[:66]
+    'retro-lmi: undecided: the budget of 5 s ran out inside a solver ca'
+    """
+    checkpoint = info.get("checkpoint")
+    again = info.get("again") or "retro-lmi"
+    head = (f"retro-lmi: undecided: the budget of {info.get('budget', math.nan):g} s ran "
+            f"out inside a solver call (stopped after {seconds:.3g} s); rerun with a larger "
+            "--budget")
+    if checkpoint is not None and Path(checkpoint).is_file():
+        return f"{head} to resume from {checkpoint}: {again}"
+    if info.get("resumable"):
+        return f"{head}, and --checkpoint FILE to make it resumable: {again}"
+    return f"{head}: {again}"
+
+
 def _interrupted(exc: BaseException) -> NoReturn:
     """One line: what was saved and the command that resumes (or reruns) the run."""
     import signal
@@ -173,15 +278,10 @@ def _interrupted(exc: BaseException) -> NoReturn:
     ctx = _current_context(silent=True)
     params = ctx.params if ctx is not None else {}
     checkpoint = params.get("checkpoint")
-    again = _command_line(ctx) if ctx is not None else "retro-lmi"
-    if checkpoint is not None and Path(checkpoint).is_file():
-        msg = f"interrupted; progress saved in {checkpoint}; resume with: {again}"
-    elif "checkpoint" in params:
-        msg = (f"interrupted; nothing was saved; rerun with --checkpoint FILE to make it "
-               f"resumable: {again}")
-    else:
-        msg = f"interrupted; nothing was written; rerun with: {again}"
-    typer.echo(f"retro-lmi: {msg}", err=True)
+    info = {"again": _command_line(ctx) if ctx is not None else "retro-lmi",
+            "checkpoint": checkpoint, "resumable": "checkpoint" in params}
+    _tell_watchdog(printed=True)  # the watchdog must not print it a second time
+    typer.echo(_interrupted_message(info), err=True)
     raise typer.Exit(code)
 
 
@@ -200,8 +300,10 @@ def _errors() -> Iterator[None]:
     * anything else is a bug: one line ``retro-lmi: internal error: TYPE: MESSAGE``,
       exit 4 (with ``--debug``, the traceback first).
 
-    ``typer.Exit`` and click's own usage errors pass through unchanged.
+    ``typer.Exit`` and click's own usage errors pass through unchanged. On entry it
+    tells the watchdog how to resume the command (:func:`_note_command`).
     """
+    _note_command(_current_context(silent=True))
     try:
         yield
     except (typer.Exit, typer.Abort, _click_exceptions.ClickException):
