@@ -34,7 +34,21 @@ Tables
     that option, else ``retro_lmi.parallel.map_chunks(backend="dask")`` over chunks
     of subsystems, each calling ``lmi_gain`` per subsystem (the output says which).
 
-``--quick``: N <= 14 in (a), N <= 6 in (b), N = 1,000 in (c); about a minute.
+(d) Assumption 1 at scale (issue 21): the default ``retro-lmi check FILE --budget B
+    --json`` on strictly passive units with skew-symmetric coupling (trees and random
+    graphs of degree 3, ``passive_network``) and on random trees
+    (``random_tree_network``), N = 300, 1,000, 2,000, 10,000 and 100,000 (the last
+    with ``--backend dask --jobs 2``, a 2-worker ``LocalCluster``). Each check runs in
+    a fresh process; its wall time (interpreter start-up and reading the file
+    included) and the peak resident memory of its process tree (polled in /proc every
+    50 ms, Dask workers included) are measured, with the route that decided
+    (``decided_by``). The "plain loop" column is the baseline of the issue: one cvxpy
+    passivity LMI per subsystem (``P > 0``, ``A^T P + P A < 0``, ``P L = W^T``) and
+    the check that the coupling is lossless (``M_ij = -M_ji^T``), up to N = 10,000
+    (passive families only).
+
+``--quick``: N <= 14 in (a), N <= 6 in (b), N = 1,000 in (c), N <= 1,000 in (d); about
+a few minutes.
 
 The machine may be shared and noisy: each configuration is measured once with
 ``time.perf_counter``; compare the columns of one row, not rows across runs. BLAS
@@ -587,6 +601,142 @@ def table_c(ns: list[int], *, serial_lmi_max: int, data: dict[str, Any],
 
 
 # ------------------------------------------------------------------------------- main
+NS_D = [300, 1_000, 2_000, 10_000, 100_000]
+NS_D_QUICK = [300, 1_000]
+#: Table (d): the check's budget, and N from which it runs on a 2-worker Dask cluster.
+D_BUDGET = 600.0
+D_DASK_FROM = 100_000
+D_PLAIN_MAX = 10_000
+
+
+def _tree_rss(pid: int) -> float:
+    """Resident bytes of ``pid`` and every process below it (Linux /proc)."""
+    kids: dict[int, list[int]] = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat", encoding="ascii", errors="replace") as f:
+                    kids.setdefault(int(f.read().rsplit(")", 1)[1].split()[1]), []).append(
+                        int(entry))
+            except (OSError, ValueError, IndexError):
+                continue
+    total, todo = 0.0, [pid]
+    while todo:
+        p = todo.pop()
+        todo.extend(kids.get(p, []))
+        try:
+            with open(f"/proc/{p}/status", encoding="ascii") as f:
+                for line in f:
+                    if line.startswith("VmRSS:"):
+                        total += int(line.split()[1]) * 1024.0
+        except OSError:
+            pass
+    return total
+
+
+def _run_measured(cmd: list[str], timeout: float) -> dict[str, Any]:
+    """Run ``cmd``; wall time, peak RSS of its process tree, exit status, stdout."""
+    import json as _json
+    import subprocess
+    import tempfile
+
+    with tempfile.TemporaryFile("w+") as out:
+        t0 = time.perf_counter()
+        proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.PIPE, text=True,
+                                start_new_session=True)
+        peak = 0.0
+        while proc.poll() is None:
+            peak = max(peak, _tree_rss(proc.pid))
+            if time.perf_counter() - t0 > timeout:
+                os.killpg(proc.pid, 9)
+                proc.wait()
+                return {"error": f"killed after {timeout:g} s", "peak_bytes": peak}
+            time.sleep(0.05)
+        seconds = time.perf_counter() - t0
+        err = proc.stderr.read() if proc.stderr else ""
+        out.seek(0)
+        text = out.read()
+    row: dict[str, Any] = {"seconds": seconds, "peak_bytes": peak, "exit": proc.returncode}
+    try:
+        row["report"] = _json.loads(text)
+    except ValueError:
+        row["error"] = (err or text).strip().splitlines()[-1:] or ["no output"]
+    return row
+
+
+def _plain_loop(net: Any) -> tuple[bool, float]:
+    """The issue's baseline: per-subsystem passivity LMIs in cvxpy and the lossless
+    coupling test; (decided, seconds)."""
+    import cvxpy as cp
+
+    t0 = time.perf_counter()
+    ok = True
+    for s in net.subsystems:
+        P = cp.Variable((s.n, s.n), symmetric=True)
+        cons = [P >> 1e-6 * np.eye(s.n), s.A.T @ P + P @ s.A << -1e-6 * np.eye(s.n),
+                P @ s.L == s.W.T]
+        prob = cp.Problem(cp.Minimize(0), cons)
+        prob.solve(solver="CLARABEL")
+        ok &= prob.status == "optimal"
+    for (i, j), M in net.couplings.items():
+        back = net.couplings.get((j, i))
+        ok &= back is not None and bool(np.allclose(M, -back.T))
+    return bool(ok), time.perf_counter() - t0
+
+
+def table_d(ns: list[int], *, data: dict[str, Any], save: Callable[[], None]) -> None:
+    """Table (d): the default check at scale (see the module text)."""
+    import tempfile
+
+    from retro_lmi import io as rio
+    from retro_lmi.generators import passive_network, random_tree_network
+
+    families: list[tuple[str, Callable[[int], Any], bool]] = [
+        ("passive tree", lambda n: passive_network(n, topology="tree", seed=1), True),
+        ("passive random (degree 3)",
+         lambda n: passive_network(n, topology="random", seed=1), True),
+        ("random tree", lambda n: random_tree_network(n, seed=1), False),
+    ]
+    _header("(d) Assumption 1 at scale: default check (fresh process, file read "
+            "included)", ["family", "N", "states", "verdict", "decided by", "seconds",
+                          "peak memory (MiB)", "plain loop (s)", "ratio to plain loop",
+                          "backend"])
+    rows = data.setdefault("d", [])
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, make, passive in families:
+            for n in ns:
+                net = make(n)
+                path = Path(tmp) / f"net{n}.json"
+                rio.write_system(path, net)
+                dask = n >= D_DASK_FROM
+                cmd = [sys.executable, "-m", "retro_lmi", "check", str(path), "--budget",
+                       str(D_BUDGET), "--json", "-q"] + (
+                    ["--backend", "dask", "--jobs", "2"] if dask else [])
+                row = {"family": name, "N": n, "states": net.dims["n"],
+                       "backend": "dask (2 workers)" if dask else "serial",
+                       **_run_measured(cmd, D_BUDGET * 1.5)}
+                rep = row.get("report") or {}
+                by = rep.get("decided_by")
+                if isinstance(by, list):
+                    kinds: dict[str, int] = {}
+                    for rec in by:
+                        kinds[rec["by"]] = kinds.get(rec["by"], 0) + 1
+                    by = ", ".join(f"{k} x{v}" for k, v in kinds.items())
+                row["decided_by_text"] = by
+                plain = None
+                if passive and n <= D_PLAIN_MAX:
+                    decided, plain = _plain_loop(net)
+                    row["plain_loop"] = {"seconds": plain, "decided": decided}
+                rows.append(row)
+                save()
+                _emit(_md([name, _fi(n), _fi(net.dims["n"]),
+                           rep.get("verdict", row.get("error", "—")), by or "—",
+                           _fs(row.get("seconds")), _fs(row["peak_bytes"] / 2 ** 20),
+                           _fs(plain), _ratio(row.get("seconds"), plain), row["backend"]]))
+                del net
+    _emit()
+
+
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     p.add_argument("--quick", action="store_true",
@@ -601,7 +751,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--naive-budget", type=float, default=None,
                    help=f"seconds per naive design (default {NAIVE_BUDGET:g}, "
                         f"{QUICK_NAIVE_BUDGET:g} with --quick)")
-    p.add_argument("--only", default="abc", help="tables to run, e.g. 'a' or 'bc'")
+    p.add_argument("--only", default="abcd", help="tables to run, e.g. 'a' or 'bd'")
+    p.add_argument("--ns-d", default=None,
+                   help="comma-separated N of table (d) (default 300,1000,2000,10000,"
+                        "100000; 300,1000 with --quick)")
     return p.parse_args(argv)
 
 
@@ -667,6 +820,10 @@ def main(argv: list[str] | None = None) -> int:
             table_b(ns_b, budget=naive_budget, data=data, save=save)
         if "c" in args.only:
             table_c(ns_c, serial_lmi_max=NS_C[-1], data=data, save=save)
+        if "d" in args.only:
+            ns_d = ([int(x) for x in args.ns_d.split(",")] if args.ns_d else
+                    NS_D_QUICK if quick else NS_D)
+            table_d(ns_d, data=data, save=save)
         if "a" in args.only and not quick:
             # last: the longest single measurements (exact check on long paths)
             table_a_radial_large(NS_A_RADIAL_EXACT, exact_budget=args.exact_budget,

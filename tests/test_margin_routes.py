@@ -117,10 +117,16 @@ def test_passive_network_with_algebraic_loops_dissipativity_proves_its_decay():
     assert check_assumption1(net, method="certificate", margin=0.19).verdict == "holds"
 
 
-def test_search_refuses_parallel_options(path6):
-    for opts in ({"jobs": 2}, {"backend": "dask"}, {"scheduler": "tcp://127.0.0.1:1"}):
-        with pytest.raises(InvalidOptionError, match="method='search'"):
-            check_assumption1(path6, method="search", **opts)
+def test_search_honours_parallel_options(path6):
+    """method='search' runs its parts on a process pool with jobs/backend (issue 21):
+    the same answer as the serial search."""
+    serial = check_assumption1(path6, method="search")
+    pooled = check_assumption1(path6, method="search", jobs=2, backend="processes")
+    assert (pooled.verdict, pooled.certified_margin, pooled.decided_by) == (
+        serial.verdict, serial.certified_margin, serial.decided_by)
+    with pytest.raises(InvalidOptionError, match="scheduler"):
+        check_assumption1(path6, method="search", backend="processes",
+                          scheduler="tcp://127.0.0.1:1")
 
 
 def test_max_subsets_only_for_auto(path6):
@@ -128,11 +134,14 @@ def test_max_subsets_only_for_auto(path6):
         check_assumption1(path6, method="exact", max_subsets=10)
 
 
-def test_cli_search_with_dask_is_refused_naming_the_options():
-    rc, out, err = invoke("check", "--example", "path6", "--method", "search",
-                          "--backend", "dask", "--jobs", "2")
-    line = assert_bad_input(rc, out, err)
-    assert "jobs" in line and "backend" in line
+def test_cli_search_takes_the_parallel_options():
+    """--method search with --jobs 2 --backend processes: the serial answer."""
+    rc, out, err = invoke("check", "--example", "path6", "--method", "search", "--json")
+    rc2, out2, err2 = invoke("check", "--example", "path6", "--method", "search",
+                             "--backend", "processes", "--jobs", "2", "--json")
+    assert rc == rc2 == 0, (err, err2)
+    a, b = json.loads(out), json.loads(out2)
+    assert (a["verdict"], a["certified_margin"]) == (b["verdict"], b["certified_margin"])
 
 
 def test_checkpoint_of_another_system_refused_under_auto(tmp_path, path6):

@@ -212,6 +212,14 @@ def _force_whole_network_certificates_to_fail(monkeypatch):
 
     monkeypatch.setattr(resilience, "lyapunov_certificate", no_cert)
     monkeypatch.setattr(resilience, "dissipativity_certificate", no_diss)
+    # and the compositional certificates (per part, in the route and in the search)
+    from retro_lmi.resilience import bounds, search
+
+    def no_comp(*a, **k):
+        return bounds.PartBound(False, np.nan, "aggregate certificate", "forced")
+
+    monkeypatch.setattr(bounds, "compositional_bound", no_comp)
+    monkeypatch.setattr(search, "compositional_bound", no_comp)
 
 
 def test_auto_goes_on_with_the_search_when_the_whole_network_certificates_fail(monkeypatch):
@@ -394,7 +402,7 @@ def test_corrupted_certificate_is_not_accepted(monkeypatch):
     """A solver answer that fails the numpy re-check never becomes a "holds"."""
     from retro_lmi import resilience
 
-    def bad(acl, sizes, eps):
+    def bad(acl, sizes, eps, **options):
         return [np.eye(n) * 1e-3 for n in sizes], "optimal"
 
     monkeypatch.setattr(resilience, "_lyapunov_clarabel", bad)

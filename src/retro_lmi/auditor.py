@@ -11,7 +11,8 @@ Reading order: the system and its canonical hash (``_canonical``, ``system_sha25
 its exact matrices (``_Net``: ``I - Z M``, ``A_cl``), the decisions (``_hurwitz``: strict
 stability; ``_abscissa_at_most``: ties allowed; ``_pd``/``_psd``: definiteness), the
 strongly connected subsets (``_sc_subsets``), one checker per evidence kind
-(``_enumeration``, ``_lyapunov``, ``_dissipativity``, ``_witness``, ``_check_local``),
+(``_enumeration``, ``_lyapunov``, ``_dissipativity``, ``_aggregate``, ``_compositional``,
+``_witness``, ``_check_local``),
 and :func:`audit`, which ties them to the statements of docs/pages/certificates.md.
 
 Examples
@@ -927,6 +928,21 @@ def _branch_and_bound(net: _Net, part: list[str], ev: Mapping[str, Any], margin:
             f"decay {float(a)!r}")
 
 
+def _supply_blocks(ev: Mapping[str, Any], i: str, n: int, p: int, q: int, clock: _Clock
+                   ) -> tuple[fmpq_mat, fmpq_mat, fmpq_mat, fmpq_mat]:
+    """Storage ``P_i > 0`` and supply ``Q_i >= 0``, ``S_i``, ``R_i`` of subsystem ``i``
+    (dissipativity and compositional evidence)."""
+    P = _block_of(ev, "P", i, n, n, True)
+    Q = _block_of(ev, "Q", i, p, p, True)
+    S = _block_of(ev, "S", i, p, q, False)
+    R = _block_of(ev, "R", i, q, q, True)
+    clock.check(f"checking the local inequality of {i!r}")
+    _definite(P, f"P[{i!r}]")
+    if not _psd(Q):
+        raise _Invalid(f"Q[{i!r}] is not positive semidefinite")
+    return P, Q, S, R
+
+
 def _dissipativity(net: _Net, part: list[str], ev: Mapping[str, Any], margin: fmpq,
                    clock: _Clock) -> str:
     a = _number(ev.get("decay"), "decay")
@@ -936,14 +952,7 @@ def _dissipativity(net: _Net, part: list[str], ev: Mapping[str, Any], margin: fm
     for i in part:
         s = net.sub[i]
         n, p, q = s["n"], s["p"], s["q"]
-        P = _block_of(ev, "P", i, n, n, True)
-        Q[i] = _block_of(ev, "Q", i, p, p, True)
-        S[i] = _block_of(ev, "S", i, p, q, False)
-        R[i] = _block_of(ev, "R", i, q, q, True)
-        clock.check(f"checking the local inequality of {i!r}")
-        _definite(P, f"P[{i!r}]")
-        if not _psd(Q[i]):
-            raise _Invalid(f"Q[{i!r}] is not positive semidefinite")
+        P, Q[i], S[i], R[i] = _supply_blocks(ev, i, n, p, q, clock)
         Ap = _shift(s["A"], a)
         top = _blocks({(0, 0): Ap.transpose() * P + P * Ap, (0, 1): P * s["L"],
                        (1, 0): s["L"].transpose() * P}, [n, p], [n, p])
@@ -960,6 +969,133 @@ def _dissipativity(net: _Net, part: list[str], ev: Mapping[str, Any], margin: fm
     _definite(Rb + M.transpose() * Qb * M + M.transpose() * Sb + Sb.transpose() * M,
               "the coupling inequality R + M^T Q M + M^T S + S^T M", -1)
     return f"local and coupling inequalities hold with a = {float(a)!r}"
+
+
+def _scalars(ev: Mapping[str, Any], key: str, part: list[str]) -> dict[str, fmpq]:
+    """``ev[key]``: a number per member of the part (exactly these ids)."""
+    d = ev.get(key)
+    if not isinstance(d, Mapping) or set(d) != set(part):
+        raise _Invalid(f"{key} must give a number for exactly the members of the part")
+    return {i: _number(d[i], f"{key}[{i!r}]") for i in part}
+
+
+def _is_zero(m: fmpq_mat) -> bool:
+    return all(x == 0 for x in m.entries())
+
+
+def _aggregate(net: _Net, part: list[str], ev: Mapping[str, Any], margin: fmpq,
+               clock: _Clock) -> str:
+    """The aggregate (vector Lyapunov) certificate: local bounds ``mu_i``, coupling bounds
+    ``gamma_ij`` and the row test ``mu_i d_i + sum_j gamma_ij d_j + a d_i < 0``."""
+    a = _decay_without_loops(net, part, ev, margin, "aggregate")
+    inpart = set(part)
+    mu, d = _scalars(ev, "mu", part), _scalars(ev, "d", part)
+    raw = ev.get("gamma")
+    if not isinstance(raw, list):
+        raise _Invalid("aggregate evidence without a list gamma of [to, from, g]")
+    gamma: dict[tuple[str, str], fmpq] = {}
+    for e in raw:
+        if not (isinstance(e, list) and len(e) == 3 and isinstance(e[0], str)
+                and isinstance(e[1], str)):
+            raise _Invalid(f"gamma entry {e!r} is not [to, from, g]")
+        to, frm = e[0], e[1]
+        if to not in inpart or frm not in inpart or to == frm:
+            raise _Invalid(f"gamma entry {e!r} does not name two distinct members")
+        if (to, frm) in gamma:
+            raise _Invalid(f"gamma {to!r} <- {frm!r} is listed twice")
+        g = _number(e[2], f"gamma {to!r} <- {frm!r}")
+        if g < 0:
+            raise _Invalid(f"gamma {to!r} <- {frm!r} is negative")
+        gamma[(to, frm)] = g
+    P = {}
+    for i in part:
+        s = net.sub[i]
+        P[i] = _block_of(ev, "P", i, s["n"], s["n"], True)
+        clock.check(f"checking the local bound of {i!r}")
+        _definite(P[i], f"P[{i!r}]")
+        if not d[i] > 0:
+            raise _Invalid(f"d[{i!r}] is not > 0")
+        Ah = s["A"]
+        for frm, M in net.into[i]:
+            if frm == i:
+                Ah = Ah + s["L"] * M * s["W"]
+        X = Ah.transpose() * P[i] + P[i] * Ah
+        if not _psd(P[i] * (2 * mu[i]) - X):
+            raise _Invalid(f"local bound of {i!r}: Ahat^T P + P Ahat <= 2 mu P is false")
+    for i in part:
+        for j, M in net.into[i]:
+            if j == i or j not in inpart:
+                continue
+            clock.check(f"checking the coupling bound {i!r} <- {j!r}")
+            K = net.sub[i]["L"] * M * net.sub[j]["W"]
+            if (i, j) not in gamma:
+                if _is_zero(K):
+                    continue  # gamma_ij = 0 is a valid bound of a zero K_ij
+                raise _Invalid(f"no gamma for the coupling {i!r} <- {j!r}")
+            g = gamma[(i, j)]
+            if not _psd(P[j] * (g * g) - K.transpose() * P[i] * K):
+                raise _Invalid(f"coupling bound {i!r} <- {j!r}: K^T P_i K <= gamma^2 P_j "
+                               "is false")
+    rows = {i: mu[i] * d[i] + a * d[i] for i in part}
+    for (i, j), g in gamma.items():
+        rows[i] += g * d[j]
+    if bad := [i for i in part if not rows[i] < 0]:
+        raise _Invalid(f"row test mu_i d_i + sum_j gamma_ij d_j + a d_i < 0 fails for "
+                       f"{_name(bad)}")
+    return (f"{len(part)} local bounds, {len(gamma)} coupling bounds and the row test of "
+            f"-G hold with a = {float(a)!r}")
+
+
+def _compositional(net: _Net, part: list[str], ev: Mapping[str, Any], margin: fmpq,
+                   clock: _Clock) -> str:
+    """The compositional dissipativity certificate: local inequalities with margins
+    ``tau_i`` and the weak diagonal dominance of ``H`` (assembled block-sparse)."""
+    a = _decay_without_loops(net, part, ev, margin, "compositional")
+    tau = _scalars(ev, "tau", part)
+    Q, S, R = {}, {}, {}
+    for i in part:
+        s = net.sub[i]
+        n, p, q = s["n"], s["p"], s["q"]
+        P, Q[i], S[i], R[i] = _supply_blocks(ev, i, n, p, q, clock)
+        if not tau[i] > 0:
+            raise _Invalid(f"tau[{i!r}] is not > 0")
+        Ap = _shift(s["A"], a)
+        top = _blocks({(0, 0): Ap.transpose() * P + P * Ap + _eye(n) * tau[i],
+                       (0, 1): P * s["L"], (1, 0): s["L"].transpose() * P}, [n, p], [n, p])
+        F = _blocks({(0, 1): _eye(p), (1, 0): s["W"]}, [p, q], [n, p])
+        Pi = _blocks({(0, 0): Q[i], (0, 1): S[i], (1, 0): S[i].transpose(), (1, 1): R[i]},
+                     [p, q], [p, q])
+        if not _psd(F.transpose() * Pi * F - top):
+            raise _Invalid(f"the local inequality of {i!r} with margin tau is false")
+    # H = M^T Q M + M^T S + S^T M + R by blocks (j, l) of w-channels, M = M_CC
+    inpart = set(part)
+    H: dict[str, dict[str, fmpq_mat]] = {i: {} for i in part}  # block row j: {l: H_jl}
+
+    def add(j: str, l_: str, X: fmpq_mat) -> None:
+        H[j][l_] = H[j][l_] + X if l_ in H[j] else X
+
+    for k in part:
+        clock.check("assembling H")
+        into = [(j, M) for j, M in net.into[k] if j in inpart]
+        for j, Mj in into:
+            MQ = Mj.transpose() * Q[k]
+            for l_, Ml in into:
+                add(j, l_, MQ * Ml)
+            add(j, k, Mj.transpose() * S[k])
+            add(k, j, S[k].transpose() * Mj)
+        add(k, k, R[k])
+    zero = fmpq(0)
+    for j in part:
+        clock.check("checking the diagonal dominance of H")
+        for t in range(net.sub[j]["q"]):
+            hrr = H[j][j][t, t]
+            off = sum((abs(X[t, c]) for l_, X in H[j].items() for c in range(X.ncols())
+                       if (l_, c) != (j, t)), zero)
+            if not (hrr <= 0 and -hrr >= off):
+                raise _Invalid(f"H is not weakly diagonally dominant with h_rr <= 0 in row "
+                               f"{t} of {j!r}")
+    return (f"local inequalities (margins tau_i > 0) and the weak diagonal dominance of H "
+            f"hold with a = {float(a)!r}")
 
 
 def _local(net: _Net, cert: Mapping[str, Any]) -> dict[str, fmpq_mat]:
@@ -1126,7 +1262,8 @@ def audit(system: Any, certificate: Any, *, budget: float | None = 60.0) -> Audi
         parts.append(entry)
         try:
             clock.check(f"starting part {k + 1} of {len(raw)}")
-            if kind in ("lyapunov", "dissipativity", "pattern", "branch_and_bound") and \
+            if kind in ("lyapunov", "dissipativity", "pattern", "branch_and_bound",
+                        "aggregate", "compositional") and \
                     cm is not None and \
                     cm > _number(ev.get("decay"), "decay"):
                 raise _Invalid(f"certified_margin {float(cm)!r} > decay {ev.get('decay')!r}")
@@ -1140,6 +1277,10 @@ def audit(system: Any, certificate: Any, *, budget: float | None = 60.0) -> Audi
                 entry["detail"] = _pattern(net, part, ev, margin, clock)
             elif kind == "branch_and_bound":
                 entry["detail"] = _branch_and_bound(net, part, ev, margin, clock)
+            elif kind == "aggregate":
+                entry["detail"] = _aggregate(net, part, ev, margin, clock)
+            elif kind == "compositional":
+                entry["detail"] = _compositional(net, part, ev, margin, clock)
             else:
                 raise _Undecided(f"evidence kind {kind!r} is unknown to this audit")
         except _Invalid as exc:

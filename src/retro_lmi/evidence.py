@@ -11,7 +11,10 @@ What a certificate holds, per verdict
     with their abscissa enclosures (exact and brute routes, the search's exact parts),
     or the Lyapunov blocks ``P_i`` with the decay they prove (block-diagonal Lyapunov
     certificate), or the storage and supply-rate multipliers ``P_i, Q_i, S_i, R_i``
-    (dissipativity certificate), or the blocks of the search's holding pattern
+    (dissipativity certificate), or the compositional route's blocks: ``P_i``, the
+    bounds ``mu_i``, ``gamma_ij`` and the vector ``d`` (aggregate certificate) or the
+    storage and supply rates ``P_i, Q_i, S_i, R_i`` with the local margins ``tau_i``
+    (compositional dissipativity certificate), or the blocks of the search's holding pattern
     certificate (far blocks, interface matrices ``D_m`` and one family of blocks per
     pattern of each hard cluster), or the tree of the search's branch and bound (every
     visited node with its split or its leaf: an enumeration or a certificate with its
@@ -376,6 +379,11 @@ def _part_evidence(network: Network, part: Subset, evidence: list[dict[str, Any]
                    budget_left: list[int]) -> dict[str, Any]:
     ids = network.ids
     for ev in evidence:
+        if ev["kind"] in ("aggregate", "compositional"):
+            got = _compositional_evidence(network, part, ev)
+            if got is not None:
+                return got
+            continue
         members = ev.get("subsystems")
         if members is not None and not set(part) <= set(members):
             continue
@@ -400,6 +408,40 @@ def _part_evidence(network: Network, part: Subset, evidence: list[dict[str, Any]
         return _search_part(network, part, report.decided_by, margin, deadline, budget_left)
     worst = report.worst_abscissa if not report.worst_is_bound else math.nan
     return _enumeration_part(network, part, margin, worst, deadline, budget_left)
+
+
+def _compositional_evidence(network: Network, part: Subset, ev: Mapping[str, Any]
+                            ) -> dict[str, Any] | None:
+    """The ``aggregate`` or ``compositional`` evidence of a part (docs/pages/certificates.md)
+    from the route's record (members by id, blocks as rows); None when it does not cover
+    the part.
+
+    An aggregate certificate of a larger set of members holds for the part too (its
+    restriction: the dropped terms ``gamma_ij d_j`` of the row test are ``>= 0``); a
+    compositional one is written only for exactly its own members (restricting ``H``
+    can lose its diagonal dominance)."""
+    ids = network.ids
+    names = [ids[k] for k in part]
+    members = {str(i) for i in ev["subsystems"]}
+    if not set(names) <= members or (ev["kind"] == "compositional"
+                                     and set(names) != members):
+        return None
+    out: dict[str, Any] = {"kind": ev["kind"], "decay": float(ev["decay"])}
+    if ev["kind"] == "aggregate":
+        inside = set(names)
+        out["P"] = {i: _sym(ev["P"][i]) for i in names}
+        # a member without states has mu = -inf; the comparison matrix uses -1 for it
+        out["mu"] = {i: float(ev["mu"][i]) if math.isfinite(float(ev["mu"][i])) else -1.0
+                     for i in names}
+        out["gamma"] = [[str(to), str(frm), float(g)] for to, frm, g in ev["gamma"]
+                        if to in inside and frm in inside]
+        out["d"] = {i: float(ev["d"][i]) for i in names}
+        return out
+    for key in ("P", "Q", "S", "R"):
+        out[key] = {i: (_rows(np.asarray(ev[key][i], dtype=float)) if key == "S"
+                        else _sym(ev[key][i])) for i in names}
+    out["tau"] = {i: float(ev["tau"][i]) for i in names}
+    return out
 
 
 def _search_part(network: Network, part: Subset, records: list[dict[str, Any]],

@@ -22,6 +22,7 @@ __all__ = [
     "fragile_triangle",
     "hard_cluster",
     "ill_posed_triangle",
+    "passive_network",
     "plant_clusters",
     "plant_unstable_pair",
     "radial_feeder",
@@ -594,3 +595,84 @@ def plant_unstable_pair(network: Network, pair: tuple[str, str] | None = None, *
     cpl[(i.id, j.id)] = _channel(np.zeros((i.p, j.q)), i.p, j.q, gain)
     cpl[(j.id, i.id)] = _channel(np.zeros((j.p, i.q)), j.p, i.q, float(np.sign(gi * gj)) * gain)
     return Network(network.subsystems, cpl, name=network.name), (pair[0], pair[1])
+
+
+def passive_network(N: int, *, order: int = 2, topology: str = "tree", degree: float = 3.0,
+                    strictness: float = 0.2, unstable: Iterable[int] = (),
+                    seed: int | None = None, name: str | None = None) -> Network:
+    """Strictly passive units coupled through a skew-symmetric (lossless) interconnection.
+
+    Unit ``i`` is ``A_i = -(strictness + u_i) I + K_i`` (``u_i`` uniform in [0, 1],
+    ``K_i`` skew), ``W_i = L_i^T`` (one port, ``|L_i| = 1``); an edge ``{i, j}`` has
+    ``M_ij = g_ij``, ``M_ji = -g_ij`` with ``g_ij`` uniform in [-1, 1]. Then
+    ``L M W + (L M W)^T = L (M + M^T) L^T = 0``, so the symmetric part of every
+    ``A_cl(I)`` is that of ``blkdiag(A_i)``, ``<= -strictness I``: Assumption 1 holds
+    with ``P = I`` as a block-diagonal Lyapunov certificate, and each unit is strictly
+    passive with storage ``|x_i|^2 / 2`` (``P_i = I``, ``P_i L_i = W_i^T``). The
+    coupling gains are not small: the certificate is the lossless structure, not a
+    small-gain argument.
+
+    Parameters
+    ----------
+    N : int
+        Number of units (ids ``s1 .. sN``).
+    order : int
+        States per unit.
+    topology : {"tree", "path", "grid", "random"}
+        A uniform random labelled tree, a path, a square lattice (meshed), or a random
+        graph with mean degree ``degree``.
+    degree : float
+        Mean degree of ``"random"``.
+    strictness : float
+        The passivity margin (``> 0``).
+    unstable : iterable of int
+        Positions whose ``A_i`` is replaced by ``+0.5 I + K_i`` (unstable on its own),
+        so Assumption 1 fails at these singletons.
+    seed : int, optional
+    name : str, optional
+
+    Returns
+    -------
+    Network
+
+    Examples
+    --------
+    >>> net = passive_network(5, topology="path", seed=0)
+    >>> net.N, net.graph.number_of_edges()
+    (5, 8)
+    """
+    if N < 1 or order < 1:
+        raise ValueError(f"N == {N}, order == {order}: both must be >= 1")
+    if not strictness > 0:
+        raise ValueError(f"strictness == {strictness!r}, must be > 0")
+    g = np.random.default_rng(seed)
+    if topology == "tree":
+        edges = _prufer_tree(N, g)
+    elif topology == "path":
+        edges = [(k, k + 1) for k in range(N - 1)]
+    elif topology == "grid":
+        side = int(np.ceil(np.sqrt(N)))
+        edges = [(k, k + 1) for k in range(N - 1) if (k + 1) % side]
+        edges += [(k, k + side) for k in range(N - side)]
+    elif topology == "random":
+        gr = nx.fast_gnp_random_graph(N, min(1.0, degree / max(N - 1, 1)),
+                                      seed=int(g.integers(2**31)))
+        edges = [(int(i), int(j)) for i, j in gr.edges()]
+    else:
+        raise ValueError(f"topology == {topology!r}; use tree, path, grid or random")
+    bad = set(int(k) for k in unstable)
+    subs = []
+    for k in range(N):
+        r = g.standard_normal((order, order))
+        shift = 0.5 if k in bad else -(strictness + g.uniform(0.0, 1.0))
+        a = shift * np.eye(order) + (r - r.T)
+        ell = g.standard_normal((order, 1))
+        ell /= np.linalg.norm(ell)
+        subs.append(Subsystem(f"s{k + 1}", a, ell, ell.T, g.standard_normal((1, order)),
+                              B=g.standard_normal((order, 1))))
+    cpl = {}
+    for i, j in edges:
+        u = g.uniform(-1.0, 1.0)
+        cpl[(f"s{i + 1}", f"s{j + 1}")] = [[u]]
+        cpl[(f"s{j + 1}", f"s{i + 1}")] = [[-u]]
+    return Network(tuple(subs), cpl, name=name or f"passive {topology} N={N}")

@@ -23,6 +23,7 @@ from .common import (
     _fail,
     _fmt_num,
     _fmt_subset,
+    _hard_budget,
     _load_system,
     _positive,
     _print_json,
@@ -53,6 +54,10 @@ def check(
                                                   "tcp://HOST:PORT.")] = None,
     checkpoint: Annotated[Path | None, typer.Option(help="Progress file: resume an "
                                                     "interrupted run from it.")] = None,
+    max_memory: Annotated[str | None, typer.Option(
+        "--max-memory", help="Memory a route may take, e.g. 4GiB or 500MB: an SDP or "
+                             "dense matrix predicted to need more is skipped (with a "
+                             "note). Default: half of this machine's memory.")] = None,
     first_failure: Annotated[bool, typer.Option("--first-failure", help="Stop at the "
                                                 "first counterexample.")] = False,
     no_exact_step: Annotated[bool, typer.Option(
@@ -77,12 +82,21 @@ def check(
     if not (math.isfinite(margin) and margin >= 0):
         _fail(f"--margin {margin}: must be a finite number >= 0")
     _positive(budget, "--budget")
+    _hard_budget(budget)  # the watchdog's last resort (retro_lmi.cli.main)
     if max_subsets is not None and max_subsets < 1:
         _fail(f"--max-subsets {max_subsets}: must be >= 1")
     if max_subsets is not None and method != "auto":
         _fail(f"--max-subsets applies to --method auto only (it caps the enumeration auto "
               f"may choose), not to --method {method}; use --budget to bound the time")
     _check_parallel(jobs, backend, scheduler)
+    memory_limit = None
+    if max_memory is not None:
+        from ..memory import parse_memory
+
+        try:
+            memory_limit = parse_memory(max_memory)
+        except ValueError as exc:
+            _fail(f"--max-memory: {exc}")
     if checkpoint is not None and method == "certificate":
         _fail("--checkpoint does not apply with --method certificate (a certificate is "
               "one solve, nothing to resume); drop --checkpoint or use --method exact")
@@ -102,6 +116,7 @@ def check(
                                    scheduler=scheduler, checkpoint=checkpoint,
                                    first_failure=first_failure, budget=budget,
                                    max_subsets=max_subsets, exact_step=not no_exact_step,
+                                   max_memory=memory_limit,
                                    on_total=None if prog is None else prog.set_total)
     verdict = report.verdict
     cert_error = ""

@@ -10,6 +10,10 @@ Each function certifies a family of sub-networks of a set ``S`` (positions) with
   empty it is the block-diagonal Lyapunov certificate of every subset of ``S``.
 * :func:`pattern_bound`: the pattern certificate of
   :mod:`retro_lmi.resilience.patterns` (every subset of ``S``).
+* :func:`compositional_bound` (``Z = 0`` on ``S``): the aggregate (vector Lyapunov)
+  certificate, else the compositional dissipativity certificate of
+  :mod:`retro_lmi.resilience.compositional` (every subset of ``S``; local work per
+  subsystem and one sparse test, no SDP over ``S``).
 * :func:`dissipativity_bound` (algebraic loops allowed): the dissipativity certificate
   of ``Sigma_S`` with every ``A_i`` shifted by ``a I`` (every subset of ``S``; the shift
   moves every ``A_cl(I)`` by ``a I`` and leaves ``I - Z_I M_II`` alone).
@@ -28,12 +32,13 @@ from typing import Any, TypeVar
 
 import numpy as np
 import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 from ..numerics import EIG_BACKWARD_FACTOR, EPS
 from ..system import Network
 
-__all__ = ["PartBound", "bisect_decay", "block_certificate", "dissipativity_bound",
-           "pattern_bound", "refine_margin"]
+__all__ = ["PartBound", "bisect_decay", "block_certificate", "compositional_bound",
+           "dissipativity_bound", "pattern_bound", "refine_margin"]
 
 T = TypeVar("T")
 
@@ -57,11 +62,11 @@ class ClosedLoop:
     offsets, and the scale of the rounding made in forming it."""
 
     def __init__(self, network: Network) -> None:
-        st = network.stacked
-        self.acl = sp.csr_matrix(st["A"] + st["L"] @ st["M"] @ st["W"])
+        st = network.sparse
+        self.acl = sp.csr_matrix(st["A"] + st["L"] @ (st["M"] @ st["W"]))
         self.off = network.offsets["n"]
-        self.scale = float(np.linalg.norm(st["A"])) + float(np.linalg.norm(st["L"])) * float(
-            np.linalg.norm(st["M"])) * float(np.linalg.norm(st["W"]))
+        self.scale = spla.norm(st["A"]) + spla.norm(st["L"]) * spla.norm(st["M"]) * \
+            spla.norm(st["W"])
 
     def states(self, members: Sequence[int]) -> np.ndarray:
         return np.concatenate([np.arange(self.off[k], self.off[k + 1]) for k in members])
@@ -144,6 +149,63 @@ def dissipativity_bound(network: Network, members: Sequence[int], *, decay: floa
     ev = {"kind": "dissipativity", "decay": float(decay), "members": tuple(members),
           **{key: list(getattr(cert, key)) for key in ("P", "Q", "S", "R")}}
     return PartBound(True, -decay, by, "", list(cert.notes), ev)
+
+
+def _rows(x: Any) -> list[list[float]]:
+    return [[float(v) for v in row] for row in np.asarray(x, dtype=float)]
+
+
+def compositional_bound(network: Network, members: Sequence[int], *, decay: float = 0.0,
+                        budget: float | None = None, pool: Any = None) -> PartBound:
+    """The compositional certificates of every subset of ``members`` (``Z = 0`` there):
+    the aggregate (M-matrix) certificate, else the compositional dissipativity one
+    (its local SDPs on ``pool``, a :class:`retro_lmi.parallel.TaskPool`, when given).
+
+    Returns
+    -------
+    PartBound
+        ``by`` names the certificate that decided (or the last one tried); ``bound`` is
+        minus the decay proved; ``evidence`` the record of docs/pages/certificates.md
+        (kind ``aggregate`` or ``compositional``, subsystems and blocks by id).
+
+    Examples
+    --------
+    >>> from retro_lmi.generators import passive_network, random_tree_network
+    >>> r = compositional_bound(random_tree_network(20, seed=0), range(20))
+    >>> r.holds, r.by, r.bound < 0
+    (True, 'aggregate certificate', True)
+    >>> compositional_bound(passive_network(20, seed=0), range(20)).by
+    'compositional dissipativity certificate'
+    """
+    from .compositional import aggregate_certificate, compositional_certificate
+
+    t0 = time.perf_counter()
+    c = [int(k) for k in members]
+    ids = network.ids
+    names = [ids[k] for k in c]
+    ag = aggregate_certificate(network, c, decay=decay)
+    notes = list(ag.notes)
+    if ag.holds:
+        # state a decay just below the one proved, so that the row test holds strictly
+        a = decay + (ag.beta - decay) * (1.0 - 1e-3)
+        pos = {k: t for t, k in enumerate(c)}
+        ev = {"kind": "aggregate", "subsystems": names, "decay": a,
+              "P": {ids[k]: _rows(ag.P[pos[k]]) for k in c},
+              "mu": {ids[k]: float(ag.mu[pos[k]]) for k in c},
+              "gamma": [[ids[c[i]], ids[c[j]], float(g)] for i, j, g in ag.gamma],
+              "d": {ids[k]: float(ag.d[pos[k]]) for k in c}}
+        return PartBound(True, -a, "aggregate certificate", "", notes, ev)
+    left = None if budget is None else max(budget - (time.perf_counter() - t0), 1e-3)
+    cc = compositional_certificate(network, c, decay=decay, budget=left, pool=pool)
+    notes.extend(cc.notes)
+    by = "compositional dissipativity certificate"
+    if not cc.holds:
+        return PartBound(False, math.nan, by, f"{ag.reason}; {cc.reason}", notes)
+    ev = {"kind": "compositional", "subsystems": names, "decay": float(cc.decay),
+          **{key: {ids[k]: _rows(getattr(cc, key)[t]) for t, k in enumerate(c)}
+             for key in ("P", "Q", "S", "R")},
+          "tau": {ids[k]: float(cc.tau[t]) for t, k in enumerate(c)}}
+    return PartBound(True, -float(cc.decay), by, "", notes, ev)
 
 
 def refine_margin(solve: Callable[[float], PartBound], start: PartBound, lo: float,

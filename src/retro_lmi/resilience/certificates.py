@@ -37,11 +37,78 @@ __all__ = [
     "DissipativityCertificate",
     "LyapunovCertificate",
     "dissipativity_certificate",
+    "dissipativity_sdp_bytes",
     "lyapunov_certificate",
+    "lyapunov_sdp_bytes",
 ]
 
 logger = logging.getLogger(__name__)
 logger.addHandler(logging.NullHandler())
+
+
+def _block_edges(network: Network) -> set[tuple[int, int]]:
+    """Pairs of subsystems coupled either way (``M_ij != 0``, ``i != j``)."""
+    return {(min(i, j), max(i, j)) for j, i in network.graph.edges if i != j}
+
+
+def lyapunov_sdp_bytes(network: Network, *, limit: float = math.inf) -> float:
+    """Estimated peak memory (bytes) of the block-diagonal Lyapunov SDP of
+    :func:`lyapunov_certificate` (:func:`retro_lmi.memory.chordal_sdp_bytes` of the
+    pattern of ``A_cl^T P + P A_cl``: the coupling graph, one node per subsystem);
+    ``inf`` once past ``limit``.
+
+    Examples
+    --------
+    >>> from retro_lmi.generators import passive_network
+    >>> small = lyapunov_sdp_bytes(passive_network(10, topology="path", seed=0))
+    >>> 0 < small < lyapunov_sdp_bytes(passive_network(10, topology="random", seed=0))
+    True
+    """
+    from ..memory import chordal_sdp_bytes
+
+    return chordal_sdp_bytes([s.n for s in network.subsystems], _block_edges(network),
+                             limit=limit)
+
+
+def dissipativity_sdp_bytes(network: Network, *, limit: float = math.inf) -> float:
+    """Estimated peak memory (bytes) of :func:`dissipativity_certificate`: its dense
+    stacked matrices (:attr:`Network.stacked`) and cvxpy's copies, the local cones, and
+    the coupling cone ``[M; I]^T Pi [M; I]`` (``q x q``; channels ``j, k`` are coupled
+    through ``M^T Q M`` when both feed one subsystem, and through ``M^T S`` when one
+    feeds the other); ``inf`` once past ``limit``.
+
+    Examples
+    --------
+    >>> from retro_lmi.generators import radial_feeder
+    >>> 0 < dissipativity_sdp_bytes(radial_feeder(3)) < 1e8
+    True
+    """
+    from ..memory import DENSE_BYTES_FACTOR, SDP_BYTES_FACTOR, chordal_sdp_bytes
+
+    d = network.dims
+    dense = 8.0 * DENSE_BYTES_FACTOR * float(
+        d["n"] * (d["n"] + d["p"]) + d["q"] * (d["n"] + 2 * d["p"] + d["q"]))
+    local = SDP_BYTES_FACTOR * 8.0 * sum(((s.n + s.p) * (s.n + s.p + 1) / 2) ** 2
+                                         for s in network.subsystems)
+    if dense + local > limit:
+        return math.inf
+    g = network.graph
+    edges = set(_block_edges(network))
+    for i in g.nodes:
+        feed = sorted(g.predecessors(i))
+        edges.update((a, b) for t, a in enumerate(feed) for b in feed[t + 1:])
+    coup = chordal_sdp_bytes([s.q for s in network.subsystems], edges,
+                             limit=limit - dense - local)
+    return dense + local + coup
+
+
+def _too_big(what: str, need: float, max_memory: float) -> str:
+    from ..memory import format_bytes
+
+    return (f"{what} skipped: it would take about "
+            f"{'more than ' if not math.isfinite(need) else ''}"
+            f"{format_bytes(need if math.isfinite(need) else max_memory)} of memory, more "
+            f"than max_memory = {format_bytes(max_memory)} (raise --max-memory to try it)")
 
 
 @dataclass
@@ -93,6 +160,8 @@ def lyapunov_certificate(
     solver: str | None = None,
     eps: float = 1.0,
     decay: float = 0.0,
+    time_limit: float | None = None,
+    max_memory: float | None = None,
 ) -> LyapunovCertificate:
     """Search for ``P = blkdiag(P_i)`` with ``P >= I`` and
     ``(A_cl + decay I)^T P + P (A_cl + decay I) <= -eps I``.
@@ -114,12 +183,18 @@ def lyapunov_certificate(
         Margin of the Lyapunov inequality (``> 0``).
     decay : float
         Decay rate the certificate must prove (``>= 0``; the user's ``margin``).
+    time_limit : float, optional
+        Seconds for the solve (CLARABEL's ``time_limit``); when it runs out the
+        certificate does not hold, with status ``"time_limit"``.
+    max_memory : float, optional
+        Bytes: when :func:`lyapunov_sdp_bytes` predicts more, nothing is built and the
+        certificate does not hold, with status ``"skipped_memory"``.
 
     Returns
     -------
     LyapunovCertificate
         ``holds`` is False (with a ``reason``) when not applicable, infeasible,
-        failed or not verified; never a false ``holds``.
+        failed, skipped or not verified; never a false ``holds``.
 
     Examples
     --------
@@ -145,18 +220,40 @@ def lyapunov_certificate(
                                    "not_applicable", "", time.perf_counter() - t0,
                                    "algebraic loops (Z != 0): A_cl(I) is not a principal "
                                    "submatrix of A_cl; use the exact check")
-    st = network.stacked
-    acl = st["A"] + st["L"] @ st["M"] @ st["W"]
+    import scipy.sparse.linalg as spla
+
+    from ..exceptions import SolverTimeLimit
+
+    if max_memory is not None:
+        need = lyapunov_sdp_bytes(network, limit=max_memory)
+        if need > max_memory:
+            return LyapunovCertificate(False, True, [], math.nan, math.nan, math.nan,
+                                       math.nan, "skipped_memory", "",
+                                       time.perf_counter() - t0,
+                                       _too_big("the block-diagonal Lyapunov SDP", need,
+                                                max_memory))
+    deadline = math.inf if time_limit is None else t0 + time_limit
+
+    def left() -> float | None:
+        return None if time_limit is None else max(deadline - time.perf_counter(), 1e-3)
+
+    def timed_out(exc: BaseException) -> LyapunovCertificate:
+        return LyapunovCertificate(False, True, [], math.nan, math.nan, math.nan,
+                                   math.nan, "time_limit", "", time.perf_counter() - t0,
+                                   f"the block-diagonal Lyapunov SDP ran out of time: {exc}",
+                                   notes)
+
+    st = network.sparse
+    Acl = (st["A"] + st["L"] @ (st["M"] @ st["W"])).tocsr()
     if decay:
-        acl = acl + decay * np.eye(acl.shape[0])
-    Acl = sp.csr_matrix(acl)
+        Acl = (Acl + decay * sp.identity(Acl.shape[0], format="csr")).tocsr()
     sizes = [s.n for s in network.subsystems]
     Pv: list[NDArray[np.float64]] | None = None
     status, used = "", ""
     notes: list[str] = []
     if solver is None or solver.upper() == "CLARABEL":
         try:
-            Pv, status = package._lyapunov_clarabel(Acl, sizes, eps)
+            Pv, status = package._lyapunov_clarabel(Acl, sizes, eps, time_limit=left())
             used = "CLARABEL (direct)"
             if status == "optimal_inaccurate":
                 from ..exceptions import InaccurateSolutionWarning
@@ -166,6 +263,8 @@ def lyapunov_certificate(
                               stacklevel=2)
         except (KeyboardInterrupt, SystemExit):
             raise
+        except SolverTimeLimit as exc:
+            return timed_out(exc)
         except InfeasibleError as exc:
             # CLARABEL's certificate of infeasibility: no block-diagonal P exists (a
             # re-solve through cvxpy would only repeat it)
@@ -188,13 +287,15 @@ def lyapunov_certificate(
         rows = [blocks[k] @ Acl[off_n[k]:off_n[k + 1], :] for k in range(network.N)]
         PA = cp.vstack(rows) if network.N > 1 else rows[0]
         lyap = PA + PA.T
-        ntot = acl.shape[0]
+        ntot = Acl.shape[0]
         cons = [b >> np.eye(b.shape[0]) for b in blocks]
         cons.append(lyap << -eps * np.eye(ntot))
         prob = cp.Problem(cp.Minimize(sum(cp.trace(b) for b in blocks)), cons)
         try:
             info = solve(prob, context="Lyapunov certificate of Assumption 1",
-                         solver=solver)
+                         solver=solver, time_limit=left())
+        except SolverTimeLimit as exc:
+            return timed_out(exc)
         except SolverError as exc:
             return LyapunovCertificate(False, True, [], math.nan, math.nan, math.nan,
                                        math.nan, "infeasible_or_failed", "",
@@ -213,9 +314,9 @@ def lyapunov_certificate(
     pmin = min(min_eig_sym(b) for b in Pv)
     pmax = max(float(np.linalg.eigvalsh(b)[-1]) for b in Pv)
     # the exact A_cl differs from the computed one by the rounding made in forming it
-    form = EIG_BACKWARD_FACTOR * acl.shape[0] * EPS * (
-        float(np.linalg.norm(st["A"])) + float(np.linalg.norm(st["L"]))
-        * float(np.linalg.norm(st["M"])) * float(np.linalg.norm(st["W"])) + decay)
+    form = EIG_BACKWARD_FACTOR * Acl.shape[0] * EPS * (
+        float(spla.norm(st["A"])) + float(spla.norm(st["L"]))
+        * float(spla.norm(st["M"])) * float(spla.norm(st["W"])) + decay)
     ok = bool(pmin > 0.5 and lmax + 2 * pmax * form < -0.5 * eps)
     reason = "" if ok else (
         f"solver answer failed the numpy re-check (min eig P = {pmin:.3g}, "
@@ -283,7 +384,9 @@ class DissipativityCertificate:
 
 
 def dissipativity_certificate(network: Network, *, solver: str | None = None,
-                              eps: float = 1e-3, decay: float = 0.0
+                              eps: float = 1e-3, decay: float = 0.0,
+                              time_limit: float | None = None,
+                              max_memory: float | None = None
                               ) -> DissipativityCertificate:
     """Local storage functions and supply rates with one coupling inequality.
 
@@ -324,6 +427,12 @@ def dissipativity_certificate(network: Network, *, solver: str | None = None,
         Margin of the strict inequalities (``P_i >= I`` fixes the scale).
     decay : float
         Decay rate the certificate must prove (``>= 0``).
+    time_limit : float, optional
+        Seconds for the solve; when it runs out the certificate does not hold, with
+        status ``"time_limit"``.
+    max_memory : float, optional
+        Bytes: when :func:`dissipativity_sdp_bytes` predicts more, nothing is built and
+        the certificate does not hold, with status ``"skipped_memory"``.
 
     Returns
     -------
@@ -337,13 +446,21 @@ def dissipativity_certificate(network: Network, *, solver: str | None = None,
     """
     import cvxpy as cp
 
-    from ..exceptions import SolverError
+    from ..exceptions import SolverError, SolverTimeLimit
 
     t0 = time.perf_counter()
     if not eps > 0:
         raise InvalidOptionError(f"eps == {eps!r}, must be > 0")
     if not (math.isfinite(decay) and decay >= 0):
         raise InvalidOptionError(f"decay == {decay!r}, must be a finite number >= 0")
+    if max_memory is not None:
+        need = dissipativity_sdp_bytes(network, limit=max_memory)
+        if need > max_memory:
+            return DissipativityCertificate(False, [], [], [], [], math.nan, math.nan,
+                                            math.nan, "skipped_memory", "",
+                                            time.perf_counter() - t0,
+                                            _too_big("the dissipativity SDP", need,
+                                                     max_memory))
     if decay:
         network = shifted_network(network, decay)
     subs = network.subsystems
@@ -392,7 +509,12 @@ def dissipativity_certificate(network: Network, *, solver: str | None = None,
             warnings.filterwarnings("ignore", message=".*too many subexpressions.*")
             prob = cp.Problem(cp.Minimize(0), cons)
             info = solve(prob, context="dissipativity certificate of Assumption 1",
-                         solver=solver)
+                         solver=solver, time_limit=None if time_limit is None else
+                         max(time_limit - (time.perf_counter() - t0), 1e-3))
+    except SolverTimeLimit as exc:
+        return DissipativityCertificate(False, [], [], [], [], math.nan, math.nan, math.nan,
+                                        "time_limit", "", time.perf_counter() - t0,
+                                        f"the dissipativity SDP ran out of time: {exc}")
     except SolverError as exc:
         return DissipativityCertificate(False, [], [], [], [], math.nan, math.nan, math.nan,
                                         "infeasible_or_failed", "",

@@ -20,6 +20,7 @@ import numpy as np
 from .. import subsets as _subsets
 from ..exceptions import InvalidOptionError
 from ..numerics import (
+    CERTIFICATE_SDP_FIRST_STATES,
     CERTIFIED_MARGIN_PASS_FACTOR,
     CERTIFIED_MARGIN_PASS_MAX_S,
     CERTIFIED_MARGIN_RTOL,
@@ -360,7 +361,7 @@ def _count_capped(network: Network, cap: int, deadline: float) -> tuple[int, flo
     for c in _subsets.strongly_connected_subsets(network.graph):
         count += 1
         work += float(sizes[list(c)].sum()) ** 3
-        if count > cap or (count % 4096 == 0 and time.perf_counter() > deadline):
+        if count > cap or (count % 64 == 0 and time.perf_counter() > deadline):
             return count, work, False
     return count, work, True
 
@@ -375,6 +376,91 @@ SECONDS_PER_UNIT_FLOOR = 2e-9
 #: ``auto`` runs the exact check before any certificate when it is predicted to take
 #: less than this many seconds (it gives the worst sub-network, not only a bound).
 AUTO_EXACT_FIRST_S = 5.0
+#: Seconds ``auto`` spends counting the strongly connected subsets for that prediction
+#: (the exact check enumerates them too, and evaluates each: a count that does not
+#: finish in this time predicts more than a few seconds of exact check, and the
+#: compositional certificates, linear in N, come first).
+AUTO_COUNT_S = 1.0
+
+
+def _compositional_route(network: Network, margin: float, deadline: float,
+                         notes: list[str], t0: float, parallel: dict[str, Any] | None = None
+                         ) -> Assumption1Report | None:
+    """The compositional certificates per strongly connected component (part) of the
+    coupling graph: every single subsystem by its enclosure, every larger part by
+    :func:`~retro_lmi.resilience.bounds.compositional_bound` (the aggregate
+    certificate, else the compositional dissipativity one). A report when every part is
+    decided (every strongly connected sub-network lies in one part, so this decides
+    Assumption 1); None (with notes) when a part is left open or a subsystem alone is
+    not proved stable (the other routes then say which). ``parallel`` (``jobs``,
+    ``backend``, ``scheduler``): the local SDPs of a part of more than two chunks run
+    on that pool (:func:`retro_lmi.parallel.open_pool`)."""
+    from contextlib import nullcontext
+
+    from ..kernels import closed_loop_batches
+    from ..numerics import COMPOSITIONAL_CHUNK, STABLE
+    from ..parallel import open_pool, resolve_backend
+    from .bounds import compositional_bound
+    from .search import _components
+
+    if network.N <= 2 or network.has_algebraic_loops:
+        return None   # nothing to compose, or not applicable
+    parts = _components(network)
+    ids = network.ids
+    singles = [c for c in parts if len(c) == 1]
+    proved: list[float] = []
+    records: list[dict[str, Any]] = []
+    evidence: list[dict[str, Any]] = []
+    for batch in closed_loop_batches(network, singles) if singles else ():
+        bd = batch.bounds(margin)
+        if not np.all(bd.classify(margin) == STABLE):
+            return None
+        proved.append(float(-np.max(bd.upper)))
+    records.extend({"subsystems": [ids[one[0]]], "by": "exact", "clusters": [],
+                    "margin": None, "sets": 1} for one in singles)
+    counts: dict[str, int] = {}
+    big = max((len(c) for c in parts), default=0) > 2 * COMPOSITIONAL_CHUNK
+    par = parallel or {}
+    use_pool = big and resolve_backend(par.get("backend", "auto"), par.get("jobs", 1),
+                                       par.get("scheduler")) != "serial"
+    with open_pool(network, **par) if use_pool else nullcontext() as pool:
+        if pool is not None:
+            notes.append(f"compositional certificates: the local SDPs ran as tasks on "
+                         f"{pool.kind if hasattr(pool, 'kind') else 'a pool'} "
+                         f"({pool.slots} workers)")
+        for c in (c for c in parts if len(c) > 1):
+            left = deadline - time.perf_counter()
+            if left <= 0:
+                notes.append("compositional certificates: the budget ended before every "
+                             "part was tried")
+                return None
+            r = compositional_bound(network, c, decay=margin,
+                                    budget=left if math.isfinite(left) else None,
+                                    pool=pool)
+            notes.extend(r.notes)
+            if not r.holds:
+                notes.append(f"compositional certificates did not decide a part of "
+                             f"{len(c)} subsystems ({r.reason})")
+                return None
+            assert r.evidence is not None
+            proved.append(-r.bound)
+            counts[r.by] = counts.get(r.by, 0) + 1
+            evidence.append(r.evidence)
+            records.append({"subsystems": [ids[k] for k in c], "by": r.by, "clusters": [],
+                            "margin": -r.bound, "sets": 0})
+    cm = min(proved) if proved else margin
+    text = "".join(f", {v} part(s) by the {k}" for k, v in counts.items())
+    rep = Assumption1Report(
+        holds=True, well_posed=True, worst_abscissa=-cm, worst_subset=[],
+        smallest_unstable=None, ill_posed_subsets=[], n_ill_posed=0, n_unstable=0,
+        subsets_checked=len(singles), subsets_total=_subsets.total_subsets(network.N),
+        method="certificate", seconds=time.perf_counter() - t0, worst_is_bound=True,
+        notes=notes + [f"decided per strongly connected component ({len(parts)} parts: "
+                       f"{len(singles)} single subsystem(s) by their enclosure{text}); "
+                       "worst_abscissa is the certified upper bound"],
+        decided_by=records, certified_margin=cm, components=len(parts))
+    rep.evidence = evidence
+    return rep
 
 
 def check_assumption1(
@@ -394,6 +480,7 @@ def check_assumption1(
     max_subsets: int | None = None,
     on_total: Callable[[int], None] | None = None,
     exact_step: bool = True,
+    max_memory: float | None = None,
 ) -> Assumption1Report:
     """Decide Assumption 1 with the requested method; never runs past ``budget``.
 
@@ -402,10 +489,18 @@ def check_assumption1(
     network : Network
     method : {"auto", "exact", "brute", "certificate", "search"}
         ``exact``: strongly connected sub-networks only (decides). ``brute``: all
-        ``2^N - 1`` subsets. ``certificate``: the block-diagonal Lyapunov LMI (when
-        ``Z = 0``), then the dissipativity certificate, then ``exact`` within the budget
-        when neither decides (the report's ``decided_by`` and ``notes`` say which route
-        decided). ``auto``: cheap decisive tests first (every singleton, every two-way
+        ``2^N - 1`` subsets. ``certificate``: the certificates in order of cost, then
+        ``exact`` within the budget when none decides (the report's ``decided_by`` and
+        ``notes`` say which route decided): on a network of more than
+        :data:`~retro_lmi.numerics.CERTIFICATE_SDP_FIRST_STATES` states the
+        compositional certificates first (per strongly connected component: the
+        aggregate (vector Lyapunov, M-matrix) certificate, else the compositional
+        dissipativity certificate, :mod:`retro_lmi.resilience.compositional`; no SDP
+        over the network), then the block-diagonal Lyapunov LMI (when ``Z = 0``) and the
+        dissipativity certificate, each skipped when its memory estimate exceeds
+        ``max_memory`` and given the time left as its solver's time limit; on a
+        smaller network the SDPs first (they prove the tighter margin).
+        ``auto``: cheap decisive tests first (every singleton, every two-way
         coupled pair, the strongly connected components of the full network: an
         unstable or ill-posed one fails at once), then the exact check when its
         predicted cost is small, then the certificates, then the certificate-guided
@@ -427,6 +522,10 @@ def check_assumption1(
     exact_step : bool
         Decide the blocks the float enclosures leave open in exact rational arithmetic
         (every enumerating route and the quick tests; see :func:`check_exact`).
+    max_memory : float, optional
+        Bytes a route may take: an SDP or a dense matrix predicted to take more is not
+        built, and the next route runs (with a note). Default: half of the machine's
+        memory (:func:`retro_lmi.memory.default_max_memory`).
 
     Returns
     -------
@@ -452,14 +551,13 @@ def check_assumption1(
     if checkpoint is not None and method == "certificate":
         raise InvalidOptionError("a checkpoint does not apply to method='certificate' "
                                  "(nothing is enumerated)")
-    if method == "search" and (jobs != 1 or backend not in ("auto", "serial")
-                               or scheduler is not None):
-        given = ", ".join(x for x, bad in (("jobs", jobs != 1),
-                                           ("backend", backend not in ("auto", "serial")),
-                                           ("scheduler", scheduler is not None)) if bad)
-        raise InvalidOptionError(f"method='search' runs in this process and cannot honour "
-                                 f"{given}; drop {given} or use method='exact' or 'brute' "
-                                 "for a parallel enumeration")
+    if max_memory is None:
+        from ..memory import default_max_memory
+
+        max_memory = default_max_memory()
+    elif not (isinstance(max_memory, int | float) and max_memory > 0):
+        raise InvalidOptionError(f"max_memory == {max_memory!r}, must be a number of "
+                                 "bytes > 0")
     if solver is not None and method in ("exact", "brute"):
         raise InvalidOptionError(f"solver applies to the certificates (method auto, "
                                  f"certificate or search), not to method={method!r}")
@@ -487,7 +585,8 @@ def check_assumption1(
 
         return check_search(network, margin=margin, rtol=rtol, budget=budget,
                             checkpoint=checkpoint, progress=progress, on_total=on_total,
-                            solver=solver, exact_step=exact_step)
+                            solver=solver, exact_step=exact_step, jobs=jobs,
+                            backend=backend, scheduler=scheduler)
     if method == "brute":
         if on_total is not None and network.N <= 62:
             on_total(_subsets.total_subsets(network.N))
@@ -508,11 +607,17 @@ def check_assumption1(
         if not (qs.n_unstable or qs.n_ill_posed):
             room = 0.25 * (left() or math.inf)
             big = [c for c in quick if len(c) > 2]
-            fit = [c for c in big if unit * _work(network, [c]) <= room]
+            from ..memory import DENSE_BYTES_FACTOR
+
+            sizes = np.diff(network.offsets["n"]).astype(float)
+            fit = [c for c in big if unit * _work(network, [c]) <= room
+                   and 8.0 * DENSE_BYTES_FACTOR * float(sizes[list(c)].sum()) ** 2
+                   <= max_memory]
             if len(fit) < len(big):
                 notes.append(f"quick tests: {len(big) - len(fit)} strongly connected "
                              "component(s) of the full network too large for a dense "
-                             "enclosure within the budget were left to the later routes")
+                             "enclosure within the budget (or max_memory) were left to "
+                             "the later routes")
             if fit:
                 qs.merge(_summarise_subsets(network, fit, margin, rtol, exact_step))
         if qs.n_unstable or qs.n_ill_posed:
@@ -529,8 +634,11 @@ def check_assumption1(
                     "smallest_unstable is the smallest found, not proved smallest (run "
                     "--method exact for that)"))
             return rep
-        cap = max_subsets if max_subsets is not None else AUTO_MAX_SUBSETS
-        count_deadline = min(deadline, time.perf_counter() + max(0.1 * (left() or 60), 1.0))
+        # counted only as far as decides whether the exact check runs first (more
+        # subsets than fit AUTO_EXACT_FIRST_S at the fixed cost per subset: it does not)
+        cap = min(max_subsets if max_subsets is not None else AUTO_MAX_SUBSETS,
+                  int(AUTO_EXACT_FIRST_S / SECONDS_PER_SUBSET) + 1)
+        count_deadline = min(deadline, time.perf_counter() + AUTO_COUNT_S)
         count, work, finished = _count_capped(network, cap, count_deadline)
         predicted = SECONDS_PER_SUBSET * count + unit * work
         if finished and predicted <= min(AUTO_EXACT_FIRST_S, left() or math.inf):
@@ -544,15 +652,28 @@ def check_assumption1(
                      f"{predicted:.3g} s)" if finished else
                      f"more than {count - 1:,} strongly connected sub-networks (counting "
                      "stopped)")
+    # in order of cost: on a small network the whole-network SDPs are cheap and give
+    # the tighter certified margin; on a large one the compositional certificates
+    # (linear in N) come first
+    comp_first = network.dims["n"] > CERTIFICATE_SDP_FIRST_STATES
+    parallel = {"jobs": jobs, "backend": backend, "scheduler": scheduler}
+    if comp_first:
+        comp = _compositional_route(network, margin, deadline, notes, t0, parallel)
+        if comp is not None:
+            return comp
     reasons = []
     lyapunov_certificate, dissipativity_certificate = _certificates()
     top = _top_decay(network, margin)
     if not network.has_algebraic_loops:
-        cert = lyapunov_certificate(network, solver=solver, decay=margin)
+        cert = lyapunov_certificate(network, solver=solver, decay=margin,
+                                    time_limit=left(), max_memory=max_memory)
         notes.extend(cert.notes)
+        if cert.status == "skipped_memory":
+            notes.append(cert.reason)
         if cert.holds:
             proved, cert = bisect_decay(
-                _probe(lambda a: lyapunov_certificate(network, solver=solver, decay=a),
+                _probe(lambda a: lyapunov_certificate(network, solver=solver, decay=a,
+                                                      time_limit=left()),
                        notes, "Lyapunov"),
                 lambda c: -c.decay_bound, cert, margin, top,
                 steps=CERTIFIED_MARGIN_STEPS, deadline=deadline, rtol=CERTIFIED_MARGIN_RTOL)
@@ -576,11 +697,15 @@ def check_assumption1(
                              "P": list(cert.P)}]
             return rep
         reasons.append(f"Lyapunov: {cert.reason}")
-    dcert = dissipativity_certificate(network, solver=solver, decay=margin)
+    dcert = dissipativity_certificate(network, solver=solver, decay=margin,
+                                      time_limit=left(), max_memory=max_memory)
     notes.extend(dcert.notes)
+    if dcert.status == "skipped_memory":
+        notes.append(dcert.reason)
     if dcert.holds:
         dproved, dcert = bisect_decay(
-            _probe(lambda a: dissipativity_certificate(network, solver=solver, decay=a),
+            _probe(lambda a: dissipativity_certificate(network, solver=solver, decay=a,
+                                                       time_limit=left()),
                    notes, "dissipativity"),
             lambda c: float(c.decay), dcert, margin, top,
             steps=CERTIFIED_MARGIN_STEPS, deadline=deadline, rtol=CERTIFIED_MARGIN_RTOL)
@@ -598,6 +723,10 @@ def check_assumption1(
                          "Q": list(dcert.Q), "S": list(dcert.S), "R": list(dcert.R)}]
         return rep
     reasons.append(f"dissipativity: {dcert.reason}")
+    if not comp_first:
+        comp = _compositional_route(network, margin, deadline, notes, t0, parallel)
+        if comp is not None:
+            return comp
     why = f"certificates did not decide ({'; '.join(reasons)})"
     if method == "auto":
         from .search import check_search
@@ -606,12 +735,8 @@ def check_assumption1(
                            checkpoint=checkpoint, progress=progress, on_total=on_total,
                            solver=solver, skip_whole=True, exact_step=exact_step,
                            notes=notes + [f"{why}; the certificate-guided search ran "
-                                          f"(the exact check needs {size_text})"] + (
-                               ["the search runs in this process: jobs, backend and "
-                                "scheduler were not used (they apply to the exact and "
-                                "brute-force enumerations)"]
-                               if jobs != 1 or backend not in ("auto", "serial")
-                               or scheduler is not None else []))
+                                          f"(the exact check needs {size_text})"],
+                           jobs=jobs, backend=backend, scheduler=scheduler)
         rep.seconds = time.perf_counter() - t0
         return rep
     report = check_exact(network, budget=left(), **kw)

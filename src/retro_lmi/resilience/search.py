@@ -6,8 +6,10 @@ component ("part") of the full graph ``G``: each part is decided on its own, in
 condensation order. Per part ``C``:
 
 1. exact enumeration when ``C`` has few strongly connected subsets;
-2. the whole-``C`` certificate (block-diagonal Lyapunov when ``Z = 0`` on ``C``, else
-   dissipativity);
+2. the compositional certificates when ``Z = 0`` on ``C``
+   (:func:`~retro_lmi.resilience.bounds.compositional_bound`: aggregate, then
+   compositional dissipativity; no SDP over ``C``), then the whole-``C`` certificate
+   (block-diagonal Lyapunov when ``Z = 0`` on ``C``, else dissipativity);
 3. hard subsystems: a local certificate on each small neighbourhood; where one fails the
    neighbourhood is enumerated exactly (a witness if unstable) and its members are hard;
    the connected groups of hard subsystems become the clusters of the pattern
@@ -23,6 +25,13 @@ Any unstable or ill-posed set found becomes a minimal witness
 decay rate (:func:`retro_lmi.resilience.bounds.refine_margin`). The budget is checked
 between certificates and enumerations; an interrupted run leaves a resumable
 checkpoint (:mod:`retro_lmi.resilience.search_state`).
+
+With ``jobs``/``backend``/``scheduler`` the parts run as tasks on a process pool or a
+Dask cluster (:func:`retro_lmi.parallel.open_pool`, the network sent once per worker),
+and a branch and bound whose root splits runs its two subtrees as two more tasks. The
+quick sets, the witness search and the report stay in the calling process, which
+merges the tasks' results in part order (the first bad part in condensation order is
+the one a serial run stops at), so the answer is the serial one.
 """
 
 from __future__ import annotations
@@ -37,6 +46,7 @@ import numpy as np
 
 from ..exceptions import InvalidOptionError
 from ..numerics import (
+    CERTIFICATE_SDP_FIRST_STATES,
     DEFAULT_MARGIN,
     SEARCH_CHECKPOINT_SECONDS,
     SEARCH_EXACT_SUBSETS,
@@ -54,6 +64,7 @@ from .bounds import (
     PartBound,
     bisect_decay,
     block_certificate,
+    compositional_bound,
     dissipativity_bound,
     pattern_bound,
     refine_margin,
@@ -92,6 +103,9 @@ class _Search:
         #: and bound tree (positions and arrays, for a certificate file; kept out of
         #: the checkpoint)
         self.evidence: dict[int, dict[str, Any]] = {}
+        #: return ("split", ...) at the root split of a fresh branch and bound instead
+        #: of descending (the parallel search runs the two subtrees as tasks)
+        self.split_root = False
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -178,15 +192,29 @@ class _Search:
         def solve(clusters: list[Subset]) -> Callable[[float], PartBound]:
             return lambda a: self.certify(members, zero_z, clusters, a)
 
-        if not skip_whole and stage is None:
-            r = solve([])(self.margin)
-            self.notes.extend(r.notes)
-            if r.holds:
-                m = refine_margin(solve([]), r, self.margin, hi, self.margin_steps,
-                                  self.deadline)
-                return "holds", self.record(members, r.by, m, 0)
-            self.notes.append(f"part of {len(members)} subsystems: {r.by} failed "
-                              f"({r.reason})")
+        # in order of cost (numerics.CERTIFICATE_SDP_FIRST_STATES): the compositional
+        # certificates (local work per subsystem, one sparse test) before the
+        # whole-part SDP on a large part, after it on a small one
+        states = int(sum(self.network.offsets["n"][k + 1] - self.network.offsets["n"][k]
+                         for k in members))
+        order = ["compositional", "whole"] if states > CERTIFICATE_SDP_FIRST_STATES \
+            else ["whole", "compositional"]
+        for route in order if stage is None else ():
+            if route == "compositional" and zero_z:
+                rc = self.compositional(members)
+                if rc.holds:
+                    return "holds", self.record(members, rc.by, -rc.bound, 0)
+            elif route == "whole" and not skip_whole:
+                r = solve([])(self.margin)
+                self.notes.extend(r.notes)
+                if r.holds:
+                    m = refine_margin(solve([]), r, self.margin, hi, self.margin_steps,
+                                      self.deadline)
+                    return "holds", self.record(members, r.by, m, 0)
+                self.notes.append(f"part of {len(members)} subsystems: {r.by} failed "
+                                  f"({r.reason})")
+            if self.late():
+                break
         if self.late():
             self.state.current = {"part": self.part_index, "stage": "hardness",
                                   "summary": self.ev.summary.to_json()}
@@ -227,6 +255,21 @@ class _Search:
         return self.bnb(members, zero_z, {"stack": [[[], list(members)]], "memo": [],
                                           "margin": None, "sets": 0, "hard": list(hard),
                                           "clusters": [list(c) for c in clusters]})
+
+    def compositional(self, members: Subset) -> PartBound:
+        """The compositional certificates of ``members`` (``Z = 0`` there); their
+        evidence is kept for the certificate file."""
+        left = None if not math.isfinite(self.deadline) else \
+            max(self.deadline - time.perf_counter(), 1e-3)
+        rc = compositional_bound(self.network, members, decay=self.margin, budget=left)
+        self.notes.extend(rc.notes)
+        if rc.holds:
+            assert rc.evidence is not None
+            self.evidence[self.part_index] = rc.evidence
+        else:
+            self.notes.append(f"part of {len(members)} subsystems: compositional "
+                              f"certificates failed ({rc.reason})")
+        return rc
 
     def strength(self, k: int, j: int) -> float:
         """Size of the coupling between subsystems ``k`` and ``j`` (both directions)."""
@@ -400,6 +443,13 @@ class _Search:
                         float(np.nan_to_num(self.ev.value((k,))[0], nan=math.inf)), -k)
 
             k = max(free, key=key)
+            if self.split_root and root and tree is not None and not tree:
+                # the root of a fresh tree (nothing visited yet): its two subtrees, in
+                # the order the loop would visit them
+                return "split", {"root": [list(F), list(S)], "k": k,
+                                 "nodes": [[sorted((*F, k)), list(S)],
+                                           [list(F), [x for x in S if x != k]]],
+                                 "hard": sorted(hard), "clusters": [list(c) for c in clusters]}
             if tree is not None:
                 tree[(F, S)] = {"split": k}
             stack.append((F, tuple(x for x in S if x != k)))
@@ -423,6 +473,301 @@ def _components(network: Network) -> list[Subset]:
     return [members[c] for c in order]
 
 
+# ------------------------------------------------------------------ parts as tasks
+#: ``id(network) -> (network, closed loop)`` in a worker: the network arrives once per
+#: worker (:func:`retro_lmi.parallel.open_pool`), its closed loop is formed once
+_WORKER_LOOPS: dict[int, tuple[Network, ClosedLoop]] = {}
+
+#: What a task of the parallel search returns (see :func:`_part_job`).
+_Result = dict[str, Any]
+
+
+def _worker_loop(network: Network) -> ClosedLoop:
+    hit = _WORKER_LOOPS.get(id(network))
+    if hit is None or hit[0] is not network:
+        hit = (network, ClosedLoop(network))
+        _WORKER_LOOPS.clear()
+        _WORKER_LOOPS[id(network)] = hit
+    return hit[1]
+
+
+def _part_job(network: Network, opts: dict[str, Any], index: int, members: Subset,
+              current: dict[str, Any] | None, skip_whole: bool,
+              seed: tuple[dict[Subset, Any], dict[Subset, float]],
+              deadline_wall: float | None, subtree: dict[str, Any] | None) -> _Result:
+    """Part ``index`` of a parallel search (or, ``subtree`` given, one subtree of its
+    branch and bound: a branch-and-bound state), run in a worker.
+
+    ``seed`` holds the parent's evaluations of sets inside the part (the quick sets; a
+    subtree gets those of its part's first stage), so the worker skips what the serial
+    search would find in its cache: the summaries and margins are the serial ones.
+    ``deadline_wall`` is a ``time.time()`` (the clocks of ``time.perf_counter`` differ
+    between machines). The result: ``kind`` and ``what`` as from :meth:`_Search.part`
+    (``kind == "split"``: ``what`` names the root's two subtrees), the part's
+    ``summary``, ``notes``, ``lmis``, ``evidence``, the state to resume an ``open``
+    part from (``current``), the evaluations of a bad, open or split part (``cache``,
+    ``screens``; for the parent's witness search or the subtrees) and the number of sets
+    evaluated (``checked``).
+    """
+    deadline = (math.inf if deadline_wall is None
+                else time.perf_counter() + (deadline_wall - time.time()))
+    counted: list[int] = []
+    run = _Search(network, opts["margin"], opts["rtol"], deadline, opts["margin_steps"],
+                  opts["solver"], opts["exact_subsets"], counted.append, opts["exact_step"])
+    out: _Result = {"kind": "open", "what": ("budget", []), "summary": _Summary(),
+                    "notes": [], "lmis": 0, "evidence": None, "current": current,
+                    "cache": {}, "screens": {}, "checked": 0}
+    if subtree is None and run.late():
+        return out   # not started: open, as a part the serial search reaches too late
+    run.ev.cache.update(seed[0])
+    run.ev.screens.update(seed[1])
+    run.part_index = index
+    zero_z = run.zero_z(members)
+    if zero_z:
+        run._cl = _worker_loop(network)
+    run.ev.summary = (_Summary() if current is None
+                      else _Summary.from_json(current["summary"]))
+    if subtree is None:
+        run.split_root = True
+        kind, what = run.part(members, current, skip_whole)
+    else:
+        kind, what = run.bnb(members, zero_z, subtree)
+    out.update(kind=kind, what=what, summary=run.ev.summary, notes=run.notes,
+               lmis=run.lmis, evidence=run.evidence.get(index),
+               current=run.state.current or current, checked=sum(counted))
+    if kind in ("bad", "open", "split"):
+        out.update(cache=run.ev.cache, screens=run.ev.screens)
+    return out
+
+
+def _join_split(run: _Search, members: Subset, first: _Result,
+                subs: list[_Result | None]) -> _Result:
+    """One part's result from its first stage and its two subtrees (in the order the
+    serial branch and bound visits them; the second is None when the first was bad)."""
+    info = first["what"]
+    clusters = [tuple(c) for c in info["clusters"]]
+    used = [first]
+    out: _Result = {"kind": "holds", "what": None, "evidence": None, "current": None}
+    for sub in subs:
+        if sub is None:
+            break
+        used.append(sub)
+        if sub["kind"] in ("bad", "undecided"):
+            out.update(kind=sub["kind"], what=sub["what"])
+            break
+    summary = _Summary()
+    for r in used:
+        summary.merge(r["summary"])
+    cache: dict[Subset, Any] = {}
+    screens: dict[Subset, float] = {}
+    for r in used:
+        cache.update(r["cache"])
+        screens.update(r["screens"])
+    out.update(summary=summary, notes=[n for r in used for n in r["notes"]],
+               lmis=sum(int(r["lmis"]) for r in used), cache=cache, screens=screens)
+    if out["kind"] != "holds":
+        return out
+    done = [s for s in subs if s is not None]
+    margin, sets = math.inf, 0
+    if any(s["kind"] == "open" for s in done):
+        # a resumable branch-and-bound state: the open nodes of both subtrees (the first
+        # subtree's on top, as the serial loop would pop them)
+        stack: list[Any] = []
+        memo: list[Any] = [info["root"]]
+        for s in reversed(done):
+            if s["kind"] == "open":
+                cur = s["current"]
+                stack += cur["stack"]
+                memo += cur["memo"]
+                m, n = cur["margin"], cur["sets"]
+            else:
+                m, n = s["what"]["margin"], s["what"]["sets"]
+            margin, sets = min(margin, math.inf if m is None else float(m)), sets + int(n)
+        out.update(kind="open", what=("budget", clusters), current={
+            "stack": stack, "memo": sorted(memo),
+            "margin": margin if math.isfinite(margin) else None, "sets": sets,
+            "hard": list(info["hard"]), "clusters": [list(c) for c in clusters],
+            "summary": summary.to_json(), "part": run.part_index})
+        return out
+    tree: dict[tuple[Subset, Subset], dict[str, Any]] | None = {
+        (tuple(info["root"][0]), tuple(info["root"][1])): {"split": info["k"]}}
+    for s in done:
+        m = s["what"]["margin"]
+        margin, sets = min(margin, math.inf if m is None else float(m)), \
+            sets + int(s["what"]["sets"])
+        if tree is not None and s["evidence"] is not None:
+            tree.update(s["evidence"]["tree"])
+        else:
+            tree = None
+    out["what"] = run.record(members, "branch and bound", margin, sets, clusters)
+    if tree is not None:
+        out["evidence"] = {"kind": "branch_and_bound", "decay": run.margin, "tree": tree}
+    return out
+
+
+def _search_parallel(run: _Search, comps: list[Subset], skip_whole: bool,
+                     opts: dict[str, Any], deadline_wall: float | None,
+                     progress: Callable[[int], None] | None, jobs: int, backend: str,
+                     scheduler: str | None) -> tuple[Subset | None, list[dict[str, Any]]]:
+    """The parts of ``comps`` not decided yet as tasks (see :func:`check_search`): the
+    first bad set found (in the order of the parts) and the open parts.
+
+    The outcome is the serial one: the bad part taken is the first in condensation order
+    (every earlier part is waited for; later ones are cancelled and forgotten), and the
+    records, summaries, notes, LMI counts and evidence of the parts the serial search
+    would have run are merged in part order. The checkpoint is saved as each part
+    finishes; every part left in progress goes to ``SearchState.partial``."""
+    from collections import deque
+
+    from ..parallel import open_pool
+
+    state = run.state
+    if state.current is not None:
+        state.partial[int(state.current["part"])] = state.current
+        state.current = None
+    todo = [i for i in range(len(comps)) if i not in state.parts]
+    where = {k: i for i, c in enumerate(comps) for k in c}
+    seeds: dict[int, tuple[dict[Subset, Any], dict[Subset, float]]] = {
+        i: ({}, {}) for i in todo}
+
+    def inside(sset: Subset) -> int | None:
+        i = where[sset[0]]
+        return i if i in seeds and all(where[k] == i for k in sset) else None
+
+    for sset, v in run.ev.cache.items():
+        if (i := inside(sset)) is not None:
+            seeds[i][0][sset] = v
+    for sset, x in run.ev.screens.items():
+        if (i := inside(sset)) is not None:
+            seeds[i][1][sset] = x
+    done0 = _Summary().merge(state.done)
+    results: dict[int, _Result] = {}
+    decided_here: set[int] = set()
+    first_bad = len(comps)
+    splits: dict[int, dict[str, Any]] = {}
+    tasks: dict[int, tuple[int, int | None]] = {}
+
+    def not_run(i: int) -> _Result:
+        return {"kind": "open", "what": ("budget", []), "summary": _Summary(), "notes": [],
+                "lmis": 0, "evidence": None, "current": state.in_progress(i), "cache": {},
+                "screens": {}}
+
+    def finish(i: int, res: _Result) -> None:
+        nonlocal first_bad
+        results[i] = res
+        kind = res["kind"]
+        if kind == "bad" and i < first_bad:
+            first_bad = i
+            for tok, (j, _sub) in list(tasks.items()):
+                if j > i:
+                    pool.cancel(tok)
+                    del tasks[tok]
+        elif kind in ("holds", "undecided"):
+            state.parts[i] = (res["what"] if kind == "holds"
+                              else run.record(comps[i], "undecided", None, 0))
+            state.done.merge(res["summary"])
+            state.partial.pop(i, None)
+            decided_here.add(i)
+            run.save(force=True)
+        elif kind == "open" and res["current"] is not None:
+            state.partial[i] = res["current"]
+
+    queue = deque(todo)
+    if run.late() or not todo:   # not even worth starting the workers
+        while queue:
+            i = queue.popleft()
+            finish(i, not_run(i))
+    else:
+        with open_pool(run.network, jobs=jobs, backend=backend, scheduler=scheduler) as pool:
+            limit = 2 * pool.slots
+
+            def submit(i: int, sub: int | None, cur: dict[str, Any] | None,
+                       subtree: dict[str, Any] | None,
+                       seed: tuple[dict[Subset, Any], dict[Subset, float]]) -> int:
+                tok = pool.submit(_part_job, (opts, i, comps[i], cur,
+                                              skip_whole and len(comps[i]) == run.network.N,
+                                              seed, deadline_wall, subtree))
+                tasks[tok] = (i, sub)
+                return tok
+
+            while True:
+                while queue and len(tasks) < limit:
+                    i = queue.popleft()
+                    if i > first_bad:
+                        continue
+                    if run.late():
+                        finish(i, not_run(i))
+                    else:
+                        submit(i, None, state.in_progress(i), None, seeds[i])
+                if not tasks or all(j > first_bad for j, _ in tasks.values()):
+                    if not queue or queue[0] > first_bad:
+                        break
+                    continue
+                for tok, res in pool.wait_any():
+                    if tok not in tasks:
+                        continue
+                    i, sub = tasks.pop(tok)
+                    if progress is not None and res.get("checked"):
+                        progress(int(res["checked"]))
+                    if i > first_bad:
+                        continue
+                    if sub is None and res["kind"] == "split":
+                        info = res["what"]
+                        sp = splits[i] = {"first": res, "subs": [None, None], "toks": []}
+                        for b, node in enumerate(info["nodes"]):
+                            st = {"stack": [node], "memo": [], "margin": None, "sets": 0,
+                                  "hard": info["hard"], "clusters": info["clusters"]}
+                            sp["toks"].append(submit(i, b, None, st,
+                                                     (res["cache"], res["screens"])))
+                        continue
+                    if sub is None:
+                        finish(i, res)
+                        continue
+                    sp = splits[i]
+                    sp["subs"][sub] = res
+                    a, b = sp["subs"]
+                    if a is not None and a["kind"] in ("bad", "undecided"):
+                        if b is None:   # the serial search stops at the first subtree
+                            pool.cancel(sp["toks"][1])
+                            tasks.pop(sp["toks"][1], None)
+                        finish(i, _join_split(run, comps[i], sp["first"], [a, None]))
+                    elif a is not None and b is not None:
+                        finish(i, _join_split(run, comps[i], sp["first"], [a, b]))
+    # the serial search stops at the first bad part: forget what was decided after it
+    for i in decided_here:
+        if i > first_bad:
+            del state.parts[i]
+    state.done = done0
+    open_parts: list[dict[str, Any]] = []
+    in_progress = _Summary()
+    for i in sorted(results):
+        if i > first_bad:
+            continue
+        res = results[i]
+        kind, what = res["kind"], res["what"]
+        run.notes.extend(res["notes"])
+        run.lmis += int(res["lmis"])
+        if kind in ("bad", "open"):
+            run.ev.cache.update(res["cache"])
+            run.ev.screens.update(res["screens"])
+        if kind == "open":
+            in_progress.merge(res["summary"])
+            open_parts.append({"subsystems": list(comps[i]),
+                               "clusters": [list(c) for c in what[1]], "reason": what[0]})
+            continue
+        state.done.merge(res["summary"])
+        if kind == "undecided":
+            open_parts.append({"subsystems": list(comps[i]), "clusters": [], "reason": what})
+        elif kind == "holds" and res["evidence"] is not None:
+            run.evidence[i] = res["evidence"]
+    for i in list(state.partial):
+        if i in state.parts:
+            del state.partial[i]
+    run.ev.summary = in_progress
+    bad = results[first_bad]["what"] if first_bad < len(comps) else None
+    return bad, open_parts
+
+
 def check_search(
     network: Network,
     *,
@@ -438,6 +783,9 @@ def check_search(
     skip_whole: bool = False,
     notes: list[str] | None = None,
     exact_step: bool = True,
+    jobs: int = 1,
+    backend: str = "auto",
+    scheduler: str | None = None,
 ) -> Assumption1Report:
     """Decide Assumption 1 by the certificate-guided search (see the module text).
 
@@ -451,7 +799,8 @@ def check_search(
     checkpoint : path, optional
         Resumable state (``retro-lmi/search-checkpoint@1`` JSON, fingerprinted).
     progress : callable, optional
-        Called with the number of sub-networks evaluated after each evaluation.
+        Called with the number of sub-networks evaluated after each evaluation (in
+        parallel: after each task, with the task's count).
     on_total : callable, optional
         Called with the number of parts (strongly connected components of ``G``).
     margin_steps : int
@@ -468,6 +817,20 @@ def check_search(
     exact_step : bool
         Decide the sets the float enclosures leave open in exact rational arithmetic
         (:mod:`retro_lmi.exact`).
+    jobs : int
+        Workers for the parts (strongly connected components, decided independently)
+        and the two top subtrees of a part's branch and bound, run as tasks.
+    backend : {"auto", "serial", "processes", "dask"}
+        Where the tasks run (:func:`retro_lmi.parallel.resolve_backend`: ``auto`` is
+        ``serial`` for ``jobs == 1``, ``dask`` with a ``scheduler``, else
+        ``processes``). The network goes once to each worker; the quick sets, the
+        witness search and the report stay in this process. The answer (verdict,
+        records, witness, margin, evidence) is the serial one; with a budget, parts
+        whose tasks had not started when it ended are open (reason ``budget``).
+    scheduler : str, optional
+        Address of a running ``dask.distributed`` scheduler (``tcp://host:port``);
+        without it the dask backend starts a ``LocalCluster`` of ``jobs`` workers and
+        closes it at the end.
 
     Returns
     -------
@@ -486,11 +849,13 @@ def check_search(
     >>> r.verdict, r.witness["subsystems"], r.witness["minimal"]
     ('fails', ['a', 'b'], True)
     """
+    from ..parallel import resolve_backend
     from .routes import _check_options, _quick_subsets
     from .runner import _check_budget, _fingerprint
 
     _check_options(margin, 1)
     _check_budget(budget)
+    kind_of_run = resolve_backend(backend, jobs, scheduler)
     if not (isinstance(margin_steps, int) and margin_steps >= 0):
         raise InvalidOptionError(f"margin_steps == {margin_steps!r}, must be an integer >= 0")
     if not (isinstance(exact_subsets, int) and exact_subsets >= 1):
@@ -524,7 +889,16 @@ def check_search(
     open_parts: list[dict[str, Any]] = []
     bad = run.bad_of(qpart, quick)
     resumed = len(run.state.parts)
-    for i, C in enumerate(comps):
+    if kind_of_run != "serial" and bad is None:
+        opts = {"margin": margin, "rtol": rtol, "margin_steps": margin_steps,
+                "solver": solver, "exact_subsets": exact_subsets, "exact_step": exact_step}
+        wall = None if budget is None else time.time() + (deadline - time.perf_counter())
+        bad, open_parts = _search_parallel(run, comps, skip_whole, opts, wall, progress,
+                                           jobs, backend, scheduler)
+        comps_serial: list[Subset] = []
+    else:
+        comps_serial = comps
+    for i, C in enumerate(comps_serial):
         if bad is not None:
             break
         if i in run.state.parts:
@@ -532,7 +906,12 @@ def check_search(
         if run.late():
             open_parts.append({"subsystems": list(C), "clusters": [], "reason": "budget"})
             continue
-        cur = run.state.current if (run.state.current or {}).get("part") == i else None
+        cur = run.state.in_progress(i)
+        if run.state.current is not None and run.state.current.get("part") != i:
+            # (a parallel run's checkpoint: several parts in progress)
+            run.state.partial[int(run.state.current["part"])] = run.state.current
+            run.state.current = None
+        run.state.partial.pop(i, None)
         if cur is not None:
             run.ev.summary = _Summary.from_json(cur["summary"])
         else:
@@ -578,6 +957,7 @@ def check_search(
                         len(comps), run.notes, time.perf_counter() - t0, budget, checkpoint)
     rep.lmis_solved = run.lmis
     if rep.verdict == "holds" and run.evidence:
-        rep.evidence = [dict(ev, subsystems=list(run.state.parts[i]["subsystems"]))
+        rep.evidence = [ev if ev["kind"] in ("aggregate", "compositional") else
+                        dict(ev, subsystems=list(run.state.parts[i]["subsystems"]))
                         for i, ev in sorted(run.evidence.items()) if i in run.state.parts]
     return rep

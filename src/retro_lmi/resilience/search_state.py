@@ -3,9 +3,11 @@
 The file holds the decided parts (strongly connected components of the coupling graph,
 by their index in condensation order), the summary of the sets they evaluated, and the
 branch-and-bound state of the part in progress (open nodes, finished nodes, the margin
-and the set count so far). It is written atomically
-(:func:`retro_lmi.io.write_json_atomic`) and refused when it belongs to another
-network or other options (the fingerprint of :mod:`retro_lmi.resilience.runner`).
+and the set count so far; a parallel search, which can leave several parts in
+progress, keeps them under ``partial``, written only when not empty). It is written
+atomically (:func:`retro_lmi.io.write_json_atomic`) and refused when it belongs to
+another network or other options (the fingerprint of
+:mod:`retro_lmi.resilience.runner`).
 """
 
 from __future__ import annotations
@@ -31,12 +33,34 @@ class SearchState:
     done: _Summary = field(default_factory=_Summary)
     #: branch-and-bound state of the part in progress, or None
     current: dict[str, Any] | None = None
+    #: part index -> state of a part left in progress besides :attr:`current` (a
+    #: parallel search interrupts several parts at once; same form as ``current``);
+    #: written only when not empty, so serial checkpoints keep their form
+    partial: dict[int, dict[str, Any]] = field(default_factory=dict)
+
+    def in_progress(self, index: int) -> dict[str, Any] | None:
+        """The saved state of part ``index`` in progress, or None.
+
+        Parameters
+        ----------
+        index : int
+
+        Returns
+        -------
+        dict or None
+        """
+        if (self.current or {}).get("part") == index:
+            return self.current
+        return self.partial.get(index)
 
     def to_json(self, complete: bool) -> dict[str, Any]:
-        return {"format": SEARCH_CHECKPOINT_FORMAT, "kind": "search",
-                "fingerprint": self.fingerprint, "complete": complete,
-                "parts": {str(k): v for k, v in sorted(self.parts.items())},
-                "summary": self.done.to_json(), "current": self.current}
+        out = {"format": SEARCH_CHECKPOINT_FORMAT, "kind": "search",
+               "fingerprint": self.fingerprint, "complete": complete,
+               "parts": {str(k): v for k, v in sorted(self.parts.items())},
+               "summary": self.done.to_json(), "current": self.current}
+        if self.partial:
+            out["partial"] = {str(k): v for k, v in sorted(self.partial.items())}
+        return out
 
     def save(self, path: Any, complete: bool = False) -> None:
         from ..io import write_json_atomic
@@ -54,7 +78,8 @@ class SearchState:
         p = path
         try:
             return cls(fingerprint, {int(k): v for k, v in data["parts"].items()},
-                       _Summary.from_json(data["summary"]), data.get("current"))
+                       _Summary.from_json(data["summary"]), data.get("current"),
+                       {int(k): v for k, v in (data.get("partial") or {}).items()})
         except (KeyError, TypeError, ValueError) as exc:
             raise FormatError(f"checkpoint {p}: malformed ({exc}); remove it to start over"
                               ) from None
