@@ -708,33 +708,40 @@ def table_d(ns: list[int], *, data: dict[str, Any], save: Callable[[], None]) ->
                 net = make(n)
                 path = Path(tmp) / f"net{n}.json"
                 rio.write_system(path, net)
-                dask = n >= D_DASK_FROM
-                cmd = [sys.executable, "-m", "retro_lmi", "check", str(path), "--budget",
-                       str(D_BUDGET), "--json", "-q"] + (
-                    ["--backend", "dask", "--jobs", "2"] if dask else [])
-                row = {"family": name, "N": n, "states": net.dims["n"],
-                       "backend": "dask (2 workers)" if dask else "serial",
-                       **_run_measured(cmd, D_BUDGET * 1.5)}
-                rep = row.get("report") or {}
-                by = rep.get("decided_by")
-                if isinstance(by, list):
-                    kinds: dict[str, int] = {}
-                    for rec in by:
-                        kinds[rec["by"]] = kinds.get(rec["by"], 0) + 1
-                    by = ", ".join(f"{k} x{v}" for k, v in kinds.items())
-                row["decided_by_text"] = by
-                plain = None
-                if passive and n <= D_PLAIN_MAX:
-                    decided, plain = _plain_loop(net)
-                    row["plain_loop"] = {"seconds": plain, "decided": decided}
-                rows.append(row)
-                save()
-                _emit(_md([name, _fi(n), _fi(net.dims["n"]),
-                           rep.get("verdict", row.get("error", "—")), by or "—",
-                           _fs(row.get("seconds")), _fs(row["peak_bytes"] / 2 ** 20),
-                           _fs(plain), _ratio(row.get("seconds"), plain), row["backend"]]))
+                plain = _plain_loop(net) if passive and n <= D_PLAIN_MAX else None
+                for dask in (False, True) if n >= D_DASK_FROM else (False,):
+                    _row_d(name, n, net, path, dask, plain, rows)
+                    save()
                 del net
     _emit()
+
+
+def _row_d(name: str, n: int, net: Any, path: Path, dask: bool,
+           plain: tuple[bool, float] | None, rows: list[dict[str, Any]]) -> None:
+    """One row of table (d): the check of ``path`` in a fresh process."""
+    cmd = [sys.executable, "-m", "retro_lmi", "check", str(path), "--budget",
+           str(D_BUDGET), "--json", "-q"] + (
+        ["--backend", "dask", "--jobs", "2"] if dask else [])
+    row = {"family": name, "N": n, "states": net.dims["n"],
+           "backend": "dask (2 workers)" if dask else "serial",
+           **_run_measured(cmd, D_BUDGET * 1.5)}
+    rep = row.get("report") or {}
+    by = rep.get("decided_by")
+    if isinstance(by, list):
+        kinds: dict[str, int] = {}
+        for rec in by:
+            kinds[rec["by"]] = kinds.get(rec["by"], 0) + 1
+        by = ", ".join(f"{k} x{v}" for k, v in kinds.items())
+    row["decided_by_text"] = by
+    ps = None if plain is None else plain[1]
+    if plain is not None:
+        row["plain_loop"] = {"decided": plain[0], "seconds": plain[1]}
+    rows.append(row)
+    _emit(_md([name, _fi(n), _fi(net.dims["n"]),
+               rep.get("verdict", row.get("error", "—")), by or "—",
+               _fs(row.get("seconds")), _fs(row["peak_bytes"] / 2 ** 20),
+               _fs(ps) + ("" if plain is None or plain[0] else " (not decided)"),
+               _ratio(row.get("seconds"), ps), row["backend"]]))
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:

@@ -517,3 +517,19 @@ def test_scale_aggregate_2000() -> None:
     a = aggregate_certificate(tree)
     assert a.holds and a.beta > 0.1
     _check_aggregate(tree, a, 0.0)
+
+
+def test_local_sdps_on_a_process_pool_give_the_serial_answer():
+    """The chunks of local SDPs as tasks of a pool (issue 21, item 3): the same supplies,
+    so the same certificate, as in this process."""
+    from retro_lmi.numerics import COMPOSITIONAL_CHUNK
+    from retro_lmi.parallel import open_pool
+
+    net = passive_network(2 * COMPOSITIONAL_CHUNK + 40, topology="random", seed=3)
+    serial = compositional_certificate(net)
+    with open_pool(net.restrict([0]), jobs=2, backend="processes") as pool:
+        pooled = compositional_certificate(net, pool=pool)
+    assert serial.holds and pooled.holds
+    assert pooled.decay == serial.decay
+    assert np.array_equal(pooled.tau, serial.tau)
+    assert all(np.array_equal(a, b) for a, b in zip(pooled.P, serial.P, strict=True))

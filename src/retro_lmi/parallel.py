@@ -180,10 +180,15 @@ def _dask_client(jobs: int, scheduler: str | None) -> Iterator[Any]:
     except ImportError:
         raise ImportError("the dask backend needs dask.distributed: "
                           "pip install 'retro_lmi[dask]'") from None
+    from ._process_state import environ_set
+
     cluster = None
     if scheduler is None:
-        cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True,
-                               dashboard_address=None, host="127.0.0.1")
+        # one BLAS thread per worker process (the workers are the parallelism; threaded
+        # BLAS on small matrices oversubscribes the cores)
+        with environ_set({k: "1" for k in _THREAD_VARS}):
+            cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True,
+                                   dashboard_address=None, host="127.0.0.1")
         client = Client(cluster)
     else:
         client = Client(scheduler)

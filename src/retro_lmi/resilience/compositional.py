@@ -538,23 +538,19 @@ def _chunk_supplies(subs: Sequence[Any], Ahat: Sequence[FloatArray], kappa: Floa
     return got, len(alone), passed
 
 
-def _supplies_task(network: Network, members: Sequence[int], decay: float,
+def _supplies_task(_network: Network, subs: Sequence[Any], Ahat: Sequence[FloatArray],
                    kappa: FloatArray, shape: int) -> dict[int, Supply]:
-    """:func:`_chunk_supplies` on a worker (:mod:`retro_lmi.parallel`): the local
-    matrices of ``members`` (positions in ``network``) are formed there; the result is
-    keyed by the index into ``members``."""
-    mem = tuple(int(k) for k in members)
-    subs = [network.subsystems[k] for k in mem]
-    Ahat = local_matrices(network, mem, decay, with_self=False)
-    got, _, _ = _chunk_supplies(subs, Ahat, kappa, range(len(mem)), shape)
+    """:func:`_chunk_supplies` as a task of a :class:`retro_lmi.parallel.TaskPool`: the
+    task carries its chunk's subsystems and local matrices (a few kB each), so the pool
+    needs no copy of the network; the result is keyed by the index into the chunk."""
+    got, _, _ = _chunk_supplies(subs, Ahat, kappa, range(len(subs)), shape)
     return got
 
 
 def _local_supplies(subs: Sequence[Any], Ahat: Sequence[FloatArray], kappa: FloatArray,
                     deadline: float, notes: list[str], shapes: Sequence[int] = (0, 1),
                     out: list[list[Supply | None]] | None = None,
-                    pool: Any = None, mem: tuple[int, ...] = (), decay: float = 0.0
-                    ) -> list[list[Supply | None]]:
+                    pool: Any = None) -> list[list[Supply | None]]:
     """Per subsystem, per shape (passivity, gain): ``(P, q, r, tau)`` of the supply
     ``Q = q I``, ``S = I`` (passivity) or ``0`` (gain), ``R = -r I``, with its verified
     local margin ``tau``, or None.
@@ -562,9 +558,9 @@ def _local_supplies(subs: Sequence[Any], Ahat: Sequence[FloatArray], kappa: Floa
     Small SDPs, batched by chunks of :data:`~retro_lmi.numerics.COMPOSITIONAL_CHUNK`
     into one CLARABEL problem each (they are separable, so the joint optimum is every
     local optimum; :func:`_chunk_supplies`). With a ``pool``
-    (:class:`retro_lmi.parallel.TaskPool` of the network whose positions ``mem`` are
-    the members) the chunks run as its tasks, each verified where it ran and the
-    results merged by position: the same answer as in this process."""
+    (:class:`retro_lmi.parallel.TaskPool`; its network is not used) the chunks run as
+    its tasks, each verified where it ran and the results merged by position: the same
+    answer as in this process."""
     if out is None:
         out = [[None, None] for _ in subs]
     todo = [k for k, s in enumerate(subs) if s.n > 0]
@@ -575,7 +571,8 @@ def _local_supplies(subs: Sequence[Any], Ahat: Sequence[FloatArray], kappa: Floa
         tokens: dict[int, tuple[list[int], int]] = {}
         for shape in shapes:
             for chunk in chunks:
-                tok = pool.submit(_supplies_task, ([mem[k] for k in chunk], decay,
+                tok = pool.submit(_supplies_task, ([subs[k] for k in chunk],
+                                                   [Ahat[k] for k in chunk],
                                                    kappa[chunk], shape))
                 tokens[tok] = (chunk, shape)
         while pool.pending:
@@ -1082,9 +1079,9 @@ def compositional_certificate(network: Network, members: Sequence[int] | None = 
     budget : float, optional
         Seconds for the local SDPs and the linear program.
     pool : retro_lmi.parallel.TaskPool, optional
-        Run the chunks of local SDPs as tasks of this pool (of ``network``): on a
-        process pool or a Dask cluster (:func:`retro_lmi.parallel.open_pool`); the
-        answer is the one of this process.
+        Run the chunks of local SDPs as tasks of this pool (a process pool or a Dask
+        cluster, :func:`retro_lmi.parallel.open_pool`; the tasks carry their data, the
+        pool's network is not used); the answer is the one of this process.
 
     Returns
     -------
@@ -1127,11 +1124,11 @@ def compositional_certificate(network: Network, members: Sequence[int] | None = 
     # cheap weightings first (every passivity-type supply, every gain-type one, both):
     # the lossless and the small-gain networks need no linear program, and the
     # gain-type SDPs are solved only when the passivity-type ones do not decide
-    far = {"pool": pool, "mem": mem, "decay": decay}
-    sup = _local_supplies(subs, Ahat, kappa, deadline, notes, (_PASS,), **far)
+    sup = _local_supplies(subs, Ahat, kappa, deadline, notes, (_PASS,), pool=pool)
     for pick in ((_PASS,), (_GAIN,), (_PASS, _GAIN)):
         if pick == (_GAIN,):
-            sup = _local_supplies(subs, Ahat, kappa, deadline, notes, (_GAIN,), sup, **far)
+            sup = _local_supplies(subs, Ahat, kappa, deadline, notes, (_GAIN,), sup,
+                                  pool=pool)
         trial = np.zeros(2 * m)
         for t in range(m):
             shapes = [sh for sh in pick if sup[t][sh] is not None] or \

@@ -423,7 +423,9 @@ def _compositional_route(network: Network, margin: float, deadline: float,
     par = parallel or {}
     use_pool = big and resolve_backend(par.get("backend", "auto"), par.get("jobs", 1),
                                        par.get("scheduler")) != "serial"
-    with open_pool(network, **par) if use_pool else nullcontext() as pool:
+    # the tasks carry their chunks' data: the pool gets a one-subsystem stub, not a
+    # copy of the network per worker
+    with open_pool(network.restrict([0]), **par) if use_pool else nullcontext() as pool:
         if pool is not None:
             notes.append(f"compositional certificates: the local SDPs ran as tasks on "
                          f"{pool.kind if hasattr(pool, 'kind') else 'a pool'} "
