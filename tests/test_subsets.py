@@ -414,3 +414,29 @@ def test_chunked(length: int, size: int) -> None:
 def test_chunked_bad_size(size: int) -> None:
     with pytest.raises(ValueError, match="at least 1"):
         chunked([1, 2], size)
+
+
+def test_huge_counts_are_written_not_refused() -> None:
+    """2^N - 1 for N = 10^5 has 30,103 digits: Python refuses to print it, so reports
+    write ``2^N - 1`` (JSON, repr, text) instead of failing at the end of a long run."""
+    import dataclasses
+    import json
+
+    from retro_lmi.generators import radial_feeder
+    from retro_lmi.resilience import check_assumption1
+    from retro_lmi.subsets import COUNT_BITS_MAX, count_for_json, count_for_text
+
+    n = 100_000
+    total = (1 << n) - 1
+    assert count_for_json(total) == "2^100000 - 1"
+    assert count_for_text(total) == "2^100000 - 1"
+    assert count_for_json((1 << COUNT_BITS_MAX) - 1) == (1 << COUNT_BITS_MAX) - 1
+    assert count_for_json(1 << (COUNT_BITS_MAX + 5)) == f"~2^{COUNT_BITS_MAX + 6}"
+    assert count_for_text(10**15 - 1) == f"{10**15 - 1:,}"
+    assert count_for_text(1023) == "1,023"
+    r = check_assumption1(radial_feeder(3))
+    big = dataclasses.replace(r, subsets_total=total)
+    d = json.loads(json.dumps(big.to_dict()))
+    assert d["subsets_total"] == "2^100000 - 1" and d["subsets_checked"] == r.subsets_checked
+    assert "subsets_total=2^100000 - 1" in repr(big)
+    assert json.loads(json.dumps(r.to_dict()))["subsets_total"] == 7

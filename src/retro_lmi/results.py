@@ -37,6 +37,10 @@ def _short(value: Any) -> str:
     if isinstance(value, dict):
         return "{" + ", ".join(f"{k}: {_short(v)}" for k, v in list(value.items())[:6]) \
             + (", ..." if len(value) > 6 else "") + "}"
+    if isinstance(value, int) and not isinstance(value, bool):
+        from .subsets import count_for_text
+
+        return count_for_text(value)
     return str(value)
 
 

@@ -355,6 +355,44 @@ def _check_n(n: int) -> None:
         raise InvalidOptionError(f"n must be nonnegative, got {n}")
 
 
+#: Counts with more bits than this are written as ``2^N - 1`` (or ``~2^B``): Python
+#: refuses to print integers of more than 4,300 digits, and nobody reads them.
+COUNT_BITS_MAX = 12_000
+
+
+def count_for_json(count: int) -> int | str:
+    """``count`` for JSON: the integer itself, or the string ``"2^N - 1"`` (``"~2^B"``)
+    when it has more than :data:`COUNT_BITS_MAX` bits.
+
+    Examples
+    --------
+    >>> count_for_json(1023)
+    1023
+    >>> count_for_json(total_subsets(100_000))
+    '2^100000 - 1'
+    """
+    count = int(count)
+    bits = count.bit_length()
+    if bits <= COUNT_BITS_MAX:
+        return count
+    return f"2^{bits} - 1" if (count + 1) == 1 << bits else f"~2^{bits}"
+
+
+def count_for_text(count: int) -> str:
+    """``count`` for people: ``1,023``, or ``2^N - 1`` (``~2^B``) beyond 10^15.
+
+    Examples
+    --------
+    >>> count_for_text(1023), count_for_text(total_subsets(60))
+    ('1,023', '2^60 - 1')
+    """
+    count = int(count)
+    if count < 10**15:
+        return f"{count:,}"
+    bits = count.bit_length()
+    return f"2^{bits} - 1" if (count + 1) == 1 << bits else f"~2^{bits}"
+
+
 def total_subsets(n: int) -> int:
     """Return the number ``2**n - 1`` of nonempty subsets of ``n`` elements.
 

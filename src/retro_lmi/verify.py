@@ -259,7 +259,7 @@ class VerificationReport(ResultMixin):
         ``notes``."""
         d: dict[str, Any] = {k: v.to_dict() for k, v in self.results.items()}
         d.update(verdict=self.verdict, complete=self.complete, method=self.method,
-                 subsets_total=self.subsets_total,
+                 subsets_total=_subsets.count_for_json(self.subsets_total),
                  n_ill_posed=self.n_ill_posed, ill_posed_subsets=self.ill_posed_subsets,
                  seconds=self.seconds, notes=self.notes)
         return d

@@ -10,6 +10,7 @@ from typing import Annotated, cast
 import typer
 
 from ..numerics import DEFAULT_MARGIN, UNDECIDED_TEXT
+from ..subsets import count_for_text
 from .common import (
     EXIT_OF_VERDICT,
     ExampleOpt,
@@ -146,8 +147,8 @@ def check(
         typer.echo(f"  method:            {report.method} ({report.seconds:.3g} s)"
                    + (f", decided by {report.decided_by_text}" if report.decided_by
                       else ""))
-        typer.echo(f"  sub-networks:      {report.subsets_checked:,} checked of "
-                   f"{report.subsets_total:,}")
+        typer.echo(f"  sub-networks:      {count_for_text(report.subsets_checked)} checked "
+                   f"of {count_for_text(report.subsets_total)}")
         kind = "upper bound" if report.worst_is_bound else "at " + _fmt_subset(
             report.worst_subset)
         typer.echo(f"  worst abscissa:    {_fmt_num(report.worst_abscissa)} ({kind})")

@@ -488,12 +488,12 @@ def _check_brute_size(net: Network, func: Any, limit_name: str) -> None:
     of ``func``'s ``limit_name``) with the flag's name, before any work is done."""
     import inspect
 
-    from ..subsets import total_subsets
+    from ..subsets import count_for_text, total_subsets
 
     limit = inspect.signature(func).parameters[limit_name].default
     if net.N > limit:
-        _fail(f"--method brute: {total_subsets(net.N):,} sub-networks for N = {net.N} "
-              f"(refused above N = {limit}); use --method exact or --method auto")
+        _fail(f"--method brute: {count_for_text(total_subsets(net.N))} sub-networks for "
+              f"N = {net.N} (refused above N = {limit}); use --method exact or --method auto")
 
 
 def _fmt_num(x: float | None, spec: str = ".6g") -> str:

@@ -6,6 +6,7 @@ verification over a family of sub-networks, from the measured constants of
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -59,6 +60,8 @@ def predict_naive_seconds(network: Network) -> float:
     """
     ns = states(network)
     N = len(ns)
+    if N > 1000:   # 2^N overflows a float: more than any budget
+        return math.inf
     squares = (sum(n * n for n in ns) + sum(ns) ** 2) * 2.0 ** (N - 2)
     return NAIVE_SECONDS_PER_LMI * float(_subsets.total_subsets(N)) + \
         NAIVE_SECONDS_PER_ENTRY * squares

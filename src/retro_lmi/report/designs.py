@@ -227,7 +227,7 @@ def designs_section(network: Network, gains: Mapping[str, ArrayLike] | None,
             raise AssertionError(f"design {row.name}: status {row.status!r}")
     info = {
         "method": method,
-        "subsets_total": total,
+        "subsets_total": _subsets.count_for_json(total),
         "subsets_in_family": cost.count if cost.complete else None,
         "family": ("all sub-networks" if method == "brute" else
                    "strongly connected sub-networks (worst abscissa is over all subsets; "

@@ -163,7 +163,7 @@ def spectra_section(network: Network, rows: Sequence[DesignRow], budget: float
     }
     notes.insert(0, "every sub-network's error matrix is block triangular over its strongly "
                     "connected pieces, so these sub-networks carry every eigenvalue of all "
-                    f"{_subsets.total_subsets(network.N):,}")
+                    f"{_subsets.count_for_text(_subsets.total_subsets(network.N))}")
     if offdiag is not None:
         notes.append(f"retrofit: eigenvalues of the two diagonal blocks of the (e - chi, chi) "
                      f"form; its off-diagonal block is {offdiag:.1e} of the matrix norm")

@@ -10,6 +10,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from ..resilience import Assumption1Report
+from ..subsets import count_for_text
 from .results import DesignRow, SectionStatus
 from .text import count_text, fmt_subset
 
@@ -45,8 +46,8 @@ def _assumption1_status(a1: Assumption1Report, certificate: dict[str, Any] | Non
         why += f", found by {by}" if by else ""
     else:
         by = a1.decided_by_text or f"the {a1.method} check"
-        why = (f"decided by {by}: {a1.subsets_checked:,} of {a1.subsets_total:,} "
-               "sub-networks evaluated")
+        why = (f"decided by {by}: {count_for_text(a1.subsets_checked)} of "
+               f"{count_for_text(a1.subsets_total)} sub-networks evaluated")
     if certificate is not None and not certificate["written"]:
         why += f"; certificate {certificate['name']} not written: {certificate['error']}"
     elif certificate is not None:

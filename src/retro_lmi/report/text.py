@@ -38,7 +38,9 @@ def count_text(k: int, noun: str) -> str:
     >>> count_text(1, "sub-network"), count_text(1200, "sub-network")
     ('1 sub-network', '1,200 sub-networks')
     """
-    return f"{k:,} {noun}" + ("" if k == 1 else "s")
+    from ..subsets import count_for_text
+
+    return f"{count_for_text(k)} {noun}" + ("" if k == 1 else "s")
 
 
 def error_text(exc: BaseException) -> str:
@@ -67,7 +69,9 @@ def fmt_num(x: Any, digits: int = 6) -> str:
     if isinstance(x, bool):
         return "yes" if x else "no"
     if isinstance(x, int | np.integer):
-        return f"{int(x):,}"
+        from ..subsets import count_for_text
+
+        return count_for_text(int(x))
     xf = float(x)
     if math.isnan(xf):
         return "n/a"

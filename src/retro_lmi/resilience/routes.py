@@ -216,7 +216,8 @@ def check_brute_force(
     n = network.N
     if n > max_subsystems:
         raise InvalidOptionError(
-            f"brute force over 2^{n} - 1 = {_subsets.total_subsets(n):,} subsets refused "
+            f"brute force over 2^{n} - 1 = {_subsets.count_for_text(_subsets.total_subsets(n))} "
+            "subsets refused "
             f"(N = {n} > max_subsystems = {max_subsystems}); use the exact method"
         )
     if chunk < 1:
