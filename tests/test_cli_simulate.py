@@ -205,13 +205,24 @@ def test_simulate_delay_at_far(files: dict[str, Path]) -> None:
                           "s4:r[0]:step:1.0@1.0", "--t-end", "5", "--dt", "0.05",
                           "--noise", "y=0.01", "--far", "10", "--runs", "2", "--json", "-q")
     assert rc == 0, err
-    far = json.loads(out)["designs"]["retrofit"]["delay_at_far"]
-    assert set(far) == {"normalized", "chi2", "cusum"}
+    entry = json.loads(out)["designs"]["retrofit"]
+    far, cals = entry["delay_at_far"], entry["far_calibration"]
+    assert set(far) == set(cals) == {"normalized", "chi2", "cusum"}
     for test, r in far.items():
         assert set(r) == {"threshold", "false_alarms_per_hour", "median_delay",
                           "detected_fraction", "runs_in_alarm_at_start"}, test
+        c = cals[test]
+        assert {"threshold", "in_sample_per_hour", "out_of_sample_per_hour", "ci95",
+                "calibration_seconds", "validation_seconds", "expected_alarms"} <= set(c)
         assert 0 <= r["runs_in_alarm_at_start"] <= 2
-        assert r["false_alarms_per_hour"] <= 10.0
+        # default: 20 expected false alarms at 10/h, so 7200 s, each run
+        assert c["calibration_seconds"] == pytest.approx(7200.0, rel=1e-3)
+        assert c["validation_seconds"] == pytest.approx(7200.0, rel=1e-3)
+        assert c["expected_alarms"] == pytest.approx(20.0, rel=1e-3)
+        assert c["in_sample_per_hour"] <= 10.0 and c["threshold"] == r["threshold"]
+        assert r["false_alarms_per_hour"] == c["out_of_sample_per_hour"]
+        lo, hi = c["ci95"]
+        assert 0.0 <= lo <= c["out_of_sample_per_hour"] <= hi
         assert r["threshold"] > 0
         assert r["median_delay"] is None or r["median_delay"] >= 0
         assert 0.0 <= r["detected_fraction"] <= 1.0

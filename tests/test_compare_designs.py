@@ -100,7 +100,7 @@ def test_calibration_seconds_reaches_the_calibration_and_the_cli(path6: dict[str
                                                                ) -> None:
     """``calibration_seconds`` is passed to the calibration (the same numbers as
     ``delay_at_false_alarm_rate`` with it, and as ``--calibration-seconds``), recorded
-    in the settings, with a note when it is shorter than ``3600 / far``."""
+    in the settings, with a note when it holds fewer than 20 expected false alarms."""
     from retro_lmi.detect import delay_at_false_alarm_rate
     from retro_lmi.simulate import Simulator
 
@@ -124,10 +124,11 @@ def test_calibration_seconds_reaches_the_calibration_and_the_cli(path6: dict[str
                           "--calibration-seconds", "40", "--json", "-q")
     assert rc == 0, err
     assert _json(cmp.rows[0].to_dict()) == json.loads(out)["designs"]["retrofit"]
+    # 20 false alarms expected at 80/h in 900 s: no note
     long = compare_designs(path6["net"], path6["H"], designs=["zero"], attacks=[attack],
-                           t_end=4.0, noise={"y": 0.01}, far=2.0, runs=1,
-                           calibration_seconds=1800.0)
-    assert long.notes == [] and long.to_dict()["calibration_seconds"] == 1800.0
+                           t_end=4.0, noise={"y": 0.01}, far=80.0, runs=1,
+                           calibration_seconds=900.0)
+    assert long.notes == [] and long.to_dict()["calibration_seconds"] == 900.0
     for bad in (0.0, -1.0, math.nan, math.inf, True):
         with pytest.raises(InvalidOptionError, match="calibration_seconds"):
             compare_designs(path6["net"], path6["H"], designs=["zero"], attacks=[attack],

@@ -543,20 +543,48 @@ def test_delay_at_false_alarm_rate(test: str) -> None:
     out = delay_at_false_alarm_rate(sim, att, test=test, noise=noise, target_per_hour=60.0,
                                     t_end=4.0, calibration_seconds=300.0, runs=3, seed=2)
     assert out.test == test and out.design == "retrofit" and out.target_per_hour == 60.0
-    assert out.achieved_per_hour <= 60.0
+    cal = out.calibration
+    assert cal is not None and cal.in_sample_per_hour <= 60.0
+    assert out.achieved_per_hour == cal.out_of_sample_per_hour
+    assert cal.ci95[0] <= cal.out_of_sample_per_hour <= cal.ci95[1]
     assert len(out.delays) == 3
     assert all(math.isfinite(d) and 0.0 <= d < 3.0 for d in out.delays)
     assert out.detected_fraction == 1.0
     assert_allclose(out.median_delay, float(np.median(out.delays)), rtol=1e-12, atol=0)
     if test == "normalized":
-        # recount on the calibration runs (75 noise-only runs of 4 s) by hand
-        cal = noise_only_residuals(sim, 4.0, noise, runs=75, seed=2)
+        # recount on the calibration and the validation run, each chain a run of its
+        # own (the documented seeds), by hand
         g1 = float(np.linalg.norm(residual_dc_gain(sim, att)["s1"]))
-        stat = np.abs(cal[..., 0:1]) / g1
-        hours = 75 * cal.shape[1] * sim.dt / 3600
-        rate = _pooled_count(stat, out.threshold) / hours
-        assert_allclose(out.achieved_per_hour, rate, rtol=1e-12, atol=0)
-        assert rate <= 60.0
+        for which, rate in ((0, cal.in_sample_per_hour), (1, cal.out_of_sample_per_hour)):
+            chains = _stationary_chains(sim, 300.0, noise, seed=2, which=which)
+            stat = np.abs(chains[..., 0:1]) / g1
+            hours = chains.shape[0] * chains.shape[1] * sim.dt / 3600
+            assert_allclose(rate, _pooled_count(stat, out.threshold) / hours, rtol=1e-9,
+                            atol=0)
+
+
+def _stationary_chains(sim: Simulator, seconds: float, noise: dict[str, float], *,
+                       seed: int, which: int) -> np.ndarray:
+    """The calibration (``which=0``) or validation (1) run of the false-alarm
+    calibration, as documented (seeds spawned from ``seed``; chains of ``burn + per``
+    seconds, each a run with its own seed; the burn-in dropped), run by run."""
+    from retro_lmi.detect.calibration import (
+        BURN_IN_TIME_CONSTANTS,
+        MAX_BURN_IN_FRACTION,
+        MAX_CHAINS,
+        error_decay_rate,
+    )
+
+    burn = max(2 * sim.dt, math.ceil(BURN_IN_TIME_CONSTANTS / error_decay_rate(sim)
+                                     / sim.dt) * sim.dt)
+    chains = max(1, min(MAX_CHAINS, math.floor(MAX_BURN_IN_FRACTION * seconds / burn)))
+    state = np.random.SeedSequence(seed).spawn(2)[which].generate_state(1)[0]
+    seeds = np.random.default_rng(int(state)).integers(1 << 62, size=chains)
+    out = []
+    for sd in seeds:
+        res = sim.run(burn + seconds / chains, noise=noise, seed=int(sd))
+        out.append(res.residual[res.t >= burn - 1e-9])
+    return np.stack(out)
 
 
 def test_delay_at_false_alarm_rate_runs_in_alarm_have_no_delay() -> None:

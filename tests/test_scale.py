@@ -373,7 +373,10 @@ def test_cli_sigterm_then_resume(tmp_path):
     sysfile = tmp_path / "dense18.json"
     write_system(sysfile, _dense(n, 19, unstable_pair=True))
     ck = tmp_path / "ck.json"
-    common = ("check", str(sysfile), "--method", "brute", "--quiet", "--json")
+    # an explicit budget far above the runs' length: what is compared must not depend
+    # on how loaded the machine is (the default 60 s can end a run under load)
+    common = ("check", str(sysfile), "--method", "brute", "--quiet", "--json",
+              "--budget", "1800")
     env = _env()
     pipes: dict[str, Any] = {"stdout": subprocess.PIPE, "stderr": subprocess.PIPE,
                              "text": True, "env": env}

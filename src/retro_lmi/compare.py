@@ -24,8 +24,10 @@ For each design and each attack scenario, :func:`compare_designs` does what
 4. With ``far`` (and noise), the Monte Carlo delay of the normalised, chi-squared
    and CUSUM tests at a threshold calibrated for ``far`` false alarms per hour
    (:func:`retro_lmi.detect.delay_at_false_alarm_rate`, on the scenario's first
-   attack), calibrated on ``calibration_seconds`` of noise (default an hour). The three
-   tests share one set of seeded runs (:func:`retro_lmi.detect.monte_carlo_runs`).
+   attack), calibrated on a stationary noise run of ``calibration_seconds`` (default
+   enough for 20 false alarms at ``far``), with the false-alarm rate at that threshold
+   measured out of sample on an independent run of the same length. The three tests
+   share one set of seeded runs (:func:`retro_lmi.detect.monte_carlo_runs`).
 5. With ``far`` and ``roc``, the ROC curve of each of these tests on the same runs
    (:func:`retro_lmi.detect.roc.roc_curve`: false alarms per hour with a Poisson
    interval, detection probability within ``roc_horizon`` with a Wilson interval),
@@ -66,6 +68,7 @@ from .detect import (
     residual_slices,
     roc_curve,
 )
+from .detect.calibration import MIN_EXPECTED_ALARMS, default_calibration_seconds
 from .exceptions import InvalidOptionError
 from .options import one_of
 from .simulate import (
@@ -270,7 +273,7 @@ def compare_designs(
     seed: int = 0,
     threshold: float = 0.95,
     *,
-    calibration_seconds: float = 3600.0,
+    calibration_seconds: float | None = None,
     events: Sequence[Event] = (),
     auto_disconnect: bool = False,
     restore_after: float | None = None,
@@ -318,12 +321,13 @@ def compare_designs(
         Seed of the noise (every run, and the Monte Carlo).
     threshold : float
         Threshold of the normalised test.
-    calibration_seconds : float
-        With ``far``: seconds of noise-only simulation (in runs of ``t_end``) on which
-        each test's threshold is calibrated; default an hour. Shorter is faster but
-        coarser: below ``3600 / far`` s no false alarm is expected in the calibration,
-        and the threshold is the largest noise-only value (recorded in
-        :attr:`Comparison.notes`).
+    calibration_seconds : float, optional
+        With ``far``: seconds of stationary noise-only simulation on which each test's
+        threshold is calibrated, and again on which its false-alarm rate is measured
+        out of sample (:func:`retro_lmi.detect.noise_runs`); default enough for
+        :data:`~retro_lmi.detect.calibration.MIN_EXPECTED_ALARMS` (20) false alarms
+        at ``far``, at least an hour. Fewer than 20 expected false alarms give a
+        coarse threshold (recorded in :attr:`Comparison.notes`).
     events : sequence of Event, optional
         Disconnections and reconnections of every run with attacks.
     auto_disconnect : bool
@@ -398,8 +402,9 @@ def compare_designs(
                                  "alarms per hour)")
     if not (isinstance(runs, int) and runs >= 1):
         raise InvalidOptionError(f"runs == {runs!r}, must be an integer >= 1")
-    if not (isinstance(calibration_seconds, int | float) and not isinstance(
-            calibration_seconds, bool) and math.isfinite(calibration_seconds)
+    if calibration_seconds is not None and not (
+            isinstance(calibration_seconds, int | float) and not isinstance(
+                calibration_seconds, bool) and math.isfinite(calibration_seconds)
             and calibration_seconds > 0):
         raise InvalidOptionError(f"calibration_seconds == {calibration_seconds!r}, must be "
                                  "a finite number > 0 (seconds of noise)")
@@ -438,6 +443,8 @@ def compare_designs(
     if auto_disconnect and not all(scenarios):
         raise InvalidOptionError("auto_disconnect needs an attack in every scenario (its "
                                  "size normalises the test)")
+    cal_s = (float(calibration_seconds) if calibration_seconds is not None else
+             default_calibration_seconds(far) if far is not None else 0.0)
     rows = []
     for d in designs:
         name = one_of("design", d, DESIGN_NAMES,   # a --design string, typed
@@ -458,7 +465,7 @@ def compare_designs(
             rows.append(_compare_one(
                 sim, list(scenario), t_end=t_end, events=events, noise=noise_d, seed=seed,
                 threshold=threshold, far=far, runs=runs,
-                calibration_seconds=float(calibration_seconds), auto_disconnect=auto_disconnect,
+                calibration_seconds=cal_s, auto_disconnect=auto_disconnect,
                 restore_after=restore_after, keep=keep_results, progress=progress,
                 start=(x_0, e_0), arm_after=arm, nominal=nominal, gamma=gamma_mode,
                 result=next(batched) if batched is not None else None, shared=shared,
@@ -467,14 +474,14 @@ def compare_designs(
             if on_scenario is not None:
                 on_scenario(name, k, len(scenarios))
     notes = []
-    if far is not None and calibration_seconds * far < 3600.0:
+    if far is not None and cal_s * far < MIN_EXPECTED_ALARMS * 3600.0:
         notes.append(f"the thresholds for {far:g} false alarms/h are calibrated on "
-                     f"{calibration_seconds:g} s of noise, less than the mean time between "
-                     f"false alarms ({3600.0 / far:g} s): each is the largest noise-only "
-                     "value of its test (conservative); raise calibration_seconds for the "
-                     "rate itself")
+                     f"{cal_s:g} s of noise, {cal_s * far / 3600.0:.3g} expected false "
+                     f"alarms (fewer than {MIN_EXPECTED_ALARMS:g}): the thresholds are "
+                     "coarse (the out-of-sample rates and their intervals say how far "
+                     "off); raise calibration_seconds")
     return Comparison(network.name, float(t_end), float(dt), float(threshold), designs,
-                      rows, noise_d, far, runs, seed, float(calibration_seconds), notes,
+                      rows, noise_d, far, runs, seed, cal_s, notes,
                       {**start_settings(network, x_0, e_0, arm), "gamma": gamma_mode},
                       after_cut=cut_mode, roc=roc,
                       roc_horizon=None if roc_horizon is None else float(roc_horizon))
@@ -554,7 +561,7 @@ def _compare_one(sim: Simulator, attacks: list[Attack], *, t_end: float,
     if progress is not None:
         progress(sim.design, 0, len(FAR_TESTS))
     # one set of seeded runs for every test (each test alone would make the same ones)
-    mc = monte_carlo_runs(sim, first, noise=noise, t_end=t_end,
+    mc = monte_carlo_runs(sim, first, noise=noise, t_end=t_end, target_per_hour=far,
                           calibration_seconds=calibration_seconds, runs=runs, seed=seed,
                           x0=x0, e0=e0)
     for k, test in enumerate(FAR_TESTS, 1):

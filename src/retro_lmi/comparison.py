@@ -125,6 +125,9 @@ class ComparisonRow:
                 "detected_fraction": r.detected_fraction,
                 "runs_in_alarm_at_start": r.in_alarm_at_start}
                 for test, r in self.delay_at_far.items()}
+            entry["far_calibration"] = {test: r.calibration.to_dict()
+                                        for test, r in self.delay_at_far.items()
+                                        if r.calibration is not None}
         if self.roc:
             entry["roc"] = {test: c.to_dict() for test, c in self.roc.items()}
         return entry

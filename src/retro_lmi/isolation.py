@@ -40,14 +40,16 @@ from numpy.typing import NDArray
 from .attacks import Attack
 from .compare import _scenarios, compare_designs
 from .detect import (
+    FarCalibration,
     GammaMode,
     TestKind,
     attack_onset,
-    calibrate_threshold,
+    calibrate_far,
     detections,
     make_detector,
-    noise_only_residuals,
+    noise_runs,
 )
+from .detect.calibration import MIN_EXPECTED_ALARMS, default_calibration_seconds
 from .exceptions import InvalidOptionError
 from .options import one_of
 from .results import ResultMixin, finite_or_none
@@ -93,6 +95,9 @@ class IsolationEntry:
         same time as the attacked one's).
     tied : bool
         Every such run is a tie (same time), none a plain wrong alarm.
+    far_calibration : dict
+        ``{detector id: FarCalibration}`` with ``far``: each test's threshold and its
+        false-alarm rate in and out of sample.
     attacked_in_alarm_at_start : bool
         The attacked subsystem's test was already in alarm at the attack start (in
         some Monte Carlo run, with ``far``).
@@ -108,6 +113,7 @@ class IsolationEntry:
     wrong_fraction: float = 0.0
     tied: bool = False
     attacked_in_alarm_at_start: bool = False
+    far_calibration: dict[str, FarCalibration] = field(default_factory=dict)
 
     @property
     def order(self) -> list[str]:
@@ -225,12 +231,17 @@ class Isolation(ResultMixin):
     def to_dict(self) -> dict[str, Any]:
         """The JSON of ``retro-lmi isolate --json``: ``matrix``, ``correct``,
         ``margin``, ``order``, ``wrong_cuts``, ``status``, ``correct_fraction``,
-        ``attacks``, ``settings``, ``notes`` and ``system``."""
+        ``attacks``, ``settings``, ``notes`` and ``system``; with ``far`` also
+        ``far_calibration`` (design -> attacked -> detector ->
+        :meth:`~retro_lmi.detect.FarCalibration.to_dict`)."""
         return {"system": self.system, "designs": list(self.designs),
                 "matrix": self.matrix, "correct": self.correct, "margin": self.margin,
                 "order": self.order, "wrong_cuts": self.wrong_cuts, "status": self.status,
                 "correct_fraction": self._by(lambda e: e.correct_fraction),
                 "attacks": self._by(lambda e: list(e.attack)),
+                **({"far_calibration": self._by(lambda e: {
+                    k: c.to_dict() for k, c in e.far_calibration.items()})}
+                   if any(e.far_calibration for e in self.entries) else {}),
                 "settings": dict(self.settings), "notes": list(self.notes)}
 
     def _summary(self) -> list[tuple[str, Any]]:
@@ -269,7 +280,7 @@ def isolate(
     auto_disconnect: bool = False,
     *,
     test: TestKind = "normalized",
-    calibration_seconds: float = 3600.0,
+    calibration_seconds: float | None = None,
     events: Sequence[Event] = (),
     x0: Any = None,
     e0: Any = None,
@@ -306,8 +317,10 @@ def isolate(
         the healthy ones cut. Not with ``far``.
     test : {"normalized", "chi2", "cusum"}
         With ``far``: the test calibrated.
-    calibration_seconds : float
-        With ``far``: seconds of noise-only simulation for the calibration.
+    calibration_seconds : float, optional
+        With ``far``: seconds of stationary noise-only simulation for the calibration,
+        and again for the out-of-sample rate (default: 20 false alarms expected at
+        ``far``, at least an hour; :func:`retro_lmi.detect.noise_runs`).
     events : sequence of Event, optional
     x0, e0 : array_like or mapping, optional
         Initial plant state and estimation error ``e = x_hat - x`` of every run
@@ -396,14 +409,16 @@ def isolate(
             entries.append(_monte_carlo(
                 sim, first, labels, noise=dict(noise or {}), far=float(far), t_end=t_end,
                 runs=runs, seed=seed, test=test,
-                calibration_seconds=float(calibration_seconds),
+                calibration_seconds=calibration_seconds,
                 x0=initial_vector(network, x0, "x0"), e0=initial_vector(network, e0, "e0"),
                 arm_after=float(arm_after)))
+    cal_s = (float(calibration_seconds) if calibration_seconds is not None else
+             default_calibration_seconds(far) if far is not None else None)
     settings = {"t_end": float(t_end), "dt": float(dt), "threshold": float(threshold),
                 "noise": dict(noise or {}), "far": far, "runs": runs, "seed": seed,
                 "test": test if far is not None else "normalized",
                 "auto_disconnect": auto_disconnect,
-                "calibration_seconds": float(calibration_seconds),
+                "calibration_seconds": cal_s,
                 **start_settings(network, x0, e0, arm_after), "gamma": gamma,
                 "after_cut": after_cut}
     notes = []
@@ -413,12 +428,15 @@ def isolate(
                      + ("on the connected network)" if gamma == "network" else
                         "on the subsystem with its observer alone)"))
     else:
+        assert cal_s is not None
         notes.append(f"with far: each detector's threshold is calibrated for {far:g} false "
-                     f"alarms/h on its own noise-only statistic ({calibration_seconds:g} s "
-                     f"of noise); first alarms are medians over the runs that alarm")
-        if calibration_seconds * far < 3600.0:
-            notes.append("the calibration is shorter than the mean time between false "
-                         "alarms: each threshold is the largest noise-only value")
+                     f"alarms/h on its own noise-only statistic ({cal_s:g} s of stationary "
+                     "noise, its rate measured out of sample on as much again); first "
+                     "alarms are medians over the runs that alarm")
+        if cal_s * far < MIN_EXPECTED_ALARMS * 3600.0:
+            notes.append(f"the calibration holds {cal_s * far / 3600.0:.3g} expected false "
+                         f"alarms (fewer than {MIN_EXPECTED_ALARMS:g}): the thresholds are "
+                         "coarse; raise calibration_seconds")
     return Isolation(network.name, designs, entries, settings, notes)
 
 
@@ -483,18 +501,16 @@ class _PerTestThreshold:
 
 def _monte_carlo(sim: Simulator, attack: Attack, labels: tuple[str, ...], *,
                  noise: dict[str, Any], far: float, t_end: float, runs: int, seed: int,
-                 test: TestKind, calibration_seconds: float, x0: Any = None,
+                 test: TestKind, calibration_seconds: float | None, x0: Any = None,
                  e0: Any = None, arm_after: float = 0.0) -> IsolationEntry:
-    """The entry with thresholds calibrated for ``far``: the calibration and the runs of
-    :func:`retro_lmi.detect.delay_at_false_alarm_rate` (same seeds), every test."""
-    dt = sim.dt
-    n_cal = max(1, int(math.ceil(calibration_seconds / max(t_end, 1e-9))))
-    cal = noise_only_residuals(sim, calibration_seconds / n_cal, noise, runs=n_cal,
-                               seed=seed)
-    det = make_detector(test, sim, attack=attack, noise_residual=cal, window=20)
-    stat = det.statistic(cal, dt)
-    thr = np.array([calibrate_threshold(stat[..., k:k + 1], dt, far)
-                    for k in range(stat.shape[-1])])
+    """The entry with thresholds calibrated for ``far``: the calibration and validation
+    runs of :func:`retro_lmi.detect.monte_carlo_runs` (same seeds), every test."""
+    cal_run, val_run = noise_runs(sim, noise, target_per_hour=far,
+                                  calibration_seconds=calibration_seconds, seed=seed)
+    det = make_detector(test, sim, attack=attack, noise_residual=cal_run.stationary,
+                        window=20)
+    cals = calibrate_far(det, cal_run, val_run, far)
+    thr = np.array([c.threshold for c in cals])
     per = _PerTestThreshold(det, thr, det.slices)
     rng = np.random.default_rng(seed + 1)
     ids = list(det.slices)
@@ -513,10 +529,13 @@ def _monte_carlo(sim: Simulator, attack: Attack, labels: tuple[str, ...], *,
         ok, bad, tie = _outcome(times, attack.subsystem)
         n_correct, n_wrong, n_tie = n_correct + ok, n_wrong + bad, n_tie + tie
     med = {k: float(np.median(v)) if v else math.nan for k, v in found.items()}
-    notes = {k: f"median of {len(found[k])}/{runs} runs; threshold {thr[i]:.4g}"
+    notes = {k: f"median of {len(found[k])}/{runs} runs; threshold {thr[i]:.4g}; "
+                f"{cals[i].out_of_sample_per_hour:.3g} false alarms/h out of sample "
+                f"[{cals[i].ci95[0]:.3g}, {cals[i].ci95[1]:.3g}]"
              for i, k in enumerate(ids)}
     return IsolationEntry(sim.design, attack.subsystem, labels, med, notes,
                           correct_fraction=n_correct / runs,
                           wrong_fraction=(n_wrong + n_tie) / runs,
                           tied=n_tie > 0 and n_wrong == 0,
-                          attacked_in_alarm_at_start=in_alarm)
+                          attacked_in_alarm_at_start=in_alarm,
+                          far_calibration=dict(zip(ids, cals, strict=True)))

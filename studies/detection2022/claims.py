@@ -48,6 +48,10 @@ def _delay(p: dict[str, Any]) -> str:
     if at is not None:
         lo, hi = at["pd_ci"]
         text += f" Pd {_fmt(at['detection_probability'])} [{_fmt(lo)}, {_fmt(hi)}]"
+    if "false_alarms_per_hour_out_of_sample" in p:
+        lo, hi = p["far_ci95"]
+        text += (f" FAR {_fmt(p['false_alarms_per_hour_out_of_sample'])}/h "
+                 f"[{_fmt(lo)}, {_fmt(hi)}]")
     return text
 
 
@@ -293,7 +297,9 @@ def _delay_table(r: dict[str, Any]) -> list[str]:
              f"(detected fraction; {det['runs']} runs, {det['calibration_seconds']:g} s "
              f"calibration, dt = {det['dt']:g} s; Pd: the ROC's detection probability at "
              "the calibrated threshold, a run in alarm at the attack start counted as "
-             "detected, with its 95 % Wilson interval):", "",
+             "detected, with its 95 % Wilson interval; FAR: the false-alarm rate at that "
+             "threshold measured out of sample, on as much independent noise again, with "
+             "its 95 % interval):", "",
              "| model | design | gamma | " + " | ".join(TESTS) + " |",
              "|---|---|---|" + "---|" * len(TESTS)]
     for m in _models(r):

@@ -8,7 +8,9 @@ Systems Technology 30(4), 2022 (arXiv 2009.11205).
 Writes figures (PNG and PDF), ``results.json`` and ``CLAIMS.md`` (the claims table) to
 ``--out`` (default ``studies/detection2022/out``). ``--quick`` (CI) uses a coarser step
 (0.05 s for the noise runs, 0.01 s for isolation), 120 s of calibration and 3 Monte
-Carlo runs; the full mode 0.01 s / 0.001 s, an hour and 20 runs. ``--runs`` and
+Carlo runs; the full mode 0.01 s / 0.001 s, the default calibration (20 expected false
+alarms, so 20 h of stationary noise, and as much again for the out-of-sample rate) and
+20 runs. ``--runs`` and
 ``--calibration-seconds`` reduce (or raise) either; the claims table says which mode
 produced it.
 
@@ -73,6 +75,7 @@ from claims import claims_table, fastest  # noqa: E402  (the study's second modu
 
 from retro_lmi.attacks import Attack  # noqa: E402
 from retro_lmi.compare import FAR_TESTS, compare_designs  # noqa: E402
+from retro_lmi.detect import default_calibration_seconds  # noqa: E402
 from retro_lmi.grids import FeederModel, cigre_lv_five, feeder_from_pandapower  # noqa: E402
 from retro_lmi.isolation import isolate  # noqa: E402
 from retro_lmi.observers.designs import retrofit_design  # noqa: E402
@@ -240,12 +243,16 @@ def _isolation_figure(name: str, ids: Any, per: dict[str, Any], out: Path) -> li
 
 
 def detection_section(models: dict[str, FeederModel], gains: dict[str, dict[str, Any]],
-                      noise: dict[str, dict[str, Any]], dt: float, *, runs: int, cal: float,
+                      noise: dict[str, dict[str, Any]], dt: float, *, runs: int,
+                      cal: float | None,
                       seed: int, out: Path) -> dict[str, Any]:
     """Delay at ``FAR`` false alarms/h under sensor and process noise, per model,
     design and test (``compare_designs(..., far=...)``, ``runs`` Monte Carlo runs,
-    ``cal`` seconds of calibration), and a bar chart."""
-    res: dict[str, Any] = {"far_per_hour": FAR, "runs": runs, "calibration_seconds": cal,
+    ``cal`` seconds of calibration, None: the default of 20 expected false alarms; the
+    rates measured out of sample), and a bar chart."""
+    res: dict[str, Any] = {"far_per_hour": FAR, "runs": runs,
+                           "calibration_seconds": (default_calibration_seconds(FAR)
+                                                   if cal is None else cal),
                            "dt": dt, "t_end": 8.0}
     for name, model in models.items():
         net = model.network
@@ -268,9 +275,15 @@ def detection_section(models: dict[str, FeederModel], gains: dict[str, dict[str,
                 for test, r in row.delay_at_far.items():
                     curve = row.roc[test]
                     p = curve.at(r.threshold)
+                    fc = r.calibration
+                    assert fc is not None
                     per[ours][test] = {"threshold": r.threshold,
-                                       "false_alarms_per_hour_calibration":
-                                           r.achieved_per_hour,
+                                       "false_alarms_per_hour_in_sample":
+                                           fc.in_sample_per_hour,
+                                       "false_alarms_per_hour_out_of_sample":
+                                           fc.out_of_sample_per_hour,
+                                       "far_ci95": list(fc.ci95),
+                                       "far_calibration": fc.to_dict(),
                                        "median_delay_s": r.median_delay,
                                        "detected_fraction": r.detected_fraction,
                                        "roc": curve.to_dict(),
@@ -337,7 +350,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--runs", type=int, default=None,
                     help="Monte Carlo runs of the noise study (quick 3, full 20)")
     ap.add_argument("--calibration-seconds", type=float, default=None,
-                    help="seconds of noise for each threshold (quick 120, full 3600)")
+                    help="seconds of noise for each threshold (quick 120, full: the "
+                         "default, 20 expected false alarms)")
     args = ap.parse_args(argv)
     warnings.simplefilter("ignore")
     out: Path = args.out
@@ -364,9 +378,11 @@ def main(argv: list[str] | None = None) -> int:
         r["models"][k]["noise"] = {key: noise[k][key] for key in
                                    ("intensity_y_var2_s", "intensity_x_var2_per_s", "noise")}
     runs = args.runs or (3 if args.quick else 20)
-    cal = args.calibration_seconds or (120.0 if args.quick else 3600.0)
-    if (runs, cal) != ((3, 120.0) if args.quick else (20, 3600.0)):
-        r["mode"] += f" (reduced: {runs} runs, {cal:g} s calibration)"
+    cal = args.calibration_seconds or (120.0 if args.quick else None)
+    if (runs, cal) != ((3, 120.0) if args.quick else (20, None)):
+        r["mode"] += (f" (reduced: {runs} runs, "
+                      f"{default_calibration_seconds(FAR) if cal is None else cal:g} s "
+                      "calibration)")
     sec = {"setup": time.perf_counter() - t0}
     r["isolation"] = isolation_section(models, gains, dt_iso, out)
     sec["isolation"] = time.perf_counter() - t0 - sum(sec.values())

@@ -391,18 +391,27 @@ def noise_study(model: FeederModel, gains: dict[str, Any], dt: float, *, quick: 
     sigma = 50.0  # var, measurement noise on q_g
     amp = 100.0  # V^2: vbar_4 fabricated from 230 V to about 230.2 V
     a = _attack(amp)
-    out: dict[str, Any] = {"sigma_y_var": sigma, "attack_v2": amp, "target_per_hour": 1.0}
+    out: dict[str, Any] = {"sigma_y_var": sigma, "attack_v2": amp, "target_per_hour": 1.0,
+                           "calibration": ("300 s of stationary noise (quick)" if quick else
+                                           "default: 20 expected false alarms (20 h), its "
+                                           "rate measured out of sample on as much again")}
     comp = compare_designs(net, gains, ("zero", "conventional", "retrofit"), attacks=[a],
                            t_end=8.0, dt=dt, noise={"y": sigma}, far=1.0,
                            runs=3 if quick else 20, seed=seed,
-                           calibration_seconds=300.0 if quick else 3600.0)
+                           calibration_seconds=300.0 if quick else None)
     for d in ("zero", "conventional", "retrofit"):
         row = comp.row(d, ATTACKED)
         gamma = float(row.gamma[ATTACKED][0])
         out[d] = {"gamma_var_per_v2": gamma, "snr_steady": float(abs(gamma) * amp / sigma)}
         for test, r in row.delay_at_far.items():
+            cal = r.calibration
+            assert cal is not None
             out[d][test] = {"threshold": r.threshold,
-                            "false_alarms_per_hour_calibration": r.achieved_per_hour,
+                            "false_alarms_per_hour_in_sample": cal.in_sample_per_hour,
+                            "false_alarms_per_hour_out_of_sample":
+                                cal.out_of_sample_per_hour,
+                            "far_ci95": list(cal.ci95),
+                            "far_calibration": cal.to_dict(),
                             "median_delay_s": r.median_delay,
                             "detected_fraction": r.detected_fraction}
     return out
@@ -484,8 +493,9 @@ def claims_table(r: dict[str, Any]) -> str:
     ]
     nz = r["noise"]
     noise_line = "; ".join(
-        f"{d}: " + ", ".join(f"{t} {_fmt(nz[d][t]['median_delay_s'])} s" for t in
-                             ("normalized", "chi2", "cusum"))
+        f"{d}: " + ", ".join(f"{t} {_fmt(nz[d][t]['median_delay_s'])} s (FAR "
+                             f"{_fmt(nz[d][t].get('false_alarms_per_hour_out_of_sample'))}"
+                             "/h out of sample)" for t in ("normalized", "chi2", "cusum"))
         for d in ("zero", "conventional", "retrofit"))
     best = min(("zero", "conventional", "retrofit"),
                key=lambda d: min(nz[d][t]["median_delay_s"] if math.isfinite(
@@ -496,7 +506,8 @@ def claims_table(r: dict[str, Any]) -> str:
     rows.append(("(beyond the paper) earlier detection also at a fixed false-alarm rate "
                  "under noise",
                  f"median delay at 1 false alarm/h, sigma_y = {nz['sigma_y_var']:g} var, "
-                 f"attack {nz['attack_v2']:g} V^2: {noise_line}",
+                 f"attack {nz['attack_v2']:g} V^2, thresholds calibrated on "
+                 f"{nz.get('calibration', 'noise')}: {noise_line}",
                  "our finding (not a claim of the paper)",
                  f"fastest: {best}; DC gains gamma (var per V^2): {gam}. The noiseless "
                  "normalised threshold hides the residual amplitude, which sets the "

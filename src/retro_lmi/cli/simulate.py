@@ -91,8 +91,10 @@ def simulate(
     runs: Annotated[int | None, typer.Option(help="Monte Carlo runs for --far (default "
                                              "10).", show_default=False)] = None,
     calibration_seconds: Annotated[float | None, typer.Option(
-        "--calibration-seconds", help="Seconds of noise that calibrate each threshold for "
-        "--far (default 3600).", show_default=False)] = None,
+        "--calibration-seconds", help="Seconds of stationary noise that calibrate each "
+        "threshold for --far, and again that measure its false-alarm rate out of sample "
+        "(default: 20 expected false alarms, 20 * 3600 / FAR, at least 3600).",
+        show_default=False)] = None,
     roc: Annotated[bool, typer.Option("--roc", help="With --far: also the ROC curve "
                                       "(false alarms per hour against detection "
                                       "probability) of each test on the same Monte Carlo "
@@ -127,6 +129,11 @@ def simulate(
 
     from ..attacks import parse_attack, validate_attacks
     from ..compare import compare_designs
+    from ..detect.calibration import (
+        MAX_BURN_IN_FRACTION,
+        MAX_CHAINS,
+        default_calibration_seconds,
+    )
     from ..plotting import save_figure
     from ..simulate import (
         MAX_TRAJECTORY_BYTES,
@@ -220,12 +227,14 @@ def simulate(
     _check_output(plot_roc, "--plot")
     thr = 0.95 if threshold is None else threshold
     n_runs = 10 if runs is None else runs
-    cal_s = 3600.0 if calibration_seconds is None else calibration_seconds
+    cal_s = (calibration_seconds if calibration_seconds is not None else
+             default_calibration_seconds(far) if far is not None else 0.0)
     seed_v = 0 if seed is None else seed
     # memory, before anything of the run's length is allocated: the runs held at once
     # (each design's result when it is written or plotted, else one; the attack-free
     # reference run; one Monte Carlo run) and, with --far, the calibration residuals
-    # (--calibration-seconds of samples, an hour by default) with their statistic
+    # and validation residuals (--calibration-seconds of samples each, 20 expected
+    # false alarms by default, plus the burn-in) with their statistic
     size = max((trajectory_size(net, t_end, dt, design=d, attacks=attacks, noise=noise_d,
                                 events=evs) for d in designs), key=lambda s: s.nbytes)
     held = ((len(designs) if (outputs or plot is not None) else 1) + bool(attacks)
@@ -233,8 +242,8 @@ def simulate(
     need = held * size.nbytes
     what = f"{held} run(s) x {size.steps:,} steps x {size.width} values"
     if far is not None:
-        cal = math.ceil(cal_s / dt) + math.ceil(cal_s / t_end) + 1
-        need += cal * (net.dims["l"] + net.N + 3) * 8
+        cal = math.ceil(cal_s / dt) + MAX_CHAINS
+        need += int(2 * cal * (1 + MAX_BURN_IN_FRACTION) * (net.dims["l"] + net.N + 3) * 8)
         what += f" and {cal:,} calibration samples for --far"
         # the Monte Carlo runs' residuals, kept for the tests (and the ROC curves)
         need += n_runs * size.steps * net.dims["l"] * 8
@@ -268,7 +277,8 @@ def simulate(
 
         comparison = compare_designs(
             net, H, designs, attacks=[attacks], t_end=t_end, dt=dt, noise=noise_d, far=far,
-            runs=n_runs, seed=seed_v, threshold=thr, calibration_seconds=cal_s, events=evs,
+            runs=n_runs, seed=seed_v, threshold=thr, calibration_seconds=calibration_seconds,
+            events=evs,
             auto_disconnect=auto_disconnect, restore_after=restore_after,
             keep_results=bool(outputs) or plot is not None, progress=tick, x0=x_0, e0=e_0,
             arm_after=arm, gamma=gamma_mode, after_cut=cut_mode, roc=roc,
@@ -298,13 +308,18 @@ def simulate(
                f"attacks: {', '.join(report['attacks']) or 'none'}")
     for d, entry in report["designs"].items():
         typer.echo(f"  {d:12s} " + _detection_line(entry, first, t_end))
+        cals = entry.get("far_calibration", {})
         for test, r in entry.get("delay_at_far", {}).items():
             md = r["median_delay"]
             extra = (f", {r['runs_in_alarm_at_start']} run(s) already in alarm at attack "
                      "start" if r["runs_in_alarm_at_start"] else "")
+            c = cals.get(test)
+            rate = ("" if c is None else
+                    f"; out of sample {c['out_of_sample_per_hour']:.3g}/h "
+                    f"[{c['ci95'][0]:.3g}, {c['ci95'][1]:.3g}]")
             typer.echo(f"      {test:10s} at {far:g} false alarms/h: median delay "
                        f"{'none' if md is None else f'{md:.3g} s'} "
-                       f"(detected {r['detected_fraction']:.0%}{extra})")
+                       f"(detected {r['detected_fraction']:.0%}{extra}{rate})")
     if output is not None:
         typer.echo(f"  trajectories written to {', '.join(str(p) for p in outputs)}")
     if roc:

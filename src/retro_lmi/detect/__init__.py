@@ -9,10 +9,15 @@ Tests (each local: subsystem ``i`` uses its own residual ``eps_i`` only):
   eps_i^T Sigma_i^{-1} eps_i`` (``Sigma_i`` the noise-only residual covariance);
 * :class:`Cusum` — ``g_k = max(0, g_{k-1} + |eps_i| / sigma_i - drift)``.
 
-Thresholds for a target false-alarm rate are found by Monte Carlo on noise-only runs
-(:func:`calibrate_threshold`): the threshold is the smallest one whose number of
-up-crossings per hour in the calibration runs does not exceed the target. A false
-alarm is an up-crossing of the threshold when no attack is present.
+Thresholds for a target false-alarm rate are found by Monte Carlo on a stationary
+noise-only run (:func:`stationary_noise_residuals`: independent chains, each after a
+burn-in of ten time constants of the slowest error mode), by default long enough for
+20 false alarms at the target (:func:`default_calibration_seconds`): the threshold is
+the smallest one whose number of up-crossings per hour in the calibration run does not
+exceed the target (:func:`calibrate_threshold`). The rate at that threshold is then
+measured out of sample on an independent run of the same length, with a 95 % interval
+(:func:`calibrate_far`, :class:`FarCalibration`). A false alarm is an up-crossing of
+the threshold when no attack is present.
 
 Detection semantics (:func:`detections`), for an attack starting at ``t_a``; the
 *onset* of residual ``i`` is its first sample that the attack can influence
@@ -42,12 +47,19 @@ from __future__ import annotations
 
 from .calibration import (
     DelayAtFalseAlarmRate,
+    FarCalibration,
     MonteCarloRuns,
+    NoiseRun,
+    calibrate_far,
     calibrate_threshold,
+    default_calibration_seconds,
     delay_at_false_alarm_rate,
     false_alarms_per_hour,
     monte_carlo_runs,
     noise_only_residuals,
+    noise_runs,
+    rate_interval,
+    stationary_noise_residuals,
 )
 from .crossings import first_crossing
 from .detections import (
@@ -80,6 +92,8 @@ __all__ = [
     "Cusum",
     "DelayAtFalseAlarmRate",
     "Detector",
+    "FarCalibration",
+    "NoiseRun",
     "LocalDetection",
     "MonteCarloRuns",
     "NormalizedThreshold",
@@ -88,7 +102,9 @@ __all__ = [
     "TestKind",
     "WindowChi2",
     "attack_onset",
+    "calibrate_far",
     "calibrate_threshold",
+    "default_calibration_seconds",
     "delay_at_false_alarm_rate",
     "detection_times",
     "detections",
@@ -97,6 +113,9 @@ __all__ = [
     "make_detector",
     "monte_carlo_runs",
     "noise_only_residuals",
+    "noise_runs",
+    "rate_interval",
+    "stationary_noise_residuals",
     "peak_deviation",
     "GAMMA_MODES",
     "GammaMode",

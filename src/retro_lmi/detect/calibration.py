@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from ..attacks import Attack
 from ..exceptions import InvalidOptionError
@@ -18,11 +18,206 @@ from .crossings import _upcrossings
 from .detections import _detections_of, attack_onset
 from .detectors import Detector, TestKind, make_detector
 
-__all__ = ["DelayAtFalseAlarmRate", "MonteCarloRuns", "calibrate_threshold",
-           "delay_at_false_alarm_rate", "false_alarms_per_hour", "monte_carlo_runs",
-           "noise_only_residuals"]
+__all__ = ["DelayAtFalseAlarmRate", "FarCalibration", "MonteCarloRuns", "NoiseRun",
+           "calibrate_far", "calibrate_threshold", "default_calibration_seconds",
+           "delay_at_false_alarm_rate", "error_decay_rate", "false_alarms_per_hour",
+           "monte_carlo_runs", "noise_only_residuals", "noise_runs", "poisson_interval",
+           "rate_interval", "stationary_noise_residuals"]
 
 FloatArray = NDArray[np.float64]
+
+
+#: By default the calibration holds this many false alarms at the target rate
+#: (``calibration_seconds = MIN_EXPECTED_ALARMS * 3600 / target``, at least an hour).
+MIN_EXPECTED_ALARMS = 20.0
+#: Each stationary noise run drops a burn-in of this many time constants of the
+#: slowest mode of the estimation error (its variance is then within ``exp(-20)`` of
+#: the stationary one).
+BURN_IN_TIME_CONSTANTS = 10.0
+#: Most independent chains a noise run is split into (stepped together).
+MAX_CHAINS = 20
+#: The chains' burn-in is at most this fraction of a noise run (else fewer chains).
+MAX_BURN_IN_FRACTION = 0.1
+#: Confidence level of the false-alarm rate's interval.
+CONFIDENCE = 0.95
+
+
+def default_calibration_seconds(target_per_hour: float) -> float:
+    """Seconds of noise that hold :data:`MIN_EXPECTED_ALARMS` false alarms at
+    ``target_per_hour`` (at least an hour).
+
+    Examples
+    --------
+    >>> default_calibration_seconds(1.0) / 3600
+    20.0
+    """
+    return max(3600.0, MIN_EXPECTED_ALARMS * 3600.0 / float(target_per_hour))
+
+
+def poisson_interval(count: float, confidence: float = CONFIDENCE) -> tuple[float, float]:
+    """Exact (Garwood) interval of a Poisson mean from one observed ``count``.
+
+    Examples
+    --------
+    >>> [round(x, 3) for x in poisson_interval(0)]
+    [0.0, 3.689]
+    """
+    from scipy import stats
+
+    a = 1.0 - confidence
+    lo = 0.0 if count == 0 else float(stats.chi2.ppf(a / 2, 2 * count) / 2)
+    return lo, float(stats.chi2.ppf(1 - a / 2, 2 * count + 2) / 2)
+
+
+def rate_interval(counts: ArrayLike, hours: float,
+                  confidence: float = CONFIDENCE) -> tuple[float, float]:
+    """Interval of a false-alarm rate (per hour) from the alarm counts of independent
+    chains of ``hours`` in all.
+
+    The total count is treated as Poisson (up-crossings of a high level by a
+    stationary process are asymptotically a Poisson process), with the Garwood
+    interval; when the chains' counts are over-dispersed (alarms in clusters, as a
+    CUSUM or a window test can give), the interval is widened by the dispersion
+    ``phi = var / mean > 1`` of the per-chain counts (quasi-Poisson: the Garwood
+    interval of ``count / phi``, times ``phi``).
+
+    Examples
+    --------
+    >>> lo, hi = rate_interval([1, 0, 2, 1], 4.0)
+    >>> lo < 1.0 < hi
+    True
+    """
+    c = np.asarray(counts, dtype=float).ravel()
+    total = float(c.sum())
+    phi = 1.0
+    if c.size >= 5 and total > 0:
+        phi = max(1.0, float(np.var(c, ddof=1) / np.mean(c)))
+    lo, hi = poisson_interval(total / phi, confidence)
+    return lo * phi / hours, hi * phi / hours
+
+
+def error_decay_rate(sim: Simulator) -> float:
+    """Decay rate (1/s) of the slowest mode of the estimation error of ``sim`` on the
+    full network: ``-max Re lambda`` of the error (and compensator) dynamics, the joint
+    matrix in the coordinates ``[x; x_hat - x; chi]`` without its plant block (the
+    residual of a noise-only run is a function of the error alone).
+
+    Raises
+    ------
+    InvalidOptionError
+        The error dynamics are not stable (no stationary noise-only residual).
+
+    Examples
+    --------
+    >>> from retro_lmi.generators import radial_feeder
+    >>> round(error_decay_rate(Simulator(radial_feeder(2), design="zero")), 6) > 0
+    True
+    """
+    n = sim.n
+    F = sim._topology(frozenset(sim.network.ids)).F
+    T = np.eye(F.shape[0])
+    T[n:2 * n, :n] = -np.eye(n)
+    Ti = np.eye(F.shape[0])
+    Ti[n:2 * n, :n] = np.eye(n)
+    E = (T @ F @ Ti)[n:, n:]
+    rate = -float(np.max(np.linalg.eigvals(E).real)) if E.size else math.inf
+    if not rate > 0:
+        raise InvalidOptionError(
+            f"the {sim.design} observer's estimation error is not stable on the full "
+            f"network (slowest mode Re = {-rate:.3g}): a noise-only residual has no "
+            "stationary distribution to calibrate a false-alarm rate on")
+    return rate
+
+
+@dataclass
+class NoiseRun:
+    """Stationary noise-only residuals: independent chains, each with its burn-in.
+
+    Attributes
+    ----------
+    residual : ndarray ``(chains, K, l)``
+        Every sample, burn-in included (the tests' statistics start there).
+    burn_in_samples : int
+        Leading samples of each chain that are not counted (the first kept one is
+        sample ``burn_in_samples``).
+    dt, seconds, burn_in : float
+        Step; the kept seconds of all chains together; the burn-in per chain.
+    seed : int
+    """
+
+    residual: FloatArray = field(repr=False)
+    burn_in_samples: int
+    dt: float
+    seconds: float
+    burn_in: float
+    seed: int
+
+    @property
+    def chains(self) -> int:
+        """Independent chains."""
+        return int(self.residual.shape[0])
+
+    @property
+    def stationary(self) -> FloatArray:
+        """The residual without the burn-in, ``(chains, K - burn_in_samples, l)``."""
+        return self.residual[:, self.burn_in_samples:]
+
+    def statistic(self, det: Detector, columns: slice | None = None) -> FloatArray:
+        """``det``'s statistic on every chain (from its first sample, so that windows
+        and CUSUM sums are stationary too), without the burn-in; ``columns`` selects
+        tests."""
+        s = det.statistic(self.residual, self.dt)
+        if columns is not None:
+            s = s[..., columns]
+        return s[:, self.burn_in_samples:]
+
+    def alarms(self, statistic: FloatArray, threshold: float | FloatArray) -> FloatArray:
+        """Up-crossings of ``threshold`` (one per test, or one for all) per chain and
+        test, ``(chains, tests)``, in a statistic of this run (:meth:`statistic`)."""
+        thr = np.broadcast_to(np.asarray(threshold, dtype=float), statistic.shape[-1:])
+        above = statistic > thr
+        return (np.count_nonzero(above[:, 1:] & ~above[:, :-1], axis=1)
+                + above[:, 0]).astype(float)
+
+
+def stationary_noise_residuals(sim: Simulator, seconds: float, noise: Mapping[str, Any], *,
+                               seed: int = 0, reference: Any = None,
+                               chains: int | None = None) -> NoiseRun:
+    """Attack-free residuals with noise from the stationary distribution: ``seconds``
+    in all, in independent chains stepped together
+    (:meth:`~retro_lmi.simulate.Simulator.run_batch` with one seed per chain).
+
+    Each chain starts with the observer at the plant's state and runs a burn-in of
+    :data:`BURN_IN_TIME_CONSTANTS` time constants of the slowest error mode
+    (:func:`error_decay_rate`) before its samples count. Without ``chains``, as many
+    chains (at most :data:`MAX_CHAINS`) as keep the burn-in below
+    :data:`MAX_BURN_IN_FRACTION` of the run.
+
+    Raises
+    ------
+    InvalidOptionError
+        ``seconds`` not finite and > 0, ``chains < 1``; unstable error dynamics.
+    """
+    if not (isinstance(seconds, int | float) and math.isfinite(seconds) and seconds > 0):
+        raise InvalidOptionError(f"seconds == {seconds!r}, must be a finite number > 0")
+    burn = BURN_IN_TIME_CONSTANTS / error_decay_rate(sim)
+    burn = max(2 * sim.dt, math.ceil(burn / sim.dt) * sim.dt)
+    if chains is None:
+        chains = int(max(1, min(MAX_CHAINS, math.floor(MAX_BURN_IN_FRACTION * seconds
+                                                         / burn))))
+    if chains < 1:
+        raise InvalidOptionError(f"chains == {chains}, must be >= 1")
+    per = max(sim.dt, seconds / chains)
+    rng = np.random.default_rng(seed)
+    seeds = [int(x) for x in rng.integers(1 << 62, size=chains)]
+    runs = sim.run_batch(burn + per, [[] for _ in range(chains)], signals="residual",
+                         seeds=seeds, noise=noise, reference=reference)
+    res = [r for r in runs]
+    t = res[0].t
+    b = int(np.searchsorted(t, burn - 1e-9))
+    R = np.stack([r.residual for r in res])
+    kept = (R.shape[1] - b) * chains * sim.dt
+    return NoiseRun(R, b, sim.dt, float(kept), float(burn), int(seed))
 
 
 def noise_only_residuals(sim: Simulator, t_end: float, noise: Mapping[str, Any], *,
@@ -31,7 +226,8 @@ def noise_only_residuals(sim: Simulator, t_end: float, noise: Mapping[str, Any],
     """Residual series ``(runs, K, l)`` of attack-free runs with noise (seeded).
 
     The observer starts at the plant's state, so the residual is noise only;
-    ``warmup`` seconds at the start are dropped.
+    ``warmup`` seconds at the start are dropped. (The false-alarm calibration uses
+    :func:`stationary_noise_residuals`.)
     """
     if runs < 1:
         raise InvalidOptionError(f"runs == {runs}, must be >= 1")
@@ -86,6 +282,94 @@ def false_alarms_per_hour(statistic: FloatArray, dt: float, threshold: float) ->
 
 
 @dataclass
+class FarCalibration:
+    """A threshold calibrated for a false-alarm rate, and the rate measured out of
+    sample.
+
+    Attributes
+    ----------
+    threshold : float
+        The smallest threshold whose up-crossings in the calibration run do not exceed
+        the target (:func:`calibrate_threshold`).
+    target_per_hour : float
+    in_sample_per_hour : float
+        The rate counted on the calibration run itself (at most the target, by
+        construction: not an estimate of the true rate).
+    out_of_sample_per_hour : float
+        The rate counted at ``threshold`` on the validation run, an independent
+        stationary noise run (other seeds): an unbiased estimate of the true rate.
+    ci95 : (float, float)
+        95 % interval of the true rate from the validation counts
+        (:func:`rate_interval`).
+    calibration_seconds, validation_seconds : float
+        Kept seconds of noise of each run (burn-in excluded).
+    expected_alarms : float
+        False alarms the calibration holds at the target rate
+        (``target * calibration hours``): below about 20 the threshold is coarse.
+    out_of_sample_alarms : int
+    chains : int
+        Independent chains of each run.
+    burn_in_seconds : float
+        Burn-in dropped from each chain.
+    """
+
+    threshold: float
+    target_per_hour: float
+    in_sample_per_hour: float
+    out_of_sample_per_hour: float
+    ci95: tuple[float, float]
+    calibration_seconds: float
+    validation_seconds: float
+    expected_alarms: float
+    out_of_sample_alarms: int
+    chains: int
+    burn_in_seconds: float
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-safe ``far_calibration`` entry of ``retro-lmi simulate --json``."""
+        return {"threshold": self.threshold,
+                "in_sample_per_hour": self.in_sample_per_hour,
+                "out_of_sample_per_hour": self.out_of_sample_per_hour,
+                "ci95": [self.ci95[0], self.ci95[1]],
+                "calibration_seconds": self.calibration_seconds,
+                "validation_seconds": self.validation_seconds,
+                "expected_alarms": self.expected_alarms,
+                "out_of_sample_alarms": self.out_of_sample_alarms,
+                "chains": self.chains, "burn_in_seconds": self.burn_in_seconds}
+
+
+def calibrate_far(det: Detector, calibration: NoiseRun, validation: NoiseRun,
+                  target_per_hour: float, *, columns: slice | None = None
+                  ) -> list[FarCalibration]:
+    """Thresholds of ``det``'s tests (``columns``: some of them) for
+    ``target_per_hour`` false alarms per hour each, calibrated on ``calibration`` and
+    measured on ``validation`` (two independent :class:`NoiseRun`).
+
+    Returns
+    -------
+    list of FarCalibration
+        One per test, in the order of the statistic's columns.
+    """
+    cal = calibration.statistic(det, columns)
+    val = validation.statistic(det, columns)
+    hours_c = calibration.seconds / 3600.0
+    hours_v = validation.seconds / 3600.0
+    thr = np.array([calibrate_threshold(cal[..., k:k + 1], calibration.dt, target_per_hour)
+                    for k in range(cal.shape[-1])])
+    ins = calibration.alarms(cal, thr).sum(axis=0) / hours_c
+    counts = validation.alarms(val, thr)
+    out = []
+    for k in range(cal.shape[-1]):
+        c = counts[:, k]
+        out.append(FarCalibration(
+            float(thr[k]), float(target_per_hour), float(ins[k]),
+            float(c.sum() / hours_v), rate_interval(c, hours_v),
+            calibration.seconds, validation.seconds, float(target_per_hour * hours_c),
+            int(c.sum()), calibration.chains, calibration.burn_in))
+    return out
+
+
+@dataclass
 class DelayAtFalseAlarmRate:
     """Detection delay of one test at a threshold calibrated for a false-alarm rate."""
 
@@ -93,10 +377,13 @@ class DelayAtFalseAlarmRate:
     test: str
     threshold: float
     target_per_hour: float
+    #: The false-alarm rate at ``threshold`` measured out of sample (the
+    #: calibration's ``out_of_sample_per_hour``).
     achieved_per_hour: float
     delays: list[float] = field(default_factory=list)
     #: Runs whose test was already in alarm at the attack start (delay ``nan``).
     in_alarm_at_start: int = 0
+    calibration: FarCalibration | None = None
 
     @property
     def median_delay(self) -> float:
@@ -123,9 +410,11 @@ class MonteCarloRuns:
     attack : Attack
     t_end, calibration_seconds : float
     seed : int
-    calibration : ndarray ``(n_cal, K_cal, l)``
-        Noise-only residuals (``calibration_seconds`` in all, in runs of at most
-        ``t_end``), from zero (no start-up transient).
+    calibration, validation : NoiseRun
+        Two independent stationary noise-only runs
+        (:func:`stationary_noise_residuals`): the tests' noise statistics and
+        thresholds come from ``calibration``, the out-of-sample false-alarm rate from
+        ``validation``.
     t : ndarray ``(K,)``
         Times of the attacked runs.
     attacked : ndarray ``(runs, K, l)``
@@ -138,7 +427,8 @@ class MonteCarloRuns:
     t_end: float
     calibration_seconds: float
     seed: int
-    calibration: FloatArray = field(repr=False)
+    calibration: NoiseRun = field(repr=False)
+    validation: NoiseRun = field(repr=False)
     t: FloatArray = field(repr=False)
     attacked: FloatArray = field(repr=False)
     onsets: list[dict[str, float]] = field(default_factory=list, repr=False)
@@ -148,19 +438,53 @@ class MonteCarloRuns:
         """Attacked runs."""
         return int(self.attacked.shape[0])
 
+    def column(self, det: Detector) -> slice:
+        """The attacked subsystem's own test among ``det``'s columns."""
+        k0 = list(det.slices).index(self.attack.subsystem)
+        return slice(k0, k0 + 1)
+
     def calibrated(self, test: TestKind, sim: Simulator, *, window: int = 20
                    ) -> tuple[Detector, FloatArray]:
-        """The test built on the calibration runs (:func:`make_detector`) and its
-        noise-only statistic ``(n_cal, K_cal, 1)`` at the attacked subsystem's own
-        test."""
-        det = make_detector(test, sim, attack=self.attack, noise_residual=self.calibration,
-                            window=window)
-        return det, self.own_statistic(det, self.calibration, sim.dt)
+        """The test built on the calibration run (:func:`make_detector`, its noise
+        statistics from the stationary samples) and its noise-only statistic
+        ``(chains, K_cal, 1)`` at the attacked subsystem's own test."""
+        det = make_detector(test, sim, attack=self.attack,
+                            noise_residual=self.calibration.stationary, window=window)
+        return det, self.calibration.statistic(det, self.column(det))
 
     def own_statistic(self, det: Detector, residual: FloatArray, dt: float) -> FloatArray:
         """``det``'s statistic of the attacked subsystem's own test, ``(..., K, 1)``."""
-        k0 = list(det.slices).index(self.attack.subsystem)
-        return det.statistic(residual, dt)[..., k0:k0 + 1]
+        return det.statistic(residual, dt)[..., self.column(det)]
+
+
+def noise_runs(sim: Simulator, noise: Mapping[str, Any], *, target_per_hour: float,
+               calibration_seconds: float | None = None, seed: int = 0,
+               reference: Any = None) -> tuple[NoiseRun, NoiseRun]:
+    """The calibration and the validation run of a false-alarm calibration: two
+    independent stationary noise runs (:func:`stationary_noise_residuals`) of
+    ``calibration_seconds`` each (default :func:`default_calibration_seconds`), seeds
+    spawned from ``seed``.
+
+    Raises
+    ------
+    InvalidOptionError
+        ``target_per_hour`` or ``calibration_seconds`` not finite and > 0.
+    """
+    for name, v in (("target_per_hour", target_per_hour),
+                    ("calibration_seconds", calibration_seconds)):
+        if v is None and name == "calibration_seconds":
+            continue
+        if not (isinstance(v, int | float) and not isinstance(v, bool)
+                and math.isfinite(v) and v > 0):
+            raise InvalidOptionError(f"{name} == {v!r}, must be a finite number > 0")
+    seconds = (default_calibration_seconds(target_per_hour) if calibration_seconds is None
+               else float(calibration_seconds))
+    s_cal, s_val = np.random.SeedSequence(seed).spawn(2)
+    cal = stationary_noise_residuals(sim, seconds, noise, reference=reference,
+                                     seed=int(s_cal.generate_state(1)[0]))
+    val = stationary_noise_residuals(sim, seconds, noise, reference=reference,
+                                     seed=int(s_val.generate_state(1)[0]))
+    return cal, val
 
 
 def monte_carlo_runs(
@@ -169,7 +493,8 @@ def monte_carlo_runs(
     *,
     noise: Mapping[str, Any],
     t_end: float,
-    calibration_seconds: float = 3600.0,
+    target_per_hour: float = 1.0,
+    calibration_seconds: float | None = None,
     runs: int = 10,
     seed: int = 0,
     reference: Any = None,
@@ -180,8 +505,9 @@ def monte_carlo_runs(
     :func:`~retro_lmi.detect.roc.roc_curve`), made once so that several tests share
     them.
 
-    1. Noise-only runs of ``calibration_seconds`` in all (runs of at most ``t_end``,
-       from zero, seed ``seed``), :func:`noise_only_residuals`.
+    1. The calibration and the validation run, :func:`noise_runs` (stationary,
+       independent, ``calibration_seconds`` each; by default enough for
+       :data:`MIN_EXPECTED_ALARMS` false alarms at ``target_per_hour``).
     2. ``runs`` runs with the attack and the same noise (seeds drawn from
        ``seed + 1``), starting from ``x0`` with the error ``e0``.
 
@@ -192,21 +518,19 @@ def monte_carlo_runs(
     Raises
     ------
     InvalidOptionError
-        ``t_end``, ``calibration_seconds`` not finite and > 0, ``runs < 1``, or an
-        attack starting at or after ``t_end``.
+        ``t_end``, ``calibration_seconds``, ``target_per_hour`` not finite and > 0,
+        ``runs < 1``, or an attack starting at or after ``t_end``.
     """
-    for name, v in (("t_end", t_end), ("calibration_seconds", calibration_seconds)):
-        if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-            raise InvalidOptionError(f"{name} == {v!r}, must be a finite number > 0")
+    if not (isinstance(t_end, int | float) and math.isfinite(t_end) and t_end > 0):
+        raise InvalidOptionError(f"t_end == {t_end!r}, must be a finite number > 0")
     if runs < 1:
         raise InvalidOptionError(f"runs == {runs}, must be >= 1")
     if not attack.start < t_end:
         raise InvalidOptionError(f"attack {attack.label}: start {attack.start:g} is not "
                                  f"before t_end == {t_end:g}")
-    n_cal = max(1, int(math.ceil(calibration_seconds / max(t_end, 1e-9))))
-    per_run = calibration_seconds / n_cal
-    cal = noise_only_residuals(sim, per_run, noise, runs=n_cal, seed=seed,
-                               reference=reference)
+    cal, val = noise_runs(sim, noise, target_per_hour=target_per_hour,
+                          calibration_seconds=calibration_seconds, seed=seed,
+                          reference=reference)
     rng = np.random.default_rng(seed + 1)
     residuals, onsets = [], []
     t = np.zeros(0)
@@ -216,7 +540,7 @@ def monte_carlo_runs(
         onsets.append(attack_onset(sim, res, attack))
         residuals.append(res.residual)
         t = res.t
-    return MonteCarloRuns(attack, float(t_end), float(calibration_seconds), seed, cal, t,
+    return MonteCarloRuns(attack, float(t_end), cal.seconds, seed, cal, val, t,
                           np.stack(residuals), onsets)
 
 
@@ -228,7 +552,7 @@ def delay_at_false_alarm_rate(
     noise: Mapping[str, Any],
     target_per_hour: float,
     t_end: float,
-    calibration_seconds: float = 3600.0,
+    calibration_seconds: float | None = None,
     runs: int = 10,
     seed: int = 0,
     reference: Any = None,
@@ -240,8 +564,11 @@ def delay_at_false_alarm_rate(
 ) -> DelayAtFalseAlarmRate:
     """Detection delay of the attacked subsystem's test at a calibrated threshold.
 
-    1. Noise-only runs of ``calibration_seconds`` in all give the statistic under no
-       attack; the threshold is set with :func:`calibrate_threshold`.
+    1. A stationary noise-only run of ``calibration_seconds`` (default: enough for
+       :data:`MIN_EXPECTED_ALARMS` false alarms at the target) gives the statistic
+       under no attack; the threshold is set with :func:`calibrate_threshold`, and the
+       false-alarm rate at it is measured on an independent validation run of the
+       same length (:func:`calibrate_far`).
     2. ``runs`` seeded runs with the attack and the same noise give the delays
        (detection time at the attacked subsystem minus the attack start, see
        :func:`detections`; ``nan`` when there is no alarm, and ``nan`` when the test
@@ -272,12 +599,14 @@ def delay_at_false_alarm_rate(
         raise InvalidOptionError(f"target_per_hour == {target_per_hour!r}, must be a finite "
                                  "number > 0")
     mc = monte_carlo if monte_carlo is not None else monte_carlo_runs(
-        sim, attack, noise=noise, t_end=t_end, calibration_seconds=calibration_seconds,
-        runs=runs, seed=seed, reference=reference, x0=x0, e0=e0)
-    dt = sim.dt
-    det, stat = mc.calibrated(test, sim, window=window)
-    det.threshold = calibrate_threshold(stat, dt, target_per_hour)
-    achieved = false_alarms_per_hour(stat, dt, det.threshold)
+        sim, attack, noise=noise, t_end=t_end, target_per_hour=target_per_hour,
+        calibration_seconds=calibration_seconds, runs=runs, seed=seed,
+        reference=reference, x0=x0, e0=e0)
+    det = make_detector(test, sim, attack=mc.attack,
+                        noise_residual=mc.calibration.stationary, window=window)
+    cal = calibrate_far(det, mc.calibration, mc.validation, target_per_hour,
+                        columns=mc.column(det))[0]
+    det.threshold = cal.threshold
     delays = []
     in_alarm = 0
     for residual, onset in zip(mc.attacked, mc.onsets, strict=True):
@@ -285,5 +614,5 @@ def delay_at_false_alarm_rate(
                            arm_after=arm_after)[mc.attack.subsystem]
         in_alarm += d.in_alarm_at_start
         delays.append(d.time - mc.attack.start)
-    return DelayAtFalseAlarmRate(sim.design, test, det.threshold, target_per_hour, achieved,
-                                 delays, in_alarm)
+    return DelayAtFalseAlarmRate(sim.design, test, det.threshold, target_per_hour,
+                                 cal.out_of_sample_per_hour, delays, in_alarm, cal)

@@ -8,7 +8,8 @@ For one design (a :class:`~retro_lmi.simulate.Simulator`), one attack and one te
 threshold ``c``:
 
 * **false alarms per hour**: up-crossings of ``c`` by the attacked subsystem's own
-  statistic on the noise-only runs, per hour (as
+  statistic on the validation run (a stationary noise-only run independent of the
+  calibration run the tests' noise statistics come from), per hour (as
   :func:`~retro_lmi.detect.calibration.false_alarms_per_hour`), with the exact Poisson
   (Garwood) 95 % interval of the count, divided by the hours;
 * **detection probability** ``P_D``: the fraction of the attacked runs whose
@@ -39,32 +40,21 @@ from numpy.typing import NDArray
 from ..attacks import TIME_TOL, Attack
 from ..exceptions import InvalidOptionError
 from ..simulate import Simulator, check_arm_after
-from .calibration import MonteCarloRuns, false_alarms_per_hour, monte_carlo_runs
+from .calibration import (
+    CONFIDENCE,
+    MonteCarloRuns,
+    false_alarms_per_hour,
+    monte_carlo_runs,
+    poisson_interval,
+)
 from .detections import _local_detection
 from .detectors import TestKind
 
 __all__ = ["RocCurve", "RocPoint", "poisson_interval", "roc_curve", "wilson_interval"]
 
 FloatArray = NDArray[np.float64]
-#: Confidence level of the intervals.
-CONFIDENCE = 0.95
 #: Points of the default threshold grid.
 GRID_POINTS = 25
-
-
-def poisson_interval(count: int, confidence: float = CONFIDENCE) -> tuple[float, float]:
-    """Exact (Garwood) interval of a Poisson mean from one observed ``count``.
-
-    Examples
-    --------
-    >>> [round(x, 3) for x in poisson_interval(0)]
-    [0.0, 3.689]
-    """
-    from scipy import stats
-
-    a = 1.0 - confidence
-    lo = 0.0 if count == 0 else float(stats.chi2.ppf(a / 2, 2 * count) / 2)
-    return lo, float(stats.chi2.ppf(1 - a / 2, 2 * count + 2) / 2)
 
 
 def wilson_interval(k: int, n: int, confidence: float = CONFIDENCE) -> tuple[float, float]:
@@ -111,7 +101,9 @@ class RocCurve:
     runs : int
         Attacked Monte Carlo runs.
     calibration_seconds : float
-        Seconds of noise-only simulation the false-alarm rates are counted on.
+        Seconds of noise-only simulation the false-alarm rates are counted on (the
+        validation run of :func:`~retro_lmi.detect.calibration.monte_carlo_runs`,
+        independent of the runs the tests are calibrated on).
     hours : float
         The same in hours.
     noise_statistic, attacked_statistic, t : ndarray
@@ -212,7 +204,7 @@ def roc_curve(
     t_end: float,
     thresholds: Sequence[float] | None = None,
     runs: int = 10,
-    calibration_seconds: float = 3600.0,
+    calibration_seconds: float | None = None,
     seed: int = 0,
     window: int = 20,
     x0: Any = None,
@@ -273,19 +265,20 @@ def roc_curve(
     mc = monte_carlo if monte_carlo is not None else monte_carlo_runs(
         sim, attack, noise=noise, t_end=t_end, calibration_seconds=calibration_seconds,
         runs=runs, seed=seed, reference=reference, x0=x0, e0=e0)
-    det, noise_stat = mc.calibrated(test, sim, window=window)
+    det, cal_stat = mc.calibrated(test, sim, window=window)
+    # the false-alarm rates are counted out of sample, on the validation run
+    noise_stat = mc.validation.statistic(det, mc.column(det))
     dt = sim.dt
     attacked = mc.own_statistic(det, mc.attacked, dt)[..., 0]
     sid = mc.attack.subsystem
     curve = RocCurve(test, sim.design, sid, float(horizon), [], mc.runs,
-                     mc.calibration_seconds,
-                     noise_stat.shape[0] * noise_stat.shape[1] * dt / 3600.0,
+                     mc.validation.seconds, mc.validation.seconds / 3600.0,
                      mc.attack.start, arm, dt, noise_stat[..., 0], attacked, mc.t,
                      [float(o[sid]) for o in mc.onsets])
     if thresholds is None:
         t = mc.t
         win = (t >= mc.attack.start - TIME_TOL) & (t <= mc.attack.start + horizon + TIME_TOL)
-        grid = _default_grid(noise_stat, attacked[:, win].max(axis=1) if np.any(win)
+        grid = _default_grid(cal_stat, attacked[:, win].max(axis=1) if np.any(win)
                              else np.zeros(0))
     else:
         grid = np.unique(np.asarray(list(thresholds), dtype=float))

@@ -266,6 +266,7 @@ class Simulator:
         *,
         batch_bytes: int | None = None,
         signals: Literal["all", "residual"] = "all",
+        seeds: Sequence[int] | None = None,
         **kw: Any,
     ) -> Iterator[SimulationResult]:
         """Open-loop runs, one per attack list of ``scenarios``, stepped together.
@@ -288,6 +289,9 @@ class Simulator:
             each result are filled (the states and the other signals are zero-width
             arrays): the states are never stored, so many more scenarios are stepped
             at once (what a Monte Carlo or an isolation analysis needs).
+        seeds : sequence of int, optional
+            One noise seed per scenario (instead of ``seed``, which gives every
+            scenario the same noise samples): independent noise runs stepped together.
         **kw
             The other arguments of :meth:`run` (not ``on_step`` nor
             ``restore_after``: a closed loop is one run at a time).
@@ -307,6 +311,13 @@ class Simulator:
             raise InvalidOptionError(f"run_batch: {', '.join(sorted(bad))} need a closed "
                                      "loop, one run at a time: use run")
         scen = [list(s) for s in scenarios]
+        if seeds is not None:
+            seeds = list(seeds)
+            if "seed" in kw:
+                raise InvalidOptionError("run_batch: give seed or seeds, not both")
+            if len(seeds) != len(scen):
+                raise InvalidOptionError(f"run_batch: {len(seeds)} seeds for {len(scen)} "
+                                         "scenarios")
         if not scen:
             return
         extra = self._attack_input_cols([a for s in scen for a in s])
@@ -322,7 +333,10 @@ class Simulator:
         size = max(1, min(len(scen), budget // max(per, 1)))
         for c in range(0, len(scen), size):
             preps = [self._prepare(t_end, attacks=s, extra_cols=extra, **kw)
-                     for s in scen[c:c + size]]
+                     if seeds is None else
+                     self._prepare(t_end, attacks=s, extra_cols=extra, seed=seeds[c + i],
+                                   **kw)
+                     for i, s in enumerate(scen[c:c + size])]
             g0 = 0
             while g0 < len(preps):   # consecutive scenarios with the same grid and plan
                 g1 = g0 + 1
