@@ -684,8 +684,10 @@ def _plain_loop(net: Any) -> tuple[bool, float]:
     return bool(ok), time.perf_counter() - t0
 
 
-def table_d(ns: list[int], *, data: dict[str, Any], save: Callable[[], None]) -> None:
-    """Table (d): the default check at scale (see the module text)."""
+def table_d(ns: list[int], *, data: dict[str, Any], save: Callable[[], None],
+            families_only: str | None = None) -> None:
+    """Table (d): the default check at scale (see the module text); ``families_only``:
+    comma-separated words, each family whose name starts with one of them."""
     import tempfile
 
     from retro_lmi import io as rio
@@ -697,6 +699,9 @@ def table_d(ns: list[int], *, data: dict[str, Any], save: Callable[[], None]) ->
          lambda n: passive_network(n, topology="random", seed=1), True),
         ("random tree", lambda n: random_tree_network(n, seed=1), False),
     ]
+    if families_only:
+        keep = [w.strip() for w in families_only.split(",") if w.strip()]
+        families = [f for f in families if any(f[0].startswith(w) for w in keep)]
     _header("(d) Assumption 1 at scale: default check (fresh process, file read "
             "included)", ["family", "N", "states", "verdict", "decided by", "seconds",
                           "peak memory (MiB)", "plain loop (s)", "ratio to plain loop",
@@ -762,6 +767,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--ns-d", default=None,
                    help="comma-separated N of table (d) (default 300,1000,2000,10000,"
                         "100000; 300,1000 with --quick)")
+    p.add_argument("--families-d", default=None,
+                   help="families of table (d) by the start of their names, e.g. "
+                        "'passive tree,random tree' (default all)")
     return p.parse_args(argv)
 
 
@@ -830,7 +838,7 @@ def main(argv: list[str] | None = None) -> int:
         if "d" in args.only:
             ns_d = ([int(x) for x in args.ns_d.split(",")] if args.ns_d else
                     NS_D_QUICK if quick else NS_D)
-            table_d(ns_d, data=data, save=save)
+            table_d(ns_d, data=data, save=save, families_only=args.families_d)
         if "a" in args.only and not quick:
             # last: the longest single measurements (exact check on long paths)
             table_a_radial_large(NS_A_RADIAL_EXACT, exact_budget=args.exact_budget,

@@ -533,3 +533,50 @@ def test_local_sdps_on_a_process_pool_give_the_serial_answer():
     assert pooled.decay == serial.decay
     assert np.array_equal(pooled.tau, serial.tau)
     assert all(np.array_equal(a, b) for a, b in zip(pooled.P, serial.P, strict=True))
+
+
+class _FailingPool:
+    """A pool that runs its first task and then fails like a Dask cluster whose comms
+    time out."""
+
+    slots = 2
+
+    def __init__(self) -> None:
+        self._tasks: dict[int, tuple[object, tuple[object, ...]]] = {}
+        self.served = 0
+
+    @property
+    def pending(self) -> int:
+        return len(self._tasks)
+
+    def submit(self, func, args):  # type: ignore[no-untyped-def]
+        tok = len(self._tasks) + 1000 * self.served
+        self._tasks[tok] = (func, args)
+        return tok
+
+    def wait_any(self):  # type: ignore[no-untyped-def]
+        if self.served:
+            raise TimeoutError("timed out after 60 s.")
+        tok, (func, args) = next(iter(self._tasks.items()))
+        del self._tasks[tok]
+        self.served += 1
+        return [(tok, func(None, *args))]
+
+    def cancel(self, tok: int) -> None:
+        self._tasks.pop(tok, None)
+
+
+def test_a_failing_pool_falls_back_to_this_process_with_a_note():
+    """A cluster that fails after one chunk: the other chunks run here, the certificate
+    is the serial one, and the notes say what happened."""
+    from retro_lmi.numerics import COMPOSITIONAL_CHUNK
+
+    net = passive_network(2 * COMPOSITIONAL_CHUNK + 40, topology="random", seed=3)
+    serial = compositional_certificate(net)
+    pool = _FailingPool()
+    got = compositional_certificate(net, pool=pool)
+    assert pool.served == 1
+    assert got.holds and got.decay == serial.decay
+    assert np.array_equal(got.tau, serial.tau)
+    assert any("the task pool failed (TimeoutError: timed out after 60 s.) after 1 of"
+               in n for n in got.notes), got.notes

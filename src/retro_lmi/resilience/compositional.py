@@ -567,32 +567,47 @@ def _local_supplies(subs: Sequence[Any], Ahat: Sequence[FloatArray], kappa: Floa
     chunks = [todo[i:i + COMPOSITIONAL_CHUNK] for i in range(0, len(todo),
                                                              COMPOSITIONAL_CHUNK)]
     alone = passed = 0
+    left = {(c, shape) for c in range(len(chunks)) for shape in shapes}
     if pool is not None and getattr(pool, "slots", 1) > 1 and len(chunks) > 1:
-        tokens: dict[int, tuple[list[int], int]] = {}
-        for shape in shapes:
-            for chunk in chunks:
-                tok = pool.submit(_supplies_task, ([subs[k] for k in chunk],
-                                                   [Ahat[k] for k in chunk],
-                                                   kappa[chunk], shape))
-                tokens[tok] = (chunk, shape)
-        while pool.pending:
-            if time.perf_counter() > deadline:
-                notes.append("compositional certificate: the budget ended during the "
-                             "local SDPs")
-                for tok in list(tokens):
+        tokens: dict[int, tuple[int, int]] = {}
+        try:
+            for shape in shapes:
+                for c, chunk in enumerate(chunks):
+                    tok = pool.submit(_supplies_task, ([subs[k] for k in chunk],
+                                                       [Ahat[k] for k in chunk],
+                                                       kappa[chunk], shape))
+                    tokens[tok] = (c, shape)
+            while pool.pending:
+                if time.perf_counter() > deadline:
+                    notes.append("compositional certificate: the budget ended during "
+                                 "the local SDPs")
+                    for tok in list(tokens):
+                        pool.cancel(tok)
+                    return out
+                for tok, got in pool.wait_any():
+                    c, shape = tokens.pop(tok)
+                    left.discard((c, shape))
+                    for t, sup in got.items():
+                        out[chunks[c][t]][shape] = sup
+            return out
+        except (OSError, TimeoutError) as exc:   # the cluster, not the mathematics
+            for tok in list(tokens):
+                try:
                     pool.cancel(tok)
-                return out
-            for tok, got in pool.wait_any():
-                chunk, shape = tokens.pop(tok)
-                for t, sup in got.items():
-                    out[chunk[t]][shape] = sup
-        return out
-    for chunk in chunks:
+                except Exception:  # noqa: BLE001 - a dead cluster cannot cancel
+                    pass
+            total = len(chunks) * len(shapes)
+            notes.append(f"compositional certificate: the task pool failed "
+                         f"({type(exc).__name__}: {exc}) after {total - len(left)} of "
+                         f"{total} chunks; the other {len(left)} ran in this process")
+    for c, chunk in enumerate(chunks):
         if time.perf_counter() > deadline:
             notes.append("compositional certificate: the budget ended during the local "
                          "SDPs")
             return out
         for shape in shapes:
+            if (c, shape) not in left:
+                continue
             got, a, ps = _chunk_supplies(subs, Ahat, kappa, chunk, shape)
             alone, passed = alone + a, passed + ps
             for k, sup in got.items():
