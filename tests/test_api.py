@@ -96,7 +96,7 @@ def test_api_matches_the_functions_behind_it():
     w = verify_gains(net, d.gains)
     assert v.passed == w.passed and v.verdict == w.verdict
     assert rl.api.verify(net, d.gains).verdict == v.verdict
-    with pytest.raises(BadInputError, match="Design or a mapping"):
+    with pytest.raises(TypeError, match="design_or_gains: give a Design or a mapping"):
         rl.api.verify(net, 3.0)
 
 

@@ -2,7 +2,13 @@
 
 Each is a plain function over a :class:`~retro_lmi.system.Network` returning a result
 object; the modules behind them are imported when a function is called, so that
-``import retro_lmi`` loads neither a solver nor pandapower.
+``import retro_lmi`` loads neither a solver nor pandapower. Each takes what a user
+naturally has: for ``network`` a ``Network``, a
+:class:`~retro_lmi.grids.FeederModel` (its ``.network``) or the path of a
+``retro-lmi/system@1`` file (:func:`retro_lmi.io.as_network`); for gains a
+:class:`~retro_lmi.observers.designs.Design` or ``{id: H_i}``
+(:func:`retro_lmi.io.as_gains`). Anything else is a ``TypeError`` naming the
+parameter.
 
 * :func:`check` - Assumption 1 (every sub-network stable and well-posed);
 * :func:`design` - observer gains (``zero``, ``conventional``, ``naive``, ``retrofit``);
@@ -18,27 +24,27 @@ import os
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
-from numpy.typing import ArrayLike
+from .io import NetworkLike, as_gains, as_network
 
 if TYPE_CHECKING:  # pragma: no cover - imports for the annotations only
     from .grids import FeederModel
     from .observers.designs import Design, DesignMethod
     from .report import Format, Report, ReportOptions
     from .resilience import Assumption1Report, Method
-    from .system import Network
     from .verify import VerificationReport
 
 __all__ = ["check", "cigre_lv_five", "design", "grid_from_pandapower", "report", "verify"]
 
 
-def check(network: Network, method: Method = "auto", *,
+def check(network: NetworkLike, method: Method = "auto", *,
           certificate: str | os.PathLike[str] | None = None,
           **options: Any) -> Assumption1Report:
     """Decide Assumption 1: every sub-network stable and well-posed.
 
     Parameters
     ----------
-    network : Network
+    network : Network, FeederModel or path
+        A network, a feeder model (its ``.network``) or a ``retro-lmi/system@1`` file.
     method : {"auto", "exact", "brute", "certificate", "search"}
     certificate : path, optional
         Write the proof of the verdict there (``retro-lmi/certificate@1`` JSON, see
@@ -62,6 +68,7 @@ def check(network: Network, method: Method = "auto", *,
     from .numerics import DEFAULT_MARGIN
     from .resilience import check_assumption1
 
+    network = as_network(network)
     report = check_assumption1(network, method=method, **options)
     if certificate is not None:
         from .evidence import write_certificate
@@ -73,13 +80,14 @@ def check(network: Network, method: Method = "auto", *,
     return report
 
 
-def design(network: Network, method: DesignMethod = "retrofit", *,
+def design(network: NetworkLike, method: DesignMethod = "retrofit", *,
            noise_cov: Mapping[str, Any] | None = None, **options: Any) -> Design:
     """Design observer gains.
 
     Parameters
     ----------
-    network : Network
+    network : Network, FeederModel or path
+        As for :func:`check`.
     method : {"retrofit", "conventional", "naive", "zero"}
     noise_cov : mapping, optional
         ``retrofit``: per subsystem id ``{"process": W_i, "sensor": V_i}`` (and/or a
@@ -104,25 +112,17 @@ def design(network: Network, method: DesignMethod = "retrofit", *,
 
     if noise_cov is not None:
         options["noise_cov"] = noise_cov
-    return _design(network, method, **options)
+    return _design(as_network(network), method, **options)
 
 
-def _gains_of(design_or_gains: Any) -> Mapping[str, ArrayLike]:
-    gains = getattr(design_or_gains, "gains", design_or_gains)
-    if not isinstance(gains, Mapping):
-        from .exceptions import BadInputError
-
-        raise BadInputError("give a Design or a mapping {id: H_i} of gains")
-    return gains
-
-
-def verify(network: Network, design_or_gains: Any, **options: Any) -> VerificationReport:
+def verify(network: NetworkLike, design_or_gains: Any, **options: Any) -> VerificationReport:
     """Verify gains on every sub-network, for the conventional (eq. 2), the retrofit
     (eq. 6) and the ``H_i = 0`` error dynamics.
 
     Parameters
     ----------
-    network : Network
+    network : Network, FeederModel or path
+        As for :func:`check`.
     design_or_gains : Design or mapping
         A :class:`~retro_lmi.observers.designs.Design` or ``{id: H_i}``.
     **options
@@ -137,10 +137,11 @@ def verify(network: Network, design_or_gains: Any, **options: Any) -> Verificati
     """
     from .verify import verify_gains
 
-    return verify_gains(network, _gains_of(design_or_gains), **options)
+    return verify_gains(as_network(network), as_gains(design_or_gains, "design_or_gains"),
+                        **options)
 
 
-def report(network: Network, gains: Any = None, options: ReportOptions | None = None, *,
+def report(network: NetworkLike, gains: Any = None, options: ReportOptions | None = None, *,
            path: str | os.PathLike[str] | None = None, format: Format | None = None,
            command: str | None = None,
            inputs: Mapping[str, str | os.PathLike[str] | None] | None = None) -> Report:
@@ -148,7 +149,8 @@ def report(network: Network, gains: Any = None, options: ReportOptions | None = 
 
     Parameters
     ----------
-    network : Network
+    network : Network, FeederModel or path
+        As for :func:`check`.
     gains : Design or mapping, optional
         The gains to report (default: the structured conventional LMI and local
         Riccati gains).
@@ -170,8 +172,8 @@ def report(network: Network, gains: Any = None, options: ReportOptions | None = 
     """
     from .report import build_report, write_report
 
-    rep = build_report(network, None if gains is None else _gains_of(gains), command=command,
-                       options=options, inputs=inputs)
+    rep = build_report(as_network(network), None if gains is None else as_gains(gains),
+                       command=command, options=options, inputs=inputs)
     if path is not None:
         write_report(rep, path, format)
     return rep
@@ -187,7 +189,25 @@ def cigre_lv_five(**options: Any) -> FeederModel:
 
 def grid_from_pandapower(net: Any, dg_buses: Any = None, **options: Any) -> FeederModel:
     """The paper's inverter network on a pandapower net as saved (see
-    :func:`retro_lmi.grids.feeder_from_pandapower`); ``.network`` is the model."""
+    :func:`retro_lmi.grids.feeder_from_pandapower`); ``.network`` is the model.
+
+    Parameters
+    ----------
+    net : pandapower net
+        The net itself; a saved one is read with ``pandapower.from_json(path)`` (a path
+        is refused with a ``TypeError`` saying so).
+    dg_buses : sequence of bus names or indices, optional
+        Customers with a DG inverter.
+    **options
+        Passed to :func:`retro_lmi.grids.feeder_from_pandapower`.
+
+    Returns
+    -------
+    FeederModel
+    """
+    if isinstance(net, str | os.PathLike):
+        raise TypeError(f"net: give a pandapower net, not a path ({os.fspath(net)!r}); read "
+                        "a saved one with pandapower.from_json(path)")
     from .grids import feeder_from_pandapower
 
     return feeder_from_pandapower(net, dg_buses, **options)

@@ -31,6 +31,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .exceptions import InvalidOptionError
+from .options import as_list
 from .system import Network
 
 __all__ = ["CHANNELS", "KINDS", "Attack", "attack_column", "attack_columns", "channel_size",
@@ -238,15 +239,30 @@ freq=1.0, duration=1.0, times=(), values=(), hold_last=False)
                   freq=freq, duration=duration)
 
 
-def validate_attacks(network: Network, attacks: Iterable[Attack],
+def validate_attacks(network: Network, attacks: Attack | Iterable[Attack],
                      t_end: float | None = None) -> list[Attack]:
     """Check attacks against a network (and a horizon); return them as a list.
+
+    Parameters
+    ----------
+    network : Network
+    attacks : Attack or iterable of Attack
+        One attack is a list of one.
+    t_end : float, optional
+        The horizon: every attack must start in ``[0, t_end)``.
+
+    Returns
+    -------
+    list of Attack
 
     Raises
     ------
     InvalidOptionError
         Unknown subsystem id, a component index outside the channel, a start time
         outside ``[0, t_end)``.
+    TypeError
+        An item that is not an :class:`Attack` (a command-line string included: read
+        it with :func:`parse_attack`).
 
     Examples
     --------
@@ -256,10 +272,11 @@ def validate_attacks(network: Network, attacks: Iterable[Attack],
     ...
     retro_lmi.exceptions.InvalidOptionError: attack s3:r[0]:step:1@0: unknown subsystem id ...
     """
-    out = list(attacks)
+    out = as_list(attacks, "attacks", single=(str, Attack))
     for a in out:
         if not isinstance(a, Attack):
-            raise TypeError(f"attacks must be Attack objects, got {type(a).__name__}")
+            hint = " (parse_attack reads the command-line form)" if isinstance(a, str) else ""
+            raise TypeError(f"attacks must be Attack objects, got {type(a).__name__}{hint}")
         if a.subsystem not in network.index:
             raise InvalidOptionError(
                 f"attack {a.label}: unknown subsystem id {a.subsystem!r}; known "

@@ -70,7 +70,8 @@ from .detect import (
 )
 from .detect.calibration import MIN_EXPECTED_ALARMS, default_calibration_seconds
 from .exceptions import InvalidOptionError
-from .options import one_of
+from .io import NetworkLike, as_gains, as_network
+from .options import as_list, one_of
 from .simulate import (
     AFTER_CUT,
     DESIGN_NAMES,
@@ -223,34 +224,46 @@ def zero_attack(attack: Attack) -> Attack:
                                values=tuple(0.0 for _ in attack.values))
 
 
-def _scenarios(network: Network, attacks: Iterable[Any] | None, t_end: float
+def _scenarios(network: Network, attacks: Attack | str | Iterable[Any] | None, t_end: float
                ) -> list[tuple[Attack, ...]]:
     """The attack scenarios: each an Attack, a string ``ID:CHANNEL[INDEX]:KIND:PARAMS@START``
-    or a sequence of them (simultaneous attacks); validated against the horizon."""
+    or a sequence of them (simultaneous attacks); one Attack or string is one scenario.
+    Validated against the horizon."""
     if attacks is None:
         return [(a,) for a in validate_attacks(network, default_attacks(network), t_end)]
     out = []
-    for item in attacks:
-        group = [item] if isinstance(item, Attack | str) else list(item)
+    for item in as_list(attacks, "attacks", single=(str, Attack)):
+        group = as_list(item, "attacks", single=(str, Attack))
         parsed = [parse_attack(a) if isinstance(a, str) else a for a in group]
         out.append(tuple(validate_attacks(network, parsed, t_end)))
     return out
 
 
 def _gains_for(gains: Any, design: str) -> Gains | None:
-    """``gains`` as ``{id: H_i}`` for ``design``: one mapping for every design, or a
-    mapping ``{design: {id: H_i} or Design}``."""
-    if gains is None or design == "zero":
-        return gains if not _per_design(gains) else None
-    if _per_design(gains):
-        g = gains.get(design)
-        return getattr(g, "gains", g)
-    return gains
+    """``gains`` as ``{id: H_i}`` for ``design`` (None for ``zero``, which has none):
+    one Design or mapping ``{id: H_i}`` for every design, or per design a mapping
+    ``{design: Design or {id: H_i}}`` or a sequence of Designs (keyed by their names)."""
+    per = _per_design(gains)
+    if per is None:
+        own = None if gains is None else as_gains(gains)
+        return None if design == "zero" else own
+    if design == "zero":
+        return None
+    if per.get(design) is None:
+        raise InvalidOptionError(f"design {design!r} needs gains: gains has none for it "
+                                 f"(it has {', '.join(map(str, per)) or 'none'})")
+    return as_gains(per[design], f"gains[{design!r}]")
 
 
-def _per_design(gains: Any) -> bool:
-    return isinstance(gains, Mapping) and bool(gains) and all(
-        isinstance(v, Mapping) or hasattr(v, "gains") for v in gains.values())
+def _per_design(gains: Any) -> Mapping[str, Any] | None:
+    """``gains`` as ``{design: gains}`` when it is given per design, else None."""
+    if isinstance(gains, Sequence) and not isinstance(gains, str) and gains and all(
+            isinstance(getattr(g, "gains", None), Mapping) for g in gains):
+        return {str(g.name): g for g in gains}
+    if isinstance(gains, Mapping) and gains and all(
+            isinstance(v, Mapping) or hasattr(v, "gains") for v in gains.values()):
+        return gains
+    return None
 
 
 def _noisy(noise: Mapping[str, Any]) -> bool:
@@ -261,10 +274,10 @@ def _noisy(noise: Mapping[str, Any]) -> bool:
 
 
 def compare_designs(
-    network: Network,
+    network: NetworkLike,
     gains: Any,
-    designs: Sequence[str] = ("zero", "conventional", "retrofit"),
-    attacks: Iterable[Any] | None = None,
+    designs: str | Sequence[str] = ("zero", "conventional", "retrofit"),
+    attacks: Attack | str | Iterable[Any] | None = None,
     t_end: float = 10.0,
     dt: float = 0.01,
     noise: Mapping[str, Any] | None = None,
@@ -296,18 +309,21 @@ def compare_designs(
 
     Parameters
     ----------
-    network : Network
-    gains : mapping or None
-        ``{id: H_i}`` used by every design (``zero`` ignores it), or
-        ``{design: {id: H_i} or Design}`` per design; None with only ``zero``.
-    designs : sequence of str
+    network : Network, FeederModel or path
+        Anything :func:`retro_lmi.io.as_network` takes.
+    gains : Design, mapping, sequence of Design or None
+        A :class:`~retro_lmi.observers.designs.Design` or ``{id: H_i}`` used by every
+        design (``zero`` ignores it); per design ``{design: Design or {id: H_i}}``, or
+        a sequence of Designs (each for the design of its name); None with only
+        ``zero``.
+    designs : str or sequence of str
         ``zero``, ``conventional``, ``naive``, ``eq2`` (eq. 2 with the gains) or
-        ``retrofit`` (eq. 6).
-    attacks : iterable, optional
+        ``retrofit`` (eq. 6); one string is one design.
+    attacks : Attack, str or iterable, optional
         The scenarios, each an :class:`~retro_lmi.attacks.Attack`, its command-line
         string or a sequence of them (simultaneous; the first is measured; an empty
-        one is a run without attack). Default: :func:`default_attacks`, one scenario
-        per subsystem.
+        one is a run without attack); one Attack or string is one scenario. Default:
+        :func:`default_attacks`, one scenario per subsystem.
     t_end, dt : float
         Horizon and step (s).
     noise : mapping, optional
@@ -383,6 +399,9 @@ def compare_designs(
     BadInputError
         A joint plant + observer system that is not stable (no DC gain to normalise
         the test).
+    TypeError
+        ``network``, ``gains``, ``designs`` or ``attacks`` of a type none of the above
+        (the message names the parameter).
 
     Examples
     --------
@@ -391,7 +410,10 @@ def compare_designs(
     >>> [(r.design, r.attacked, round(r.detection_delay, 2)) for r in cmp.rows]
     [('zero', 's1', 3.34), ('zero', 's2', 3.34)]
     """
-    designs = tuple(designs)
+    network = as_network(network)
+    designs = tuple(as_list(designs, "designs"))
+    if gains is not None and _per_design(gains) is None:
+        as_gains(gains)  # a TypeError naming gains now, not at the first design using it
     noise_d = dict(noise or {})
     if not designs:
         raise InvalidOptionError("designs: give at least one design")

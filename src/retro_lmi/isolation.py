@@ -51,7 +51,8 @@ from .detect import (
 )
 from .detect.calibration import MIN_EXPECTED_ALARMS, default_calibration_seconds
 from .exceptions import InvalidOptionError
-from .options import one_of
+from .io import NetworkLike, as_network
+from .options import as_list, one_of
 from .results import ResultMixin, finite_or_none
 from .simulate import (
     DESIGN_NAMES,
@@ -61,7 +62,6 @@ from .simulate import (
     initial_vector,
     start_settings,
 )
-from .system import Network
 
 __all__ = ["Isolation", "IsolationEntry", "isolate"]
 
@@ -266,7 +266,7 @@ class Isolation(ResultMixin):
 
 
 def isolate(
-    network: Network,
+    network: NetworkLike,
     gains: Any,
     designs: Sequence[str] = ("zero", "conventional", "retrofit"),
     attacks: Iterable[Any] | None = None,
@@ -295,7 +295,7 @@ def isolate(
 
     Parameters
     ----------
-    network : Network
+    network : Network, FeederModel or path
     gains : mapping or None
         As for :func:`~retro_lmi.compare.compare_designs`.
     designs : sequence of str
@@ -358,7 +358,8 @@ def isolate(
     >>> iso.correct
     {'zero': {'s1': True, 's2': True}}
     """
-    designs = tuple(designs)
+    network = as_network(network)
+    designs = tuple(as_list(designs, "designs"))
     scenarios = _scenarios(network, attacks, t_end)
     measured = [s[0].subsystem if s else None for s in scenarios]
     if None in measured:

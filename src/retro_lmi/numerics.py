@@ -98,8 +98,10 @@ __all__ = [
     "LMI_EPS",
     "LMI_RTOL",
     "LOCAL_DECAY_BISECTION_RTOL",
+    "MAX_INPUT_MAGNITUDE",
     "PBH_RTOL",
     "PSD_RTOL",
+    "REALIZATION_RTOL",
     "RICCATI_RTOL",
     "SCS_EPS",
     "SINGULAR_FACTOR",
@@ -113,6 +115,7 @@ __all__ = [
     "abscissa_bounds",
     "classify",
     "exact_det_is_zero",
+    "input_magnitude_problem",
     "lmi_holds",
     "lmi_tolerance",
     "singular_rtol",
@@ -123,6 +126,11 @@ FloatArray = NDArray[np.float64]
 
 #: Machine epsilon of float64.
 EPS = float(np.finfo(float).eps)
+#: Largest magnitude of a number read from an input (a system, gains or noise file, a
+#: grid's parameters): an absolute overflow guard, relative to nothing. Every product
+#: and norm of two entries must stay finite in float64, so ``x * x`` may not overflow:
+#: ``|x| <= sqrt(float64 max)`` (about 1.34e154). A larger entry is bad input.
+MAX_INPUT_MAGNITUDE = math.sqrt(float(np.finfo(float).max))
 #: Backward error of the eigenvalue and formation steps: ``||E|| <= factor d EPS scale``.
 EIG_BACKWARD_FACTOR = 10.0
 #: Default decay requirement: stable means abscissa ``< -margin`` (absolute).
@@ -168,6 +176,10 @@ LMI_RTOL = 1e-9
 #: singular value is ``<= PBH_RTOL * max(1, ||A||_2, ||C||_2)`` (a gain seeing that mode
 #: would need a norm of order ``1 / PBH_RTOL``).
 PBH_RTOL = 1e-9
+#: Minimal realisation of a transfer function (:mod:`retro_lmi.system.transfer`): a
+#: Krylov direction is new when its singular value exceeds
+#: ``REALIZATION_RTOL * max(1, ||A||_2, ||B||_2)`` (the same scale as :data:`PBH_RTOL`).
+REALIZATION_RTOL = 1e-9
 #: Strictness margin written into the observer LMIs (``X < 0`` as ``X <= -LMI_EPS I``,
 #: with ``P >= I``). Measured on 300 random order-2 subsystems: with 1e-6, 7 % of the
 #: CLARABEL answers failed the numpy re-check; with 1e-3, none did.
@@ -248,6 +260,23 @@ SEARCH_SCREEN_SLACK = 1e-6
 #: Seconds between two checkpoint writes of the search.
 SEARCH_CHECKPOINT_SECONDS = 2.0
 # --- end search
+
+
+def input_magnitude_problem(x: float) -> str | None:
+    """Why the input number ``x`` cannot be computed with (None when it can): not
+    finite, or larger in magnitude than :data:`MAX_INPUT_MAGNITUDE`.
+
+    >>> input_magnitude_problem(1e300)
+    'is too large (|x| > 1.3e+154: its square overflows float64)'
+    >>> input_magnitude_problem(float("nan")), input_magnitude_problem(-2.5)
+    ('is not finite (as a float)', None)
+    """
+    if not math.isfinite(x):
+        return "is not finite (as a float)"
+    if abs(x) > MAX_INPUT_MAGNITUDE:
+        return (f"is too large (|x| > {MAX_INPUT_MAGNITUDE:.2g}: its square overflows "
+                "float64)")
+    return None
 
 
 def singular_rtol(q: int) -> float:

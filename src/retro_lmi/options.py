@@ -1,20 +1,24 @@
-"""String options from a fixed set (``method``, ``design``, ``backend``, ``test``, ...).
+"""String options from a fixed set (``method``, ``design``, ``backend``, ``test``, ...),
+and lists of them.
 
 The library's signatures type each as a ``Literal`` alias next to the concept it
 belongs to (:data:`retro_lmi.simulate.DesignName`, :data:`retro_lmi.verify.VerifyMethod`,
 :data:`retro_lmi.detect.TestKind`, :data:`retro_lmi.parallel.Backend`, ...), with the
 tuple of its values beside it. A caller holding a plain string (a command-line flag, a
 configuration file) turns it into the typed value with :func:`one_of`, which raises
-:class:`~retro_lmi.exceptions.InvalidOptionError` naming the option.
+:class:`~retro_lmi.exceptions.InvalidOptionError` naming the option. Where a list is
+expected (``designs``, ``attacks``), :func:`as_list` takes a single value as a list of
+one, so that ``designs="retrofit"`` is not read letter by letter.
 """
 
 from __future__ import annotations
 
-from typing import TypeVar
+from collections.abc import Iterable
+from typing import Any, TypeVar
 
 from .exceptions import InvalidOptionError
 
-__all__ = ["one_of"]
+__all__ = ["as_list", "one_of"]
 
 T = TypeVar("T", bound=str)
 
@@ -54,3 +58,46 @@ def one_of(name: str, value: object, allowed: tuple[T, ...], *,
         listed = ", ".join(allowed[:-1]) + (" or " if len(allowed) > 1 else "") + allowed[-1]
         message = f"{name} {value!r}: use {listed}"
     raise InvalidOptionError(message)
+
+
+def as_list(value: object, name: str, single: tuple[type, ...] = (str,)) -> list[Any]:
+    """``value`` as a list, a single item (a string, or an instance of ``single``) as a
+    list of one.
+
+    Parameters
+    ----------
+    value : object
+        An iterable of items, or one item.
+    name : str
+        The parameter as the caller knows it, named in the error.
+    single : tuple of type
+        What counts as one item rather than a list of them (default: ``str``; a string
+        is iterable, but never a list of its characters here).
+
+    Returns
+    -------
+    list
+
+    Raises
+    ------
+    TypeError
+        ``value`` is neither one item nor iterable; the message names ``name``.
+
+    Examples
+    --------
+    >>> as_list("retrofit", "designs")
+    ['retrofit']
+    >>> as_list(("zero", "retrofit"), "designs")
+    ['zero', 'retrofit']
+    >>> as_list(3, "designs")
+    Traceback (most recent call last):
+    ...
+    TypeError: designs: give one str or a sequence of them; got int
+    """
+    if isinstance(value, single):
+        return [value]
+    if isinstance(value, Iterable) and not isinstance(value, bytes):
+        return list(value)
+    names = " or ".join(t.__name__ for t in single)
+    raise TypeError(f"{name}: give one {names} or a sequence of them; got "
+                    f"{type(value).__name__}")

@@ -36,11 +36,11 @@ from typing import Any, Literal, get_args
 
 import networkx as nx
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
 from . import subsets as _subsets
 from .exceptions import InvalidOptionError
-from .io import check_gains
+from .io import NetworkLike, as_gains, as_network, check_gains
 from .kernels import (
     ComponentValues,
     adjacency_bitmasks,
@@ -62,6 +62,7 @@ from .numerics import (
     abscissa_bounds,
 )
 from .observers.realize import retrofit_condition_markov, retrofit_error_blocks, stack_blocks
+from .options import as_list
 from .parallel import map_chunks
 from .resilience import _Summary, summarise_mask_range, summarise_values
 from .results import ResultMixin
@@ -287,10 +288,10 @@ VERIFY_METHODS: tuple[VerifyMethod, ...] = get_args(VerifyMethod)
 
 
 def verify_gains(
-    network: Network,
-    gains: Mapping[str, ArrayLike],
+    network: NetworkLike,
+    gains: Any,
     *,
-    designs: Iterable[str] = DESIGNS,
+    designs: str | Iterable[str] = DESIGNS,
     method: VerifyMethod = "auto",
     margin: float = DEFAULT_MARGIN,
     rtol: float | None = WELL_POSED_RTOL,
@@ -305,11 +306,13 @@ def verify_gains(
 
     Parameters
     ----------
-    network : Network
-    gains : mapping
-        ``{id: H_i}`` (``n_i x l_i``; sign convention ``H_i (y_hat_i - y_i)``).
-    designs : iterable of str
-        Any of ``zero``, ``conventional``, ``retrofit``.
+    network : Network, FeederModel or path
+        Anything :func:`retro_lmi.io.as_network` takes.
+    gains : Design or mapping
+        A :class:`~retro_lmi.observers.designs.Design` or ``{id: H_i}`` (``n_i x l_i``;
+        sign convention ``H_i (y_hat_i - y_i)``).
+    designs : str or iterable of str
+        Any of ``zero``, ``conventional``, ``retrofit`` (one string: that design).
     method : {"auto", "exact", "brute"}
         ``auto``: ``brute`` for ``N <= 12``, else ``exact``.
     margin : float
@@ -344,8 +347,9 @@ def verify_gains(
     True
     """
     t0 = time.perf_counter()
+    network, gains = as_network(network), as_gains(gains)
     check_gains(network, gains)
-    wanted = list(designs)
+    wanted = as_list(designs, "designs")
     for d in wanted:
         if d not in DESIGNS:
             raise InvalidOptionError(f"design {d!r}: verify zero, conventional or retrofit")

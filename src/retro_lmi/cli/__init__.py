@@ -7,7 +7,8 @@ Exit status, every command:
   promised, a solver found no answer that passes the re-check;
 * 2 (:data:`EXIT_BAD_INPUT`) bad input: one line ``retro-lmi: error: ...`` naming the
   thing. Only retro_lmi's own exceptions (:mod:`retro_lmi.exceptions`) and file errors
-  (``OSError``) are bad input;
+  (``OSError``) are bad input, and usage errors (an unknown option, a missing argument, a
+  value of the wrong type: one line too, not click's box);
 * 3 (:data:`EXIT_UNDECIDED`) undecided: the arithmetic or the budget could not decide;
   the output says why and what to try;
 * 4 (:data:`EXIT_INTERNAL`) internal error, a bug: one line naming the exception
@@ -28,6 +29,10 @@ ended with exit status 3 (undecided) and one line. Checkpoints are written atomi
 written file; the watchdog removes the temporary file a write left behind.
 ``RETRO_LMI_WATCHDOG=0`` runs in one process (the same limits, kept by a thread: they
 then hold only where the run releases the GIL).
+
+``--version`` prints ``retro-lmi VERSION``; ``--debug`` is accepted anywhere on the
+command line; ``--help`` is click's plain help (:class:`~retro_lmi.cli.common.Group`,
+:class:`~retro_lmi.cli.common.Command`).
 
 Every command runs inside :func:`~retro_lmi.cli.common._errors` (as a decorator or a
 ``with`` block), the one place that maps exceptions to these statuses; the shared
@@ -67,6 +72,7 @@ from .common import (  # noqa: F401 - re-exported for scripts and tests
     EXIT_OF_VERDICT,
     EXIT_OK,
     EXIT_UNDECIDED,
+    Command,
     ExampleOpt,
     JsonOpt,
     QuietOpt,
@@ -93,15 +99,16 @@ from .examples import examples_cmd  # noqa: F401 - re-exported
 from .report import strict_exit_status  # noqa: F401 - re-exported
 
 # the commands, in the order of ``retro-lmi --help``
-app.command()(check.check)
-app.command()(design.design)
-app.command()(verify.verify)
-app.command()(simulate.simulate)
-app.command()(isolate.isolate)
-app.command()(grid.grid)
-app.command("examples")(examples.examples_cmd)
-app.command("report")(report.report)
-app.command("audit")(audit.audit)
+# (each a :class:`~retro_lmi.cli.common.Command`: click's help, plain sentences)
+app.command(cls=Command)(check.check)
+app.command(cls=Command)(design.design)
+app.command(cls=Command)(verify.verify)
+app.command(cls=Command)(simulate.simulate)
+app.command(cls=Command)(isolate.isolate)
+app.command(cls=Command)(grid.grid)
+app.command("examples", cls=Command)(examples.examples_cmd)
+app.command("report", cls=Command)(report.report)
+app.command("audit", cls=Command)(audit.audit)
 
 
 #: Seconds an interrupted run has to end by itself (save its checkpoint, print its

@@ -11,7 +11,7 @@ Exit status, every command:
   promised, a solver found no answer that passes the re-check;
 * 2 (:data:`EXIT_BAD_INPUT`) bad input: one line ``retro-lmi: error: ...`` naming the
   thing. Only retro_lmi's own exceptions (:mod:`retro_lmi.exceptions`) and file errors
-  (``OSError``) are bad input;
+  (``OSError``) are bad input, and click's usage errors (:func:`_usage_errors`);
 * 3 (:data:`EXIT_UNDECIDED`) undecided: the arithmetic or the budget could not decide;
   the output says why and what to try;
 * 4 (:data:`EXIT_INTERNAL`) internal error, a bug: one line naming the exception
@@ -22,8 +22,10 @@ Exit status, every command:
 
 from __future__ import annotations
 
+import inspect
 import json
 import math
+import re
 import shlex
 import sys
 import traceback
@@ -33,6 +35,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, NoReturn, TypeVar
 
 import typer
+from typer.core import TyperCommand, TyperGroup
 
 from .. import io as rio
 from ..detect.gain import GAMMA_MODES, GammaMode
@@ -43,7 +46,7 @@ from ..exceptions import (
     UndecidedError,
     VerificationError,
 )
-from ..numerics import FAILS, HOLDS, UNDECIDED_TEXT
+from ..numerics import FAILS, HOLDS, UNDECIDED_TEXT, input_magnitude_problem
 from ..options import one_of
 from ..system import Network
 
@@ -59,10 +62,160 @@ except ImportError:  # pragma: no cover - older typer runs on click itself
     from click import exceptions as _click_exceptions  # type: ignore[no-redef]
     from click.globals import get_current_context as _current_context  # type: ignore[no-redef]
 
+# ------------------------------------------------- the command line as click users expect
+#: click's metavars of the value types (flags take no value): ``--t-end FLOAT``.
+_METAVARS = {"str": "TEXT", "int": "INTEGER", "float": "FLOAT", "Path": "PATH"}
+_REST_ROLE = re.compile(r":[a-z]+(?::[a-z]+)?:`(~?)([^`]+)`")
+
+
+def _plain_text(text: str | None) -> str | None:
+    """Help text without reST markup: a role (``:func:`` and the like) and double
+    backticks dropped (a role's ``~a.b.c`` as ``c``), single backticks as quotes.
+
+    >>> _plain_text("See :func:`~retro_lmi.check`, ``--method search`` and `x y`.")
+    "See check, --method search and 'x y'."
+    """
+    if not text:
+        return text
+    text = _REST_ROLE.sub(lambda m: m.group(2).rsplit(".", 1)[-1] if m.group(1)
+                          else m.group(2), text)
+    text = re.sub(r"``([^`]+)``", r"\1", text)
+    return re.sub(r"`([^`]+)`", r"'\1'", text)
+
+
+def _plain_help(command: Any) -> None:
+    """Plain help for ``command`` and its parameters: no reST markup, click's metavars
+    (``SYSTEM``, ``FLOAT``, ``TEXT``...) instead of typer's type tags (``<float>``), and
+    the first paragraph as the short help of the command list."""
+    command.help = _plain_text(command.help)
+    if command.short_help is None and command.help:
+        first = inspect.cleandoc(command.help).split("\n\n")[0]
+        command.short_help = " ".join(first.split())
+    for param in command.params:
+        param.help = _plain_text(getattr(param, "help", None))
+        if param.metavar is not None:
+            continue
+        if param.param_type_name == "argument":
+            param.metavar = (param.name or "").upper()
+        elif not getattr(param, "is_flag", False) and hasattr(param, "bare_type"):
+            bare = re.sub(r"^list\[(.*)\]$", r"\1", param.bare_type())
+            param.metavar = _METAVARS.get(bare, bare.upper())
+
+
+def _format_params(command: Any, ctx: Any, formatter: Any) -> None:
+    """The Arguments and Options sections: an argument as its metavar alone (typer's
+    record adds its type tag)."""
+    sections: dict[str, list[tuple[str, str]]] = {"Arguments": [], "Options": []}
+    for param in command.get_params(ctx):
+        record = param.get_help_record(ctx)
+        if record is None:
+            continue
+        if param.param_type_name == "argument":
+            sections["Arguments"].append((param.metavar or param.name or "", record[1]))
+        else:
+            sections["Options"].append(record)
+    for title, rows in sections.items():
+        if rows:
+            with formatter.section(title):
+                formatter.write_dl(rows)
+
+
+class Command(TyperCommand):
+    """A ``retro-lmi`` command with click's help: ``Usage: retro-lmi check [OPTIONS]
+    [SYSTEM]``, metavars instead of type tags, plain sentences (:func:`_plain_help`)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        _plain_help(self)
+
+    def collect_usage_pieces(self, ctx: Any) -> list[str]:
+        pieces = [self.options_metavar] if self.options_metavar else []
+        for param in self.get_params(ctx):
+            if param.param_type_name == "argument":
+                name = (param.metavar or "") + ("..." if param.nargs != 1 else "")
+                pieces.append(name if param.required else f"[{name}]")
+        return pieces
+
+    def format_options(self, ctx: Any, formatter: Any) -> None:
+        _format_params(self, ctx, formatter)
+
+    def make_context(self, info_name: str | None, args: list[str], parent: Any = None,
+                     **extra: Any) -> Any:
+        with _usage_errors([*_command_names(parent), info_name or self.name or ""]):
+            return super().make_context(info_name, args, parent, **extra)
+
+
+def _global_options(args: list[str]) -> list[str]:
+    """``--debug`` anywhere before ``--`` moved in front of the command: a global option
+    (the root's), accepted before or after the command name.
+
+    >>> _global_options(["check", "--debug", "x.json", "--", "--debug"])
+    ['--debug', 'check', 'x.json', '--', '--debug']
+    """
+    end = args.index("--") if "--" in args else len(args)
+    head = [a for a in args[:end] if a != "--debug"]
+    return args if len(head) == end else ["--debug", *head, *args[end:]]
+
+
+def _command_names(ctx: Any) -> list[str]:
+    """The command names below the root of ``ctx`` (``["simulate"]``)."""
+    names: list[str] = []
+    while ctx is not None and ctx.parent is not None:
+        names.insert(0, ctx.info_name or "")
+        ctx = ctx.parent
+    return names
+
+
+@contextmanager
+def _usage_errors(names: list[str] | None = None) -> Iterator[None]:
+    """click's usage errors (unknown option, missing argument, bad value) as the one line
+    ``retro-lmi: error: ...`` and exit status 2, naming the help to read: that of the
+    error's command, else of ``names``. The help that ``no_args_is_help`` shows passes
+    through."""
+    try:
+        yield
+    except _click_exceptions.ClickException as exc:
+        if type(exc).__name__ == "NoArgsIsHelpError":
+            raise
+        message = " ".join(exc.format_message().split()).rstrip(".")
+        if message[:2].istitle():  # "No such option" -> "no such option", not "UTF-8"
+            message = message[0].lower() + message[1:]
+        ctx = getattr(exc, "ctx", None)
+        where = _command_names(ctx) if ctx is not None else names or []
+        _fail(f"{message} (see: {shlex.join(['retro-lmi', *where, '--help'])})")
+
+
+class Group(TyperGroup):
+    """The ``retro-lmi`` command group: click's help (as :class:`Command`), global
+    options anywhere (:func:`_global_options`) and usage errors in one line
+    (:func:`_usage_errors`), in-process (``CliRunner``) as from the console script."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        _plain_help(self)
+
+    def format_options(self, ctx: Any, formatter: Any) -> None:
+        _format_params(self, ctx, formatter)
+        self.format_commands(ctx, formatter)
+
+    def make_context(self, info_name: str | None, args: list[str], parent: Any = None,
+                     **extra: Any) -> Any:
+        if parent is None:  # "retro-lmi", also as python -m retro_lmi and in CliRunner
+            info_name, args = "retro-lmi", _global_options(list(args))
+        with _usage_errors():
+            return super().make_context(info_name, args, parent, **extra)
+
+    def invoke(self, ctx: Any) -> Any:
+        with _usage_errors():
+            return super().invoke(ctx)
+
+
 app = typer.Typer(
+    cls=Group,
     add_completion=False,
     no_args_is_help=True,
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,
     help="Disconnection-aware attack detection: Assumption 1 checks and observer designs.\n\n"
          "Exit status: 0 yes, 1 no, 2 bad input, 3 undecided, 4 internal error (a bug; "
          "--debug prints the traceback).",
@@ -118,7 +271,7 @@ def _one_of(flag: str, value: str, allowed: tuple[_T, ...]) -> _T:
 
 
 def _debug() -> bool:
-    """``--debug`` was given (on the root command)."""
+    """``--debug`` was given (anywhere: :func:`_global_options` hands it to the root)."""
     ctx = _current_context(silent=True)
     return bool(ctx is not None and ctx.find_root().params.get("debug"))
 
@@ -327,10 +480,32 @@ def _errors() -> Iterator[None]:
 _bad_input = _errors
 
 
+def version_line() -> str:
+    """``retro-lmi VERSION``: the installed distribution's version (its metadata), else
+    the package's ``__version__``."""
+    from importlib import metadata
+
+    try:
+        version = metadata.version("retro_lmi")
+    except metadata.PackageNotFoundError:  # pragma: no cover - run from a source tree
+        from .. import __version__ as version
+    return f"retro-lmi {version}"
+
+
+def _show_version(value: bool) -> None:
+    if value:
+        typer.echo(version_line())
+        raise typer.Exit(EXIT_OK)
+
+
 @app.callback()
 def _root(
     debug: Annotated[bool, typer.Option("--debug", help="On an internal error (exit "
-                                        "status 4), print the traceback.")] = False,
+                                        "status 4), print the traceback. Accepted "
+                                        "anywhere on the command line.")] = False,
+    version: Annotated[bool, typer.Option("--version", callback=_show_version,
+                                          is_eager=True, help="Print the version and "
+                                          "exit.")] = False,
 ) -> None:
     """Disconnection-aware attack detection: Assumption 1 checks and observer designs.
 
@@ -486,8 +661,6 @@ def _positive(value: float | None, flag: str) -> None:
 def _check_brute_size(net: Network, func: Any, limit_name: str) -> None:
     """``--method brute``: refuse a network above the library's size limit (the default
     of ``func``'s ``limit_name``) with the flag's name, before any work is done."""
-    import inspect
-
     from ..subsets import count_for_text, total_subsets
 
     limit = inspect.signature(func).parameters[limit_name].default
@@ -549,6 +722,8 @@ def _parse_noise(text: str | None) -> dict[str, float]:
             _fail(f"--noise item {item!r}: {val!r} is not a number")
         if not (math.isfinite(out[key]) and out[key] >= 0):
             _fail(f"--noise item {item!r}: sigma must be a finite number >= 0")
+        if (problem := input_magnitude_problem(out[key])) is not None:
+            _fail(f"--noise item {item!r}: sigma {problem}")
     return out
 
 
@@ -622,6 +797,9 @@ def _parse_initial(text: str | None, flag: str, net: Network) -> dict[str, list[
         if not all(isinstance(v, int | float) and not isinstance(v, bool) for v in vals):
             _fail(f"{flag} {sid!r}: expected a list of numbers, got {json.dumps(val)}")
         out[sid] = [float(v) for v in vals]
+        big = [v for v in out[sid] if math.isfinite(v) and input_magnitude_problem(v)]
+        if big:
+            _fail(f"{flag} {sid!r}: {big[0]:g} {input_magnitude_problem(big[0])}")
     try:
         initial_vector(net, out, flag)
     except InvalidOptionError as exc:
@@ -629,10 +807,14 @@ def _parse_initial(text: str | None, flag: str, net: Network) -> dict[str, list[
     return out
 
 
-def _check_arm_after(arm_after: float) -> float:
-    """``--arm-after``: a finite number >= 0 (else exit 2 with one line)."""
+def _check_arm_after(arm_after: float, t_end: float) -> float:
+    """``--arm-after``: a finite number >= 0 before the horizon ``--t-end`` (a detector
+    armed at or after the end of the run never alarms); else exit 2 with one line."""
     if not (math.isfinite(arm_after) and arm_after >= 0):
         _fail(f"--arm-after {arm_after}: must be a finite number >= 0 (seconds)")
+    if arm_after >= t_end:
+        _fail(f"--arm-after {arm_after:g} is not before --t-end {t_end:g}: the detectors "
+              "would never be armed; give --arm-after < --t-end")
     return float(arm_after)
 
 

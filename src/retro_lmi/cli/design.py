@@ -11,6 +11,7 @@ from typing import Annotated, Any
 import typer
 
 from .. import io as rio
+from ..exceptions import InvalidOptionError
 from .common import (
     EXIT_NEGATIVE,
     ExampleOpt,
@@ -74,8 +75,16 @@ def _parse_region(text: str | None, decay: float | None) -> Any:
     if "decay" in parts and not (math.isfinite(parts["decay"]) and parts["decay"] >= 0):
         _fail(f"--region decay={parts['decay']:g}: must be a finite number >= 0 (a negative "
               "decay rate would promise no stability)")
-    with _bad_input():
-        return Region(**parts)
+    given = f"--region {text!r}" + ("" if decay is None else f" with --decay {decay:g}")
+    try:
+        region = Region(**parts)
+    except InvalidOptionError as exc:
+        _fail(f"{given}: {exc}")
+    lo, hi = region.real_interval()
+    if not lo < min(hi, 0.0):
+        _fail(f"{given}: the region has no stable point (every z with {region.describe()} "
+              "has Re z >= 0); move it into the left half-plane")
+    return region
 
 
 #: Which ``design`` options each method (and form / route) uses; any other given

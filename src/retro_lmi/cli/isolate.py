@@ -102,7 +102,7 @@ def isolate(
     if seed is not None and seed < 0:
         _fail(f"--seed {seed}: must be an integer >= 0")
     noise_d = _read_noise(noise, noise_cov, net, dt)
-    arm = _check_arm_after(arm_after)
+    arm = _check_arm_after(arm_after, t_end)
     gamma_mode = _check_gamma(gamma)
     cut_mode = _check_after_cut(after_cut)
     x_0 = _parse_initial(x0, "--x0", net)

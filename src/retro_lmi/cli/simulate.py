@@ -163,7 +163,7 @@ def simulate(
         _fail(f"--roc-horizon {roc_horizon}: must be a finite number > 0 (s)")
     if seed is not None and seed < 0:
         _fail(f"--seed {seed}: must be an integer >= 0")
-    arm = _check_arm_after(arm_after)
+    arm = _check_arm_after(arm_after, t_end)
     gamma_mode = _check_gamma(gamma)
     cut_mode = _check_after_cut(after_cut)
     x_0 = _parse_initial(x0, "--x0", net)
@@ -243,7 +243,9 @@ def simulate(
     what = f"{held} run(s) x {size.steps:,} steps x {size.width} values"
     if far is not None:
         cal = math.ceil(cal_s / dt) + MAX_CHAINS
-        need += int(2 * cal * (1 + MAX_BURN_IN_FRACTION) * (net.dims["l"] + net.N + 3) * 8)
+        # the attacked subsystem's residual columns only, and its test's statistic
+        l_own = max(s.l for s in net.subsystems)
+        need += int(2 * cal * (1 + MAX_BURN_IN_FRACTION) * (l_own + 4) * 8)
         what += f" and {cal:,} calibration samples for --far"
         # the Monte Carlo runs' residuals, kept for the tests (and the ROC curves)
         need += n_runs * size.steps * net.dims["l"] * 8

@@ -23,6 +23,7 @@ import networkx as nx
 import numpy as np
 
 from ..exceptions import BadInputError
+from ..numerics import MAX_INPUT_MAGNITUDE, input_magnitude_problem
 
 __all__ = ["OperatedNet", "PpcTree", "bus_label", "element_label", "operated_net", "ppc_tree",
            "run_power_flow", "transformer_lv_impedance"]
@@ -33,6 +34,58 @@ UNSUPPORTED = {
     "ssc": "an SSC (STATCOM)", "vsc": "a voltage source converter", "line_dc": "a DC line",
     "xward": "an extended ward (voltage-controlled)",
 }
+
+_PHASES = tuple(f"{x}_{ph}_{unit}" for x, unit in (("p", "mw"), ("q", "mvar")) for ph in "abc")
+#: The electrical parameters of each element table that the models and the power flow
+#: read; those present are checked on the in-service elements (:func:`_check_numbers`).
+PARAMETERS = {
+    "bus": ("vn_kv",),
+    "line": ("length_km", "r_ohm_per_km", "x_ohm_per_km", "c_nf_per_km", "g_us_per_km",
+             "parallel"),
+    "trafo": ("sn_mva", "vn_hv_kv", "vn_lv_kv", "vk_percent", "vkr_percent", "pfe_kw",
+              "i0_percent", "shift_degree", "parallel"),
+    "trafo3w": tuple(f"{x}_{w}_{unit}" for x, unit in (("sn", "mva"), ("vn", "kv"),
+                                                       ("vk", "percent"), ("vkr", "percent"))
+                     for w in ("hv", "mv", "lv")) + ("pfe_kw", "i0_percent"),
+    "load": ("p_mw", "q_mvar", "scaling"),
+    "sgen": ("p_mw", "q_mvar", "scaling"),
+    "gen": ("p_mw", "vm_pu", "scaling"),
+    "ext_grid": ("vm_pu", "va_degree"),
+    "shunt": ("p_mw", "q_mvar", "vn_kv", "step"),
+    "ward": ("ps_mw", "qs_mvar", "pz_mw", "qz_mvar"),
+    "impedance": ("rft_pu", "xft_pu", "rtf_pu", "xtf_pu", "sn_mva"),
+    "asymmetric_load": (*_PHASES, "scaling"),
+    "asymmetric_sgen": (*_PHASES, "scaling"),
+}
+
+
+def _as_float(value: Any) -> float:
+    try:
+        return float(value)
+    except (TypeError, ValueError, OverflowError):
+        return math.nan
+
+
+def _check_numbers(net: Any) -> None:
+    """Every :data:`PARAMETERS` entry of an in-service element is a finite number of
+    magnitude at most :data:`~retro_lmi.numerics.MAX_INPUT_MAGNITUDE` (else
+    BadInputError naming the element, the column and the value)."""
+    for table, columns in PARAMETERS.items():
+        if table not in net or not len(net[table]):
+            continue
+        live = _in_service(net[table])
+        for col in (c for c in columns if c in live.columns):
+            values = np.array([_as_float(v) for v in live[col]], dtype=float)
+            bad = np.flatnonzero(~(np.abs(values) <= MAX_INPUT_MAGNITUDE))
+            if bad.size:
+                k = int(bad[0])
+                raw = live[col].iloc[k]
+                number = isinstance(raw, int | float | np.number) and not isinstance(raw, bool)
+                shown, problem = ((f"{values[k]:g}", input_magnitude_problem(values[k]))
+                                  if number else (repr(raw), "is not a number"))
+                raise BadInputError(f"{element_label(net, table, int(live.index[k]))}: {col} "
+                                    f"= {shown} {problem}; correct it (net.{table}) or set "
+                                    "the element out of service")
 
 
 def _name(frame: Any, idx: int) -> str | None:
@@ -202,8 +255,9 @@ def operated_net(net: Any, *, asymmetric: str = "refuse") -> OperatedNet:
     Raises
     ------
     BadInputError
-        An element the models cannot represent, asymmetric elements under
-        ``"refuse"``, a network meshed in operation.
+        An element the models cannot represent, a parameter that is not a finite number
+        of sane magnitude (:data:`PARAMETERS`), asymmetric elements under ``"refuse"``, a
+        network meshed in operation.
     """
     import pandapower as pp
     import pandapower.topology as top
@@ -221,6 +275,7 @@ def operated_net(net: Any, *, asymmetric: str = "refuse") -> OperatedNet:
                     f"{element_label(work, table, idx)} is {what}, which the feeder models "
                     f"cannot represent; set it out of service (net.{table}.in_service) or "
                     "remove it")
+    _check_numbers(work)
     for table, kind in (("asymmetric_load", "load"), ("asymmetric_sgen", "sgen")):
         if table not in work or not len(work[table]):
             continue

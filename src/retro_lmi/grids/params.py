@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from ..exceptions import BadInputError
+from ..numerics import input_magnitude_problem
 
 __all__ = ["DG_PARAM_KEYS", "read_dg_params"]
 
@@ -45,6 +46,8 @@ def _value(raw: Any, key: str, where: str) -> float | None:
         raise BadInputError(f"{where}: {key} = {raw!r} is not a number") from None
     if not math.isfinite(v):
         raise BadInputError(f"{where}: {key} = {raw!r} must be finite")
+    if (problem := input_magnitude_problem(v)) is not None:
+        raise BadInputError(f"{where}: {key} = {raw!r} {problem}")
     if key in _POSITIVE and v <= 0:
         raise BadInputError(f"{where}: {key} = {raw!r} must be > 0")
     return v

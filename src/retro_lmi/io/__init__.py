@@ -15,10 +15,11 @@ each ``H_i`` of shape ``n_i x l_i`` in the sign convention ``H_i (y_hat_i - y_i)
 (so that ``A_i + H_i C_i`` is Hurwitz). Optional keys ``design`` and ``meta`` are kept.
 
 Readers reject, with a message naming the file, the subsystem, the key and the shapes:
-unknown format versions, missing required keys, non-numeric or non-finite entries,
-inconsistent shapes, couplings that name unknown subsystems, duplicate ids. Every such
-error is a :class:`~retro_lmi.exceptions.BadInputError` (a ``ValueError``); a file that
-cannot be read or written raises an ``OSError`` whose message names the user's path.
+unknown format versions, missing required keys, non-numeric, non-finite or too large
+entries (:data:`~retro_lmi.numerics.MAX_INPUT_MAGNITUDE`), inconsistent shapes, couplings
+that name unknown subsystems, duplicate ids. Every such error is a
+:class:`~retro_lmi.exceptions.BadInputError` (a ``ValueError``); a file that cannot be
+read or written raises an ``OSError`` whose message names the user's path.
 
 Writers write atomically (a temporary file renamed over the target), so an existing
 file is never left half-written. They never create folders: a missing parent folder is
@@ -33,6 +34,11 @@ The package, one concept per module (every name is re-exported here, so
 * :mod:`~retro_lmi.io.system_format`: ``retro-lmi/system@1``;
 * :mod:`~retro_lmi.io.gains_format`: ``retro-lmi/gains@1`` (also from a design);
 * :mod:`~retro_lmi.io.examples`: the bundled example systems.
+
+What a user passes for a network or gains becomes a network and ``{id: H_i}`` in one
+place each: :func:`as_network` (a ``Network``, a ``FeederModel``, a ``SubNetwork``, the
+path of a system file) and :func:`as_gains` (a ``Design`` or ``{id: H_i}``); anything
+else is a ``TypeError`` naming the parameter.
 """
 
 from __future__ import annotations
@@ -47,6 +53,7 @@ from .examples import example_names, example_path, load_example
 from .files import check_output_path, write_atomic, write_json_atomic
 from .gains_format import (
     GAINS_FORMAT,
+    as_gains,
     check_gains,
     design_to_gains_dict,
     gains_from_dict,
@@ -57,15 +64,20 @@ from .gains_format import (
 from .gains_format import DesignLike as DesignLike
 from .system_format import (
     SYSTEM_FORMAT,
+    as_network,
     read_system,
     system_from_dict,
     system_to_dict,
     write_system,
 )
+from .system_format import HasNetwork as HasNetwork
+from .system_format import NetworkLike as NetworkLike
 
 __all__ = [
     "GAINS_FORMAT",
     "SYSTEM_FORMAT",
+    "as_gains",
+    "as_network",
     "check_gains",
     "check_output_path",
     "design_to_gains_dict",

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from ..exceptions import DimensionError, FormatError
 from ..system import Network
@@ -20,6 +20,7 @@ from .matrices import _check_format, _matrix, _tolist
 __all__ = [
     "GAINS_FORMAT",
     "DesignLike",
+    "as_gains",
     "check_gains",
     "design_to_gains_dict",
     "gains_from_dict",
@@ -146,6 +147,43 @@ def design_to_gains_dict(design: DesignLike) -> dict[str, Any]:
     ('zero', [[0.0], [0.0]], 'zero')
     """
     return gains_to_dict(design.gains, design=design.name, meta=design.summary())
+
+
+def as_gains(obj: Any, name: str = "gains") -> Mapping[str, ArrayLike]:
+    """``obj`` as the mapping ``{id: H_i}`` of its gains.
+
+    Parameters
+    ----------
+    obj : Design or mapping
+        A :class:`~retro_lmi.observers.designs.Design` (its ``.gains``; duck-typed:
+        any object whose ``.gains`` is a mapping) or the mapping itself.
+    name : str
+        The parameter's name in error messages.
+
+    Returns
+    -------
+    mapping
+        ``{id: H_i}`` (not copied, not checked against a network: see
+        :func:`~retro_lmi.io.check_gains`).
+
+    Raises
+    ------
+    TypeError
+        ``obj`` is neither; the message names ``name``.
+
+    Examples
+    --------
+    >>> as_gains({"s1": [[-1.0]]})
+    {'s1': [[-1.0]]}
+    >>> as_gains([[-1.0]], "design_or_gains")
+    Traceback (most recent call last):
+    ...
+    TypeError: design_or_gains: give a Design or a mapping {id: H_i}; got list
+    """
+    gains = getattr(obj, "gains", obj)
+    if isinstance(gains, Mapping):
+        return gains
+    raise TypeError(f"{name}: give a Design or a mapping {{id: H_i}}; got {type(obj).__name__}")
 
 
 def read_gains(path: str | os.PathLike[str], network: Network | None = None

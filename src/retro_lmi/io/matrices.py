@@ -3,7 +3,6 @@ writers shared by the system and gains formats (errors name the subsystem and ke
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -11,6 +10,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..exceptions import DimensionError, FormatError, RetroLMIError
+from ..numerics import input_magnitude_problem
 
 __all__: list[str] = []
 
@@ -31,7 +31,8 @@ def _check_format(data: Any, expected: str, what: str) -> None:
 
 
 def _matrix(value: Any, where: str) -> NDArray[np.float64]:
-    """A list-of-lists matrix with numeric, finite entries (rectangular)."""
+    """A list-of-lists matrix with numeric entries (rectangular), each finite and at
+    most :data:`~retro_lmi.numerics.MAX_INPUT_MAGNITUDE` in magnitude."""
     if not isinstance(value, list | tuple):
         raise FormatError(f"{where}: expected a matrix (a list of rows), found "
                           f"{type(value).__name__}")
@@ -44,13 +45,13 @@ def _matrix(value: Any, where: str) -> NDArray[np.float64]:
             if isinstance(x, bool) or not isinstance(x, int | float):
                 raise FormatError(f"{where}: entry [{r}][{c}] = {x!r} is not a number")
             try:
-                ok = math.isfinite(float(x))
-            except OverflowError:
-                ok = False
-            if not ok:
+                value = float(x)
+            except OverflowError:  # an integer beyond float64
+                value = float("inf")
+            problem = input_magnitude_problem(value)
+            if problem is not None:
                 shown = x if isinstance(x, float) else f"an integer with {len(str(x))} digits"
-                raise FormatError(f"{where}: entry [{r}][{c}] = {shown} is not finite "
-                                  "(as a float)")
+                raise FormatError(f"{where}: entry [{r}][{c}] = {shown} {problem}")
     widths = {len(row) for row in rows}
     if len(widths) > 1:
         raise DimensionError(f"{where}: rows have different lengths {sorted(widths)}")

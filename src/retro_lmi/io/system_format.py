@@ -6,16 +6,17 @@ from __future__ import annotations
 import os
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol, TypeAlias
 
 import numpy as np
 
 from ..exceptions import FormatError
-from ..system import MATRIX_NAMES, Network, Subsystem
+from ..system import MATRIX_NAMES, Network, SubNetwork, Subsystem
 from .files import _read_json, write_json_atomic
 from .matrices import _check_format, _in_source, _matrix, _tolist, _where
 
-__all__ = ["SYSTEM_FORMAT", "read_system", "system_from_dict", "system_to_dict", "write_system"]
+__all__ = ["SYSTEM_FORMAT", "HasNetwork", "NetworkLike", "as_network", "read_system",
+           "system_from_dict", "system_to_dict", "write_system"]
 
 
 SYSTEM_FORMAT = "retro-lmi/system@1"
@@ -41,8 +42,9 @@ def system_from_dict(data: Mapping[str, Any], *, source: str = "system") -> Netw
     Raises
     ------
     FormatError
-        Unknown format, missing keys, non-numeric or non-finite entries, unknown ids
-        in couplings, duplicate ids.
+        Unknown format, missing keys, non-numeric, non-finite or too large entries
+        (:data:`~retro_lmi.numerics.MAX_INPUT_MAGNITUDE`), unknown ids in couplings,
+        duplicate ids.
     DimensionError
         Inconsistent shapes (the message names the subsystem, the key, the shapes).
 
@@ -171,12 +173,79 @@ def read_system(path: str | os.PathLike[str]) -> Network:
     return system_from_dict(_read_json(path), source=str(path))
 
 
-def write_system(path: str | os.PathLike[str], network: Network) -> Path:
+def write_system(path: str | os.PathLike[str], network: NetworkLike) -> Path:
     """Write a network as ``retro-lmi/system@1`` JSON (atomically).
+
+    Parameters
+    ----------
+    path : path-like
+    network : Network or FeederModel
+        Anything :func:`as_network` takes.
 
     Returns
     -------
     Path
     """
-    return write_json_atomic(path, system_to_dict(network))
+    return write_json_atomic(path, system_to_dict(as_network(network)))
+
+
+class HasNetwork(Protocol):
+    """Anything that holds a network as ``.network`` (a
+    :class:`retro_lmi.grids.FeederModel`)."""
+
+    @property
+    def network(self) -> Network: ...
+
+
+#: What a public function takes where it needs a network (see :func:`as_network`).
+NetworkLike: TypeAlias = Network | SubNetwork | HasNetwork | str | os.PathLike[str]
+
+
+def as_network(obj: NetworkLike, name: str = "network") -> Network:
+    """``obj`` as a :class:`~retro_lmi.system.Network`.
+
+    Parameters
+    ----------
+    obj : Network, FeederModel, SubNetwork or path
+        A network; an object whose ``.network`` is one (a
+        :class:`retro_lmi.grids.FeederModel`); a sub-network ``Sigma_I`` (as
+        :meth:`Network.restrict <retro_lmi.system.Network.restrict>` of its members);
+        or the path (``str`` or ``os.PathLike``) of a ``retro-lmi/system@1`` JSON
+        file, read with :func:`~retro_lmi.io.read_system`.
+    name : str
+        The parameter's name in error messages.
+
+    Returns
+    -------
+    Network
+
+    Raises
+    ------
+    TypeError
+        ``obj`` is none of these; the message names ``name``.
+    OSError, FormatError, DimensionError
+        A path that cannot be read or is not a valid system file (as
+        :func:`~retro_lmi.io.read_system`).
+
+    Examples
+    --------
+    >>> from retro_lmi.io import example_path, load_example
+    >>> as_network(example_path("path6")).N == load_example("path6").N
+    True
+    >>> as_network(3.0)
+    Traceback (most recent call last):
+    ...
+    TypeError: network: give a Network, an object with a .network ...; got float
+    """
+    if isinstance(obj, Network):
+        return obj
+    if isinstance(obj, SubNetwork):
+        return obj.network.restrict(obj.ids)
+    held = getattr(obj, "network", None)
+    if isinstance(held, Network):
+        return held
+    if isinstance(obj, str | os.PathLike):
+        return read_system(obj)
+    raise TypeError(f"{name}: give a Network, an object with a .network (a FeederModel), "
+                    f"or the path of a retro-lmi/system@1 file; got {type(obj).__name__}")
 

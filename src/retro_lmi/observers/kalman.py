@@ -34,7 +34,14 @@ import scipy.linalg as sla
 from numpy.typing import ArrayLike
 
 from ..exceptions import DimensionError, FormatError, InvalidOptionError, VerificationError
-from ..numerics import PBH_RTOL, PSD_RTOL, RICCATI_RTOL, abscissa_bounds, singular_rtol
+from ..numerics import (
+    PBH_RTOL,
+    PSD_RTOL,
+    RICCATI_RTOL,
+    abscissa_bounds,
+    input_magnitude_problem,
+    singular_rtol,
+)
 from .detectability import check_detectable, eigen_radius, format_mode, unobservable_modes
 from .gain import FloatArray, LocalGain, _as_pair, _finish, _require_hurwitz
 
@@ -65,6 +72,8 @@ def _matrix(value: Any, shape: tuple[int, int], name: str, who: str) -> FloatArr
         raise DimensionError(f"{label}: expected shape {shape}, found {m.shape}")
     if not np.all(np.isfinite(m)):
         raise InvalidOptionError(f"{label}: entries must be finite")
+    if m.size and (problem := input_magnitude_problem(float(np.abs(m).max()))):
+        raise InvalidOptionError(f"{label}: an entry {problem}")
     return m
 
 

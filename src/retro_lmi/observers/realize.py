@@ -36,7 +36,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..io import check_gains
-from ..system import Network, SubNetwork, block_diag
+from ..system import Network, block_diag
 
 __all__ = [
     "ObserverRealization",
@@ -89,15 +89,6 @@ class ObserverRealization:
         return control.ss(self.A, self.B, self.C, self.D, inputs=list(self.inputs),
                           outputs=list(self.outputs), states=list(self.states),
                           name=f"{self.kind} observer on {{{','.join(self.ids)}}}")
-
-
-def _names(sub: SubNetwork, signal: str, prefix: str) -> list[str]:
-    out = []
-    for k in sub.members:
-        s = sub.network.subsystems[k]
-        size = {"n": s.n, "q": s.q, "l": s.l, "m": s.m}[signal]
-        out += [f"{prefix}[{s.id}][{j}]" for j in range(size)]
-    return out
 
 
 def stack_blocks(rows_of_blocks: Sequence[Sequence[FloatArray]]) -> FloatArray:
@@ -193,16 +184,16 @@ def observer(
     Acl, Bcl, Ccl, Dcl = sub.A_cl, sub.B_cl, sub.C_cl, sub.D_cl
     Gx, Gr = sub.w_map
     l_, m, q = Ccl.shape[0], Bcl.shape[1], Gx.shape[0]
-    inputs = tuple(_names(sub, "l", "y") + _names(sub, "m", "r"))
-    outputs = tuple(_names(sub, "l", "y_hat") + _names(sub, "q", "w_hat")
-                    + _names(sub, "l", "eps"))
+    inputs = tuple(sub.signal_names("l", "y") + sub.signal_names("m", "r"))
+    outputs = tuple(sub.signal_names("l", "y_hat") + sub.signal_names("q", "w_hat")
+                    + sub.signal_names("l", "eps"))
     Il = np.eye(l_)
     if kind == "eq2":
         A = Acl + H @ Ccl
         B = np.hstack([-H, Bcl + H @ Dcl])
         Cy = Ccl
         Cw = Gx
-        states = tuple(_names(sub, "n", "x_hat"))
+        states = tuple(sub.signal_names("n", "x_hat"))
         err = A
     else:
         Aloc, Cloc = sub.A, sub.C
@@ -211,7 +202,7 @@ def observer(
         B = np.block([[-H, Bcl + H @ Dcl], [-H, H @ Dcl]])
         Cy = np.hstack([Ccl, Cloc - Ccl])
         Cw = np.hstack([Gx, -Gx])
-        states = tuple(_names(sub, "n", "x_hat") + _names(sub, "n", "chi"))
+        states = tuple(sub.signal_names("n", "x_hat") + sub.signal_names("n", "chi"))
         err = A
     nx = A.shape[0]
     C = np.vstack([Cy, Cw, -Cy]) if nx else np.zeros((2 * l_ + q, 0))

@@ -34,6 +34,12 @@ class Region:
         Conic sector ``|Im z| < -Re z tan(sector)`` around the negative real axis,
         half-angle ``sector`` in radians, ``0 < sector <= pi/2``.
 
+    Raises
+    ------
+    InvalidOptionError
+        A part out of range, or parts with no common point (an empty region, e.g. a
+        decay rate larger than the disk allows: :meth:`real_interval`).
+
     Examples
     --------
     >>> r = Region(decay=1.0, sector=np.pi / 4)
@@ -58,6 +64,31 @@ class Region:
         if self.sector is not None and not 0 < self.sector <= math.pi / 2:
             raise InvalidOptionError(f"sector == {self.sector!r}, must be in (0, pi/2] "
                                      "radians")
+        lo, hi = self.real_interval()
+        if not lo < hi:
+            raise InvalidOptionError(f"the region is empty: no z satisfies "
+                                     f"{self.describe()} (on the real axis: {lo:g} < z < "
+                                     f"{hi:g})")
+
+    def real_interval(self) -> tuple[float, float]:
+        """The region's points on the real axis, the open interval ``(lo, hi)``.
+
+        Every part is convex and symmetric about the real axis, so the region holds a
+        point iff it holds a real one (the midpoint of ``z`` and its conjugate): it is
+        empty iff ``lo >= hi``.
+
+        >>> Region(decay=1.0, disk=(-3.0, 2.5)).real_interval()
+        (-5.5, -1.0)
+        """
+        lo, hi = -math.inf, math.inf
+        if self.decay is not None:
+            hi = -self.decay
+        if self.disk is not None:
+            c, r = self.disk
+            lo, hi = c - r, min(hi, c + r)
+        if self.sector is not None:
+            hi = min(hi, 0.0)
+        return lo, hi
 
     @property
     def key(self) -> tuple[bool, bool, bool]:

@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..exceptions import InvalidOptionError
+from ..io import NetworkLike, as_network
 from ..lmi import block_diag_expr, max_eig_sym, min_eig_sym, solve, sym, verified_max_eig
 from ..numerics import EIG_BACKWARD_FACTOR, EPS
 from ..system import Network, block_diag
@@ -155,7 +156,7 @@ class LyapunovCertificate:
 
 
 def lyapunov_certificate(
-    network: Network,
+    network: NetworkLike,
     *,
     solver: str | None = None,
     eps: float = 1.0,
@@ -177,7 +178,8 @@ def lyapunov_certificate(
 
     Parameters
     ----------
-    network : Network
+    network : Network, FeederModel or path
+        Anything :func:`retro_lmi.io.as_network` takes.
     solver : {"CLARABEL", "SCS"}, optional
     eps : float
         Margin of the Lyapunov inequality (``> 0``).
@@ -210,6 +212,7 @@ def lyapunov_certificate(
     from .. import resilience as package  # the CLARABEL form, substitutable there
     from ..exceptions import InfeasibleError, SolverError
 
+    network = as_network(network)
     t0 = time.perf_counter()
     if not eps > 0:
         raise InvalidOptionError(f"eps == {eps!r}, must be > 0")

@@ -19,6 +19,7 @@ import numpy as np
 
 from .. import subsets as _subsets
 from ..exceptions import InvalidOptionError
+from ..io import NetworkLike, as_network
 from ..numerics import (
     CERTIFICATE_SDP_FIRST_STATES,
     CERTIFIED_MARGIN_PASS_FACTOR,
@@ -75,7 +76,7 @@ def _check_options(margin: float, jobs: int) -> None:
 
 
 def check_exact(
-    network: Network,
+    network: NetworkLike,
     *,
     margin: float = DEFAULT_MARGIN,
     rtol: float | None = WELL_POSED_RTOL,
@@ -93,7 +94,8 @@ def check_exact(
 
     Parameters
     ----------
-    network : Network
+    network : Network, FeederModel or path
+        Anything :func:`retro_lmi.io.as_network` takes.
     margin : float
         Stable means spectral abscissa ``< -margin``.
     rtol : float
@@ -138,6 +140,7 @@ def check_exact(
     >>> r.holds, r.subsets_checked, r.subsets_total
     (True, 6, 7)
     """
+    network = as_network(network)
     _check_options(margin, jobs)
     if chunk < 1:
         raise InvalidOptionError(f"chunk == {chunk}, must be >= 1")
@@ -157,7 +160,7 @@ def check_exact(
 
 
 def check_brute_force(
-    network: Network,
+    network: NetworkLike,
     *,
     margin: float = DEFAULT_MARGIN,
     rtol: float | None = WELL_POSED_RTOL,
@@ -176,7 +179,8 @@ def check_brute_force(
 
     Parameters
     ----------
-    network : Network
+    network : Network, FeederModel or path
+        Anything :func:`retro_lmi.io.as_network` takes.
     margin, rtol, jobs, backend, scheduler, checkpoint, first_failure, progress, budget
         As for :func:`check_exact`.
     exact_step : bool
@@ -212,6 +216,7 @@ def check_brute_force(
     >>> r.holds, r.smallest_unstable, r.subsets_checked
     (False, ['a', 'b'], 3)
     """
+    network = as_network(network)
     _check_options(margin, jobs)
     n = network.N
     if n > max_subsystems:
@@ -467,7 +472,7 @@ def _compositional_route(network: Network, margin: float, deadline: float,
 
 
 def check_assumption1(
-    network: Network,
+    network: NetworkLike,
     *,
     method: Method = "auto",
     margin: float = DEFAULT_MARGIN,
@@ -489,7 +494,8 @@ def check_assumption1(
 
     Parameters
     ----------
-    network : Network
+    network : Network, FeederModel or path
+        Anything :func:`retro_lmi.io.as_network` takes.
     method : {"auto", "exact", "brute", "certificate", "search"}
         ``exact``: strongly connected sub-networks only (decides). ``brute``: all
         ``2^N - 1`` subsets. ``certificate``: the certificates in order of cost, then
@@ -544,6 +550,7 @@ def check_assumption1(
     >>> check_assumption1(net).verdict
     'holds'
     """
+    network = as_network(network)
     if method not in METHODS:
         raise InvalidOptionError(f"method == {method!r}, must be auto, exact, brute, "
                                  "certificate or search")

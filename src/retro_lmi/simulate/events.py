@@ -10,6 +10,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ..exceptions import InvalidOptionError
+from ..options import as_list
 
 __all__ = ["Event", "disconnect", "reconnect", "set_reference"]
 
@@ -35,20 +36,22 @@ class Event:
             raise InvalidOptionError(f"{self.kind} event at t = {self.time:g}: negative time")
 
 
-def disconnect(subsystems: Iterable[str], at: float) -> Event:
-    """Disconnect subsystems at time ``at``.
+def disconnect(subsystems: str | Iterable[str], at: float) -> Event:
+    """Disconnect subsystems (one id or several) at time ``at``.
 
     Examples
     --------
     >>> disconnect(["s3", "s4"], at=5.0).subsystems
     ('s3', 's4')
+    >>> disconnect("s3", at=5.0).subsystems
+    ('s3',)
     """
-    return Event(float(at), "disconnect", tuple(subsystems))
+    return Event(float(at), "disconnect", tuple(as_list(subsystems, "subsystems")))
 
 
-def reconnect(subsystems: Iterable[str], at: float) -> Event:
-    """Reconnect (restore) subsystems at time ``at``."""
-    return Event(float(at), "reconnect", tuple(subsystems))
+def reconnect(subsystems: str | Iterable[str], at: float) -> Event:
+    """Reconnect (restore) subsystems (one id or several) at time ``at``."""
+    return Event(float(at), "reconnect", tuple(as_list(subsystems, "subsystems")))
 
 
 def set_reference(values: Mapping[str, ArrayLike], at: float) -> Event:

@@ -15,7 +15,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..attacks import TIME_TOL, Attack, attack_column, attack_columns, validate_attacks
 from ..exceptions import InvalidOptionError
-from ..io import check_gains
+from ..io import NetworkLike, as_gains, as_network, check_gains
+from ..options import as_list
 from ..system import Network
 from .events import Event
 from .exact import HOLD, InputPlan, discretise_exact, input_plan, step_inputs
@@ -73,9 +74,11 @@ class Simulator:
 
     Parameters
     ----------
-    network : Network
-    gains : mapping, optional
-        ``{id: H_i}``; required unless ``design="zero"``.
+    network : Network, FeederModel or path
+        Anything :func:`retro_lmi.io.as_network` takes.
+    gains : Design or mapping, optional
+        A :class:`~retro_lmi.observers.designs.Design` or ``{id: H_i}``; required
+        unless ``design="zero"``.
     design : {"retrofit", "conventional", "naive", "zero", "eq2"}
         ``retrofit`` uses eq. 6; the others eq. 2 (``zero`` with ``H_i = 0``).
     dt : float
@@ -99,7 +102,7 @@ class Simulator:
     (101, 3)
     """
 
-    def __init__(self, network: Network, gains: Mapping[str, ArrayLike] | None = None, *,
+    def __init__(self, network: NetworkLike, gains: Any = None, *,
                  design: DesignName = "retrofit", dt: float = 0.01,
                  after_cut: AfterCut = "separate") -> None:
         if after_cut not in AFTER_CUT:
@@ -112,10 +115,12 @@ class Simulator:
         if dt < MIN_DT:
             raise InvalidOptionError(f"dt == {dt!r} is below {MIN_DT:g} s, the smallest "
                                      f"step (times are matched to {TIME_TOL:g} s)")
+        network = as_network(network)
         if design == "zero" or gains is None:
             if design != "zero":
                 raise InvalidOptionError(f"design {design!r} needs gains")
             gains = {s.id: np.zeros((s.n, s.l)) for s in network.subsystems}
+        gains = as_gains(gains)
         check_gains(network, gains)
         self.network = network
         self.gains = {k: np.asarray(v, dtype=float) for k, v in gains.items()}
@@ -209,8 +214,8 @@ class Simulator:
             Horizon (s), > 0.
         reference : mapping or array_like, optional
             Initial references ``{id: r_i}`` or the stacked vector (default zeros).
-        attacks : sequence of Attack
-        events : sequence of Event
+        attacks : Attack or sequence of Attack
+        events : Event or sequence of Event
             Disconnections, reconnections, reference changes.
         x0 : array_like or mapping, optional
             Initial plant state: the stacked vector or ``{id: x_i(0)}`` (default
@@ -385,6 +390,7 @@ class Simulator:
         r0 = self._reference_vector(reference)
         x, xh = observer_start(net, x0, e0, x_hat0)
         z = np.concatenate([x, xh, np.zeros(self.no - self.n)])
+        events = as_list(events, "events", single=(Event,))
         for e in events:
             if not isinstance(e, Event):
                 raise TypeError(f"events must be Event objects, got {type(e).__name__}")
@@ -503,11 +509,28 @@ class Simulator:
 
 
 
-def simulate(network: Network, gains: Mapping[str, ArrayLike] | None, t_end: float, *,
+def simulate(network: NetworkLike, gains: Any, t_end: float, *,
              design: DesignName = "retrofit", dt: float = 0.01,
              after_cut: AfterCut = "separate", **kw: Any) -> SimulationResult:
     """One-call simulation: ``Simulator(network, gains, design=design, dt=dt,
     after_cut=after_cut).run(...)``.
+
+    Parameters
+    ----------
+    network : Network, FeederModel or path
+        Anything :func:`retro_lmi.io.as_network` takes.
+    gains : Design, mapping or None
+        As for :class:`Simulator`.
+    t_end : float
+        Horizon (s).
+    design, dt, after_cut
+        As for :class:`Simulator`.
+    **kw
+        Passed to :meth:`Simulator.run` (``attacks``, ``events``, ``noise``, ...).
+
+    Returns
+    -------
+    SimulationResult
 
     Examples
     --------

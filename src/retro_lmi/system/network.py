@@ -12,6 +12,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..exceptions import BadInputError, InvalidOptionError
+from ..options import as_list
 from .matrices import MATRIX_NAMES, FloatArray, _as_matrix, _check_shape
 from .subnetwork import SubNetwork
 from .subsystem import Subsystem
@@ -289,13 +290,16 @@ class Network:
         return np.concatenate(parts).astype(np.int64)
 
     # ------------------------------------------------------------- subsets
-    def positions(self, subset: Iterable[str | int]) -> tuple[int, ...]:
-        """Sorted, de-duplicated positions of a subset given by ids or positions.
+    def positions(self, subset: str | int | Iterable[str | int]) -> tuple[int, ...]:
+        """Sorted, de-duplicated positions of a subset given by ids or positions (one id
+        or position is a subset of one).
 
         Raises
         ------
         ValueError
             An unknown id, an out-of-range position, or an empty subset.
+        TypeError
+            ``subset`` neither an id, a position nor an iterable of them.
 
         Examples
         --------
@@ -304,7 +308,7 @@ class Network:
         (0, 2)
         """
         pos: set[int] = set()
-        for item in subset:
+        for item in as_list(subset, "subset", single=(str, int, np.integer)):
             if isinstance(item, str):
                 if item not in self.index:
                     raise InvalidOptionError(
@@ -324,13 +328,15 @@ class Network:
             raise InvalidOptionError("a sub-network needs at least one subsystem")
         return tuple(sorted(pos))
 
-    def subnetwork(self, subset: Iterable[str | int] | None = None) -> SubNetwork:
+    def subnetwork(self, subset: str | int | Iterable[str | int] | None = None
+                   ) -> SubNetwork:
         """The sub-network ``Sigma_I`` (all others disconnected: ``w_j = 0``).
 
         Parameters
         ----------
-        subset : iterable of id or position, optional
-            The members of ``I``; default: the full network.
+        subset : id, position or iterable of them, optional
+            The members of ``I`` (one id or position: ``I`` of one); default: the full
+            network.
 
         Returns
         -------
@@ -349,7 +355,46 @@ class Network:
         members = tuple(range(self.N)) if subset is None else self.positions(subset)
         return SubNetwork(self, members)
 
-    def restrict(self, subset: Iterable[str | int]) -> Network:
+    def to_statespace(self) -> Any:
+        """The whole interconnected network as a :class:`control.StateSpace` from the
+        references ``r`` to the measurements ``y``.
+
+        The closed loop of eq. 1 with every coupling in place (``v = M w`` solved for,
+        with the algebraic loops ``I - Z M``)::
+
+            x' = A_cl x + B_cl r,    y = C_cl x + D_cl r
+
+        with the stacked state ``x`` (the blocks of :class:`SubNetwork` over all
+        subsystems; see :meth:`SubNetwork.to_statespace`, of which this is the full
+        network's).
+
+        Returns
+        -------
+        control.StateSpace
+            Named after the network, with the signal names ``r[id][k]`` (inputs),
+            ``y[id][k]`` (outputs) and ``x[id][k]`` (states), those the observers of
+            :mod:`retro_lmi.observers.realize` read and write, so that
+            ``control.interconnect`` joins the two by name. A network without
+            references has one zero input, ``no_reference``.
+
+        Raises
+        ------
+        IllPosedError
+            ``I - Z M`` is singular (no closed loop).
+
+        Examples
+        --------
+        >>> from retro_lmi.generators import radial_feeder
+        >>> sys = radial_feeder(2).to_statespace()
+        >>> sys.input_labels, sys.output_labels
+        (['r[s1][0]', 'r[s2][0]'], ['y[s1][0]', 'y[s2][0]'])
+        """
+        sys = self.subnetwork().to_statespace()
+        if self.name:
+            sys.name = self.name
+        return sys
+
+    def restrict(self, subset: str | int | Iterable[str | int]) -> Network:
         """``Sigma_I`` as a :class:`Network` of its own (couplings inside ``I`` only).
 
         Examples

@@ -220,6 +220,24 @@ class SubNetwork:
         when the arithmetic cannot decide; see :meth:`abscissa_bounds`)."""
         return bool(self.abscissa_bounds(margin).classify(margin)[0] == _policy.STABLE)
 
+    def signal_names(self, size: str, prefix: str) -> list[str]:
+        """``prefix[id][k]`` for each member ``id`` (in stacking order) and each component
+        ``k`` of its signal of dimension ``size`` (``"n"``, ``"p"``, ``"q"``, ``"l"`` or
+        ``"m"``): the python-control signal names of :meth:`to_statespace` and of the
+        observers (:mod:`retro_lmi.observers.realize`), so that the two connect by name.
+
+        Examples
+        --------
+        >>> from retro_lmi.generators import radial_feeder
+        >>> radial_feeder(2).subnetwork().signal_names("l", "y")
+        ['y[s1][0]', 'y[s2][0]']
+        """
+        out = []
+        for k in self.members:
+            s = self.network.subsystems[k]
+            out += [f"{prefix}[{s.id}][{j}]" for j in range(getattr(s, size))]
+        return out
+
     def to_statespace(self) -> Any:
         """``Sigma_I`` as a :class:`control.StateSpace` from ``r_I`` to ``y_I``.
 
@@ -228,8 +246,10 @@ class SubNetwork:
         Returns
         -------
         control.StateSpace
-            ``(A_cl, B_cl, C_cl, D_cl)``; a system with no reference inputs gets
-            one zero input column so that python-control accepts it.
+            ``(A_cl, B_cl, C_cl, D_cl)``, named ``Sigma_{ids}``, with the signal names
+            of :meth:`signal_names`: inputs ``r[id][k]``, outputs ``y[id][k]``, states
+            ``x[id][k]``. A system with no reference inputs gets one zero input column,
+            named ``no_reference``, so that python-control accepts it.
 
         Examples
         --------
@@ -242,8 +262,12 @@ class SubNetwork:
         import control
 
         B, D = self.B_cl, self.D_cl
+        inputs = self.signal_names("m", "r")
         if B.shape[1] == 0:
             B = np.zeros((B.shape[0], 1))
             D = np.zeros((D.shape[0], 1))
+            inputs = ["no_reference"]
         sysname = "Sigma_{" + ",".join(self.ids) + "}"
-        return control.ss(self.A_cl, B, self.C_cl, D, name=sysname)
+        return control.ss(self.A_cl, B, self.C_cl, D, name=sysname, inputs=inputs,
+                          outputs=self.signal_names("l", "y"),
+                          states=self.signal_names("n", "x"))

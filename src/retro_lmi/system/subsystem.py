@@ -10,6 +10,7 @@ from numpy.typing import ArrayLike
 
 from ..exceptions import BadInputError, DimensionError
 from .matrices import _OPTIONAL, _REQUIRED, MATRIX_NAMES, FloatArray, _as_matrix, _check_shape
+from .transfer import statespace_matrices
 
 __all__ = ["Subsystem"]
 
@@ -164,7 +165,8 @@ class Subsystem:
 
     @classmethod
     def from_statespace(cls, id: str, sys: Any, n_v: int, n_w: int) -> Subsystem:  # noqa: A002
-        """A subsystem from a python-control (or any ``A, B, C, D``) state-space model.
+        """A subsystem from a python-control (or any ``A, B, C, D``) state-space model, or
+        from a python-control transfer function.
 
         The first ``n_v`` inputs of ``sys`` are the interconnection inputs ``v`` and the
         rest the references ``r``; the first ``n_w`` outputs are the interconnection
@@ -174,8 +176,10 @@ class Subsystem:
         Parameters
         ----------
         id : str
-        sys : control.StateSpace or object with ``A``, ``B``, ``C``, ``D``
-            Continuous time.
+        sys : control.StateSpace, control.TransferFunction or object with ``A, B, C, D``
+            Continuous time. A transfer function (SISO or MIMO, slycot or not) is
+            realised minimally, its state count the McMillan degree
+            (:mod:`retro_lmi.system.transfer`).
         n_v, n_w : int
             Numbers of interconnection inputs and outputs.
 
@@ -186,7 +190,10 @@ class Subsystem:
         Raises
         ------
         BadInputError
-            A discrete-time system, or ``n_v``/``n_w`` outside the input/output counts.
+            A discrete-time system, an improper transfer function, or ``n_v``/``n_w``
+            outside the input/output counts.
+        TypeError
+            ``sys`` is none of the above.
 
         Examples
         --------
@@ -195,13 +202,12 @@ class Subsystem:
         >>> s = Subsystem.from_statespace("s", g, n_v=1, n_w=1)
         >>> s.p, s.m, s.q, s.l, float(s.D[0, 0])
         (1, 1, 1, 1, 0.5)
+        >>> t = Subsystem.from_statespace("t", control.tf([[[1.0]], [[2.0]]],
+        ...                                               [[[1.0, 1.0]], [[1.0, 1.0]]]), 0, 1)
+        >>> t.n, t.q, t.l   # 1/(s+1) to w and 2/(s+1) to y: one state
+        (1, 1, 1)
         """
-        dt = getattr(sys, "dt", 0)
-        if dt not in (0, None) and dt is not False:
-            raise BadInputError(f"subsystem {id!r}: a continuous-time system is needed "
-                                f"(dt = {dt})")
-        A, B, C, D = (np.atleast_2d(np.asarray(getattr(sys, k), dtype=float))
-                      for k in "ABCD")
+        A, B, C, D = statespace_matrices(sys, f"subsystem {id!r}")
         n_in, n_out = B.shape[1], C.shape[0]
         if not (0 <= int(n_v) <= n_in and 0 <= int(n_w) <= n_out):
             raise BadInputError(f"subsystem {id!r}: n_v = {n_v} and n_w = {n_w} must lie in "
