@@ -30,6 +30,7 @@ from retro_lmi.detect import (
     make_detector,
     monte_carlo_runs,
     rate_interval,
+    residual_slices,
     stationary_noise_residuals,
 )
 from retro_lmi.detect.calibration import (
@@ -81,8 +82,9 @@ def path6_retrofit() -> tuple[Simulator, object, dict[str, float]]:
 
 @pytest.fixture(scope="module")
 def long_run(path6_retrofit):  # type: ignore[no-untyped-def]
-    sim, _, noise = path6_retrofit
-    return stationary_noise_residuals(sim, 20 * 3600.0, noise, seed=424_242)
+    sim, att, noise = path6_retrofit
+    own = residual_slices(sim.network)[att.subsystem]
+    return stationary_noise_residuals(sim, 20 * 3600.0, noise, seed=424_242, columns=own)
 
 
 @pytest.mark.parametrize("seed", [0, 1])
@@ -101,8 +103,8 @@ def test_window_and_cusum_rates_against_a_longer_monte_carlo(path6_retrofit, lon
                                     t_end=2.0, monte_carlo=mc)
     cal = out.calibration
     assert cal is not None
-    det = make_detector(test, sim, attack=att, noise_residual=mc.calibration.stationary)
-    stat = long_run.statistic(det, mc.column(det))
+    det = mc.detector(test, sim)          # the test the calibration built, own columns
+    stat = long_run.statistic(det)
     k_long = int(long_run.alarms(stat, out.threshold).sum())
     rate = k_long / (long_run.seconds / 3600.0)
     assert target / 1.6 <= rate <= target * 1.6, rate
@@ -172,6 +174,26 @@ def test_kept_samples_are_stationary() -> None:
     assert abs(first / last - 1.0) < 0.25, (first, last)
     raw = run.residual[:, :max(2, run.burn_in_samples // 30), 0]
     assert float(np.var(raw)) < 0.5 * last
+
+
+def test_own_columns_equal_the_full_residual() -> None:
+    """Keeping one subsystem's residual columns gives the same samples as the full run,
+    and the own test on them the same statistic as that test of the full detector."""
+    net = radial_feeder(3)
+    sim = Simulator(net, retrofit_design(net).gains, design="retrofit", dt=0.05)
+    noise = {"y": 0.02, "x": 0.01}
+    own = residual_slices(net)["s2"]
+    full = stationary_noise_residuals(sim, 200.0, noise, seed=3, chains=4)
+    part = stationary_noise_residuals(sim, 200.0, noise, seed=3, chains=4, columns=own)
+    assert_allclose(part.residual, full.residual[..., own], rtol=0, atol=0)
+    for test in ("chi2", "cusum"):
+        d_full = make_detector(test, sim, noise_residual=full.stationary)
+        d_own = make_detector(test, sim, noise_residual=part.stationary, only="s2")
+        k = list(d_full.slices).index("s2")
+        assert_allclose(part.statistic(d_own)[..., 0], full.statistic(d_full)[..., k],
+                        rtol=1e-12, atol=1e-14)
+    with pytest.raises(rl.InvalidOptionError, match="only 'zz'"):
+        make_detector("chi2", sim, noise_residual=full.stationary, only="zz")
 
 
 def test_default_length_and_validation() -> None:

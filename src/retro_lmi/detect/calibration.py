@@ -17,6 +17,7 @@ from ..simulate import Simulator
 from .crossings import _upcrossings
 from .detections import _detections_of, attack_onset
 from .detectors import Detector, TestKind, make_detector
+from .gain import residual_slices
 
 __all__ = ["DelayAtFalseAlarmRate", "FarCalibration", "MonteCarloRuns", "NoiseRun",
            "calibrate_far", "calibrate_threshold", "default_calibration_seconds",
@@ -136,7 +137,8 @@ class NoiseRun:
     Attributes
     ----------
     residual : ndarray ``(chains, K, l)``
-        Every sample, burn-in included (the tests' statistics start there).
+        Every sample, burn-in included (the tests' statistics start there); only the
+        residual columns ``columns`` when those were asked for.
     burn_in_samples : int
         Leading samples of each chain that are not counted (the first kept one is
         sample ``burn_in_samples``).
@@ -151,6 +153,8 @@ class NoiseRun:
     seconds: float
     burn_in: float
     seed: int
+    #: The columns of the stacked residual held (None: all).
+    columns: slice | None = None
 
     @property
     def chains(self) -> int:
@@ -182,7 +186,8 @@ class NoiseRun:
 
 def stationary_noise_residuals(sim: Simulator, seconds: float, noise: Mapping[str, Any], *,
                                seed: int = 0, reference: Any = None,
-                               chains: int | None = None) -> NoiseRun:
+                               chains: int | None = None,
+                               columns: slice | None = None) -> NoiseRun:
     """Attack-free residuals with noise from the stationary distribution: ``seconds``
     in all, in independent chains stepped together
     (:meth:`~retro_lmi.simulate.Simulator.run_batch` with one seed per chain).
@@ -191,7 +196,9 @@ def stationary_noise_residuals(sim: Simulator, seconds: float, noise: Mapping[st
     :data:`BURN_IN_TIME_CONSTANTS` time constants of the slowest error mode
     (:func:`error_decay_rate`) before its samples count. Without ``chains``, as many
     chains (at most :data:`MAX_CHAINS`) as keep the burn-in below
-    :data:`MAX_BURN_IN_FRACTION` of the run.
+    :data:`MAX_BURN_IN_FRACTION` of the run. ``columns``: keep only these columns of
+    the stacked residual (one subsystem's, for its own test: the memory of a long run
+    is then ``chains x K x l_i`` floats, not ``x l``).
 
     Raises
     ------
@@ -212,12 +219,18 @@ def stationary_noise_residuals(sim: Simulator, seconds: float, noise: Mapping[st
     seeds = [int(x) for x in rng.integers(1 << 62, size=chains)]
     runs = sim.run_batch(burn + per, [[] for _ in range(chains)], signals="residual",
                          seeds=seeds, noise=noise, reference=reference)
-    res = [r for r in runs]
-    t = res[0].t
+    cols = slice(None) if columns is None else columns
+    t = np.zeros(0)
+    kept_res = []
+    for r in runs:     # one chain at a time: only the kept columns are held
+        t = r.t
+        kept_res.append(np.array(r.residual[:, cols]))
+        del r
     b = int(np.searchsorted(t, burn - 1e-9))
-    R = np.stack([r.residual for r in res])
+    R = np.stack(kept_res)
+    del kept_res
     kept = (R.shape[1] - b) * chains * sim.dt
-    return NoiseRun(R, b, sim.dt, float(kept), float(burn), int(seed))
+    return NoiseRun(R, b, sim.dt, float(kept), float(burn), int(seed), columns)
 
 
 def noise_only_residuals(sim: Simulator, t_end: float, noise: Mapping[str, Any], *,
@@ -412,9 +425,9 @@ class MonteCarloRuns:
     seed : int
     calibration, validation : NoiseRun
         Two independent stationary noise-only runs
-        (:func:`stationary_noise_residuals`): the tests' noise statistics and
-        thresholds come from ``calibration``, the out-of-sample false-alarm rate from
-        ``validation``.
+        (:func:`stationary_noise_residuals`) of the attacked subsystem's residual
+        columns: the tests' noise statistics and thresholds come from ``calibration``,
+        the out-of-sample false-alarm rate from ``validation``.
     t : ndarray ``(K,)``
         Times of the attacked runs.
     attacked : ndarray ``(runs, K, l)``
@@ -443,27 +456,38 @@ class MonteCarloRuns:
         k0 = list(det.slices).index(self.attack.subsystem)
         return slice(k0, k0 + 1)
 
+    def detector(self, test: TestKind, sim: Simulator, *, window: int = 20) -> Detector:
+        """The attacked subsystem's own test alone (``make_detector(..., only=...)``),
+        its noise statistics from the calibration run's stationary samples."""
+        return make_detector(test, sim, attack=self.attack,
+                             noise_residual=self.calibration.stationary, window=window,
+                             only=self.attack.subsystem)
+
     def calibrated(self, test: TestKind, sim: Simulator, *, window: int = 20
                    ) -> tuple[Detector, FloatArray]:
-        """The test built on the calibration run (:func:`make_detector`, its noise
-        statistics from the stationary samples) and its noise-only statistic
-        ``(chains, K_cal, 1)`` at the attacked subsystem's own test."""
-        det = make_detector(test, sim, attack=self.attack,
-                            noise_residual=self.calibration.stationary, window=window)
-        return det, self.calibration.statistic(det, self.column(det))
+        """The attacked subsystem's own test (:meth:`detector`) and its noise-only
+        statistic ``(chains, K_cal, 1)`` on the calibration run."""
+        det = self.detector(test, sim, window=window)
+        return det, self.calibration.statistic(det)
+
+    def own_residual(self, residual: FloatArray) -> FloatArray:
+        """The attacked subsystem's columns of a stacked residual series."""
+        return residual[..., self.calibration.columns or slice(None)]
 
     def own_statistic(self, det: Detector, residual: FloatArray, dt: float) -> FloatArray:
-        """``det``'s statistic of the attacked subsystem's own test, ``(..., K, 1)``."""
-        return det.statistic(residual, dt)[..., self.column(det)]
+        """The own test's statistic (``det`` from :meth:`detector`) of a stacked
+        residual series, ``(..., K, 1)``."""
+        return det.statistic(self.own_residual(residual), dt)
 
 
 def noise_runs(sim: Simulator, noise: Mapping[str, Any], *, target_per_hour: float,
                calibration_seconds: float | None = None, seed: int = 0,
-               reference: Any = None) -> tuple[NoiseRun, NoiseRun]:
+               reference: Any = None, columns: slice | None = None
+               ) -> tuple[NoiseRun, NoiseRun]:
     """The calibration and the validation run of a false-alarm calibration: two
     independent stationary noise runs (:func:`stationary_noise_residuals`) of
     ``calibration_seconds`` each (default :func:`default_calibration_seconds`), seeds
-    spawned from ``seed``.
+    spawned from ``seed``; ``columns``: the residual columns kept.
 
     Raises
     ------
@@ -481,9 +505,9 @@ def noise_runs(sim: Simulator, noise: Mapping[str, Any], *, target_per_hour: flo
                else float(calibration_seconds))
     s_cal, s_val = np.random.SeedSequence(seed).spawn(2)
     cal = stationary_noise_residuals(sim, seconds, noise, reference=reference,
-                                     seed=int(s_cal.generate_state(1)[0]))
+                                     seed=int(s_cal.generate_state(1)[0]), columns=columns)
     val = stationary_noise_residuals(sim, seconds, noise, reference=reference,
-                                     seed=int(s_val.generate_state(1)[0]))
+                                     seed=int(s_val.generate_state(1)[0]), columns=columns)
     return cal, val
 
 
@@ -528,9 +552,10 @@ def monte_carlo_runs(
     if not attack.start < t_end:
         raise InvalidOptionError(f"attack {attack.label}: start {attack.start:g} is not "
                                  f"before t_end == {t_end:g}")
+    own = residual_slices(sim.network)[attack.subsystem]
     cal, val = noise_runs(sim, noise, target_per_hour=target_per_hour,
                           calibration_seconds=calibration_seconds, seed=seed,
-                          reference=reference)
+                          reference=reference, columns=own)
     rng = np.random.default_rng(seed + 1)
     residuals, onsets = [], []
     t = np.zeros(0)
@@ -602,16 +627,14 @@ def delay_at_false_alarm_rate(
         sim, attack, noise=noise, t_end=t_end, target_per_hour=target_per_hour,
         calibration_seconds=calibration_seconds, runs=runs, seed=seed,
         reference=reference, x0=x0, e0=e0)
-    det = make_detector(test, sim, attack=mc.attack,
-                        noise_residual=mc.calibration.stationary, window=window)
-    cal = calibrate_far(det, mc.calibration, mc.validation, target_per_hour,
-                        columns=mc.column(det))[0]
+    det = mc.detector(test, sim, window=window)
+    cal = calibrate_far(det, mc.calibration, mc.validation, target_per_hour)[0]
     det.threshold = cal.threshold
     delays = []
     in_alarm = 0
     for residual, onset in zip(mc.attacked, mc.onsets, strict=True):
-        d = _detections_of(mc.t, residual, det, start=mc.attack.start, onset=onset,
-                           arm_after=arm_after)[mc.attack.subsystem]
+        d = _detections_of(mc.t, mc.own_residual(residual), det, start=mc.attack.start,
+                           onset=onset, arm_after=arm_after)[mc.attack.subsystem]
         in_alarm += d.in_alarm_at_start
         delays.append(d.time - mc.attack.start)
     return DelayAtFalseAlarmRate(sim.design, test, det.threshold, target_per_hour,

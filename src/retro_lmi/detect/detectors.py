@@ -160,24 +160,31 @@ class Cusum:
     sigma : mapping
         ``{id: sigma_i}`` noise-only residual standard deviation (of the norm's
         components).
-    drift : float
-        Subtracted per sample (``> E[s]`` under no attack keeps ``g`` near 0).
+    drift : float or mapping
+        Subtracted per sample (``> E[s]`` under no attack keeps ``g`` near 0): one
+        number for every test, or ``{id: drift_i}``.
     threshold : float
     """
 
     slices: Mapping[str, slice]
     sigma: Mapping[str, float]
-    drift: float = 1.5
+    drift: float | Mapping[str, float] = 1.5
     threshold: float = 10.0
+
+    def _drifts(self) -> FloatArray:
+        if isinstance(self.drift, Mapping):
+            return np.array([float(self.drift[k]) for k in self.slices])
+        return np.full(len(self.slices), float(self.drift))
 
     def statistic(self, residual: FloatArray, dt: float) -> FloatArray:
         """CUSUM series per subsystem (restarting from 0 at the first sample)."""
         sig = np.array([float(self.sigma[k]) for k in self.slices])
         s = _norms(residual, self.slices) / sig
+        d = self._drifts()
         g = np.zeros_like(s)
         acc = np.zeros(s.shape[:-2] + s.shape[-1:])
         for k in range(s.shape[-2]):
-            acc = np.maximum(0.0, acc + s[..., k, :] - self.drift)
+            acc = np.maximum(0.0, acc + s[..., k, :] - d)
             g[..., k, :] = acc
         return g
 
@@ -185,11 +192,12 @@ class Cusum:
         """Closed-loop callable."""
         ids = list(self.slices)
         sig = np.array([float(self.sigma[k]) for k in self.slices])
+        d = self._drifts()
         acc = np.zeros(len(ids))
 
         def step(t: float, eps: FloatArray) -> list[str]:
             nonlocal acc
-            acc = np.maximum(0.0, acc + _norms(eps, self.slices) / sig - self.drift)
+            acc = np.maximum(0.0, acc + _norms(eps, self.slices) / sig - d)
             return [ids[k] for k in range(len(ids)) if acc[k] > self.threshold]
 
         return step
@@ -197,10 +205,15 @@ class Cusum:
 
 def make_detector(test: TestKind, sim: Simulator, *, attack: Attack | None = None,
                   noise_residual: FloatArray | None = None, threshold: float = 0.95,
-                  window: int = 20, drift: float | None = None) -> Detector:
+                  window: int = 20, drift: float | None = None,
+                  only: str | None = None) -> Detector:
     """Build a test by name: ``normalized`` (needs ``attack`` for ``gamma``), ``chi2`` or
     ``cusum`` (need ``noise_residual``, a noise-only residual series, for the noise
     statistics).
+
+    With ``only`` (a subsystem id), the test of that subsystem alone, on residual
+    series that hold only its columns (``residual[..., residual_slices(net)[only]]``,
+    ``noise_residual`` included): what a Monte Carlo of one local test needs to keep.
 
     Examples
     --------
@@ -211,10 +224,16 @@ def make_detector(test: TestKind, sim: Simulator, *, attack: Attack | None = Non
     0.95
     """
     slices = residual_slices(sim.network)
+    if only is not None:
+        if only not in slices:
+            raise InvalidOptionError(f"only {only!r}: not a subsystem of the network")
+        sl = slices[only]
+        slices = {only: slice(0, sl.stop - sl.start)}
     if test == "normalized":
         if attack is None:
             raise InvalidOptionError("the normalized test needs the attack (for gamma)")
-        return NormalizedThreshold(slices, residual_dc_gain(sim, attack), threshold)
+        gamma = residual_dc_gain(sim, attack)
+        return NormalizedThreshold(slices, {k: gamma[k] for k in slices}, threshold)
     if noise_residual is None:
         raise InvalidOptionError(f"the {test} test needs a noise-only residual series")
     flat = noise_residual.reshape(-1, noise_residual.shape[-1])
@@ -225,7 +244,10 @@ def make_detector(test: TestKind, sim: Simulator, *, attack: Attack | None = Non
     if test == "cusum":
         sig = {sid: float(np.sqrt(np.mean(np.sum(flat[:, sl] ** 2, axis=1)))) for sid, sl in
                slices.items()}
+        # each local test's own drift: the 90 % quantile of its normalised norm
         norms = _norms(flat, slices) / np.array(list(sig.values()))
-        d = float(np.quantile(norms, 0.9)) if drift is None else drift
+        d: float | dict[str, float] = (
+            {sid: float(np.quantile(norms[:, k], 0.9)) for k, sid in enumerate(slices)}
+            if drift is None else drift)
         return Cusum(slices, sig, drift=d, threshold=threshold)
     raise InvalidOptionError(f"test {test!r}: use normalized, chi2 or cusum")

@@ -267,7 +267,7 @@ def roc_curve(
         runs=runs, seed=seed, reference=reference, x0=x0, e0=e0)
     det, cal_stat = mc.calibrated(test, sim, window=window)
     # the false-alarm rates are counted out of sample, on the validation run
-    noise_stat = mc.validation.statistic(det, mc.column(det))
+    noise_stat = mc.validation.statistic(det)
     dt = sim.dt
     attacked = mc.own_statistic(det, mc.attacked, dt)[..., 0]
     sid = mc.attack.subsystem
