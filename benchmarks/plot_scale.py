@@ -31,10 +31,20 @@ def main(argv: list[str]) -> int:
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
     families = sorted({r["family"] for r in rows})
     for fam in families:
-        pts = sorted((r["N"], r["seconds"]) for r in rows
-                     if r["family"] == fam and "seconds" in r)
+        mine = [r for r in rows if r["family"] == fam and "seconds" in r]
+        ok = [r for r in mine if r.get("exit") in (0, 1)]
+        pts = sorted((r["N"], r["seconds"]) for r in ok if r["backend"] == "serial")
         if pts:
-            ax.loglog(*zip(*pts, strict=True), "o-", label=f"{fam}: retro-lmi check")
+            line, = ax.loglog(*zip(*pts, strict=True), "o-",
+                              label=f"{fam}: retro-lmi check")
+            dask = sorted((r["N"], r["seconds"]) for r in ok if r["backend"] != "serial")
+            if dask:
+                ax.loglog(*zip(*dask, strict=True), "x", ms=8, color=line.get_color(),
+                          label=f"{fam}: on a 2-worker Dask LocalCluster")
+            bad = sorted((r["N"], r["seconds"]) for r in mine if r not in ok)
+            if bad:
+                ax.loglog(*zip(*bad, strict=True), "o", mfc="none", ms=9,
+                          color=line.get_color(), label=f"{fam}: no answer (budget)")
     plain = sorted((r["N"], r["plain_loop"]["seconds"]) for r in rows
                    if r.get("plain_loop") and r["family"].startswith("passive tree"))
     if plain:

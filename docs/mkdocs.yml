@@ -74,6 +74,7 @@ nav:
   - File formats: formats.md
   - Command line: cli.md
   - Certificates and audit: certificates.md
+  - Checking Assumption 1 at scale: scale.md
   - "Example: comparing the designs": compare.md
   - Theory: theory.md
   - Architecture: architecture.md
