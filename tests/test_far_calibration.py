@@ -205,3 +205,22 @@ def test_default_length_and_validation() -> None:
         stationary_noise_residuals(sim, -1.0, {"y": 0.1})
     with pytest.raises(rl.InvalidOptionError, match="chains == 0"):
         stationary_noise_residuals(sim, 10.0, {"y": 0.1}, chains=0)
+
+
+@pytest.mark.parametrize(("value", "ok"), [
+    (1, True), (2.5, True), (np.float64(3.0), True), (0.0, False), (-1.0, False),
+    (math.nan, False), (math.inf, False), (True, False), ("1", False), (None, False)])
+def test_check_scalar_against_the_rule(value: object, ok: bool) -> None:
+    """One validation rule for every number of the time domain: finite, a real number
+    that is not a bool, above the bound; the message names the parameter."""
+    from retro_lmi.options import check_scalar
+
+    if ok:
+        assert check_scalar(value, "t_end", minimum=0.0) == float(value)  # type: ignore[arg-type]
+    else:
+        with pytest.raises(rl.InvalidOptionError,
+                           match=r"^t_end == .*, must be a finite number > 0 \(s\)$"):
+            check_scalar(value, "t_end", minimum=0.0, unit="s")
+    assert check_scalar(0.0, "arm", minimum=0.0, strict=False) == 0.0
+    with pytest.raises(rl.InvalidOptionError, match="must be an integer >= 1"):
+        check_scalar(1.5, "runs", minimum=1, strict=False, integer=True)

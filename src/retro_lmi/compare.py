@@ -71,7 +71,7 @@ from .detect import (
 from .detect.calibration import MIN_EXPECTED_ALARMS, default_calibration_seconds
 from .exceptions import InvalidOptionError
 from .io import NetworkLike, as_gains, as_network
-from .options import as_list, one_of
+from .options import as_list, check_scalar, one_of
 from .simulate import (
     AFTER_CUT,
     DESIGN_NAMES,
@@ -419,17 +419,13 @@ def compare_designs(
         raise InvalidOptionError("designs: give at least one design")
     if not (isinstance(threshold, int | float) and math.isfinite(threshold) and threshold > 0):
         raise InvalidOptionError(f"threshold == {threshold!r}, must be > 0")
-    if far is not None and not (math.isfinite(far) and far > 0):
-        raise InvalidOptionError(f"far == {far!r}, must be a finite number > 0 (false "
-                                 "alarms per hour)")
+    if far is not None:
+        check_scalar(far, "far", minimum=0.0, unit="false alarms per hour")
     if not (isinstance(runs, int) and runs >= 1):
         raise InvalidOptionError(f"runs == {runs!r}, must be an integer >= 1")
-    if calibration_seconds is not None and not (
-            isinstance(calibration_seconds, int | float) and not isinstance(
-                calibration_seconds, bool) and math.isfinite(calibration_seconds)
-            and calibration_seconds > 0):
-        raise InvalidOptionError(f"calibration_seconds == {calibration_seconds!r}, must be "
-                                 "a finite number > 0 (seconds of noise)")
+    if calibration_seconds is not None:
+        check_scalar(calibration_seconds, "calibration_seconds", minimum=0.0,
+                     unit="seconds of noise")
     if restore_after is not None and not auto_disconnect:
         raise InvalidOptionError("restore_after applies to auto_disconnect")
     if roc and far is None:
@@ -438,10 +434,8 @@ def compare_designs(
     if roc_horizon is not None and not roc:
         raise InvalidOptionError("roc_horizon applies to roc; give roc=True or drop "
                                  "roc_horizon")
-    if roc_horizon is not None and not (isinstance(roc_horizon, int | float)
-                                        and math.isfinite(roc_horizon) and roc_horizon > 0):
-        raise InvalidOptionError(f"roc_horizon == {roc_horizon!r}, must be a finite number "
-                                 "> 0 (s)")
+    if roc_horizon is not None:
+        check_scalar(roc_horizon, "roc_horizon", minimum=0.0, unit="s")
     arm = check_arm_after(arm_after)
     gamma_mode = one_of("gamma", gamma, GAMMA_MODES)
     cut_mode = one_of("after_cut", after_cut, AFTER_CUT)

@@ -18,7 +18,7 @@ from typing import Any, TypeVar
 
 from .exceptions import InvalidOptionError
 
-__all__ = ["as_list", "one_of"]
+__all__ = ["as_list", "check_scalar", "one_of"]
 
 T = TypeVar("T", bound=str)
 
@@ -101,3 +101,54 @@ def as_list(value: object, name: str, single: tuple[type, ...] = (str,)) -> list
     names = " or ".join(t.__name__ for t in single)
     raise TypeError(f"{name}: give one {names} or a sequence of them; got "
                     f"{type(value).__name__}")
+
+
+def check_scalar(value: object, name: str, *, minimum: float | None = None,
+                 strict: bool = True, integer: bool = False, unit: str | None = None
+                 ) -> float:
+    """``value`` as a finite number (float), or an :class:`InvalidOptionError` that
+    names the parameter (in the spirit of scikit-learn's ``check_scalar``).
+
+    Parameters
+    ----------
+    value : object
+        A real number (``bool`` is refused: ``True`` is no number of seconds).
+    name : str
+        The parameter as the caller knows it.
+    minimum : float, optional
+        Lower bound; ``strict``: the bound itself is refused (``> minimum``), else
+        allowed (``>= minimum``).
+    integer : bool
+        The value must be an integer (returned as a float all the same).
+    unit : str, optional
+        Said in parentheses after the rule (``"s"``, ``"false alarms per hour"``).
+
+    Returns
+    -------
+    float
+
+    Examples
+    --------
+    >>> check_scalar(2, "t_end", minimum=0.0)
+    2.0
+    >>> check_scalar(float("nan"), "t_end", minimum=0.0)
+    Traceback (most recent call last):
+    ...
+    retro_lmi.exceptions.InvalidOptionError: t_end == nan, must be a finite number > 0
+    """
+    import math
+    import numbers
+
+    rule = "an integer" if integer else "a finite number"
+    if minimum is not None:
+        rule += f" {'>' if strict else '>='} {minimum:g}"
+    if unit:
+        rule += f" ({unit})"
+    ok = isinstance(value, numbers.Real) and not isinstance(value, bool)
+    if ok:
+        x = float(value)  # type: ignore[arg-type]
+        ok = math.isfinite(x) and (not integer or x == int(x)) and (
+            minimum is None or (x > minimum if strict else x >= minimum))
+    if not ok:
+        raise InvalidOptionError(f"{name} == {value!r}, must be {rule}")
+    return x

@@ -129,11 +129,6 @@ class SparseSDP:
 
     # ------------------------------------------------------------------ building
     @property
-    def n_blocks(self) -> int:
-        """Number of block variables."""
-        return len(self._sizes)
-
-    @property
     def n_cones(self) -> int:
         """Number of PSD cones."""
         return len(self._cones)

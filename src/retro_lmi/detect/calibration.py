@@ -13,6 +13,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..attacks import Attack
 from ..exceptions import InvalidOptionError
+from ..options import check_scalar
 from ..simulate import Simulator
 from .crossings import _upcrossings
 from .detections import _detections_of, attack_onset
@@ -205,8 +206,7 @@ def stationary_noise_residuals(sim: Simulator, seconds: float, noise: Mapping[st
     InvalidOptionError
         ``seconds`` not finite and > 0, ``chains < 1``; unstable error dynamics.
     """
-    if not (isinstance(seconds, int | float) and math.isfinite(seconds) and seconds > 0):
-        raise InvalidOptionError(f"seconds == {seconds!r}, must be a finite number > 0")
+    seconds = check_scalar(seconds, "seconds", minimum=0.0)
     burn = BURN_IN_TIME_CONSTANTS / error_decay_rate(sim)
     burn = max(2 * sim.dt, math.ceil(burn / sim.dt) * sim.dt)
     if chains is None:
@@ -494,13 +494,9 @@ def noise_runs(sim: Simulator, noise: Mapping[str, Any], *, target_per_hour: flo
     InvalidOptionError
         ``target_per_hour`` or ``calibration_seconds`` not finite and > 0.
     """
-    for name, v in (("target_per_hour", target_per_hour),
-                    ("calibration_seconds", calibration_seconds)):
-        if v is None and name == "calibration_seconds":
-            continue
-        if not (isinstance(v, int | float) and not isinstance(v, bool)
-                and math.isfinite(v) and v > 0):
-            raise InvalidOptionError(f"{name} == {v!r}, must be a finite number > 0")
+    check_scalar(target_per_hour, "target_per_hour", minimum=0.0)
+    if calibration_seconds is not None:
+        check_scalar(calibration_seconds, "calibration_seconds", minimum=0.0)
     seconds = (default_calibration_seconds(target_per_hour) if calibration_seconds is None
                else float(calibration_seconds))
     s_cal, s_val = np.random.SeedSequence(seed).spawn(2)
@@ -545,8 +541,7 @@ def monte_carlo_runs(
         ``t_end``, ``calibration_seconds``, ``target_per_hour`` not finite and > 0,
         ``runs < 1``, or an attack starting at or after ``t_end``.
     """
-    if not (isinstance(t_end, int | float) and math.isfinite(t_end) and t_end > 0):
-        raise InvalidOptionError(f"t_end == {t_end!r}, must be a finite number > 0")
+    check_scalar(t_end, "t_end", minimum=0.0)
     if runs < 1:
         raise InvalidOptionError(f"runs == {runs}, must be >= 1")
     if not attack.start < t_end:
@@ -619,10 +614,7 @@ def delay_at_false_alarm_rate(
         ``target_per_hour``, ``t_end``, ``calibration_seconds`` not finite and > 0,
         ``runs < 1``, or an attack starting at or after ``t_end``.
     """
-    if not (isinstance(target_per_hour, int | float) and math.isfinite(target_per_hour)
-            and target_per_hour > 0):
-        raise InvalidOptionError(f"target_per_hour == {target_per_hour!r}, must be a finite "
-                                 "number > 0")
+    check_scalar(target_per_hour, "target_per_hour", minimum=0.0)
     mc = monte_carlo if monte_carlo is not None else monte_carlo_runs(
         sim, attack, noise=noise, t_end=t_end, target_per_hour=target_per_hour,
         calibration_seconds=calibration_seconds, runs=runs, seed=seed,

@@ -39,6 +39,7 @@ from numpy.typing import NDArray
 
 from ..attacks import TIME_TOL, Attack
 from ..exceptions import InvalidOptionError
+from ..options import check_scalar
 from ..simulate import Simulator, check_arm_after
 from .calibration import (
     CONFIDENCE,
@@ -259,8 +260,7 @@ def roc_curve(
     >>> roc.to_dict()["detection_probability"]
     [1.0, 1.0, 0.0]
     """
-    if not (isinstance(horizon, int | float) and math.isfinite(horizon) and horizon > 0):
-        raise InvalidOptionError(f"horizon == {horizon!r}, must be a finite number > 0 (s)")
+    check_scalar(horizon, "horizon", minimum=0.0, unit="s")
     arm = check_arm_after(arm_after)
     mc = monte_carlo if monte_carlo is not None else monte_carlo_runs(
         sim, attack, noise=noise, t_end=t_end, calibration_seconds=calibration_seconds,

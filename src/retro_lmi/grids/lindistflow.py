@@ -261,13 +261,6 @@ class FeederModel:
         """Nominal references ``r_k = (vbar_k^2, P_k, q_c,k)`` (absolute)."""
         return {c.id: np.array([c.v_ref_v**2, c.p_w, c.qc_var]) for c in self.customers}
 
-    def customer_voltages(self, q_g: FloatArray, *, p_w: FloatArray | None = None,
-                          qc_var: FloatArray | None = None,
-                          connected: Sequence[bool] | None = None) -> FloatArray:
-        """Absolute customer voltages [V] for DG powers ``q_g`` (LinDistFlow)."""
-        v2 = self.squared_voltages(q_g, p_w=p_w, qc_var=qc_var)
-        return np.sqrt(np.maximum(v2, 0.0))
-
     def structural_certificate(self) -> dict[str, Any]:
         """The radial-feeder argument for Assumption 1, checked on this model.
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import copy
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -515,15 +515,6 @@ class PpcTree:
             out.append(self.parent[out[-1]])
         return out[::-1]
 
-    def subtree(self, b: int) -> list[int]:
-        """``b`` and every ppc bus below it."""
-        out, stack = [], [b]
-        while stack:
-            v = stack.pop()
-            out.append(v)
-            stack.extend(self.children.get(v, []))
-        return out
-
     def depth(self, b: int) -> int:
         """Number of branches between the root and ``b``."""
         return len(self.path(self.root, b)) - 1
@@ -576,13 +567,6 @@ def ppc_bus_names(net: Any, tree: PpcTree) -> dict[int, str]:
     for b in tree.order:  # pandapower's own buses: transformer star points, open ends
         out.setdefault(b, f"auxiliary bus {b} of pandapower's model")
     return out
-
-
-def pp_buses_of(tree: PpcTree, ppc_buses: Iterable[int], net: Any) -> list[int]:
-    """pandapower buses that map to the given ppc buses."""
-    want = set(ppc_buses)
-    return [int(b) for b in net.bus.index if b < len(tree.lookup)
-            and int(tree.lookup[int(b)]) in want]
 
 
 def run_power_flow(work: Any, what: str) -> None:

@@ -16,7 +16,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..attacks import TIME_TOL, Attack, attack_column, attack_columns, validate_attacks
 from ..exceptions import InvalidOptionError
 from ..io import NetworkLike, as_gains, as_network, check_gains
-from ..options import as_list
+from ..options import as_list, check_scalar
 from ..system import Network
 from .events import Event
 from .exact import HOLD, InputPlan, discretise_exact, input_plan, step_inputs
@@ -110,8 +110,7 @@ class Simulator:
                                      f"{' or '.join(AFTER_CUT)}")
         if design not in OBSERVER_KIND:
             raise InvalidOptionError(f"design {design!r}: use {', '.join(OBSERVER_KIND)}")
-        if not (isinstance(dt, int | float) and math.isfinite(dt) and dt > 0):
-            raise InvalidOptionError(f"dt == {dt!r}, must be a finite number > 0")
+        check_scalar(dt, "dt", minimum=0.0)
         if dt < MIN_DT:
             raise InvalidOptionError(f"dt == {dt!r} is below {MIN_DT:g} s, the smallest "
                                      f"step (times are matched to {TIME_TOL:g} s)")
@@ -384,8 +383,7 @@ class Simulator:
         """Everything of a run before the stepping: checks, the time grid, the input
         samples (``extra_cols``: more joint input columns to carry, zero)."""
         net = self.network
-        if not (isinstance(t_end, int | float) and math.isfinite(t_end) and t_end > 0):
-            raise InvalidOptionError(f"t_end == {t_end!r}, must be a finite number > 0")
+        check_scalar(t_end, "t_end", minimum=0.0)
         attacks = validate_attacks(net, attacks, t_end)
         r0 = self._reference_vector(reference)
         x, xh = observer_start(net, x0, e0, x_hat0)

@@ -215,11 +215,6 @@ class SubNetwork:
         eigenvalues of a whole non-normal cascade can be far off)."""
         return float(self.abscissa_bounds().value[0])
 
-    def is_stable(self, margin: float = 0.0) -> bool:
-        """Whether ``A_cl(I)`` is provably Hurwitz with abscissa ``< -margin`` (False
-        when the arithmetic cannot decide; see :meth:`abscissa_bounds`)."""
-        return bool(self.abscissa_bounds(margin).classify(margin)[0] == _policy.STABLE)
-
     def signal_names(self, size: str, prefix: str) -> list[str]:
         """``prefix[id][k]`` for each member ``id`` (in stacking order) and each component
         ``k`` of its signal of dimension ``size`` (``"n"``, ``"p"``, ``"q"``, ``"l"`` or

@@ -125,15 +125,6 @@ class Design(ResultMixin):
             })
         return rows
 
-    def to_gains_dict(self) -> dict[str, Any]:
-        """The ``retro-lmi/gains@1`` dict of this design (with its summary as ``meta``).
-
-        The serialisation is :func:`retro_lmi.io.design_to_gains_dict`.
-        """
-        from ...io import design_to_gains_dict
-
-        return design_to_gains_dict(self)
-
 
 def _id_list(ids: Sequence[str], limit: int = 5) -> str:
     shown = ", ".join(repr(i) for i in ids[:limit])
