@@ -15,7 +15,7 @@ from ..attacks import Attack
 from ..exceptions import InvalidOptionError
 from ..options import check_scalar
 from ..simulate import Simulator
-from .crossings import _upcrossings
+from .crossings import _upcrossing_counts, _upcrossings
 from .detections import _detections_of, attack_onset
 from .detectors import Detector, TestKind, make_detector
 from .gain import residual_slices
@@ -180,9 +180,7 @@ class NoiseRun:
         """Up-crossings of ``threshold`` (one per test, or one for all) per chain and
         test, ``(chains, tests)``, in a statistic of this run (:meth:`statistic`)."""
         thr = np.broadcast_to(np.asarray(threshold, dtype=float), statistic.shape[-1:])
-        above = statistic > thr
-        return (np.count_nonzero(above[:, 1:] & ~above[:, :-1], axis=1)
-                + above[:, 0]).astype(float)
+        return _upcrossing_counts(statistic > thr, axis=1).astype(float)
 
 
 def stationary_noise_residuals(sim: Simulator, seconds: float, noise: Mapping[str, Any], *,

@@ -37,10 +37,16 @@ def first_crossing(t: FloatArray, s: FloatArray, threshold: float,
     return float(t[k - 1] + (threshold - s0) / (s1 - s0) * (t[k] - t[k - 1]))
 
 
+def _upcrossing_counts(above: NDArray[np.bool_], axis: int = -1) -> NDArray[np.int64]:
+    """Alarms along ``axis`` of a series of "statistic above the threshold" flags: its
+    rises, plus one when it starts above (the one counting rule of this package)."""
+    a = np.moveaxis(above, axis, -1)
+    return (np.count_nonzero(a[..., 1:] & ~a[..., :-1], axis=-1)
+            + a[..., 0]).astype(np.int64)
+
+
 def _upcrossings(s: FloatArray, thr: float) -> int:
-    above = s > thr
-    return int(np.count_nonzero(above[..., 1:] & ~above[..., :-1]) + np.count_nonzero(
-        above[..., 0]))
+    return int(np.sum(_upcrossing_counts(s > thr)))
 
 
 def _false_alarms(t: FloatArray, s: FloatArray, threshold: float,
