@@ -5,7 +5,7 @@ Run by hand::
 
     python benchmarks/bench_isolate.py [--quick] [--n 100] [--designs zero,retrofit]
 
-Prints a Markdown table per design: wall time of :func:`retro_lmi.isolation.isolate`,
+Prints a Markdown table per design: wall time of :func:`retro_lmi.timedomain.isolation.isolate`,
 runs, seconds per run, and how many first alarms are at the attacked subsystem. The
 designs run side by side in one process (the machine is shared and noisy: compare the
 rows with each other).
@@ -38,8 +38,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--designs", default="zero,conventional,retrofit")
     args = ap.parse_args(argv)
     from retro_lmi.generators import radial_feeder
-    from retro_lmi.isolation import isolate
     from retro_lmi.observers.designs import retrofit_design
+    from retro_lmi.timedomain.isolation import isolate
 
     n = 20 if args.quick else args.n
     t_end, dt = (2.0, 1e-3) if args.quick else (10.0, 1e-3)

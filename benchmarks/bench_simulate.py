@@ -33,10 +33,10 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
     args = ap.parse_args(argv)
-    from retro_lmi.attacks import parse_attack
     from retro_lmi.generators import radial_feeder
     from retro_lmi.observers.designs import retrofit_design
-    from retro_lmi.simulate import Simulator, disconnect, reconnect
+    from retro_lmi.timedomain.attacks import parse_attack
+    from retro_lmi.timedomain.simulate import Simulator, disconnect, reconnect
 
     print(f"machine: {platform.platform()}, {os.cpu_count()} CPUs, numpy {np.__version__}; "
           "shared and noisy")

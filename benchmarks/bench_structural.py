@@ -251,7 +251,7 @@ def run_worker(spec: dict[str, Any]) -> dict[str, Any]:
         return out
 
     from retro_lmi.resilience import check_brute_force, check_exact
-    from retro_lmi.verify import verify_gains
+    from retro_lmi.verification import verify_gains
 
     family, n, kind = spec["family"], spec["n"], spec["kind"]
     if family == "verify":

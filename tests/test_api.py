@@ -82,7 +82,7 @@ def test_statespace_network_same_answer_as_json(seed, tmp_path):
 def test_api_matches_the_functions_behind_it():
     from retro_lmi.observers.designs import retrofit_design
     from retro_lmi.resilience import check_assumption1
-    from retro_lmi.verify import verify_gains
+    from retro_lmi.verification import verify_gains
 
     net = rl.load_example("path6")
     rep = rl.check(net)
@@ -112,21 +112,29 @@ def test_import_is_light():
     assert out == "[]"
 
 
-def test_verify_and_report_are_callable_and_modules(tmp_path):
-    """``rl.verify`` and ``rl.report`` are the API functions, and still the modules
-    (``from retro_lmi.verify import verify_gains`` of today keeps working)."""
-    import retro_lmi.report as report_module
-    import retro_lmi.verify as verify_module
+def test_verify_and_report_are_plain_functions(tmp_path):
+    """``rl.verify`` and ``rl.report`` are the functions of :mod:`retro_lmi.api` (their
+    signatures, their help), not modules; the code behind them lives in
+    :mod:`retro_lmi.verification` and :mod:`retro_lmi.reporting`."""
+    import inspect
+    import types
 
+    import retro_lmi.api as api
+    import retro_lmi.reporting as report_module
+    import retro_lmi.verification as verify_module
+
+    assert rl.verify is api.verify and rl.report is api.report
+    assert not isinstance(rl.verify, types.ModuleType)
+    assert list(inspect.signature(rl.verify).parameters)[:2] == ["network", "design_or_gains"]
+    assert "gains" in inspect.signature(rl.report).parameters
     net = rl.load_example("path6")
     d = rl.design(net, "retrofit")
     v = rl.verify(net, d)
     assert v.verdict == verify_module.verify_gains(net, d.gains).verdict
-    assert callable(rl.report) and rl.report is report_module
     opts = report_module.ReportOptions(naive_budget_s=1.0, figure_budget_s=1.0)
     rep = rl.report(net, d, opts, path=tmp_path / "r.md")
     assert (tmp_path / "r.md").is_file()
     assert rep is not None
-    from retro_lmi.compare import compare_designs
+    from retro_lmi.timedomain.compare import compare_designs
 
     assert rl.compare_designs is compare_designs

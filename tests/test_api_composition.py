@@ -30,14 +30,14 @@ from numpy.testing import assert_allclose
 
 import retro_lmi as rl
 from retro_lmi import io as rio
-from retro_lmi.attacks import Attack, parse_attack
-from retro_lmi.compare import compare_designs
 from retro_lmi.exceptions import BadInputError, InvalidOptionError
 from retro_lmi.generators import random_network
-from retro_lmi.isolation import isolate
 from retro_lmi.observers.realize import observer
-from retro_lmi.simulate import Simulator, disconnect, simulate
 from retro_lmi.system import Network, Subsystem
+from retro_lmi.timedomain.attacks import Attack, parse_attack
+from retro_lmi.timedomain.compare import compare_designs
+from retro_lmi.timedomain.isolation import isolate
+from retro_lmi.timedomain.simulate import Simulator, disconnect, simulate
 
 #: Points of the complex plane where transfer functions are compared.
 POINTS = (0.3j, 1.0j, 2.0 + 1.0j, 7.0j)
@@ -124,7 +124,7 @@ def test_a_path_is_the_network_it_holds(path6: Network, tmp_path: Path, kind: ty
 
 
 def test_a_report_of_a_path_is_that_of_the_network(path6: Network) -> None:
-    from retro_lmi.report import ReportOptions
+    from retro_lmi.reporting import ReportOptions
 
     opts = ReportOptions(naive_budget_s=1.0, figure_budget_s=1.0)
     d = rl.design(path6, "retrofit")

@@ -5,7 +5,8 @@
 * The numerical layers (model, sub-networks, numerics, kernels, resilience, LMIs,
   observers, verification, time domain) never import the CLI, the report, plotting or
   grids, even inside functions.
-* ``import retro_lmi``, ``retro_lmi.simulate`` and ``retro_lmi.detect`` load no solver
+* ``import retro_lmi``, ``retro_lmi.timedomain.simulate`` and
+  ``retro_lmi.timedomain.detect`` load no solver
   (cvxpy) and no pandapower (checked in a fresh interpreter).
 """
 
@@ -103,7 +104,8 @@ def test_numerics_never_import_upper_layers(layer):
             assert top not in UPPER, f"{name} imports {target} (an upper layer)"
 
 
-@pytest.mark.parametrize("module", ["retro_lmi", "retro_lmi.simulate", "retro_lmi.detect"])
+@pytest.mark.parametrize("module", ["retro_lmi", "retro_lmi.timedomain.simulate",
+                                    "retro_lmi.timedomain.detect", "retro_lmi.timedomain"])
 def test_import_loads_no_solver(module):
     code = (f"import sys, {module}; "
             "print(sorted(m for m in ('cvxpy', 'clarabel', 'scs', 'pandapower') "

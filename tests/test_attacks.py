@@ -1,4 +1,4 @@
-"""Tests for :mod:`retro_lmi.attacks`: waveforms against closed forms, the command-line
+"""Tests for :mod:`retro_lmi.timedomain.attacks`: waveforms against closed forms, the command-line
 syntax, and the validation of attacks against a network."""
 
 from __future__ import annotations
@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from retro_lmi.attacks import (
+from retro_lmi.exceptions import InvalidOptionError
+from retro_lmi.system import Network, Subsystem
+from retro_lmi.timedomain.attacks import (
     CHANNELS,
     KINDS,
     Attack,
@@ -17,8 +19,6 @@ from retro_lmi.attacks import (
     parse_attack,
     validate_attacks,
 )
-from retro_lmi.exceptions import InvalidOptionError
-from retro_lmi.system import Network, Subsystem
 
 T = np.linspace(0.0, 6.0, 601)  # step 0.01, includes the breakpoints used below
 

@@ -27,7 +27,7 @@ import numpy as np
 import pytest
 
 from retro_lmi.io import load_example
-from retro_lmi.report import SECTION_IDS, build_report, write_report
+from retro_lmi.reporting import SECTION_IDS, build_report, write_report
 
 CHROMIUM = Path("/usr/bin/chromium")
 TIMEOUT_S = 60
@@ -182,7 +182,7 @@ def _sections_page(report_html: str) -> str:
 def signable(tmp_path_factory):
     from retro_lmi.io import write_gains, write_system
     from retro_lmi.observers.designs import retrofit_design
-    from retro_lmi.report import ReportOptions
+    from retro_lmi.reporting import ReportOptions
 
     tmp = tmp_path_factory.mktemp("signable")
     net = load_example("path6")

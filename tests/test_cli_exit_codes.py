@@ -27,7 +27,7 @@ import pytest
 from cli_helpers import assert_bad_input, assert_internal_error, invoke
 
 import retro_lmi.resilience as resilience
-import retro_lmi.verify as verify_mod
+import retro_lmi.verification as verify_mod
 from retro_lmi import io as rio
 from retro_lmi.cli import (
     EXIT_BAD_INPUT,

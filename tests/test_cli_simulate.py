@@ -264,14 +264,14 @@ BAD = [
     (["--reconnect", "s9@2"], r"--reconnect 's9@2': unknown subsystem id 's9'"),
     (["--t-end", "0"], r"--t-end 0.0: must be a finite number > 0"),
     (["--t-end", "nan"], r"--t-end nan: must be a finite number > 0"),
-    (["--dt", "0"], r"--dt 0.0: must be > 0"),
-    (["--dt", "20"], r"--dt 20.0: must be > 0 and <= --t-end"),
-    (["--threshold", "0"], r"--threshold 0.0: must be > 0"),
-    (["--runs", "0"], r"--runs 0: must be >= 1"),
+    (["--dt", "0"], r"--dt 0.0: must be a finite number > 0"),
+    (["--dt", "20"], r"--dt 20: must be > 0 and <= --t-end"),
+    (["--threshold", "0"], r"--threshold 0.0: must be a finite number > 0"),
+    (["--runs", "0"], r"--runs 0: must be an integer >= 1"),
     (["--far", "10"], r"--far needs --noise"),
     (["--noise", "z=1"], r"--noise item 'z=1'"),
     (["--noise", "y=-1"], r"sigma must be a finite number >= 0"),
-    (["--auto-disconnect"], r"--auto-disconnect needs an --attack"),
+    (["--auto-disconnect"], r"--auto-disconnect needs --attack in every scenario"),
     # options that do not apply: exit 2 naming both options (they were ignored)
     (["--attack", "s4:r[0]:step:1@1", "--restore-after", "1"],
      r"--restore-after applies to --auto-disconnect.*give --auto-disconnect or drop "
@@ -279,11 +279,11 @@ BAD = [
     (["--attack", "s4:r[0]:step:1@1", "--noise", "y=0.01", "--runs", "3"],
      r"--runs applies to the Monte Carlo of --far; give --far or drop --runs"),
     (["--seed", "3"], r"--seed seeds the noise generator; give --noise or drop --seed"),
-    (["--threshold", "0.5"], r"--threshold applies to the detection test, which needs an "
+    (["--threshold", "0.5"], r"--threshold applies to the detection test, which needs "
                              r"--attack"),
-    (["--noise", "y=0.01", "--far", "10"], r"--far needs an --attack"),
+    (["--noise", "y=0.01", "--far", "10"], r"--far needs --attack in every scenario"),
     (["--attack", "s4:r[0]:step:1@1", "--noise", "y=0.01", "--calibration-seconds", "60"],
-     r"--calibration-seconds applies to the thresholds of --far; give --far or drop "
+     r"--calibration-seconds applies to the Monte Carlo of --far; give --far or drop "
      r"--calibration-seconds"),
     (["--attack", "s4:r[0]:step:1@1", "--noise", "y=0.01", "--far", "10",
       "--calibration-seconds", "0"], r"--calibration-seconds 0.0: must be a finite number > 0"),
@@ -299,7 +299,8 @@ BAD = [
     (["--noise", "y=0.01", "--seed", "-1"], r"--seed -1: must be an integer >= 0"),
     (["--dt", "5e-8", "--t-end", "1e-5"], r"--dt 5e-08: must be >= 1e-07 s"),
     # resource guard: refused with the estimate before allocating (was an OOM kill)
-    (["--dt", "1e-9"], r"^retro-lmi: error: --dt 1e-09 with --t-end 10: .* would need "
+    (["--dt", "1e-6", "--t-end", "1e4"], r"^retro-lmi: error: --dt 1e-06 with --t-end 10000: "
+                                         r".* would need "
                        r"~[\d,]+ GiB for the trajectory \(steps x states; limit 2 GiB\); "
                        r"increase --dt or shorten --t-end$"),
     # a missing folder is an error (it was created silently)
@@ -504,9 +505,10 @@ def test_simulate_attack_between_grid_points(files: dict[str, Path], tmp_path: P
 def test_simulate_memory_estimate_covers_steps_times_states(files: dict[str, Path]
                                                             ) -> None:
     line = assert_bad_input(*invoke("simulate", files["system"], files["gains"],
-                                    "--attack", "s4:r[0]:step:1@1", "--dt", "1e-9"))
+                                    "--attack", "s4:r[0]:step:1@1", "--dt", "1e-6",
+                                    "--t-end", "1e4"))
     gib = float(re.search(r"would need ~([\d,.]+) GiB", line)[1].replace(",", ""))
-    steps, states = 10.0 / 1e-9, 12 + 24       # plant + retrofit observer (x_hat, chi)
+    steps, states = 1e4 / 1e-6, 12 + 24       # plant + retrofit observer (x_hat, chi)
     # two runs are held at once: the attacked one and its attack-free reference
     assert gib >= 2 * steps * states * 8 / 2**30
     assert "2 run(s) x 10,000,000,00" in line

@@ -1,5 +1,5 @@
-"""Tests for :func:`retro_lmi.compare.compare_designs` and the per-subsystem columns of
-:class:`retro_lmi.simulate.SimulationResult`.
+"""Tests for :func:`retro_lmi.timedomain.compare.compare_designs` and the per-subsystem columns of
+:class:`retro_lmi.timedomain.simulate.SimulationResult`.
 
 * against ``retro-lmi simulate --json`` for the same runs (the CLI run here);
 * against a closed form for a first-order loop (one scalar subsystem; the zero
@@ -19,11 +19,11 @@ from cli_helpers import invoke
 from numpy.testing import assert_allclose
 
 import retro_lmi.io as rio
-from retro_lmi.attacks import Attack
-from retro_lmi.compare import Comparison, compare_designs, default_attacks
 from retro_lmi.exceptions import InvalidOptionError
-from retro_lmi.simulate import SimulationResult, disconnect, simulate
 from retro_lmi.system import Network, Subsystem
+from retro_lmi.timedomain.attacks import Attack
+from retro_lmi.timedomain.compare import Comparison, compare_designs, default_attacks
+from retro_lmi.timedomain.simulate import SimulationResult, disconnect, simulate
 
 
 def _json(obj: Any) -> Any:
@@ -101,8 +101,8 @@ def test_calibration_seconds_reaches_the_calibration_and_the_cli(path6: dict[str
     """``calibration_seconds`` is passed to the calibration (the same numbers as
     ``delay_at_false_alarm_rate`` with it, and as ``--calibration-seconds``), recorded
     in the settings, with a note when it holds fewer than 20 expected false alarms."""
-    from retro_lmi.detect import delay_at_false_alarm_rate
-    from retro_lmi.simulate import Simulator
+    from retro_lmi.timedomain.detect import delay_at_false_alarm_rate
+    from retro_lmi.timedomain.simulate import Simulator
 
     attack = Attack("s2", "r", 0, "step", 1.0, start=1.0)
     cmp = compare_designs(path6["net"], path6["H"], designs=["retrofit"], attacks=[attack],

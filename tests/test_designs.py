@@ -43,7 +43,7 @@ from retro_lmi.observers.designs import (
 from retro_lmi.observers.local import lmi_gain
 from retro_lmi.resilience import check_brute_force
 from retro_lmi.system import Network, Subsystem
-from retro_lmi.verify import verify_gains
+from retro_lmi.verification import verify_gains
 
 
 @pytest.fixture(autouse=True)

@@ -1,4 +1,4 @@
-"""Tests for :mod:`retro_lmi.detect`: crossings, the three local tests, thresholds for a
+"""Tests for :mod:`retro_lmi.timedomain.detect`: crossings, the three local tests, thresholds for a
 false-alarm rate, closed-loop disconnection and the detection metrics.
 
 References: hand-made series, closed forms of a first-order residual, plain Python
@@ -14,8 +14,12 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from retro_lmi.attacks import Attack, parse_attack
-from retro_lmi.detect import (
+from retro_lmi.exceptions import BadInputError, InvalidOptionError
+from retro_lmi.generators import radial_feeder
+from retro_lmi.observers.designs import retrofit_design
+from retro_lmi.system import Network, Subsystem
+from retro_lmi.timedomain.attacks import Attack, parse_attack
+from retro_lmi.timedomain.detect import (
     ALREADY_IN_ALARM,
     DETECTED,
     NO_ALARM,
@@ -35,11 +39,7 @@ from retro_lmi.detect import (
     residual_dc_gain,
     residual_slices,
 )
-from retro_lmi.exceptions import BadInputError, InvalidOptionError
-from retro_lmi.generators import radial_feeder
-from retro_lmi.observers.designs import retrofit_design
-from retro_lmi.simulate import Simulator, disconnect, reconnect, simulate
-from retro_lmi.system import Network, Subsystem
+from retro_lmi.timedomain.simulate import Simulator, disconnect, reconnect, simulate
 
 
 def _upcrossings_loop(series: np.ndarray, thr: float) -> int:
@@ -568,7 +568,7 @@ def _stationary_chains(sim: Simulator, seconds: float, noise: dict[str, float], 
     """The calibration (``which=0``) or validation (1) run of the false-alarm
     calibration, as documented (seeds spawned from ``seed``; chains of ``burn + per``
     seconds, each a run with its own seed; the burn-in dropped), run by run."""
-    from retro_lmi.detect.calibration import (
+    from retro_lmi.timedomain.detect.calibration import (
         BURN_IN_TIME_CONSTANTS,
         MAX_BURN_IN_FRACTION,
         MAX_CHAINS,

@@ -1,4 +1,4 @@
-"""Ramps and sines are integrated exactly (retro_lmi.simulate.exact).
+"""Ramps and sines are integrated exactly (retro_lmi.timedomain.simulate.exact).
 
 The reference is an independent integration: ``scipy.integrate.solve_ivp`` (DOP853,
 rtol 1e-12) of the joint continuous-time system ``z' = F z + G u(t)`` with the attack
@@ -17,11 +17,16 @@ import pytest
 from numpy.testing import assert_allclose
 from scipy.integrate import solve_ivp
 
-from retro_lmi.attacks import Attack, attack_column
-from retro_lmi.simulate import Simulator, disconnect, simulate, trajectory_size
-from retro_lmi.simulate.exact import InputPlan, discretise_exact, input_plan, step_inputs
-from retro_lmi.simulate.joint import JointMatrices, discretise, joint_matrices
 from retro_lmi.system import Network, Subsystem
+from retro_lmi.timedomain.attacks import Attack, attack_column
+from retro_lmi.timedomain.simulate import Simulator, disconnect, simulate, trajectory_size
+from retro_lmi.timedomain.simulate.exact import (
+    InputPlan,
+    discretise_exact,
+    input_plan,
+    step_inputs,
+)
+from retro_lmi.timedomain.simulate.joint import JointMatrices, discretise, joint_matrices
 
 DT = 0.1          # coarse: the hold of a ramp is off by ~ slope dt
 
@@ -47,7 +52,7 @@ def _input_index(net: Network, a: Attack) -> int:
 
 
 def _wave(a: Attack, t: float) -> float:
-    """The waveforms of retro_lmi.attacks, written out here (right-continuous)."""
+    """The waveforms of retro_lmi.timedomain.attacks, written out here (right-continuous)."""
     s = t - a.start
     if s < 0:
         return 0.0

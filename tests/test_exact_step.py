@@ -24,7 +24,7 @@ from retro_lmi import exact, numerics
 from retro_lmi.kernels import closed_loop_batches, evaluate_components
 from retro_lmi.resilience import check_assumption1, check_brute_force, check_exact
 from retro_lmi.system import Network, Subsystem
-from retro_lmi.verify import verify_gains
+from retro_lmi.verification import verify_gains
 
 F = Fraction
 EPS12 = 9 * 2.0**-42          # ~ 2.05e-12, dyadic: k * EPS12 is exact for small k

@@ -24,8 +24,10 @@ from scipy import stats
 
 import retro_lmi as rl
 from retro_lmi import io as rio
-from retro_lmi.attacks import parse_attack
-from retro_lmi.detect import (
+from retro_lmi.generators import radial_feeder
+from retro_lmi.observers.designs import retrofit_design
+from retro_lmi.timedomain.attacks import parse_attack
+from retro_lmi.timedomain.detect import (
     delay_at_false_alarm_rate,
     make_detector,
     monte_carlo_runs,
@@ -33,15 +35,13 @@ from retro_lmi.detect import (
     residual_slices,
     stationary_noise_residuals,
 )
-from retro_lmi.detect.calibration import (
+from retro_lmi.timedomain.detect.calibration import (
     MIN_EXPECTED_ALARMS,
     default_calibration_seconds,
     error_decay_rate,
     poisson_interval,
 )
-from retro_lmi.generators import radial_feeder
-from retro_lmi.observers.designs import retrofit_design
-from retro_lmi.simulate import Simulator
+from retro_lmi.timedomain.simulate import Simulator
 
 
 @pytest.fixture(scope="module")

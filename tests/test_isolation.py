@@ -1,4 +1,4 @@
-"""Tests for :func:`retro_lmi.isolation.isolate` and ``retro-lmi isolate``.
+"""Tests for :func:`retro_lmi.timedomain.isolation.isolate` and ``retro-lmi isolate``.
 
 Independent checks:
 
@@ -35,10 +35,10 @@ from cli_helpers import assert_bad_input, invoke
 
 import retro_lmi as rl
 import retro_lmi.io as rio
-from retro_lmi.compare import compare_designs
 from retro_lmi.exceptions import InvalidOptionError
-from retro_lmi.isolation import Isolation, isolate
 from retro_lmi.system import Network, Subsystem
+from retro_lmi.timedomain.compare import compare_designs
+from retro_lmi.timedomain.isolation import Isolation, isolate
 
 DT = 0.001
 

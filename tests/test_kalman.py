@@ -25,7 +25,7 @@ from retro_lmi.io import example_path, read_gains
 from retro_lmi.observers.kalman import kalman_gain, kalman_gains, resolve_noise_cov
 from retro_lmi.observers.realize import observer
 from retro_lmi.system import Network, Subsystem
-from retro_lmi.verify import verify_gains
+from retro_lmi.verification import verify_gains
 
 control = pytest.importorskip("control")
 

@@ -22,9 +22,9 @@ from scipy import stats
 
 import retro_lmi.io as rio
 from retro_lmi.exceptions import InvalidOptionError
-from retro_lmi.simulate import Simulator
-from retro_lmi.simulate.noise import is_noisy, noise_from_intensities, parse_noise
 from retro_lmi.system import Network, Subsystem
+from retro_lmi.timedomain.simulate import Simulator
+from retro_lmi.timedomain.simulate.noise import is_noisy, noise_from_intensities, parse_noise
 
 #: Two-sided probability of a false failure of each statistical check.
 P_FAIL = 1e-6

@@ -19,12 +19,12 @@ import pytest
 from cli_helpers import invoke
 
 import retro_lmi.io as rio
-from retro_lmi.attacks import Attack
-from retro_lmi.compare import compare_designs, normalisation
 from retro_lmi.exceptions import BadInputError, InvalidOptionError
-from retro_lmi.isolation import isolate
-from retro_lmi.simulate import Simulator
 from retro_lmi.system import Network, Subsystem
+from retro_lmi.timedomain.attacks import Attack
+from retro_lmi.timedomain.compare import compare_designs, normalisation
+from retro_lmi.timedomain.isolation import isolate
+from retro_lmi.timedomain.simulate import Simulator
 
 
 def _two_way(k: float) -> Network:
@@ -133,9 +133,9 @@ def test_local_gamma_refuses_what_it_cannot_normalise() -> None:
 def test_dc_gain_cache_follows_the_observer_topology() -> None:
     """The DC-gain factorisation is cached per (plant, observer) topology, like the
     simulator's own caches: changing after_cut on a simulator gives the new gains."""
-    from retro_lmi.detect import residual_dc_gain
     from retro_lmi.generators import radial_feeder
     from retro_lmi.observers.designs import conventional_design
+    from retro_lmi.timedomain.detect import residual_dc_gain
 
     net = radial_feeder(3)
     gains = conventional_design(net).gains
@@ -155,7 +155,7 @@ def test_far_refuses_events_and_multi_attack_isolation() -> None:
     """The Monte Carlo of far runs on the connected network with one attack: events
     (and so after_cut) and simultaneous attacks are refused, not ignored."""
     from retro_lmi.generators import radial_feeder
-    from retro_lmi.simulate import disconnect
+    from retro_lmi.timedomain.simulate import disconnect
 
     net = radial_feeder(3)
     kw = {"noise": {"y": 0.01}, "far": 10.0, "runs": 1, "calibration_seconds": 20.0,

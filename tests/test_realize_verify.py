@@ -1,5 +1,5 @@
 """Observer realisations (``retro_lmi.observers.realize``) and design verification
-(``retro_lmi.verify``).
+(``retro_lmi.verification``).
 
 The realisations are connected to the plant by hand and simulated exactly (matrix
 exponentials of the joint system with the step reference as a constant state); the
@@ -24,7 +24,7 @@ from retro_lmi.observers.local import riccati_gain
 from retro_lmi.observers.realize import error_matrix, observer, retrofit_condition_markov
 from retro_lmi.resilience import check_brute_force
 from retro_lmi.system import Network, Subsystem
-from retro_lmi.verify import verify_gains
+from retro_lmi.verification import verify_gains
 
 
 # ===================================================================== references

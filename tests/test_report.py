@@ -1,4 +1,4 @@
-"""``retro_lmi.report`` and ``retro-lmi report``: structure of the self-contained HTML,
+"""``retro_lmi.reporting`` and ``retro-lmi report``: structure of the self-contained HTML,
 embedded figures, Markdown output, atomic writes, agreement of the reported numbers
 with independent checks, and the command's exit codes.
 
@@ -30,8 +30,7 @@ import retro_lmi.cli  # noqa: F401 - registers the report command
 from retro_lmi.generators import radial_feeder
 from retro_lmi.io import example_names, load_example, write_gains, write_system
 from retro_lmi.observers.designs import retrofit_design
-from retro_lmi.report import (
-    _VERIFY_FACTOR,
+from retro_lmi.reporting import (
     CONVENTIONAL_SECONDS_PER_NNZ2,
     EIG_SECONDS_PER_CUBE,
     NAIVE_SECONDS_PER_ENTRY,
@@ -46,6 +45,7 @@ from retro_lmi.report import (
     render_report,
     write_report,
 )
+from retro_lmi.reporting.cost import VERIFY_FACTOR
 from retro_lmi.resilience import check_brute_force
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -422,9 +422,9 @@ def _raise(exc: BaseException) -> Any:
 @pytest.mark.parametrize("target", [
     "retro_lmi.observers.designs.conventional_design",
     "retro_lmi.observers.designs.retrofit_design",
-    "retro_lmi.verify.verify_gains",
-    "retro_lmi.report._error_eigs",
-    "retro_lmi.detect.residual_dc_gain",
+    "retro_lmi.verification.verify_gains",
+    "retro_lmi.reporting.spectra.error_eigs",
+    "retro_lmi.timedomain.detect.residual_dc_gain",
 ])
 def test_a_bug_propagates_instead_of_becoming_a_row(target, monkeypatch):
     """Finding 9: six ``except Exception`` turned any bug (here an IndexError) into a
@@ -510,7 +510,7 @@ def test_time_bounds_skip_with_the_prediction(monkeypatch):
     """Tiny budgets: the verification, the spectra and the residuals are skipped with the
     predicted time instead of run."""
     net = load_example("path6")
-    monkeypatch.setattr("retro_lmi.verify.verify_gains",
+    monkeypatch.setattr("retro_lmi.verification.verify_gains",
                         _raise(AssertionError("verification run despite the budget")))
     rep = build_report(net, options=ReportOptions(budget_s=1e-4, figure_budget_s=3e-4,
                                                   naive_budget_s=1e-4))
@@ -527,7 +527,7 @@ def test_time_bounds_skip_with_the_prediction(monkeypatch):
     cubes = sum(float(sum(net.subsystems[k].n for k in sub)) ** 3
                 for r in range(1, 7) for sub in itertools.combinations(range(6), r))
     assert zero.message.startswith("verification over 63 sub-networks: predicted ")
-    predicted = SECONDS_PER_SUBSET * 63 + EIG_SECONDS_PER_CUBE * _VERIFY_FACTOR["zero"] * cubes
+    predicted = SECONDS_PER_SUBSET * 63 + EIG_SECONDS_PER_CUBE * VERIFY_FACTOR["zero"] * cubes
     assert f"{predicted:.3g} s > budget 0.0001 s" in zero.message
     assert rep.residuals["rows"] == []
     assert any(n.startswith("time bound: attacks on 0 of 6 subsystems; one attack on every "
@@ -566,7 +566,7 @@ def test_no_dc_gain_answer_is_a_residual_error(monkeypatch):
     row; the report is still built."""
     from retro_lmi.exceptions import BadInputError
 
-    monkeypatch.setattr("retro_lmi.detect.residual_dc_gain", _raise(BadInputError(
+    monkeypatch.setattr("retro_lmi.timedomain.detect.residual_dc_gain", _raise(BadInputError(
         "design 'zero': the joint plant + observer system cannot be shown stable")))
     rep = build_report(load_example("fragile3"))
     for r in rep.residuals["rows"]:

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import pytest
 
-from retro_lmi.report import Report, build_report, render_report, write_report
-from retro_lmi.report.text import md_code_escape, md_escape
+from retro_lmi.reporting import Report, build_report, render_report, write_report
+from retro_lmi.reporting.text import md_code_escape, md_escape
 from retro_lmi.system import Network, Subsystem
 
 pytest.importorskip("jinja2")

@@ -30,7 +30,7 @@ from retro_lmi.exceptions import BadInputError, InvalidOptionError
 from retro_lmi.generators import radial_feeder
 from retro_lmi.io import example_path, load_example, read_system, write_gains, write_system
 from retro_lmi.observers.designs import retrofit_design
-from retro_lmi.report import SECTION_IDS, ReportOptions, build_report, render_report
+from retro_lmi.reporting import SECTION_IDS, ReportOptions, build_report, render_report
 
 pytest.importorskip("jinja2")
 
@@ -290,7 +290,7 @@ def test_one_status_per_section_and_no_bad_notes(case, case_reports, tmp_path):
     assert rep.statuses["assumption1"].kind == rep.assumption1_verdict
     assert dom.value("a1-verdict") == rep.assumption1_verdict.upper()
     md_path = tmp_path / "r.md"
-    from retro_lmi.report import write_report
+    from retro_lmi.reporting import write_report
 
     write_report(rep, md_path)
     md = md_path.read_text(encoding="utf-8")
@@ -383,7 +383,7 @@ def test_residual_figure_shows_every_design_of_the_delay_table(monkeypatch):
 def test_residual_figure_says_why_a_design_is_left_out(monkeypatch):
     """A design whose residual cannot be normalised is not drawn, and the report says
     so, per attack, with the reason."""
-    import retro_lmi.detect as detect
+    import retro_lmi.timedomain.detect as detect
 
     original = detect.residual_dc_gain
 

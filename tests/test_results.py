@@ -13,7 +13,7 @@ import retro_lmi as rl
 from retro_lmi.observers.designs import Design, retrofit_design
 from retro_lmi.resilience import Assumption1Report, check_assumption1
 from retro_lmi.system import Network, Subsystem
-from retro_lmi.verify import VerificationReport, verify_gains
+from retro_lmi.verification import VerificationReport, verify_gains
 
 pd = pytest.importorskip("pandas")
 

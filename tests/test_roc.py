@@ -1,4 +1,4 @@
-"""ROC curves (retro_lmi.detect.roc): false alarms per hour with a Poisson interval,
+"""ROC curves (retro_lmi.timedomain.detect.roc): false alarms per hour with a Poisson interval,
 detection probability within a horizon, against independent computations."""
 
 from __future__ import annotations
@@ -13,9 +13,14 @@ from cli_helpers import assert_bad_input, invoke
 from scipy.stats import norm
 
 import retro_lmi.io as rio
-from retro_lmi.attacks import parse_attack
-from retro_lmi.compare import FAR_TESTS, compare_designs
-from retro_lmi.detect import (
+from retro_lmi.exceptions import InvalidOptionError
+from retro_lmi.generators import radial_feeder
+from retro_lmi.reporting import build_report, render_report
+from retro_lmi.reporting.roc import roc_section
+from retro_lmi.system import Network, Subsystem
+from retro_lmi.timedomain.attacks import parse_attack
+from retro_lmi.timedomain.compare import FAR_TESTS, compare_designs
+from retro_lmi.timedomain.detect import (
     calibrate_threshold,
     delay_at_false_alarm_rate,
     make_detector,
@@ -24,13 +29,8 @@ from retro_lmi.detect import (
     residual_dc_gain,
     roc_curve,
 )
-from retro_lmi.detect.roc import poisson_interval, wilson_interval
-from retro_lmi.exceptions import InvalidOptionError
-from retro_lmi.generators import radial_feeder
-from retro_lmi.report import build_report, render_report
-from retro_lmi.report.roc import roc_section
-from retro_lmi.simulate import Simulator
-from retro_lmi.system import Network, Subsystem
+from retro_lmi.timedomain.detect.roc import poisson_interval, wilson_interval
+from retro_lmi.timedomain.simulate import Simulator
 
 NOISE = {"y": 0.05}
 DT = 0.05

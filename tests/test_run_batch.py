@@ -7,11 +7,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from retro_lmi.attacks import parse_attack
 from retro_lmi.exceptions import InvalidOptionError
 from retro_lmi.generators import radial_feeder
 from retro_lmi.observers.designs import retrofit_design
-from retro_lmi.simulate import Simulator, disconnect, reconnect
+from retro_lmi.timedomain.attacks import parse_attack
+from retro_lmi.timedomain.simulate import Simulator, disconnect, reconnect
 
 SCENARIOS = [
     ["s1:r[0]:step:1@1"],

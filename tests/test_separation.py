@@ -17,12 +17,12 @@ from cli_helpers import assert_bad_input, invoke
 from numpy.testing import assert_allclose
 
 import retro_lmi.io as rio
-from retro_lmi.attacks import parse_attack
 from retro_lmi.exceptions import InvalidOptionError
-from retro_lmi.separation import island_modes, separation_report
-from retro_lmi.simulate import Simulator, disconnect
-from retro_lmi.simulate.joint import joint_matrices
 from retro_lmi.system import Network, Subsystem
+from retro_lmi.timedomain.attacks import parse_attack
+from retro_lmi.timedomain.separation import island_modes, separation_report
+from retro_lmi.timedomain.simulate import Simulator, disconnect
+from retro_lmi.timedomain.simulate.joint import joint_matrices
 
 # x_i' = a_i x_i + l_i v_i + b_i r_i, w_i = w_i x_i, y_i = x_i; v_1 = m12 w_2, v_2 = m21 w_1
 A1, B1, W1, A2, B2, W2, M12, M21 = -1.0, 2.0, 0.8, -1.5, 1.0, 0.6, 0.7, 0.9

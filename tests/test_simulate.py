@@ -1,4 +1,4 @@
-"""Tests for :mod:`retro_lmi.simulate` (and the figures of :mod:`retro_lmi.plotting`).
+"""Tests for :mod:`retro_lmi.timedomain.simulate` (and the figures of :mod:`retro_lmi.plotting`).
 
 References are independent of the simulator's matrices: closed forms of scalar
 systems, equilibria solved from the raw model equations, and a fine
@@ -25,13 +25,14 @@ import scipy.linalg as sla
 from numpy.testing import assert_allclose
 from scipy.integrate import solve_ivp
 
-from retro_lmi.attacks import Attack
-from retro_lmi.detect import residual_dc_gain
 from retro_lmi.exceptions import BadInputError, DimensionError, FormatError, InvalidOptionError
 from retro_lmi.generators import radial_feeder, random_network
 from retro_lmi.observers.designs import retrofit_design
 from retro_lmi.resilience import check_brute_force
-from retro_lmi.simulate import (
+from retro_lmi.system import Network, Subsystem
+from retro_lmi.timedomain.attacks import Attack
+from retro_lmi.timedomain.detect import residual_dc_gain
+from retro_lmi.timedomain.simulate import (
     Event,
     SimulationResult,
     Simulator,
@@ -40,8 +41,7 @@ from retro_lmi.simulate import (
     set_reference,
     simulate,
 )
-from retro_lmi.system import Network, Subsystem
-from retro_lmi.verify import verify_gains
+from retro_lmi.verification import verify_gains
 
 Mats = dict[str, np.ndarray]
 
@@ -264,7 +264,7 @@ def test_ramp_attack_is_integrated_exactly() -> None:
     s = np.clip(res.t - 1.0, 0, None)
     x = k / a * s - k / a**2 * (1 - np.exp(-a * s))
     err = np.abs(res.x[:, 0] - x)
-    # first-order hold (retro_lmi.simulate.exact); a zero-order hold lagged by up to
+    # first-order hold (retro_lmi.timedomain.simulate.exact); a zero-order hold lagged by up to
     # k dt / a = 3.5e-3 here
     assert err.max() <= 1e-12
 
@@ -893,8 +893,8 @@ def test_trajectory_size_bounds_the_memory_a_run_allocates(
     limit is exact: a run of exactly the estimate passes, one byte less is refused."""
     import tracemalloc
 
-    import retro_lmi.simulate as simulate_mod
-    from retro_lmi.simulate import trajectory_size
+    import retro_lmi.timedomain.simulate as simulate_mod
+    from retro_lmi.timedomain.simulate import trajectory_size
 
     net = radial_feeder(4)
     sim = Simulator(net, retrofit_design(net).gains, design="retrofit", dt=1e-3)
@@ -936,7 +936,7 @@ def _merge_times_reference(grid: np.ndarray, extra: list[float], t_end: float
 
 @pytest.mark.parametrize("seed", range(6))
 def test_merge_times_equals_the_sequential_merge(seed: int) -> None:
-    from retro_lmi.simulate import _merge_times
+    from retro_lmi.timedomain.simulate import _merge_times
 
     g = np.random.default_rng(seed)
     dt, t_end = 0.01, 3.0
@@ -984,7 +984,7 @@ def test_savefig_png_headless_without_mplbackend(tmp_path: Path) -> None:
     code = (
         "import sys, numpy as np\n"
         "from retro_lmi.generators import radial_feeder\n"
-        "from retro_lmi.simulate import simulate, disconnect\n"
+        "from retro_lmi.timedomain.simulate import simulate, disconnect\n"
         "from retro_lmi.plotting import plot_residuals, plot_outputs\n"
         "res = simulate(radial_feeder(3), None, 2.0, design='zero', x0=np.ones(6),\n"
         "               events=[disconnect(['s2'], 1.0)])\n"

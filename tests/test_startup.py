@@ -16,16 +16,16 @@ from numpy.testing import assert_allclose
 from scipy.integrate import solve_ivp
 
 import retro_lmi.io as rio
-from retro_lmi.attacks import Attack
-from retro_lmi.compare import compare_designs
-from retro_lmi.detect import NormalizedThreshold, detections, residual_slices
 from retro_lmi.exceptions import InvalidOptionError
 from retro_lmi.generators import radial_feeder
-from retro_lmi.isolation import isolate
 from retro_lmi.observers.designs import retrofit_design
 from retro_lmi.observers.realize import retrofit_error_blocks, stack_blocks
-from retro_lmi.simulate import Simulator, initial_vector, simulate
 from retro_lmi.system import Network, Subsystem
+from retro_lmi.timedomain.attacks import Attack
+from retro_lmi.timedomain.compare import compare_designs
+from retro_lmi.timedomain.detect import NormalizedThreshold, detections, residual_slices
+from retro_lmi.timedomain.isolation import isolate
+from retro_lmi.timedomain.simulate import Simulator, initial_vector, simulate
 
 
 def _e0(net: Network) -> np.ndarray:

@@ -27,7 +27,7 @@ from retro_lmi.resilience import (
     check_exact,
 )
 from retro_lmi.system import Network, Subsystem
-from retro_lmi.verify import verify_gains
+from retro_lmi.verification import verify_gains
 
 LAM = -0.002
 #: a defective 2 x 2 block with double eigenvalue LAM that is not triangular

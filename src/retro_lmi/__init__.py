@@ -9,11 +9,12 @@ disconnection pattern.
 from __future__ import annotations
 
 from . import api as api
-from . import verify as verify  # the module is callable: rl.verify(network, gains)
 from .api import check as check
 from .api import cigre_lv_five as cigre_lv_five
 from .api import design as design
 from .api import grid_from_pandapower as grid_from_pandapower
+from .api import report as report
+from .api import verify as verify
 from .exceptions import BadInputError as BadInputError
 from .exceptions import DimensionError as DimensionError
 from .exceptions import FormatError as FormatError
@@ -39,26 +40,26 @@ from .subsets import strongly_connected_subsets as strongly_connected_subsets
 from .system import Network as Network
 from .system import SubNetwork as SubNetwork
 from .system import Subsystem as Subsystem
-from .verify import VerificationReport as VerificationReport
+from .verification import VerificationReport as VerificationReport
 
 __version__ = "0.1.0"
 
 
 def __getattr__(name: str) -> object:
-    """``rl.report``, ``rl.compare_designs``, ``rl.isolate`` and ``rl.audit`` are imported
-    on first use (they bring jinja2, the simulator, python-flint), so that ``import
+    """``rl.compare_designs``, ``rl.isolate``, ``rl.RunSettings`` and ``rl.audit`` are
+    imported on first use (they bring the simulator, python-flint), so that ``import
     retro_lmi`` stays light. ``rl.audit`` is :func:`retro_lmi.auditor.audit`, the
     independent re-check of a certificate file."""
     import importlib
 
     if name in ("audit", "AuditResult", "AuditInputError"):
         return getattr(importlib.import_module(".auditor", __name__), name)
-    if name == "report":
-        return importlib.import_module(".report", __name__)
     if name in ("compare_designs", "Comparison"):
-        return getattr(importlib.import_module(".compare", __name__), name)
+        return getattr(importlib.import_module(".timedomain.compare", __name__), name)
     if name in ("isolate", "Isolation"):
-        return getattr(importlib.import_module(".isolation", __name__), name)
+        return getattr(importlib.import_module(".timedomain.isolation", __name__), name)
+    if name == "RunSettings":
+        return getattr(importlib.import_module(".timedomain.settings", __name__), name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
@@ -66,7 +67,8 @@ __all__ = [
     "Assumption1Report", "AuditInputError", "AuditResult", "BadInputError", "Comparison",
     "DimensionError", "FormatError", "IllPosedError", "InaccurateSolutionWarning",
     "InfeasibleError", "InvalidOptionError",
-    "Isolation", "Network", "NotDetectableError", "RetroLMIError", "SolverError", "SubNetwork",
+    "Isolation", "Network", "NotDetectableError", "RetroLMIError", "RunSettings",
+    "SolverError", "SubNetwork",
     "Subsystem", "VerificationError", "VerificationReport", "api", "audit", "check",
     "check_assumption1", "check_brute_force", "check_exact", "cigre_lv_five",
     "compare_designs", "design", "grid_from_pandapower", "isolate", "load_example",

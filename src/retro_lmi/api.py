@@ -29,9 +29,9 @@ from .io import NetworkLike, as_gains, as_network
 if TYPE_CHECKING:  # pragma: no cover - imports for the annotations only
     from .grids import FeederModel
     from .observers.designs import Design, DesignMethod
-    from .report import Format, Report, ReportOptions
+    from .reporting import Format, Report, ReportOptions
     from .resilience import Assumption1Report, Method
-    from .verify import VerificationReport
+    from .verification import VerificationReport
 
 __all__ = ["check", "cigre_lv_five", "design", "grid_from_pandapower", "report", "verify"]
 
@@ -126,7 +126,7 @@ def verify(network: NetworkLike, design_or_gains: Any, **options: Any) -> Verifi
     design_or_gains : Design or mapping
         A :class:`~retro_lmi.observers.designs.Design` or ``{id: H_i}``.
     **options
-        Passed to :func:`retro_lmi.verify.verify_gains` (``method``, ``margin``,
+        Passed to :func:`retro_lmi.verification.verify_gains` (``method``, ``margin``,
         ``budget``, ``jobs``, ...).
 
     Returns
@@ -135,7 +135,7 @@ def verify(network: NetworkLike, design_or_gains: Any, **options: Any) -> Verifi
         ``.passed`` (the CLI's verdict: every design stable where it promised),
         ``.verdict`` (verified | fails | undecided), per design the worst abscissa.
     """
-    from .verify import verify_gains
+    from .verification import verify_gains
 
     return verify_gains(as_network(network), as_gains(design_or_gains, "design_or_gains"),
                         **options)
@@ -170,7 +170,7 @@ def report(network: NetworkLike, gains: Any = None, options: ReportOptions | Non
     -------
     Report
     """
-    from .report import build_report, write_report
+    from .reporting import build_report, write_report
 
     rep = build_report(as_network(network), None if gains is None else as_gains(gains),
                        command=command, options=options, inputs=inputs)

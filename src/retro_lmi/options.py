@@ -2,8 +2,9 @@
 and lists of them.
 
 The library's signatures type each as a ``Literal`` alias next to the concept it
-belongs to (:data:`retro_lmi.simulate.DesignName`, :data:`retro_lmi.verify.VerifyMethod`,
-:data:`retro_lmi.detect.TestKind`, :data:`retro_lmi.parallel.Backend`, ...), with the
+belongs to (:data:`retro_lmi.timedomain.simulate.DesignName`,
+:data:`retro_lmi.verification.VerifyMethod`, :data:`retro_lmi.timedomain.detect.TestKind`,
+:data:`retro_lmi.parallel.Backend`, ...), with the
 tuple of its values beside it. A caller holding a plain string (a command-line flag, a
 configuration file) turns it into the typed value with :func:`one_of`, which raises
 :class:`~retro_lmi.exceptions.InvalidOptionError` naming the option. Where a list is

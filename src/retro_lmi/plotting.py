@@ -17,11 +17,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .exceptions import InvalidOptionError
-from .simulate import SimulationResult
 from .system import Network
+from .timedomain.simulate import SimulationResult
 
 if TYPE_CHECKING:
-    from .compare import Comparison
+    from .timedomain.compare import Comparison
 
 __all__ = [
     "figure_png",
@@ -98,7 +98,7 @@ def plot_residuals(
     Examples
     --------
     >>> from retro_lmi.generators import radial_feeder
-    >>> from retro_lmi.simulate import simulate
+    >>> from retro_lmi.timedomain.simulate import simulate
     >>> fig = plot_residuals(simulate(radial_feeder(2), None, 1.0, design="zero"))
     >>> len(fig.axes)
     1
@@ -158,7 +158,7 @@ def plot_outputs(
     Examples
     --------
     >>> from retro_lmi.generators import radial_feeder
-    >>> from retro_lmi.simulate import simulate, disconnect
+    >>> from retro_lmi.timedomain.simulate import simulate, disconnect
     >>> res = simulate(radial_feeder(3), None, 2.0, design="zero",
     ...                events=[disconnect(["s2"], 1.0)])
     >>> fig = plot_outputs(res)
@@ -424,13 +424,14 @@ def plot_attack_residuals(curves: Mapping[str, Mapping[str, Curve]],
 
 def plot_comparison(comparison: Comparison, kind: str | None = None, *,
                     attacked: str | None = None) -> Any:
-    """The figure of :meth:`retro_lmi.compare.Comparison.plot` (matplotlib, pyplot-free).
+    """The figure of :meth:`retro_lmi.timedomain.comparison.Comparison.plot` (matplotlib,
+    pyplot-free).
 
     Parameters
     ----------
     comparison : Comparison
     kind : {"residuals", "delays"}, optional
-        See :meth:`~retro_lmi.compare.Comparison.plot`.
+        See :meth:`~retro_lmi.timedomain.compare.Comparison.plot`.
     attacked : str, optional
         The scenario of the ``residuals`` figure (default the first).
 
@@ -495,7 +496,7 @@ def plot_roc(comparison: Comparison, *, attacked: str | None = None) -> Any:
     Parameters
     ----------
     comparison : Comparison
-        Made with ``far`` and ``roc`` (:func:`retro_lmi.compare.compare_designs`).
+        Made with ``far`` and ``roc`` (:func:`retro_lmi.timedomain.compare.compare_designs`).
     attacked : str, optional
         The scenario (default the first with ROC curves).
 

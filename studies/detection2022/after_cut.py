@@ -5,7 +5,7 @@
   false-alarm rate, so the calibrated point of each curve is the delay table's).
 * :func:`separation_section` cuts the attacked DG at its own alarm while its attack
   continues and compares the two reconfigurations of the detection unit
-  (:func:`retro_lmi.separation.separation_report`): ``separate`` (the follow-up paper's
+  (:func:`retro_lmi.timedomain.separation.separation_report`): ``separate`` (the follow-up paper's
   reconfiguration as its abstract describes it: the subunit of the cut DG keeps
   monitoring its island, the others run on the remaining network) and ``unchanged``
   (the detection unit is not told of the cut). Claim C3 is "the separated subunit still
@@ -20,9 +20,9 @@ from typing import Any
 
 import numpy as np
 
-from retro_lmi.compare import compare_designs
 from retro_lmi.grids import FeederModel
-from retro_lmi.separation import separation_report
+from retro_lmi.timedomain.compare import compare_designs
+from retro_lmi.timedomain.separation import separation_report
 
 TESTS = ("normalized", "chi2", "cusum")
 

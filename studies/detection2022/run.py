@@ -73,14 +73,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from after_cut import _save, roc_figure, separation_section  # noqa: E402  (third module)
 from claims import claims_table, fastest  # noqa: E402  (the study's second module)
 
-from retro_lmi.attacks import Attack  # noqa: E402
-from retro_lmi.compare import FAR_TESTS, compare_designs  # noqa: E402
-from retro_lmi.detect import default_calibration_seconds  # noqa: E402
 from retro_lmi.grids import FeederModel, cigre_lv_five, feeder_from_pandapower  # noqa: E402
-from retro_lmi.isolation import isolate  # noqa: E402
 from retro_lmi.observers.designs import retrofit_design  # noqa: E402
 from retro_lmi.resilience import check_brute_force, check_exact  # noqa: E402
-from retro_lmi.verify import verify_gains  # noqa: E402
+from retro_lmi.timedomain.attacks import Attack  # noqa: E402
+from retro_lmi.timedomain.compare import FAR_TESTS, compare_designs  # noqa: E402
+from retro_lmi.timedomain.detect import default_calibration_seconds  # noqa: E402
+from retro_lmi.timedomain.isolation import isolate  # noqa: E402
+from retro_lmi.verification import verify_gains  # noqa: E402
 
 #: LQR weights of the default gains (scalar subsystems: Q = q, R = r), as paper2020.
 WEIGHTS = {"Q": 1.0, "R": 1.0}

@@ -42,14 +42,14 @@ from typing import Any
 
 import numpy as np
 
-from retro_lmi.attacks import Attack
-from retro_lmi.compare import Comparison, compare_designs
 from retro_lmi.grids import FeederModel, cigre_lv_five
 from retro_lmi.observers.designs import retrofit_design
 from retro_lmi.plotting import plot_outputs, plot_residuals
 from retro_lmi.resilience import check_brute_force, check_exact
-from retro_lmi.simulate import Simulator, disconnect
-from retro_lmi.verify import verify_gains
+from retro_lmi.timedomain.attacks import Attack
+from retro_lmi.timedomain.compare import Comparison, compare_designs
+from retro_lmi.timedomain.simulate import Simulator, disconnect
+from retro_lmi.verification import verify_gains
 
 #: LQR weights of the default gains (scalar subsystems: Q = q, R = r).
 WEIGHTS = {"Q": 1.0, "R": 1.0}
@@ -75,7 +75,7 @@ def _attack(amplitude: float, subsystem: str = ATTACKED) -> Attack:
 
 def _compare(net: Any, gains: Any, designs: tuple[str, ...], amplitude: float,
              t_end: float, dt: float, **options: Any) -> Comparison:
-    """:func:`~retro_lmi.compare.compare_designs` under the attack on ``ATTACKED``.
+    """:func:`~retro_lmi.timedomain.compare.compare_designs` under the attack on ``ATTACKED``.
 
     Each O_i's test is normalised by the DC gain of a unit vbar_i^2 attack on its own
     residual; the attacked test's normaliser is the DC gain of the attack itself.

@@ -38,7 +38,6 @@ import typer
 from typer.core import TyperCommand, TyperGroup
 
 from .. import io as rio
-from ..detect.gain import GAMMA_MODES, GammaMode
 from ..exceptions import (
     InvalidOptionError,
     RetroLMIError,
@@ -51,7 +50,7 @@ from ..options import one_of
 from ..system import Network
 
 if TYPE_CHECKING:
-    from ..simulate import AfterCut
+    pass
 
 try:  # typer >= 0.2x runs on its own copy of click
     from typer._click import core as _click_core
@@ -469,11 +468,28 @@ def _errors() -> Iterator[None]:
                    err=True)
         raise typer.Exit(EXIT_UNDECIDED) from None
     except BAD_INPUT as exc:
-        _fail(_first_line(exc) or type(exc).__name__)
+        named = getattr(exc, "named", None)  # a SettingError: its parameters as flags
+        _fail((named(SETTING_FLAGS) if callable(named) else _first_line(exc))
+              or type(exc).__name__)
     except (KeyboardInterrupt, Terminated) as exc:
         _interrupted(exc)
     except Exception as exc:  # noqa: BLE001 - everything else is a bug: exit 4
         _internal_error(exc)
+
+
+#: The flag of each run setting (:class:`retro_lmi.timedomain.RunSettings` field, and the
+#: run functions' parameters): how a :class:`~retro_lmi.timedomain.settings.SettingError`
+#: is worded on the command line. The one place where parameter names become flags.
+SETTING_FLAGS: dict[str, str] = {
+    "t_end": "--t-end", "dt": "--dt", "noise": "--noise", "seed": "--seed",
+    "threshold": "--threshold", "far": "--far", "runs": "--runs",
+    "calibration_seconds": "--calibration-seconds", "test": "--test",
+    "events": "--disconnect/--reconnect", "auto_disconnect": "--auto-disconnect",
+    "restore_after": "--restore-after", "x0": "--x0", "e0": "--e0",
+    "arm_after": "--arm-after", "gamma": "--gamma", "after_cut": "--after-cut",
+    "roc": "--roc", "roc_horizon": "--roc-horizon", "attacks": "--attack",
+    "attack": "--attack", "designs": "--design",
+}
 
 
 #: The former name of :func:`_errors` (same mapping).
@@ -698,12 +714,6 @@ def _designs_and_gains(net: Any, design: list[str] | None, gains: Any,
     return designs, H
 
 
-def _check_horizon(t_end: float, dt: float) -> None:
-    """``--t-end`` finite and > 0, ``--dt`` in (0, t_end]; exit 2 otherwise."""
-    if not (math.isfinite(t_end) and t_end > 0):
-        _fail(f"--t-end {t_end}: must be a finite number > 0")
-    if not (math.isfinite(dt) and 0 < dt <= t_end):
-        _fail(f"--dt {dt}: must be > 0 and <= --t-end")
 
 
 def _parse_noise(text: str | None) -> dict[str, float]:
@@ -744,7 +754,7 @@ def _read_noise(noise: str | None, noise_cov: Path | None, net: Network, dt: flo
         _fail("--noise and --noise-cov exclude each other: give standard deviations or "
               "an intensity file, not both")
     from ..observers.kalman import read_noise_cov
-    from ..simulate.noise import noise_from_intensities
+    from ..timedomain.simulate.noise import noise_from_intensities
 
     with _bad_input():
         return noise_from_intensities(net, read_noise_cov(noise_cov), dt)
@@ -772,7 +782,7 @@ def _parse_initial(text: str | None, flag: str, net: Network) -> dict[str, list[
     checked against ``net`` (bad input: one line naming the flag and the subsystem)."""
     if text is None:
         return None
-    from ..simulate import initial_vector
+    from ..timedomain.simulate import initial_vector
 
     src = text.strip()
     if not src.startswith("{"):
@@ -807,36 +817,13 @@ def _parse_initial(text: str | None, flag: str, net: Network) -> dict[str, list[
     return out
 
 
-def _check_arm_after(arm_after: float, t_end: float) -> float:
-    """``--arm-after``: a finite number >= 0 before the horizon ``--t-end`` (a detector
-    armed at or after the end of the run never alarms); else exit 2 with one line."""
-    if not (math.isfinite(arm_after) and arm_after >= 0):
-        _fail(f"--arm-after {arm_after}: must be a finite number >= 0 (seconds)")
-    if arm_after >= t_end:
-        _fail(f"--arm-after {arm_after:g} is not before --t-end {t_end:g}: the detectors "
-              "would never be armed; give --arm-after < --t-end")
-    return float(arm_after)
 
 
-def _check_gamma(gamma: str) -> GammaMode:
-    """``--gamma``: network or local (else exit 2 with one line)."""
-    return _one_of("--gamma", gamma, GAMMA_MODES)
 
 
-def _start_settings(net: Network, x0: Any, e0: Any, arm_after: float,
-                    gamma: str) -> dict[str, Any]:
-    """The run's start (:func:`retro_lmi.simulate.start_settings`) and ``gamma``."""
-    from ..simulate import start_settings
-
-    return {**start_settings(net, x0, e0, arm_after), "gamma": gamma}
 AfterCutOpt = Annotated[str, typer.Option(
     "--after-cut", help="The detection unit after a cut: separate (the disconnected "
     "subsystem's observer keeps monitoring its island; the others run on the remaining "
     "network) or unchanged (every observer keeps the full network's couplings).")]
 
 
-def _check_after_cut(after_cut: str) -> AfterCut:
-    """``--after-cut``: ``separate`` or ``unchanged`` (else exit 2 with one line)."""
-    from ..simulate import AFTER_CUT
-
-    return _one_of("--after-cut", after_cut, AFTER_CUT)

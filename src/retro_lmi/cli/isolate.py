@@ -1,5 +1,5 @@
 """The ``retro-lmi isolate`` command: which local test alarms first for an attack on
-each subsystem (:func:`retro_lmi.isolation.isolate`).
+each subsystem (:func:`retro_lmi.timedomain.isolation.isolate`).
 
 Exit status: 0 every first alarm is at the attacked subsystem (and, with
 ``--auto-disconnect``, no healthy subsystem is cut); 1 some isolation is wrong (a
@@ -10,7 +10,6 @@ alarm at the attack start, and nothing alarmed wrongly); 4 internal error.
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -27,13 +26,8 @@ from .common import (
     NoiseCovOpt,
     QuietOpt,
     X0Opt,
-    _check_after_cut,
-    _check_arm_after,
-    _check_gamma,
-    _check_horizon,
     _designs_and_gains,
     _errors,
-    _fail,
     _load_system,
     _parse_initial,
     _print_json,
@@ -87,45 +81,28 @@ def isolate(
     undecided (no alarm at the attacked subsystem). Every run starts from --x0 with the
     estimation error --e0; no first alarm (nor cut) before --arm-after.
     """
-    from ..attacks import parse_attack
-    from ..compare import default_attacks
-    from ..isolation import isolate as run_isolation
-    from ..simulate.noise import is_noisy
+    from ..timedomain import RunSettings
+    from ..timedomain.attacks import parse_attack
+    from ..timedomain.isolation import isolate as run_isolation
+    from ..timedomain.settings import attack_scenarios
 
     net = _load_system(system, None)
     designs, H = _designs_and_gains(net, design, gains, "zero,conventional,retrofit")
-    _check_horizon(t_end, dt)
-    if far is not None and not (math.isfinite(far) and far > 0):
-        _fail(f"--far {far}: must be a finite number > 0 (false alarms per hour)")
-    if runs is not None and runs < 1:
-        _fail(f"--runs {runs}: must be >= 1")
-    if seed is not None and seed < 0:
-        _fail(f"--seed {seed}: must be an integer >= 0")
     noise_d = _read_noise(noise, noise_cov, net, dt)
-    arm = _check_arm_after(arm_after, t_end)
-    gamma_mode = _check_gamma(gamma)
-    cut_mode = _check_after_cut(after_cut)
-    x_0 = _parse_initial(x0, "--x0", net)
-    e_0 = _parse_initial(e0, "--e0", net)
-    if far is not None and not is_noisy(noise_d):
-        _fail("--far needs --noise with a standard deviation > 0 (false alarms need "
-              "noise)")
-    if runs is not None and far is None:
-        _fail("--runs applies to the Monte Carlo of --far; give --far or drop --runs")
-    if seed is not None and noise is None and noise_cov is None:
-        _fail("--seed seeds the noise generator; give --noise or drop --seed")
-    if far is not None and auto_disconnect:
-        _fail("--far with --auto-disconnect is not supported (the Monte Carlo runs are "
-              "open loop); drop one of them")
+    # every value and combination rule is RunSettings.validate's (its errors name the
+    # flags, cli.common.SETTING_FLAGS)
     with _errors():
-        scenarios = None if not attack else [[parse_attack(a)] for a in attack]
-    total = len(designs) * len(scenarios or default_attacks(net))
+        run = RunSettings.build(
+            t_end=t_end, dt=dt, noise=noise_d or None, seed=seed, far=far, runs=runs,
+            auto_disconnect=auto_disconnect, x0=_parse_initial(x0, "--x0", net),
+            e0=_parse_initial(e0, "--e0", net), arm_after=arm_after, gamma=gamma,
+            after_cut=after_cut).validate(net, task="isolate")
+        scenarios = attack_scenarios(net, None if not attack else
+                                     [[parse_attack(a)] for a in attack], run.t_end)
+        run.check_scenarios(scenarios, "isolate")
+    total = len(designs) * len(scenarios)
     with _errors(), _progress(not quiet, "isolation runs", total) as bar:
-        result = run_isolation(net, H, designs, attacks=scenarios, t_end=t_end, dt=dt,
-                               noise=noise_d, far=far, runs=10 if runs is None else runs,
-                               seed=0 if seed is None else seed,
-                               auto_disconnect=auto_disconnect, x0=x_0, e0=e_0,
-                               arm_after=arm, gamma=gamma_mode, after_cut=cut_mode,
+        result = run_isolation(net, H, designs, attacks=scenarios, settings=run,
                                progress=None if bar is None else lambda d, t: bar(1))
     report = result.to_dict()
     if noise_cov is not None:   # settings.noise holds the per-sample covariances

@@ -99,7 +99,7 @@ def strict_exit_status(rep: object) -> int:
     int
         1 (a negative finding), 3 (undecided) or 0.
     """
-    from ..report import Report
+    from ..reporting import Report
 
     assert isinstance(rep, Report)
     designs = rep.designs
@@ -167,7 +167,7 @@ def report(
     Exit status 0 when the report is written (with --strict: 1 when it finds an
     unstable or failed design, 3 an undecided one), 2 bad input, 4 a bug.
     """
-    from ..report import ReportOptions, build_report, format_for_path, write_report
+    from ..reporting import ReportOptions, build_report, format_for_path, write_report
 
     try:
         import jinja2  # noqa: F401

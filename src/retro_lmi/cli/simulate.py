@@ -1,5 +1,5 @@
 """The ``retro-lmi simulate`` command: plant and observers under attacks and
-disconnections (:func:`retro_lmi.compare.compare_designs`)."""
+disconnections (:func:`retro_lmi.timedomain.compare.compare_designs`)."""
 
 from __future__ import annotations
 
@@ -20,10 +20,6 @@ from .common import (
     QuietOpt,
     X0Opt,
     _bad_input,
-    _check_after_cut,
-    _check_arm_after,
-    _check_gamma,
-    _check_horizon,
     _check_output,
     _designs_and_gains,
     _errors,
@@ -33,7 +29,6 @@ from .common import (
     _print_json,
     _progress,
     _read_noise,
-    _start_settings,
 )
 
 
@@ -127,49 +122,17 @@ def simulate(
     """
     from contextlib import ExitStack
 
-    from ..attacks import parse_attack, validate_attacks
-    from ..compare import compare_designs
-    from ..detect.calibration import (
-        MAX_BURN_IN_FRACTION,
-        MAX_CHAINS,
-        default_calibration_seconds,
-    )
     from ..plotting import save_figure
-    from ..simulate import (
-        MAX_TRAJECTORY_BYTES,
-        MIN_DT,
-        TrajectorySize,
-        trajectory_size,
-    )
-    from ..simulate import disconnect as ev_disconnect
-    from ..simulate import reconnect as ev_reconnect
-    from ..simulate.noise import is_noisy
+    from ..timedomain import RunSettings
+    from ..timedomain.attacks import parse_attack, validate_attacks
+    from ..timedomain.compare import compare_designs
+    from ..timedomain.simulate import disconnect as ev_disconnect
+    from ..timedomain.simulate import reconnect as ev_reconnect
 
     net = _load_system(system, None)
     designs, H = _designs_and_gains(net, design, gains, "retrofit")
-    _check_horizon(t_end, dt)
-    if threshold is not None and not (math.isfinite(threshold) and threshold > 0):
-        _fail(f"--threshold {threshold}: must be > 0")
-    if restore_after is not None and not (math.isfinite(restore_after) and restore_after > 0):
-        _fail(f"--restore-after {restore_after}: must be a finite number > 0")
-    if far is not None and not (math.isfinite(far) and far > 0):
-        _fail(f"--far {far}: must be a finite number > 0 (false alarms per hour)")
-    if runs is not None and runs < 1:
-        _fail(f"--runs {runs}: must be >= 1")
-    if calibration_seconds is not None and not (math.isfinite(calibration_seconds)
-                                                and calibration_seconds > 0):
-        _fail(f"--calibration-seconds {calibration_seconds}: must be a finite number > 0")
-    if roc_horizon is not None and not (math.isfinite(roc_horizon) and roc_horizon > 0):
-        _fail(f"--roc-horizon {roc_horizon}: must be a finite number > 0 (s)")
-    if seed is not None and seed < 0:
-        _fail(f"--seed {seed}: must be an integer >= 0")
-    arm = _check_arm_after(arm_after, t_end)
-    gamma_mode = _check_gamma(gamma)
-    cut_mode = _check_after_cut(after_cut)
-    x_0 = _parse_initial(x0, "--x0", net)
-    e_0 = _parse_initial(e0, "--e0", net)
     with _errors():
-        attacks = validate_attacks(net, [parse_attack(a) for a in (attack or [])], t_end)
+        attacks = [parse_attack(a) for a in (attack or [])]
     events = []
     for text in disconnect or []:
         ids, t = _parse_timed_ids(text, "--disconnect", net)
@@ -181,37 +144,18 @@ def simulate(
         evs = [ev_disconnect(ids, t) if k == "d" else ev_reconnect(ids, t)
                for t, k, ids in sorted(events, key=lambda e: e[0])]
     noise_d = _read_noise(noise, noise_cov, net, dt)
-    # combinations: an option that does not apply is an error, never ignored
-    if far is not None and not is_noisy(noise_d):
-        _fail("--far needs --noise with a standard deviation > 0 (false alarms need "
-              "noise)")
-    if far is not None and (auto_disconnect or evs):
-        _fail("--far with " + ("--auto-disconnect" if auto_disconnect else
-                               "--disconnect/--reconnect")
-              + " is not supported (the Monte Carlo runs of --far are open loop on the "
-              "connected network); drop one of them")
-    if far is not None and not attacks:
-        _fail("--far needs an --attack (the delay is measured from its start)")
-    if runs is not None and far is None:
-        _fail("--runs applies to the Monte Carlo of --far; give --far or drop --runs")
-    if calibration_seconds is not None and far is None:
-        _fail("--calibration-seconds applies to the thresholds of --far; give --far or "
-              "drop --calibration-seconds")
-    if roc and far is None:
-        _fail("--roc needs --far (the ROC is measured on the Monte Carlo runs of the "
-              "false-alarm calibration)")
-    if roc_horizon is not None and not roc:
-        _fail("--roc-horizon applies to --roc; give --roc or drop --roc-horizon")
-    if seed is not None and noise is None and noise_cov is None:
-        _fail("--seed seeds the noise generator; give --noise or drop --seed")
-    if auto_disconnect and not attacks:
-        _fail("--auto-disconnect needs an --attack (its size normalises the test)")
-    if restore_after is not None and not auto_disconnect:
-        _fail("--restore-after applies to --auto-disconnect (reconnect after the alarm); "
-              "give --auto-disconnect or drop --restore-after")
-    if threshold is not None and not attacks:
-        _fail("--threshold applies to the detection test, which needs an --attack (its "
-              "DC gain normalises the test)")
+    # every value and combination rule is RunSettings.validate's (its errors name the
+    # flags, cli.common.SETTING_FLAGS)
+    with _errors():
+        run = RunSettings.build(
+            t_end=t_end, dt=dt, noise=noise_d or None, seed=seed, threshold=threshold,
+            far=far, runs=runs, calibration_seconds=calibration_seconds, events=evs,
+            auto_disconnect=auto_disconnect, restore_after=restore_after,
+            x0=_parse_initial(x0, "--x0", net), e0=_parse_initial(e0, "--e0", net),
+            arm_after=arm_after, gamma=gamma, after_cut=after_cut, roc=roc,
+            roc_horizon=roc_horizon).validate(net)
+        attacks = validate_attacks(net, attacks, run.t_end)
+        run.check_scenarios([tuple(attacks)])
     if output is not None and output.suffix not in (".npz", ".csv"):
         _fail(f"-o {output}: use a .npz or .csv file name")
     if plot is not None and plot.suffix not in (".png", ".pdf", ".svg"):
@@ -225,43 +169,12 @@ def simulate(
     plot_roc = (plot.with_name(f"{plot.stem}_roc{plot.suffix}") if plot is not None and roc
                 else None)
     _check_output(plot_roc, "--plot")
-    thr = 0.95 if threshold is None else threshold
-    n_runs = 10 if runs is None else runs
-    cal_s = (calibration_seconds if calibration_seconds is not None else
-             default_calibration_seconds(far) if far is not None else 0.0)
-    seed_v = 0 if seed is None else seed
-    # memory, before anything of the run's length is allocated: the runs held at once
-    # (each design's result when it is written or plotted, else one; the attack-free
-    # reference run; one Monte Carlo run) and, with --far, the calibration residuals
-    # and validation residuals (--calibration-seconds of samples each, 20 expected
-    # false alarms by default, plus the burn-in) with their statistic
-    size = max((trajectory_size(net, t_end, dt, design=d, attacks=attacks, noise=noise_d,
-                                events=evs) for d in designs), key=lambda s: s.nbytes)
-    held = ((len(designs) if (outputs or plot is not None) else 1) + bool(attacks)
-            + (far is not None))
-    need = held * size.nbytes
-    what = f"{held} run(s) x {size.steps:,} steps x {size.width} values"
-    if far is not None:
-        cal = math.ceil(cal_s / dt) + MAX_CHAINS
-        # the attacked subsystem's residual columns only, and its test's statistic
-        l_own = max(s.l for s in net.subsystems)
-        need += int(2 * cal * (1 + MAX_BURN_IN_FRACTION) * (l_own + 4) * 8)
-        what += f" and {cal:,} calibration samples for --far"
-        # the Monte Carlo runs' residuals, kept for the tests (and the ROC curves)
-        need += n_runs * size.steps * net.dims["l"] * 8
-    if need > MAX_TRAJECTORY_BYTES:
-        _fail(f"--dt {dt:g} with --t-end {t_end:g}: {what} would need "
-              f"~{TrajectorySize.gib(need)} for the trajectory (steps x states; limit "
-              f"{TrajectorySize.gib(MAX_TRAJECTORY_BYTES)}); increase --dt or shorten "
-              "--t-end")
-    if dt < MIN_DT:
-        _fail(f"--dt {dt:g}: must be >= {MIN_DT:g} s (event and attack times are matched "
-              "to 1e-9 s)")
+    _check_memory(net, designs, attacks, run, held=(len(designs) if (outputs or plot)
+                                                     else 1) + bool(attacks))
 
-    report: dict[str, Any] = {"system": net.name, "t_end": t_end, "dt": dt,
-                              "attacks": [a.label for a in attacks], "after_cut": cut_mode,
-                              **_start_settings(net, x_0, e_0, arm, gamma_mode),
-                              "designs": {}}
+    report: dict[str, Any] = {"system": net.name, "t_end": run.t_end, "dt": run.dt,
+                              "attacks": [a.label for a in attacks],
+                              "after_cut": run.cut_mode, **run.start(net), "designs": {}}
     if noise_cov is not None:   # the per-sample covariances the intensities gave
         report.update(noise_cov=str(noise_cov), noise=noise_d)
     first = attacks[0] if attacks else None
@@ -277,14 +190,9 @@ def simulate(
             if done == total:
                 bars.close()
 
-        comparison = compare_designs(
-            net, H, designs, attacks=[attacks], t_end=t_end, dt=dt, noise=noise_d, far=far,
-            runs=n_runs, seed=seed_v, threshold=thr, calibration_seconds=calibration_seconds,
-            events=evs,
-            auto_disconnect=auto_disconnect, restore_after=restore_after,
-            keep_results=bool(outputs) or plot is not None, progress=tick, x0=x_0, e0=e_0,
-            arm_after=arm, gamma=gamma_mode, after_cut=cut_mode, roc=roc,
-            roc_horizon=roc_horizon)
+        comparison = compare_designs(net, H, designs, attacks=[attacks], settings=run,
+                                     keep_results=bool(outputs) or plot is not None,
+                                     progress=tick)
     results = {row.design: row for row in comparison.rows}
     for row in comparison.rows:
         report["designs"][row.design] = row.to_dict()
@@ -306,7 +214,7 @@ def simulate(
     if json_out:
         _print_json(report)
         return
-    typer.echo(f"simulated {net.name or 'system'} for {t_end:g} s (dt {dt:g}), "
+    typer.echo(f"simulated {net.name or 'system'} for {run.t_end:g} s (dt {run.dt:g}), "
                f"attacks: {', '.join(report['attacks']) or 'none'}")
     for d, entry in report["designs"].items():
         typer.echo(f"  {d:12s} " + _detection_line(entry, first, t_end))
@@ -330,6 +238,41 @@ def simulate(
         typer.echo(f"  figure written to {plot}")
     if plot_roc is not None:
         typer.echo(f"  ROC figure written to {plot_roc}")
+
+
+def _check_memory(net: Network, designs: list[str], attacks: list[Any], run: Any,
+                  held: int) -> None:
+    """Exit 2 before anything of the run's length is allocated when the runs held at
+    once would not fit: ``held`` runs (each design's result when it is written or
+    plotted, else one; the attack-free reference run), with ``--far`` one Monte Carlo
+    run, the calibration and validation residuals (``--calibration-seconds`` of samples
+    each, plus the burn-in, the attacked subsystem's columns and its statistic) and the
+    Monte Carlo runs' residuals."""
+    from ..timedomain.detect.calibration import MAX_BURN_IN_FRACTION, MAX_CHAINS
+    from ..timedomain.simulate import (
+        MAX_TRAJECTORY_BYTES,
+        TrajectorySize,
+        trajectory_size,
+    )
+
+    t_end, dt = run.t_end, run.dt
+    size = max((trajectory_size(net, t_end, dt, design=d, attacks=attacks,
+                                noise=run.noise_map, events=run.events) for d in designs),
+               key=lambda s: s.nbytes)
+    held += run.far is not None
+    need = held * size.nbytes
+    what = f"{held} run(s) x {size.steps:,} steps x {size.width} values"
+    if run.far is not None:
+        cal = math.ceil(run.calibration_length / dt) + MAX_CHAINS
+        l_own = max(s.l for s in net.subsystems)
+        need += int(2 * cal * (1 + MAX_BURN_IN_FRACTION) * (l_own + 4) * 8)
+        what += f" and {cal:,} calibration samples for --far"
+        need += run.n_runs * size.steps * net.dims["l"] * 8
+    if need > MAX_TRAJECTORY_BYTES:
+        _fail(f"--dt {dt:g} with --t-end {t_end:g}: {what} would need "
+              f"~{TrajectorySize.gib(need)} for the trajectory (steps x states; limit "
+              f"{TrajectorySize.gib(MAX_TRAJECTORY_BYTES)}); increase --dt or shorten "
+              "--t-end")
 
 
 def _detection_line(entry: dict[str, Any], first: Any, t_end: float) -> str:

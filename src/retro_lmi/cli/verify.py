@@ -1,5 +1,5 @@
 """The ``retro-lmi verify`` command: gains on every sub-network
-(:func:`retro_lmi.verify.verify_gains`)."""
+(:func:`retro_lmi.verification.verify_gains`)."""
 
 from __future__ import annotations
 
@@ -52,7 +52,7 @@ def verify(
     the retrofit error stable on all of them), 1 when a sub-network is ill-posed or the
     retrofit error is unstable somewhere, 3 when undecided.
     """
-    from ..verify import VERIFY_METHODS, verify_gains
+    from ..verification import VERIFY_METHODS, verify_gains
 
     route = _one_of("--method", method, VERIFY_METHODS)
     _check_parallel(jobs, backend, scheduler)

@@ -22,7 +22,7 @@ drives both ``x_hat`` and ``chi``; ``nu = -W chi`` enters ``w_hat``, so
 error coordinates ``(e - chi, chi)`` with ``e = x_hat - x`` the error system is block
 triangular, ``[[A_cl, 0], [H C_cl, A + H C]]``: its spectrum is
 ``spec A_cl(I) U spec(A_i + H_i C_i)`` (the retrofit spectrum theorem). The matrices
-built here are the untransformed ones; :mod:`retro_lmi.verify` checks the theorem on
+built here are the untransformed ones; :mod:`retro_lmi.verification` checks the theorem on
 them.
 """
 

@@ -32,7 +32,7 @@ Numerical conventions
 Layout
     :mod:`~retro_lmi.resilience.report` (:class:`Assumption1Report`),
     :mod:`~retro_lmi.resilience.summary` (the mergeable subset summary, also used by
-    :mod:`retro_lmi.verify`), :mod:`~retro_lmi.resilience.runner` (chunks, checkpoints,
+    :mod:`retro_lmi.verification`), :mod:`~retro_lmi.resilience.runner` (chunks, checkpoints,
     budgets, progress), :mod:`~retro_lmi.resilience.routes` (exact, brute force,
     ``auto``), :mod:`~retro_lmi.resilience.certificates` (Lyapunov, dissipativity;
     their LMI building blocks are in :mod:`retro_lmi.lmi`), and the search route for

@@ -4,7 +4,7 @@ A :class:`_Summary` counts the subsets checked, the unstable, ill-posed and unde
 ones, and keeps the worst, a smallest unstable and an undecided example. Summaries
 merge with associative and commutative rules, so chunks may be evaluated in any order
 and on any worker. :func:`summarise_values` and :func:`summarise_mask_range` are also
-used by :mod:`retro_lmi.verify`.
+used by :mod:`retro_lmi.verification`.
 """
 
 from __future__ import annotations

@@ -1,0 +1,7 @@
+"""The old import path of :mod:`retro_lmi.timedomain.simulate` (named by the public API
+since the first release): every public name of that package, re-exported."""
+
+from __future__ import annotations
+
+from .timedomain.simulate import *  # noqa: F403
+from .timedomain.simulate import __all__ as __all__
