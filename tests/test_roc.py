@@ -179,7 +179,7 @@ def test_compare_designs_roc_shares_runs_and_keeps_defaults(feeder) -> None:
     rep.roc = None
     rep.figures.pop("roc")
     assert '<section id="roc">' not in render_report(rep) and "roc" not in rep.to_dict()
-    with pytest.raises(InvalidOptionError, match="roc needs far"):
+    with pytest.raises(InvalidOptionError, match="roc applies to the Monte Carlo of far"):
         compare_designs(net, None, designs=["zero"], t_end=3.0, roc=True)
     with pytest.raises(InvalidOptionError, match="roc_horizon applies to roc"):
         compare_designs(net, None, roc_horizon=1.0, **kw)
@@ -209,7 +209,7 @@ def test_cli_roc_json_and_figure(system_file: Path, tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize(("extra", "message"), [
-    (["--roc"], "--roc needs --far"),
+    (["--roc"], "--roc applies to the Monte Carlo of --far"),
     (["--far", "10", "--roc-horizon", "2"], "--roc-horizon applies to --roc"),
     (["--far", "10", "--roc", "--roc-horizon", "0"], "--roc-horizon 0.0: must be"),
 ])

@@ -178,7 +178,7 @@ def attack_scenarios(network: Network, attacks: Attack | str | Iterable[Any] | N
     return out
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class RunSettings:
     """The settings of a time-domain run (see the module notes; ``None`` is not given).
 
@@ -235,7 +235,7 @@ class RunSettings:
     ...     RunSettings(runs=5).validate(radial_feeder(2))
     ... except SettingError as err:
     ...     print(err.named({"runs": "--runs", "far": "--far"}))
-    --runs applies to the Monte Carlo of far; give --far or drop --runs
+    --runs applies to the Monte Carlo of --far; give --far or drop --runs
     """
 
     t_end: float = 10.0
