@@ -99,14 +99,15 @@ def test_value_is_zero_before_start_for_every_kind() -> None:
     ({"kind": "square"}, r"kind 'square', must be one of"),
     ({"index": -1}, r"index -1 must be an integer >= 0"),
     ({"index": 1.5}, r"index 1.5 must be an integer >= 0"),
-    ({"amplitude": math.nan}, r"amplitude == nan, must be a finite number"),
-    ({"amplitude": math.inf}, r"amplitude == inf, must be a finite number"),
-    ({"start": math.nan}, r"start == nan, must be a finite number"),
+    ({"amplitude": math.nan}, r"^attack s1:y\[0\]:step:nan@0: amplitude = nan is not finite"),
+    ({"amplitude": math.inf}, r"^attack s1:y\[0\]:step:inf@0: amplitude = inf is not finite"),
+    ({"start": math.nan}, r"^attack s1:y\[0\]:step:1@nan: start = nan is not finite"),
     ({"start": -0.5}, r"start time -0.5 < 0"),
-    ({"freq": math.inf}, r"freq == inf"),
+    ({"freq": math.inf}, r"freq = inf is not finite"),
     ({"kind": "pulse", "duration": 0.0}, r"pulse duration must be > 0"),
     ({"kind": "pulse", "duration": -1.0}, r"pulse duration must be > 0"),
-    ({"amplitude": "1"}, r"amplitude == '1', must be a finite number"),
+    ({"amplitude": "1"}, r"^attack on 's1': amplitude = '1' is not a number"),
+    ({"amplitude": True}, r"amplitude = True is not a number"),
 ])
 def test_attack_rejects_bad_parameters(kwargs: dict, match: str) -> None:
     base = {"subsystem": "s1", "channel": "y", "index": 0, "kind": "step"}
@@ -117,9 +118,11 @@ def test_attack_rejects_bad_parameters(kwargs: dict, match: str) -> None:
 @pytest.mark.parametrize(("times", "values", "match"), [
     ((), (), r"equally long 1-D times and values"),
     ((0.0, 1.0), (1.0,), r"equally long 1-D times and values"),
-    ((0.0, 1.0), (1.0, math.nan), r"must be finite \(found NaN or inf\)"),
-    ((0.0, math.nan), (1.0, 2.0), r"must be finite \(found NaN or inf\)"),
-    ((0.0, math.inf), (1.0, 2.0), r"must be finite"),
+    ((0.0, 1.0), (1.0, math.nan), r"array:2 samples@0: values\[1\] = nan is not finite"),
+    ((0.0, math.nan), (1.0, 2.0), r"array:2 samples@0: times\[1\] = nan is not finite"),
+    ((0.0, math.inf), (1.0, 2.0), r"times\[1\] = inf is not finite"),
+    ((0.0, 1.0), (1.0, -1e300), r"values\[1\] = -1e\+300 is too large"),
+    ((0.0, 1e300), (1.0, 2.0), r"times\[1\] = 1e\+300 is too large"),
     ((0.1, 1.0), (1.0, 2.0), r"must start at 0"),
     ((0.0, 1.0, 1.0), (1.0, 2.0, 3.0), r"increase strictly"),
     ((0.0, 2.0, 1.0), (1.0, 2.0, 3.0), r"increase strictly"),
@@ -183,13 +186,77 @@ def test_array_label() -> None:
     ("s4:r[0]:array:1@1", r"array attacks are given in Python or JSON"),
     ("s4:q[0]:step:1@1", r"channel 'q', must be one of x, w, y, r"),
     ("s4:r[0]:step:1@-1", r"start time -1.0 < 0"),
-    ("s4:r[0]:step:nan@1", r"amplitude == nan, must be a finite number"),
-    ("s4:r[0]:step:1@inf", r"start == inf, must be a finite number"),
+    ("s4:r[0]:step:nan@1", r"^attack s4:r\[0\]:step:nan@1: amplitude = nan is not finite"),
+    ("s4:r[0]:step:1@inf", r"^attack s4:r\[0\]:step:1@inf: start = inf is not finite"),
     ("s4:r[0]:pulse:1,0@1", r"pulse duration must be > 0"),
 ])
 def test_parse_attack_rejects(text: str, match: str) -> None:
     with pytest.raises(InvalidOptionError, match=match):
         parse_attack(text)
+
+
+# ------------------------------------------------------------- sizes of the numbers
+_TOO_LARGE = r"is too large \(\|x\| > 1\.3e\+154: its square overflows float64\)$"
+_NOT_FINITE = r"is not finite \(as a float\)$"
+
+
+@pytest.mark.parametrize(("text", "match"), [
+    ("s1:r[0]:step:1e300@1", r"^attack s1:r\[0\]:step:1e\+300@1: amplitude = 1e\+300 "
+     + _TOO_LARGE),
+    ("s1:r[0]:step:-2e154@1", r"^attack s1:r\[0\]:step:-2e\+154@1: amplitude = -2e\+154 "
+     + _TOO_LARGE),
+    ("s1:r[0]:step:nan@1", r"^attack s1:r\[0\]:step:nan@1: amplitude = nan " + _NOT_FINITE),
+    ("s1:r[0]:step:-inf@1", r"^attack s1:r\[0\]:step:-inf@1: amplitude = -inf " + _NOT_FINITE),
+    ("s1:r[0]:step:1e400@1", r"^attack s1:r\[0\]:step:inf@1: amplitude = inf " + _NOT_FINITE),
+    ("s1:r[0]:ramp:1e300@1", r"^attack s1:r\[0\]:ramp:1e\+300@1: amplitude \(the ramp's "
+     r"slope per second\) = 1e\+300 " + _TOO_LARGE),
+    ("s1:r[0]:ramp:nan@1", r"^attack s1:r\[0\]:ramp:nan@1: amplitude \(the ramp's slope per "
+     r"second\) = nan " + _NOT_FINITE),
+    ("s1:r[0]:sin:1e300,1@1", r"^attack s1:r\[0\]:sin:1e\+300,1@1: amplitude = 1e\+300 "
+     + _TOO_LARGE),
+    ("s1:r[0]:sin:1,1e300@1", r"^attack s1:r\[0\]:sin:1,1e\+300@1: freq \(rad/s\) = 1e\+300 "
+     + _TOO_LARGE),
+    ("s1:r[0]:sin:1,inf@1", r"^attack s1:r\[0\]:sin:1,inf@1: freq \(rad/s\) = inf "
+     + _NOT_FINITE),
+    ("s1:r[0]:pulse:1e300,1@1", r"^attack s1:r\[0\]:pulse:1e\+300,1@1: amplitude = 1e\+300 "
+     + _TOO_LARGE),
+    ("s1:r[0]:pulse:1,1e300@1", r"^attack s1:r\[0\]:pulse:1,1e\+300@1: duration = 1e\+300 "
+     + _TOO_LARGE),
+    ("s1:r[0]:pulse:1,nan@1", r"^attack s1:r\[0\]:pulse:1,nan@1: duration = nan "
+     + _NOT_FINITE),
+    ("s1:r[0]:step:1@1e300", r"^attack s1:r\[0\]:step:1@1e\+300: start = 1e\+300 "
+     + _TOO_LARGE),
+])
+def test_attack_numbers_must_be_finite_and_sane(text: str, match: str) -> None:
+    """One line naming the attack (its label) and the parameter, for the command-line
+    form and for the dataclass alike."""
+    with pytest.raises(InvalidOptionError, match=match) as err:
+        parse_attack(text)
+    assert "\n" not in str(err.value)
+
+
+def test_attack_magnitude_limit_is_numerics_limit() -> None:
+    """Just below :data:`MAX_INPUT_MAGNITUDE` is accepted, just above refused."""
+    from retro_lmi.numerics import MAX_INPUT_MAGNITUDE
+
+    ok = Attack("s1", "y", 0, "sin", MAX_INPUT_MAGNITUDE, freq=-MAX_INPUT_MAGNITUDE)
+    assert ok.amplitude == MAX_INPUT_MAGNITUDE
+    big = math.nextafter(MAX_INPUT_MAGNITUDE, math.inf)
+    for field in ("amplitude", "freq", "duration", "start"):
+        with pytest.raises(InvalidOptionError, match=rf"{field}.* = .* is too large"):
+            Attack("s1", "y", 0, "pulse" if field == "duration" else "sin", **{field: big})
+
+
+def test_ramp_value_by_the_horizon_is_checked() -> None:
+    """A ramp slope below the limit whose value by ``t_end`` is above it is refused by
+    validate_attacks (it knows the horizon); the slope alone is fine without one."""
+    a = parse_attack("s1:y[0]:ramp:1e154@1")
+    assert validate_attacks(_net(), [a]) == [a]
+    assert validate_attacks(_net(), [a], t_end=1.1) == [a]
+    with pytest.raises(InvalidOptionError, match=r"^attack s1:y\[0\]:ramp:1e\+154@1: amplitude "
+                       r"\(the ramp's slope per second\) = 1e\+154 reaches 9e\+154 by "
+                       r"t_end = 10, which is too large"):
+        validate_attacks(_net(), [a], t_end=10.0)
 
 
 # ---------------------------------------------------- validation against a network

@@ -278,8 +278,7 @@ def _bnb_case(tmp_path, size, start=0):
 
     from retro_lmi.generators import random_network
     from retro_lmi.io import read_system
-    from retro_lmi.resilience import check_search, lyapunov_certificate
-    from retro_lmi.resilience import patterns as patterns_mod
+    from retro_lmi.resilience import bounds, check_search, lyapunov_certificate
 
     for seed in range(start, start + 40):
         net = random_network(nx.random_labeled_tree(size, seed=seed), coupling=0.9,
@@ -290,7 +289,7 @@ def _bnb_case(tmp_path, size, start=0):
         write_system(sysfile, net)
         net = read_system(sysfile)
         with pytest.MonkeyPatch.context() as mp:
-            mp.setattr(patterns_mod, "pattern_certificate", _fail)
+            mp.setattr(bounds, "pattern_certificate", _fail)
             rep = check_search(net, exact_subsets=1, margin_steps=0, budget=60)
         if rep.verdict == "holds" and rep.decided_by[0]["by"] == "branch and bound":
             cert = evidence.build_certificate(net, rep, margin=0.0, budget=60)

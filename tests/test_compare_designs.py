@@ -245,7 +245,8 @@ def test_bad_options() -> None:
     net = _scalar()
     with pytest.raises(InvalidOptionError, match="threshold"):
         compare_designs(net, None, designs=["zero"], threshold=0.0)
-    with pytest.raises(InvalidOptionError, match="auto_disconnect needs attacks in every scenario"):
+    with pytest.raises(InvalidOptionError,
+                       match="auto_disconnect needs attacks in every scenario"):
         compare_designs(net, None, designs=["zero"], attacks=[[]], auto_disconnect=True)
     with pytest.raises(InvalidOptionError, match="needs gains"):
         compare_designs(net, None, designs=["retrofit"])

@@ -22,7 +22,10 @@ from scipy.optimize import linear_sum_assignment
 
 import retro_lmi.lmi as rlmi
 import retro_lmi.observers.designs as rdesigns
+import retro_lmi.observers.designs.block_lmi as rblock_lmi
+import retro_lmi.observers.designs.retrofit as rretrofit
 import retro_lmi.observers.local as rlocal
+import retro_lmi.observers.local_lmi as rlocal_lmi
 from retro_lmi.exceptions import (
     InfeasibleError,
     InvalidOptionError,
@@ -433,7 +436,7 @@ def _corrupting_solve(calls: list, always: bool = True):
 
 def _corrupt_direct(monkeypatch) -> None:
     """The direct CLARABEL route of the local LMI returns a corrupted Y."""
-    real = rlocal._decay_lmi_direct
+    real = rlocal_lmi._decay_lmi_direct
 
     def fake(*a, **kw):
         out = real(*a, **kw)
@@ -442,7 +445,7 @@ def _corrupt_direct(monkeypatch) -> None:
         P, Y, status = out
         return P, -10.0 * Y, status
 
-    monkeypatch.setattr(rlocal, "_decay_lmi_direct", fake)
+    monkeypatch.setattr(rlocal_lmi, "_decay_lmi_direct", fake)
 
 
 def _corrupt_every_solve(monkeypatch, calls: list) -> None:
@@ -472,7 +475,7 @@ def test_one_corrupted_answer_is_replaced_by_a_verified_one(monkeypatch):
     by the cvxpy route's, and a bad first cvxpy answer by a re-solve."""
     calls: list = []
     _corrupt_direct(monkeypatch)
-    monkeypatch.setattr(rlocal, "solve", _corrupting_solve(calls))
+    monkeypatch.setattr(rlocal_lmi, "solve", _corrupting_solve(calls))
     g = lmi_gain([[1.0]], [[1.0]], decay=2.0, subsystem="bad")
     assert abscissa(np.array([[1.0]]) + g.H @ np.array([[1.0]])) < -2.0
     assert "direct" not in g.solver
@@ -481,8 +484,8 @@ def test_one_corrupted_answer_is_replaced_by_a_verified_one(monkeypatch):
 
 def test_lmi_gain_ladder_recovers_from_one_corrupted_answer(monkeypatch):
     calls: list = []
-    monkeypatch.setattr(rlocal, "_decay_lmi_direct", lambda *a, **kw: None)  # cvxpy route
-    monkeypatch.setattr(rlocal, "solve", _corrupting_solve(calls, always=False))
+    monkeypatch.setattr(rlocal_lmi, "_decay_lmi_direct", lambda *a, **kw: None)  # cvxpy route
+    monkeypatch.setattr(rlocal_lmi, "solve", _corrupting_solve(calls, always=False))
     g = lmi_gain([[1.0, 0.3], [0.0, 0.5]], [[1.0, 1.0]], decay=2.0, subsystem="ok")
     assert len(calls) == 1  # the synthesizer's own re-solve replaced the bad answer
     A, C = np.array([[1.0, 0.3], [0.0, 0.5]]), np.array([[1.0, 1.0]])
@@ -492,7 +495,7 @@ def test_lmi_gain_ladder_recovers_from_one_corrupted_answer(monkeypatch):
 def test_designs_reject_corrupted_answers(monkeypatch):
     net = scalar_example()
     calls: list = []
-    monkeypatch.setattr(rdesigns, "solve", _corrupting_solve(calls))
+    monkeypatch.setattr(rblock_lmi, "solve", _corrupting_solve(calls))
     with pytest.raises(VerificationError, match="numpy re-check"):
         naive_design(net, decay=2.0)
     with pytest.raises(VerificationError, match="numpy re-check"):
@@ -704,7 +707,7 @@ def test_retrofit_local_loops_verified_by_the_policy(monkeypatch):
                             abscissa=abscissa(s.A + H @ s.C), method="riccati")
         return out
 
-    monkeypatch.setattr(rdesigns, "local_gains", bad)
+    monkeypatch.setattr(rretrofit, "local_gains", bad)
     with pytest.raises(UnstableDesignError, match=r"not Hurwitz for 's2'.*mode lambda"):
         retrofit_design(net)
 
@@ -726,7 +729,7 @@ def test_retrofit_local_loops_verified_by_the_policy(monkeypatch):
                                     abscissa=t / 2, method="riccati")
         return out
 
-    monkeypatch.setattr(rdesigns, "local_gains", undecided)
+    monkeypatch.setattr(rretrofit, "local_gains", undecided)
     with pytest.raises(UndecidedError, match="'s1'"):
         retrofit_design(net)
 
@@ -771,7 +774,7 @@ def test_naive_forced_past_its_guard_refuses_by_memory():
 def test_design_resolve_after_failed_recheck_is_noted(monkeypatch):
     net = scalar_example()
     calls: list = []
-    monkeypatch.setattr(rdesigns, "solve", _corrupting_solve(calls, always=False))
+    monkeypatch.setattr(rblock_lmi, "solve", _corrupting_solve(calls, always=False))
     d = naive_design(net, decay=2.0)
     assert len(calls) == 2  # the corrupted answer, then the re-solve
     assert _eq2_worst(net, d.gains) < -2.0
@@ -794,7 +797,7 @@ def test_bisection_solver_error_is_not_infeasible(monkeypatch):
             raise SolverError("every solver failed (test)")
         return real(problem, **kw)
 
-    monkeypatch.setattr(rdesigns, "solve", flaky)
+    monkeypatch.setattr(rblock_lmi, "solve", flaky)
     d = conventional_design(net, max_gain=10.0)
     assert failed
     undecided = [n for n in d.notes if "undecided" in n]
@@ -814,7 +817,7 @@ def test_inaccurate_status_accepted_only_after_recheck(monkeypatch):
         info.status = "optimal_inaccurate"
         return info
 
-    monkeypatch.setattr(rdesigns, "solve", inaccurate)
+    monkeypatch.setattr(rblock_lmi, "solve", inaccurate)
     d = naive_design(net, decay=1.0)
     assert d.status == "optimal_inaccurate"
     assert any("optimal_inaccurate" in n and "re-check" in n for n in d.notes)
@@ -826,7 +829,7 @@ def test_inaccurate_status_accepted_only_after_recheck(monkeypatch):
         _corrupt_Y(problem)
         return info
 
-    monkeypatch.setattr(rdesigns, "solve", inaccurate_and_wrong)
+    monkeypatch.setattr(rblock_lmi, "solve", inaccurate_and_wrong)
     with pytest.raises(VerificationError, match="numpy re-check"):
         naive_design(net, decay=1.0)
     assert len(calls) == 2
@@ -879,7 +882,7 @@ def test_max_decay_bisection_error_is_retried_and_noted(monkeypatch):
     def ladder_fails(*a, **k):
         raise SolverError("ladder failed (test)")
 
-    monkeypatch.setattr(rlocal, "lmi_gain", ladder_fails)
+    monkeypatch.setattr(rlocal_lmi, "lmi_gain", ladder_fails)
     g2 = rlocal.max_decay_gain([[0.0]], [[1.0]], max_gain=10.0)
     assert any("undecided" in n for n in g2.notes)
     assert any("a faster one may exist" in n for n in g2.notes)

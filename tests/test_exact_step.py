@@ -377,7 +377,6 @@ def test_det_is_zero_against_fractions(q, p, seed, singular):
         u[0, 0] = 1.0 / v[0, 0]
         Z, M = v, u
     assert exact.exact_det_is_zero(Z, M) == fraction_det_is_zero(Z, M)
-    assert numerics.exact_det_is_zero(Z, M) == fraction_det_is_zero(Z, M)
 
 
 def test_det_limit_raised():

@@ -266,7 +266,7 @@ def test_ac_model_follows_pandapower_elements(case):
     assert val["sensitivity_rel_error_fro"] < 1e-5
     assert val["max_abs_diff_v"] < 1e-6
     if case == "gen":
-        with pytest.raises(BadInputError, match="gen 0 .*use --model ac"):
+        with pytest.raises(BadInputError, match="gen 0 .*use model='ac'"):
             feeder_from_pandapower(net, ["A1", "A2", "B1"], model="lindistflow")
 
 

@@ -1,5 +1,5 @@
 """Process-wide state (environment variables, umask) changes only inside a context that
-restores it, also on an exception and with threads (:mod:`retro_lmi._process_state`),
+restores it, also on an exception and with threads (:mod:`retro_lmi.process_state`),
 and the modules that changed it by hand (``parallel``, ``io``) use it."""
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from typing import Any
 import pytest
 
 import retro_lmi.parallel as parallel
-from retro_lmi import _process_state as ps
+from retro_lmi import process_state as ps
 from retro_lmi.generators import radial_feeder
 from retro_lmi.io import write_json_atomic
 
@@ -147,12 +147,12 @@ def test_process_backend_sets_one_blas_thread_and_restores(
 
 
 def test_no_global_state_changed_outside_the_context() -> None:
-    """``os.environ`` writes and ``os.umask`` calls live only in _process_state (the
+    """``os.environ`` writes and ``os.umask`` calls live only in process_state (the
     resilience package is checked by its own owner)."""
     pattern = re.compile(r"os\.umask\(|os\.environ\s*\[[^\]]*\]\s*=|os\.environ\.(update|pop|"
                          r"setdefault|clear|__setitem__)|os\.putenv|os\.unsetenv")
     found = [f"{p.relative_to(SRC)}:{k}" for p in SRC.rglob("*.py")
-             if p.name != "_process_state.py" and "resilience" not in p.parts
+             if p.name != "process_state.py" and "resilience" not in p.parts
              for k, line in enumerate(p.read_text(encoding="utf-8").splitlines(), 1)
              if pattern.search(line)]
     assert found == []

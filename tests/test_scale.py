@@ -270,7 +270,7 @@ def _near_tie_network() -> Network:
     ``I`` is its largest ``a_i``): s1..s8 at ``-1 - 1.5e-9``, s9 at ``-1 - 2e-10`` and
     s10 at ``-1``. Rounded to 9 decimals s9 and s10 tie for the worst (``-1.0``) and
     s1..s8 do not, so the rule picks ``{s9}`` by the lexicographic tie-break. (An
-    earlier ``_Summary`` kept only the 8 smallest candidates within 1e-9 of the running
+    earlier ``SubsetSummary`` kept only the 8 smallest candidates within 1e-9 of the running
     maximum: with one subsystem per chunk it lost a tied candidate behind s1..s8, and
     the answer depended on the chunk size and, with processes, on the finish order.)"""
     vals = [-1.0 - 1.5e-9] * 8 + [-1.0 - 2e-10, -1.0]

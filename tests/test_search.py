@@ -7,8 +7,6 @@ from __future__ import annotations
 import itertools
 import json
 import math
-import sys
-import types
 from dataclasses import dataclass, field
 
 import networkx as nx
@@ -137,28 +135,22 @@ def reference_pattern_certificate(network, members, clusters=(), *, decay=0.0, e
 
 @pytest.fixture(autouse=True)
 def _reference_patterns(monkeypatch):
-    """Install the reference as retro_lmi.resilience.patterns.pattern_certificate."""
-    import retro_lmi.resilience as package
+    """Install the reference as the pattern certificate the search calls (the one
+    :func:`retro_lmi.resilience.bounds.pattern_bound` looks up in its module)."""
+    from retro_lmi.resilience import bounds
 
-    try:
-        from retro_lmi.resilience import patterns
-    except ImportError:
-        patterns = types.ModuleType("retro_lmi.resilience.patterns")
-        monkeypatch.setitem(sys.modules, "retro_lmi.resilience.patterns", patterns)
-        monkeypatch.setattr(package, "patterns", patterns, raising=False)
-    monkeypatch.setattr(patterns, "pattern_certificate", reference_pattern_certificate,
-                        raising=False)
+    monkeypatch.setattr(bounds, "pattern_certificate", reference_pattern_certificate)
 
 
 def _no_pattern(monkeypatch):
     """Every pattern certificate fails: the branch and bound has to decide."""
-    from retro_lmi.resilience import patterns
+    from retro_lmi.resilience import bounds
 
     def fail(network, members, clusters=(), *, decay=0.0, eps=1.0, radius=0):
         return _RefCert(False, tuple(members), (), decay, math.nan, math.nan, 0, "forced",
                         "", 0.0, "forced to fail")
 
-    monkeypatch.setattr(patterns, "pattern_certificate", fail)
+    monkeypatch.setattr(bounds, "pattern_certificate", fail)
 
 
 # ------------------------------------------------------------------ helpers

@@ -24,7 +24,7 @@ from retro_lmi.parallel import TaskPool, open_pool
 from retro_lmi.resilience import search as search_mod
 from retro_lmi.resilience.search import _components, _join_split, _part_job, check_search
 from retro_lmi.resilience.search_state import SearchState
-from retro_lmi.resilience.summary import _Summary
+from retro_lmi.resilience.summary import SubsetSummary
 from retro_lmi.system import Network, Subsystem
 
 pytest.importorskip("distributed")
@@ -214,7 +214,7 @@ def test_resume_decided_parts_and_a_part_in_progress(scheduler, tmp_path):
     # the big part "in progress" at the root of its branch and bound (no whole-part
     # certificate tried then); the other part decided
     root = {"stack": [[[], list(comps[big])]], "memo": [], "margin": None, "sets": 0,
-            "hard": [], "clusters": [], "summary": _Summary().to_json(), "part": big}
+            "hard": [], "clusters": [], "summary": SubsetSummary().to_json(), "part": big}
     del data["parts"][str(big)]
     data["complete"] = False
     reps = []
@@ -268,7 +268,7 @@ def test_task_started_after_the_budget_is_open():
     opts = {"margin": DEFAULT_MARGIN, "rtol": WELL_POSED_RTOL, "margin_steps": 0, "solver": None,
             "exact_subsets": 1, "exact_step": True}
     late = time.time() - 1.0
-    saved = {"stage": "hardness", "summary": _Summary().to_json(), "part": 1}
+    saved = {"stage": "hardness", "summary": SubsetSummary().to_json(), "part": 1}
     r = _part_job(net, opts, 1, comps[1], saved, False, ({}, {}), late, None)
     assert r["kind"] == "open" and r["what"] == ("budget", [])
     assert r["current"] is saved and r["lmis"] == 0   # the saved state is kept
@@ -281,7 +281,7 @@ def test_task_started_after_the_budget_is_open():
 
 # ------------------------------------------------------------------ the pieces
 def _res(kind, what, *, summary=None, current=None, evidence=None, lmis=1):
-    return {"kind": kind, "what": what, "summary": summary or _Summary(checked=1),
+    return {"kind": kind, "what": what, "summary": summary or SubsetSummary(checked=1),
             "notes": [kind], "lmis": lmis, "evidence": evidence, "current": current,
             "cache": {}, "screens": {}, "checked": 1}
 
@@ -350,7 +350,7 @@ def test_join_split_open_subtree_gives_a_resumable_state():
 
 
 def test_search_state_partial_round_trip(tmp_path):
-    st = SearchState("fp", {0: {"by": "exact"}}, _Summary(checked=2),
+    st = SearchState("fp", {0: {"by": "exact"}}, SubsetSummary(checked=2),
                      {"part": 1, "stack": []}, {2: {"part": 2, "stack": [[[], [3]]]}})
     assert st.in_progress(1)["part"] == 1 and st.in_progress(2)["part"] == 2
     assert st.in_progress(0) is None

@@ -696,7 +696,8 @@ def test_events_reject_bad_values(make: Any, match: str) -> None:
 
 
 def test_array_attack_with_nan_is_rejected_before_simulating() -> None:
-    with pytest.raises(InvalidOptionError, match=r"array times and values must be finite"):
+    with pytest.raises(InvalidOptionError, match=r"^attack s1:x\[0\]:array:2 samples@0: "
+                       r"values\[1\] = nan is not finite"):
         Attack("s1", "x", 0, "array", times=(0.0, 1.0), values=(1.0, math.nan))
 
 

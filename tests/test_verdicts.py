@@ -19,6 +19,7 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from retro_lmi import numerics
+from retro_lmi.exact import exact_det_is_zero
 from retro_lmi.exceptions import InvalidOptionError
 from retro_lmi.generators import radial_feeder, random_network
 from retro_lmi.resilience import (
@@ -155,7 +156,7 @@ def test_nearly_singular_feedthrough_is_undecided():
     subs = [Subsystem(k, [[-1.0]], [[1.0]], [[1.0]], [[1.0]], Z=[[z]]) for k in "ab"]
     net = Network(subs, {("a", "b"): [[1.0]], ("b", "a"): [[m]]})
     phi = np.eye(2) - net.subnetwork().Z @ net.subnetwork().M
-    if numerics.exact_det_is_zero(net.subnetwork().Z, net.subnetwork().M):
+    if exact_det_is_zero(net.subnetwork().Z, net.subnetwork().M):
         pytest.skip("the rounding made the determinant exactly zero on this platform")
     assert np.linalg.svd(phi, compute_uv=False)[-1] < 1e-14
     r = check_exact(net, exact_step=False)
@@ -210,15 +211,18 @@ def _force_whole_network_certificates_to_fail(monkeypatch):
         return resilience.DissipativityCertificate(False, [], [], [], [], np.nan, np.nan,
                                                    np.nan, "infeasible", "", 0.0, "forced")
 
-    monkeypatch.setattr(resilience, "lyapunov_certificate", no_cert)
-    monkeypatch.setattr(resilience, "dissipativity_certificate", no_diss)
-    # and the compositional certificates (per part, in the route and in the search)
-    from retro_lmi.resilience import bounds, search
+    # where they are looked up: the auto route, and the search's dissipativity bound
+    from retro_lmi.resilience import bounds, routes, search
 
+    monkeypatch.setattr(routes, "lyapunov_certificate", no_cert)
+    monkeypatch.setattr(routes, "dissipativity_certificate", no_diss)
+    monkeypatch.setattr(bounds, "dissipativity_certificate", no_diss)
+
+    # and the compositional certificates (per part, in the route and in the search)
     def no_comp(*a, **k):
         return bounds.PartBound(False, np.nan, "aggregate certificate", "forced")
 
-    monkeypatch.setattr(bounds, "compositional_bound", no_comp)
+    monkeypatch.setattr(routes, "compositional_bound", no_comp)
     monkeypatch.setattr(search, "compositional_bound", no_comp)
 
 
@@ -238,16 +242,16 @@ def test_auto_goes_on_with_the_search_when_the_whole_network_certificates_fail(m
 
 def test_auto_undecided_when_no_certificate_decides_and_enumeration_does_not_fit(monkeypatch):
     from retro_lmi import lmi
-    from retro_lmi.resilience import patterns
+    from retro_lmi.resilience import bounds, patterns
 
     _force_whole_network_certificates_to_fail(monkeypatch)
 
     def no_lmi(*a, **k):
         raise RuntimeError("forced")
 
-    monkeypatch.setattr(lmi, "block_lyapunov_clarabel", no_lmi)
+    monkeypatch.setattr(lmi, "block_lyapunov_clarabel", no_lmi)  # bounds.block_certificate
     monkeypatch.setattr(
-        patterns, "pattern_certificate",
+        bounds, "pattern_certificate",
         lambda network, members, clusters=(), **k: patterns.PatternCertificate(
             False, tuple(members), tuple(tuple(c) for c in clusters), 0.0, np.nan, np.nan,
             0, "forced", "", 0.0, "forced"))
@@ -384,11 +388,12 @@ def test_random_networks_are_mostly_decided():
 # ------------------------------------------------------------ finding 9 (traces)
 def test_certificate_fallback_is_recorded_in_the_notes(monkeypatch):
     from retro_lmi import resilience
+    from retro_lmi.resilience import certificates
 
     def broken(*a, **k):
         raise RuntimeError("CLARABEL status NumericalError")
 
-    monkeypatch.setattr(resilience, "_lyapunov_clarabel", broken)
+    monkeypatch.setattr(certificates, "block_lyapunov_clarabel", broken)
     net = radial_feeder(4)
     cert = resilience.lyapunov_certificate(net)
     assert cert.holds  # the cvxpy route decided
@@ -401,11 +406,12 @@ def test_certificate_fallback_is_recorded_in_the_notes(monkeypatch):
 def test_corrupted_certificate_is_not_accepted(monkeypatch):
     """A solver answer that fails the numpy re-check never becomes a "holds"."""
     from retro_lmi import resilience
+    from retro_lmi.resilience import certificates
 
     def bad(acl, sizes, eps, **options):
         return [np.eye(n) * 1e-3 for n in sizes], "optimal"
 
-    monkeypatch.setattr(resilience, "_lyapunov_clarabel", bad)
+    monkeypatch.setattr(certificates, "block_lyapunov_clarabel", bad)
     cert = resilience.lyapunov_certificate(radial_feeder(4))
     assert not cert.holds and "re-check" in cert.reason
 

@@ -41,8 +41,7 @@ from .system import Network as Network
 from .system import SubNetwork as SubNetwork
 from .system import Subsystem as Subsystem
 from .verification import VerificationReport as VerificationReport
-
-__version__ = "0.1.0"
+from .version import __version__ as __version__
 
 
 def __getattr__(name: str) -> object:

@@ -1,5 +1,5 @@
-"""Evidence of an Assumption 1 verdict: the system's canonical hash, certified margins of
-enumerations, and the certificate file ``retro-lmi/certificate@1``.
+"""Evidence of an Assumption 1 verdict: the system's canonical hash and the certificate
+file ``retro-lmi/certificate@1``.
 
 The file format and the rule of the canonical content are specified in
 ``docs/pages/certificates.md``; :mod:`retro_lmi.auditor` re-checks a certificate without
@@ -26,11 +26,9 @@ What a certificate holds, per verdict
     ``undecided``: nothing is proved; the file records what was decided.
 
 Certified margin of an enumeration
-    The float enclosures stop refining a block once it is proved stable against the
-    requested margin, so the largest upper enclosure says little about the decay. The
-    certified margin is computed in a second pass with the probe margin
-    ``(1 - CERTIFIED_MARGIN_RTOL) |worst abscissa|``: every block is then enclosed
-    tightly enough to decide against it, and the certified margin is ``-max upper``.
+    The blocks of an enumerated part are enclosed against the probe margin of
+    :func:`retro_lmi.resilience.margin.enumeration_margin` (the second, tight pass of
+    the checker), so that their enclosures prove the certified margin.
 """
 
 from __future__ import annotations
@@ -49,6 +47,7 @@ import numpy as np
 
 from .exceptions import InvalidOptionError
 from .numerics import CERTIFIED_MARGIN_RTOL, STABLE
+from .resilience.margin import enclosed_blocks, probe_margin
 from .system import Network
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -61,7 +60,6 @@ __all__ = [
     "build_certificate",
     "build_verification_certificate",
     "canonical_content",
-    "enumeration_margin",
     "gains_sha256",
     "system_sha256",
     "write_certificate",
@@ -126,82 +124,6 @@ def system_sha256(network: Network) -> str:
     return hashlib.sha256(blob.encode("utf-8")).hexdigest()
 
 
-# ---------------------------------------------------------------- enumerations
-def _blocks(network: Network, subsets: Iterable[Sequence[int]], probe: float,
-            deadline: float) -> Iterable[tuple[Subset, float, float, int]] | None:
-    """``(subset, lower, upper, code)`` of every given strongly connected subset, the
-    enclosures computed against ``probe``; None when the deadline passes."""
-    from .kernels import closed_loop_batches
-
-    out: list[tuple[Subset, float, float, int]] = []
-    for batch in closed_loop_batches(network, subsets):
-        if time.perf_counter() > deadline:
-            return None
-        bd = batch.bounds(probe)
-        code = bd.classify(probe)
-        for r in range(batch.rows.shape[0]):
-            out.append((tuple(int(x) for x in batch.rows[r]), float(bd.lower[r]),
-                        float(bd.upper[r]), int(code[r]) if batch.well_posed[r] else -2))
-    return out
-
-
-def _probe_margin(worst: float, margin: float) -> float:
-    """The margin the tight pass encloses against: ``(1 - CERTIFIED_MARGIN_RTOL)`` of
-    the worst decay, never below the margin asked for (the margin itself when the worst
-    abscissa is not a known negative number)."""
-    if not (math.isfinite(worst) and worst < 0):
-        return margin
-    return max(margin, (1.0 - CERTIFIED_MARGIN_RTOL) * -worst)
-
-
-def enumeration_margin(network: Network, subsets: Iterable[Sequence[int]], *,
-                       worst: float, margin: float, deadline: float = math.inf
-                       ) -> float | None:
-    """The decay every given strongly connected sub-network provably has.
-
-    Parameters
-    ----------
-    network : Network
-    subsets : iterable of position tuples
-        Strongly connected subsets (every one of a holding enumeration).
-    worst : float
-        The largest computed abscissa over them (``< -margin``).
-    margin : float
-        The requested margin (the enumeration proved every block below ``-margin``).
-    deadline : float
-        ``time.perf_counter()`` value; None is returned when it passes.
-
-    Returns
-    -------
-    float or None
-        ``-max upper`` of the enclosures computed against the probe
-        ``max(margin, (1 - CERTIFIED_MARGIN_RTOL) |worst|)``: every sub-network has
-        abscissa ``<=`` minus it. None when out of time or when a block is no longer
-        decided against the probe and the enclosures prove nothing beyond ``margin``.
-
-    Examples
-    --------
-    >>> from retro_lmi.io import load_example
-    >>> from retro_lmi.subsets import strongly_connected_subsets
-    >>> net = load_example("path6")
-    >>> m = enumeration_margin(net, strongly_connected_subsets(net.graph),
-    ...                        worst=-0.8575547109563629, margin=0.0)
-    >>> 0.84 < m < 0.8575547109563629
-    True
-    """
-    probe = _probe_margin(worst, margin)
-    blocks = _blocks(network, subsets, probe, deadline)
-    if not blocks:
-        return None
-    if any(code != STABLE for _, _, _, code in blocks):
-        if probe == margin:
-            return None
-        return enumeration_margin(network, [b[0] for b in blocks], worst=-margin,
-                                  margin=margin, deadline=deadline)
-    up = max(u for _, _, u, _ in blocks)
-    return -up if math.isfinite(up) else None
-
-
 # ---------------------------------------------------------------- certificate
 def _versions() -> dict[str, str]:
     from importlib import metadata
@@ -243,13 +165,13 @@ def _enumeration_part(network: Network, part: Subset, margin: float, worst: floa
     if len(sets) > budget_left[0]:
         raise InvalidOptionError(
             f"the certificate would list more than {CERTIFICATE_MAX_BLOCKS:,} enumerated "
-            "sub-networks; use --method certificate (a Lyapunov or dissipativity "
+            "sub-networks; use method='certificate' (a Lyapunov or dissipativity "
             "certificate) for a certificate file of this network")
     budget_left[0] -= len(sets)
-    probe = _probe_margin(worst, margin)
-    blocks = _blocks(network, sets, probe, deadline)
+    probe = probe_margin(worst, margin)
+    blocks = enclosed_blocks(network, sets, probe, deadline)
     if blocks is not None and any(code != STABLE for *_, code in blocks):
-        blocks = _blocks(network, sets, margin, deadline)
+        blocks = enclosed_blocks(network, sets, margin, deadline)
     if blocks is None:
         raise TimeoutError("the time budget ran out while the certificate's blocks were "
                            "enclosed")

@@ -68,8 +68,9 @@ Budget
     than :data:`~retro_lmi.numerics.EXACT_BLOCK_SECONDS`, is not attempted and stays
     undecided with the reason (:func:`skip_reason`).
 
-The module is part of the numerics layer: it imports numpy, python-flint and the
-project's ``numerics`` and ``system`` only.
+The module is part of the numerical policy layer: it imports numpy, python-flint and the
+project's ``numerics`` only (a :class:`~retro_lmi.system.Network` is read through its
+``sparse`` matrices and ``signal_indices``; the name is imported for the annotations).
 """
 
 from __future__ import annotations
@@ -78,7 +79,7 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import flint
 import numpy as np
@@ -97,7 +98,9 @@ from .numerics import (
     UNSTABLE,
     AbscissaBounds,
 )
-from .system import Network
+
+if TYPE_CHECKING:  # the annotations only: the model layer is above this one
+    from .system import Network
 
 __all__ = [
     "ExactClosedLoop",
@@ -224,7 +227,7 @@ def closed_loop_exact(network: Network, subset: Sequence[int], *,
     A loop with ``Z = 1`` and couplings 0.5 both ways (``I - Z M`` has determinant 3/4;
     the closed loop has the eigenvalues 0 and -4/3):
 
-    >>> from retro_lmi.system import Subsystem
+    >>> from retro_lmi.system import Network, Subsystem
     >>> s = [Subsystem(k, [[-1.0]], [[1.0]], [[1.0]], [[1.0]], Z=[[1.0]]) for k in "ab"]
     >>> net = Network(s, {("a", "b"): [[0.5]], ("b", "a"): [[0.5]]})
     >>> cl = closed_loop_exact(net, [0, 1])

@@ -20,6 +20,8 @@ So library code that rejects a user's value raises one of these classes, never a
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 __all__ = [
     "BadInputError",
     "DimensionError",
@@ -132,6 +134,39 @@ class SolverTimeLimit(UndecidedError):
         super().__init__(message)
         self.time_limit = time_limit
         self.seconds = seconds
+
+    @classmethod
+    def stopped(cls, context: str, time_limit: float, seconds: float,
+                attempts: Sequence[str] = ()) -> SolverTimeLimit:
+        """The error of a solve that stopped at its time limit (raise it).
+
+        Parameters
+        ----------
+        context : str
+            What was solved (the start of the message).
+        time_limit : float
+            The limit the solver was given, in seconds.
+        seconds : float
+            Wall time spent.
+        attempts : sequence of str, optional
+            What each attempt did (said in parentheses).
+
+        Returns
+        -------
+        SolverTimeLimit
+
+        Examples
+        --------
+        >>> exc = SolverTimeLimit.stopped("sparse SDP", 1.0, 1.25)
+        >>> exc.time_limit, exc.seconds, "undecided, not infeasible" in str(exc)
+        (1.0, 1.25, True)
+        """
+        done = f" ({'; '.join(attempts)})" if attempts else ""
+        return cls(
+            f"{context}: the solver stopped at its time limit of {time_limit:.3g} s after "
+            f"{seconds:.3g} s{done}: undecided, not infeasible; give it more time (a larger "
+            "--budget)",
+            time_limit=time_limit, seconds=seconds)
 
     def __reduce__(self) -> tuple[object, ...]:  # picklable across worker processes
         return (_rebuild_time_limit, (str(self), self.time_limit, self.seconds))

@@ -59,6 +59,8 @@ from .numerics import (
     lmi_holds,
     lmi_tolerance,
 )
+from .options import check_time_limit
+from .sdp import SparseSDP
 
 if TYPE_CHECKING:  # cvxpy is imported when a problem is solved (it is slow to import)
     import cvxpy as cp
@@ -119,31 +121,6 @@ def time_limit_options(solver: str, seconds: float | None) -> dict[str, Any]:
     if key is None:
         raise InvalidOptionError(f"no time limit option known for solver {solver!r}")
     return {key: max(float(seconds), 1e-3)}
-
-
-def check_time_limit(time_limit: float | None, name: str = "time_limit") -> None:
-    """Raise :class:`~retro_lmi.exceptions.InvalidOptionError` unless ``time_limit`` is
-    ``None`` or a number > 0 (``inf`` allowed: no limit).
-
-    Examples
-    --------
-    >>> check_time_limit(None); check_time_limit(0.5)
-    """
-    if time_limit is not None and not (isinstance(time_limit, int | float)
-                                       and not isinstance(time_limit, bool)
-                                       and time_limit > 0):
-        raise InvalidOptionError(f"{name} == {time_limit!r}, must be None or a number of "
-                                 "seconds > 0")
-
-
-def _time_limit_error(context: str, time_limit: float, seconds: float,
-                      attempts: Sequence[str] = ()) -> SolverTimeLimit:
-    done = f" ({'; '.join(attempts)})" if attempts else ""
-    return SolverTimeLimit(
-        f"{context}: the solver stopped at its time limit of {time_limit:.3g} s after "
-        f"{seconds:.3g} s{done}: undecided, not infeasible; give it more time (a larger "
-        "--budget)",
-        time_limit=time_limit, seconds=seconds)
 
 
 _ATTEMPTS: dict[str, list[tuple[str, dict[str, Any]]]] = {
@@ -309,7 +286,7 @@ def solve(
         left = None if deadline is None else deadline - time.perf_counter()
         if left is not None and left <= 0:
             assert time_limit is not None
-            raise _time_limit_error(context, time_limit, time.perf_counter() - t0, attempts)
+            raise SolverTimeLimit.stopped(context, time_limit, time.perf_counter() - t0, attempts)
         limit = {} if left is None or math.isinf(left) else time_limit_options(name, left)
         try:
             problem.solve(solver=name, verbose=verbose, warm_start=False, **opts, **limit)
@@ -321,7 +298,7 @@ def solve(
             logger.info("%s: %s", context, attempts[-1])
             if deadline is not None and time.perf_counter() >= deadline:
                 assert time_limit is not None
-                raise _time_limit_error(context, time_limit, time.perf_counter() - t0,
+                raise SolverTimeLimit.stopped(context, time_limit, time.perf_counter() - t0,
                                         attempts) from None
             continue
         status = str(problem.status)
@@ -333,7 +310,7 @@ def solve(
             # an inaccurate status reached at the limit (SCS) is where the solver was
             # stopped, not an answer: undecided
             assert time_limit is not None
-            raise _time_limit_error(context, time_limit, time.perf_counter() - t0, attempts)
+            raise SolverTimeLimit.stopped(context, time_limit, time.perf_counter() - t0, attempts)
         if status == cp.OPTIMAL_INACCURATE:
             warnings.warn(
                 f"{context}: solver {name} returned an inaccurate solution "
@@ -489,8 +466,6 @@ def block_lyapunov_clarabel(acl: Any, sizes: Sequence[int], eps: float, *,
     """
     import scipy.sparse as sp
 
-    from .sdp import SparseSDP
-
     check_time_limit(time_limit)
     t0 = time.perf_counter()
     acl = sp.csr_matrix(acl, dtype=float)
@@ -513,7 +488,7 @@ def block_lyapunov_clarabel(acl: Any, sizes: Sequence[int], eps: float, *,
         res = sdp.solve(time_limit=left)
     except SolverTimeLimit:
         assert time_limit is not None
-        raise _time_limit_error(context, time_limit, time.perf_counter() - t0) from None
+        raise SolverTimeLimit.stopped(context, time_limit, time.perf_counter() - t0) from None
     return res.blocks, res.status
 
 

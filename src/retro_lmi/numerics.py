@@ -114,7 +114,6 @@ __all__ = [
     "AbscissaBounds",
     "abscissa_bounds",
     "classify",
-    "exact_det_is_zero",
     "input_magnitude_problem",
     "lmi_holds",
     "lmi_tolerance",
@@ -281,7 +280,7 @@ def input_magnitude_problem(x: float) -> str | None:
 
 def singular_rtol(q: int) -> float:
     """Threshold on ``sigma_min / sigma_max`` below which a ``q x q`` matrix is
-    numerically singular (then :func:`exact_det_is_zero` decides).
+    numerically singular (then :func:`retro_lmi.exact.exact_det_is_zero` decides).
 
     Examples
     --------
@@ -367,21 +366,6 @@ def structurally_invertible(z_pattern: NDArray[np.bool_], m_pattern: NDArray[np.
         return False
     n_comp, _ = connected_components(zm, directed=True, connection="strong")
     return bool(n_comp == q)
-
-
-def exact_det_is_zero(Z: FloatArray, M: FloatArray) -> bool | None:
-    """Whether ``det(I - Z M) == 0`` exactly, in rational arithmetic on the given floats:
-    :func:`retro_lmi.exact.exact_det_is_zero` (python-flint), kept here under its old
-    name. None when the matrix is larger than :data:`EXACT_DET_MAX` (not computed).
-
-    Examples
-    --------
-    >>> exact_det_is_zero(np.ones((2, 2)) / 2, np.eye(2))   # I - Z M = [[.5, -.5], [-.5, .5]]
-    True
-    """
-    from .exact import exact_det_is_zero as _flint_det_is_zero
-
-    return _flint_det_is_zero(Z, M)
 
 
 @dataclass(frozen=True)
@@ -915,8 +899,9 @@ def _component_lower(lam: NDArray[np.complex128], rho: float) -> float:
 CERTIFIED_MARGIN_RTOL = 1e-2
 #: At most this many bisection steps for a certified margin.
 CERTIFIED_MARGIN_STEPS = 10
-#: The tight second pass of an enumeration (:func:`retro_lmi.evidence.enumeration_margin`)
-#: costs about this many times the first pass (measured: 2.5 on ``radial_feeder(100)``,
+#: The tight second pass of an enumeration
+#: (:func:`retro_lmi.resilience.margin.enumeration_margin`) costs about this many times
+#: the first pass (measured: 2.5 on ``radial_feeder(100)``,
 #: 18 s then 27 s: the tight enclosures need eigenvectors where the first pass settled
 #: for a Cholesky factorisation) ...
 CERTIFIED_MARGIN_PASS_FACTOR = 3.0

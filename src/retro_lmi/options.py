@@ -19,7 +19,7 @@ from typing import Any, TypeVar
 
 from .exceptions import InvalidOptionError
 
-__all__ = ["as_list", "check_scalar", "one_of"]
+__all__ = ["as_list", "check_scalar", "check_time_limit", "one_of"]
 
 T = TypeVar("T", bound=str)
 
@@ -153,3 +153,30 @@ def check_scalar(value: object, name: str, *, minimum: float | None = None,
     if not ok:
         raise InvalidOptionError(f"{name} == {value!r}, must be {rule}")
     return x
+
+
+def check_time_limit(time_limit: float | None, name: str = "time_limit") -> None:
+    """Raise :class:`~retro_lmi.exceptions.InvalidOptionError` unless ``time_limit`` is
+    ``None`` or a number > 0 (``inf`` allowed: no limit).
+
+    Parameters
+    ----------
+    time_limit : float or None
+        A solver's time limit in seconds.
+    name : str
+        The parameter as the caller knows it (the error names it).
+
+    Raises
+    ------
+    InvalidOptionError
+        ``time_limit`` is not None and not a number > 0.
+
+    Examples
+    --------
+    >>> check_time_limit(None); check_time_limit(0.5)
+    """
+    if time_limit is not None and not (isinstance(time_limit, int | float)
+                                       and not isinstance(time_limit, bool)
+                                       and time_limit > 0):
+        raise InvalidOptionError(f"{name} == {time_limit!r}, must be None or a number of "
+                                 "seconds > 0")

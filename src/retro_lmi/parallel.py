@@ -108,7 +108,7 @@ def map_chunks(
         # BLAS threads each oversubscribe the cores and run slower than one process
         import multiprocessing as mp
 
-        from ._process_state import environ_set
+        from .process_state import environ_set
 
         with environ_set({k: "1" for k in _THREAD_VARS}), ProcessPoolExecutor(
                 max_workers=jobs, initializer=_init_worker, initargs=(network,),
@@ -180,7 +180,7 @@ def _dask_client(jobs: int, scheduler: str | None) -> Iterator[Any]:
     except ImportError:
         raise ImportError("the dask backend needs dask.distributed: "
                           "pip install 'retro_lmi[dask]'") from None
-    from ._process_state import environ_set
+    from .process_state import environ_set
 
     cluster = None
     if scheduler is None:
@@ -350,7 +350,7 @@ def open_pool(network: Network, *, jobs: int = 1, backend: str = "auto",
     if kind == "processes":
         import multiprocessing as mp
 
-        from ._process_state import environ_set
+        from .process_state import environ_set
 
         with environ_set({k: "1" for k in _THREAD_VARS}):
             ex = ProcessPoolExecutor(max_workers=jobs, initializer=_init_worker,

@@ -41,7 +41,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .exceptions import InfeasibleError, InvalidOptionError, SolverError
+from .exceptions import InfeasibleError, InvalidOptionError, SolverError, SolverTimeLimit
+from .options import check_time_limit
 
 __all__ = ["SDPResult", "SparseSDP"]
 
@@ -448,8 +449,6 @@ class SparseSDP:
         import clarabel
         import scipy.sparse as sp
 
-        from .lmi import _time_limit_error, check_time_limit
-
         check_time_limit(time_limit)
         t0 = time.perf_counter()
         if not self._cones or not self._nv:
@@ -466,14 +465,14 @@ class SparseSDP:
         if time_limit is not None and math.isfinite(time_limit):
             left = time_limit - (time.perf_counter() - t0)
             if left <= 0:
-                raise _time_limit_error(context, time_limit, time.perf_counter() - t0)
+                raise SolverTimeLimit.stopped(context, time_limit, time.perf_counter() - t0)
             settings.time_limit = left
         solver = clarabel.DefaultSolver(sp.csc_matrix((self._nv, self._nv)), q, A, b,
                                         cones, settings)
         sol = solver.solve()
         status = str(sol.status)
         if time_limit is not None and "MaxTime" in status:
-            raise _time_limit_error(context, time_limit, time.perf_counter() - t0)
+            raise SolverTimeLimit.stopped(context, time_limit, time.perf_counter() - t0)
         if "Solved" not in status:
             cls = InfeasibleError if "Infeasible" in status else SolverError
             raise cls(f"CLARABEL status {status}")

@@ -64,7 +64,7 @@ from .numerics import (
 from .observers.realize import retrofit_condition_markov, retrofit_error_blocks, stack_blocks
 from .options import as_list
 from .parallel import map_chunks
-from .resilience import _Summary, summarise_mask_range, summarise_values
+from .resilience import SubsetSummary, summarise_mask_range, summarise_values
 from .results import ResultMixin
 from .system import Network, block_diag
 
@@ -378,7 +378,7 @@ def verify_gains(
                                    and math.isfinite(budget)):
         raise InvalidOptionError(f"budget == {budget!r}, must be a finite number of "
                                  "seconds > 0")
-    summaries = {d: _Summary() for d in wanted}
+    summaries = {d: SubsetSummary() for d in wanted}
     theorem_err = 0.0
     left_out: list[bool] = []
 
@@ -424,12 +424,12 @@ def verify_gains(
                 retrofit_condition_markov(s_.A, s_.W, Hmats[k])
                 for k, s_ in enumerate(network.subsystems))
         results[d] = res
-    first = summaries[wanted[0]] if wanted else _Summary()
+    first = summaries[wanted[0]] if wanted else SubsetSummary()
     notes = []
     if not complete:
         notes.append(f"the time budget of {budget:g} s ran out after {first.checked:,} "
                      "sub-networks: the verification is incomplete (rerun with a larger "
-                     "--budget)")
+                     "budget=)")
     if first.n_ill_posed:
         notes.append(f"{first.n_ill_posed:,} ill-posed sub-networks: no observer can run "
                      "on them, so the verification fails")
@@ -617,11 +617,11 @@ def _full_network_values(network: Network, H: Sequence[FloatArray], local: Absci
 
 def _verify_chunk(network: Network, spec: tuple[Any, ...], Hmats: Mapping[str, FloatArray],
                   wanted: Sequence[str], margin: float, rtol: float | None,
-                  exact_step: bool = True) -> tuple[dict[str, _Summary], float]:
+                  exact_step: bool = True) -> tuple[dict[str, SubsetSummary], float]:
     """Summaries of one chunk (subsets or a bitmask range) for every design."""
     H = _gain_blocks(network, Hmats)
     local = _local_bounds(network, H, margin, exact_step)
-    sums = {d: _Summary() for d in wanted}
+    sums = {d: SubsetSummary() for d in wanted}
     if spec[0] == "masks":
         lo, hi = max(int(spec[1]), 1), min(int(spec[2]), 1 << network.N)
         if lo >= hi:

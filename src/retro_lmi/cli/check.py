@@ -22,6 +22,7 @@ from .common import (
     _check_parallel,
     _errors,
     _fail,
+    _flag_words,
     _fmt_num,
     _fmt_subset,
     _hard_budget,
@@ -139,9 +140,9 @@ def check(
         typer.echo(f"Assumption 1 {verdict.upper()} for {net.name or 'system'} "
                    f"(N = {net.N})")
         if verdict == UNDECIDED_TEXT:
-            typer.echo(f"  reason:            {report.reason or 'not given'}")
+            typer.echo(f"  reason:            {_flag_words(report.reason or 'not given')}")
             if report.advice:
-                typer.echo(f"  try:               {report.advice}")
+                typer.echo(f"  try:               {_flag_words(report.advice)}")
             if report.undecided_subset:
                 typer.echo(f"  undecided at:      {_fmt_subset(report.undecided_subset)}")
         typer.echo(f"  method:            {report.method} ({report.seconds:.3g} s)"
@@ -183,8 +184,8 @@ def check(
         if report.certificate is not None:
             typer.echo(f"  certificate:       {report.certificate} (re-check: retro-lmi "
                        "audit SYSTEM CERTIFICATE)")
-        for note in report.notes:
-            typer.echo(f"  note: {note}")
+        for note in report.notes:  # the library's parameter names as flags
+            typer.echo(f"  note: {_flag_words(note)}")
     if cert_error:
         typer.echo(cert_error, err=True)
         raise typer.Exit(2)

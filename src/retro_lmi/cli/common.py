@@ -461,15 +461,16 @@ def _errors() -> Iterator[None]:
     except (typer.Exit, typer.Abort, _click_exceptions.ClickException):
         raise
     except FAILED as exc:
-        typer.echo(f"retro-lmi: error: {_first_line(exc) or type(exc).__name__}", err=True)
+        typer.echo(f"retro-lmi: error: {_flag_words(_first_line(exc)) or type(exc).__name__}",
+                   err=True)
         raise typer.Exit(EXIT_NEGATIVE) from None
     except UndecidedError as exc:
-        typer.echo(f"retro-lmi: undecided: {_first_line(exc) or type(exc).__name__}",
-                   err=True)
+        typer.echo("retro-lmi: undecided: "
+                   f"{_flag_words(_first_line(exc)) or type(exc).__name__}", err=True)
         raise typer.Exit(EXIT_UNDECIDED) from None
     except BAD_INPUT as exc:
         named = getattr(exc, "named", None)  # a SettingError: its parameters as flags
-        _fail((named(SETTING_FLAGS) if callable(named) else _first_line(exc))
+        _fail((named(SETTING_FLAGS) if callable(named) else _flag_words(_first_line(exc)))
               or type(exc).__name__)
     except (KeyboardInterrupt, Terminated) as exc:
         _interrupted(exc)
@@ -477,9 +478,12 @@ def _errors() -> Iterator[None]:
         _internal_error(exc)
 
 
-#: The flag of each run setting (:class:`retro_lmi.timedomain.RunSettings` field, and the
-#: run functions' parameters): how a :class:`~retro_lmi.timedomain.settings.SettingError`
-#: is worded on the command line. The one place where parameter names become flags.
+#: The flag of each library parameter that messages name: the run settings
+#: (:class:`retro_lmi.timedomain.RunSettings` fields, and the run functions' parameters),
+#: how a :class:`~retro_lmi.timedomain.settings.SettingError` is worded on the command
+#: line, and the other functions' parameters, written ``name=VALUE`` in library
+#: messages and notes (:func:`_flag_words`). The one place where parameter names become
+#: flags.
 SETTING_FLAGS: dict[str, str] = {
     "t_end": "--t-end", "dt": "--dt", "noise": "--noise", "seed": "--seed",
     "threshold": "--threshold", "far": "--far", "runs": "--runs",
@@ -489,7 +493,51 @@ SETTING_FLAGS: dict[str, str] = {
     "arm_after": "--arm-after", "gamma": "--gamma", "after_cut": "--after-cut",
     "roc": "--roc", "roc_horizon": "--roc-horizon", "attacks": "--attack",
     "attack": "--attack", "designs": "--design",
+    # check, verify, design, report, audit
+    "method": "--method", "budget": "--budget", "budget_s": "--budget",
+    "naive_budget_s": "--naive-budget", "figure_budget_s": "--figure-budget",
+    "jobs": "--jobs", "max_memory": "--max-memory", "backend": "--backend",
+    "scheduler": "--scheduler", "checkpoint": "--checkpoint",
+    "certificate": "--certificate", "first_failure": "--first-failure",
+    "max_subsets": "--max-subsets", "margin": "--margin", "decay": "--decay",
+    "max_decay": "--max-decay", "max_gain": "--max-gain", "region": "--region",
+    "subsets": "--subsets", "max_subsystems": "--max-subsystems",
+    "noise_cov": "--noise-cov", "form": "--form",
+    # grid
+    "root": "--root", "dg_buses": "--dg-buses", "dg_params": "--dg-params",
+    "dg_from_sgen": "--dg-from-sgen", "connections": "--connections", "tau_s": "--tau",
+    "model": "--model", "asymmetric": "--asymmetric",
 }
+
+_FLAG_WORD = re.compile(
+    r"(?<![\w.])(" + "|".join(sorted(map(re.escape, SETTING_FLAGS), key=len, reverse=True))
+    + r")=('[^']*'|\"[^\"]*\"|[^\s,;:)\]]*[^\s,;:)\].])?")
+
+
+def _flag_words(text: str) -> str:
+    """A library message as the command line says it: each ``name=VALUE`` of a
+    parameter in :data:`SETTING_FLAGS` becomes ``--flag VALUE`` (a quoted value as a
+    shell would need it; ``name=`` and ``name=True`` become ``--flag``). Everything
+    else is unchanged.
+
+    Examples
+    --------
+    >>> _flag_words("rerun with budget=600, or use method='certificate'")
+    'rerun with --budget 600, or use --method certificate'
+    >>> _flag_words("give the DGs once: dg_buses= or dg_from_sgen=True")
+    'give the DGs once: --dg-buses or --dg-from-sgen'
+    >>> _flag_words("rerun with checkpoint='my run.json' and budget=")
+    "rerun with --checkpoint 'my run.json' and --budget"
+    """
+    def flag(m: re.Match[str]) -> str:
+        name, value = m.group(1), m.group(2)
+        if value is None or value == "True":
+            return SETTING_FLAGS[name]
+        if value[:1] in "'\"" and len(value) >= 2:
+            value = shlex.quote(value[1:-1])  # as typed in a shell: 'my file.json'
+        return f"{SETTING_FLAGS[name]} {value}"
+
+    return _FLAG_WORD.sub(flag, text)
 
 
 #: The former name of :func:`_errors` (same mapping).
@@ -504,7 +552,7 @@ def version_line() -> str:
     try:
         version = metadata.version("retro_lmi")
     except metadata.PackageNotFoundError:  # pragma: no cover - run from a source tree
-        from .. import __version__ as version
+        from ..version import __version__ as version
     return f"retro-lmi {version}"
 
 

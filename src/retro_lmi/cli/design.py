@@ -23,6 +23,7 @@ from .common import (
     _errors,
     _fail,
     _first_line,
+    _flag_words,
     _load_system,
     _one_of,
     _print_json,
@@ -252,7 +253,7 @@ def design(
                              max_subsystems=(NAIVE_MAX_SUBSYSTEMS if max_subsystems is None
                                              else max_subsystems), max_gain=max_gain)
     except NotDetectableError as exc:  # no observer can exist: a negative answer
-        typer.echo(f"retro-lmi: error: {_first_line(exc)}", err=True)
+        typer.echo(f"retro-lmi: error: {_flag_words(_first_line(exc))}", err=True)
         raise typer.Exit(EXIT_NEGATIVE) from None
     # UnstableDesignError (exit 1) and UndecidedError (exit 3): _errors; nothing written
     if output is not None:
@@ -272,8 +273,8 @@ def design(
                        f"({ver.get('certificate')})")
         elif ver.get("status") == "none":
             typer.echo("  verified: nothing to verify (the zero design promises nothing)")
-        for note in d.notes:
-            typer.echo(f"  note: {note}")
+        for note in d.notes:  # the library's parameter names as flags
+            typer.echo(f"  note: {_flag_words(note)}")
         if d.local:
             worst = max(d.local.values(), key=lambda g: g.abscissa)
             typer.echo(f"  slowest local error pole: {worst.abscissa:.6g}")

@@ -15,6 +15,7 @@ from .common import (
     _errors,
     _fail,
     _first_line,
+    _flag_words,
     _positive,
     _print_json,
 )
@@ -58,7 +59,9 @@ def grid(
         "kappa_var_per_v2 or rating_var, p_w, v_ref_v (per phase, SI).")] = None,
     dg_from_sgen: Annotated[bool, typer.Option(
         "--dg-from-sgen", help="Put the DGs at the in-service sgen buses.")] = False,
-    root: Annotated[str | None, typer.Option(help="Hold this bus at a fixed voltage "
+    root: Annotated[str | None, typer.Option(help="Hold this bus at a fixed voltage; "
+                                             "what is above it (meshed or not) is left "
+                                             "out, the feeder below it must be radial "
                                              "(default: model the path from the "
                                              "ext_grid, transformers included).")] = None,
     connections: Annotated[str | None, typer.Option(help="Comma-separated connection "
@@ -197,10 +200,10 @@ def _print_grid(fm: Any, val: dict[str, Any], cert: dict[str, Any],
                else "fails: " + ", ".join(failed))
         typer.echo(f"  structural certificate: does not apply ({why}); "
                    "decide Assumption 1 with: retro-lmi check SYSTEM.json")
-    for w in fm.warnings:
-        typer.echo(f"  warning: {w}")
+    for w in fm.warnings:  # the library's parameter names as this command's flags
+        typer.echo(f"  warning: {_flag_words(w)}")
     for note in fm.notes:
-        typer.echo(f"  note: {note}")
+        typer.echo(f"  note: {_flag_words(note)}")
     if output is not None:
         typer.echo(f"  system written to {output}; check it with: retro-lmi check {output}")
 

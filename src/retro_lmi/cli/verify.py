@@ -18,6 +18,7 @@ from .common import (
     _check_parallel,
     _errors,
     _fail,
+    _flag_words,
     _fmt_num,
     _fmt_subset,
     _load_system,
@@ -100,8 +101,8 @@ def verify(
         rr = rep["retrofit"]
         typer.echo(f"  retrofit theorem max error {_fmt_num(rr.theorem_max_error, '.2e')}, "
                    f"retrofit condition max {_fmt_num(rr.retrofit_condition_max, '.2e')}")
-        for note in rep.notes:
-            typer.echo(f"  note: {note}")
+        for note in rep.notes:  # the library's parameter names as flags
+            typer.echo(f"  note: {_flag_words(note)}")
         if cert_line:
             typer.echo(cert_line)
     raise typer.Exit(EXIT_OF_VERDICT[verdict])

@@ -25,8 +25,8 @@ import numpy as np
 from ..exceptions import BadInputError
 from ..numerics import MAX_INPUT_MAGNITUDE, input_magnitude_problem
 
-__all__ = ["OperatedNet", "PpcTree", "bus_label", "element_label", "operated_net", "ppc_tree",
-           "run_power_flow", "transformer_lv_impedance"]
+__all__ = ["OperatedNet", "PpcTree", "above_root", "bus_label", "element_label",
+           "operated_net", "ppc_tree", "run_power_flow", "transformer_lv_impedance"]
 
 # elements pandapower can hold that the feeder models cannot represent
 UNSUPPORTED = {
@@ -287,7 +287,7 @@ def operated_net(net: Any, *, asymmetric: str = "refuse") -> OperatedNet:
             raise BadInputError(
                 f"{element_label(work, table, idx)} is unbalanced ({len(live)} such "
                 f"element{'s' if len(live) > 1 else ''}); the model is balanced per phase: "
-                "pass --asymmetric average (asymmetric='average') to replace each by a "
+                "pass asymmetric='average' to replace each by a "
                 f"balanced {kind} with the sum of its phases, or convert them yourself")
         for idx, row in live.iterrows():
             p = sum(float(row.get(f"p_{ph}_mw", 0.0)) for ph in "abc")
@@ -297,7 +297,7 @@ def operated_net(net: Any, *, asymmetric: str = "refuse") -> OperatedNet:
                                           name=f"balanced {table} {idx}")
         work[table] = work[table].iloc[0:0]
         notes.append(f"{len(live)} {table} element(s) replaced by balanced {kind}s carrying "
-                     "the sum of their three phases (--asymmetric average)")
+                     "the sum of their three phases (asymmetric='average')")
     mg = top.create_nxgraph(work, respect_switches=True, include_out_of_service=False)
     fused = _fuse_switches(mg, work)
     graph = nx.Graph()
@@ -355,18 +355,25 @@ def supply_component(op: OperatedNet, dg_buses: Sequence[int], root: int | None
                      ) -> tuple[int, set[int]]:
     """The root bus and the set of graph nodes it supplies; checks paths and radiality.
 
+    Without ``root`` the supply is the ``ext_grid`` of the DG buses' component and the
+    whole component is returned. With ``root`` the nodes are the feeder below it: the
+    root and what stays joined to it, away from every supply, once the root is taken
+    out of the graph (:func:`above_root` is the rest of its component, meshed or not).
+    Only the returned nodes must form a tree.
+
     Raises
     ------
     BadInputError
         No supply, a DG bus with no path to it (naming what cuts the path), DG buses
-        supplied by different ext_grids, two supplies in one component, or a loop.
+        supplied by different ext_grids, two supplies in one component, a DG bus whose
+        path to the supply avoids the given root, or a loop in the feeder.
     """
     net = op.net
     grids = _in_service(net.ext_grid) if len(net.ext_grid) else net.ext_grid
     if root is None:
         if not len(grids):
             raise BadInputError("the net has no in-service ext_grid: give the substation bus "
-                                "(--root / root=)")
+                                "(root=)")
         supplies = {op.node(int(b)): int(b) for b in grids.bus}
         by_comp: dict[int, list[int]] = {}
         for b in dg_buses:
@@ -379,7 +386,7 @@ def supply_component(op: OperatedNet, dg_buses: Sequence[int], root: int | None
                     f"{bus_label(net, b)} is supplied by {len(hit)} ext_grids "
                     f"({', '.join(bus_label(net, supplies[h]) for h in hit)}) with the "
                     "switches as saved; the models need one supply: open a switch between "
-                    "them or give --root")
+                    "them or give root=")
             by_comp.setdefault(hit[0], []).append(b)
         if len(by_comp) > 1:
             a, b = (v[0] for v in list(by_comp.values())[:2])
@@ -387,46 +394,113 @@ def supply_component(op: OperatedNet, dg_buses: Sequence[int], root: int | None
                 f"the DG buses are supplied by different ext_grids ({bus_label(net, a)} and "
                 f"{bus_label(net, b)}): build one model per substation")
         r = supplies[next(iter(by_comp))]
+        nodes = set(nx.node_connected_component(op.graph, op.node(r)))
     else:
         r = int(root)
-        feeder = _below_root(op, r, grids)
+        nodes = _below_root(op, r, grids)
         for b in dg_buses:
-            if op.node(b) not in feeder:
+            if op.node(b) not in nodes:
                 if nx.has_path(op.graph, op.node(b), op.node(r)):
                     raise BadInputError(
                         f"DG {bus_label(net, b)} is not on the feeder rooted at "
-                        f"{bus_label(net, r)}: its path from the root goes back towards the "
-                        "supply (ext_grid); give a root upstream of it, or no root to model "
-                        "the whole path from the supply")
+                        f"{bus_label(net, r)}: it is joined to the supply (ext_grid) by a "
+                        "path that avoids the root; give a root upstream of it, or no root "
+                        "to model the whole path from the supply")
                 raise BadInputError(_no_path_message(op, b, [r]))
-    comp = set(nx.node_connected_component(op.graph, op.node(r)))
-    sub = op.graph.subgraph(comp)
+    sub = op.graph.subgraph(nodes)
     if not nx.is_tree(sub):
         cyc = nx.find_cycle(sub)
         elems = [sub.edges[a, b]["elements"][0] for a, b in cyc]
         listed = ", ".join(element_label(net, *e) for e in elems[:4])
         more = f" and {len(elems) - 4} more" if len(elems) > 4 else ""
+        where = ("the net is not radial in operation" if root is None else
+                 f"the feeder below the root {bus_label(net, r)} is not radial in operation")
         raise BadInputError(
-            f"the net is not radial in operation: {listed}{more} form a loop with the "
-            "switches as saved; open a switch on the loop (net.switch) or set a line out of "
-            "service")
-    return r, comp
+            f"{where}: {listed}{more} form a loop with the switches as saved; open a switch "
+            "on the loop (net.switch) or set a line out of service")
+    return r, nodes
 
 
 def _below_root(op: OperatedNet, r: int, grids: Any) -> set[int]:
-    """Graph nodes on the root's side away from the supply (all of them without one)."""
+    """Graph nodes of the feeder below the root: the root and every node that stays
+    joined to it, but to no supply, once the root is taken out (the root's whole
+    component when it holds no other supply). Whatever is above the root, a meshed
+    transmission ring included, is not part of it."""
     g = op.graph
-    if op.node(r) not in g:
-        return {op.node(r)}
-    comp = nx.node_connected_component(g, op.node(r))
-    supplies = [op.node(int(b)) for b in grids.bus] if len(grids) else []
-    up = [s for s in supplies if s in comp and s != op.node(r)]
-    if not up:
+    top = op.node(r)
+    if top not in g:
+        return {top}
+    comp = nx.node_connected_component(g, top)
+    supplies = {op.node(int(b)) for b in grids.bus} if len(grids) else set()
+    if not (supplies & comp) - {top}:
         return set(comp)
-    path = nx.shortest_path(g, op.node(r), up[0])
-    cut = g.copy()
-    cut.remove_edge(path[0], path[1])
-    return set(nx.node_connected_component(cut, op.node(r)))
+    rest = g.subgraph(comp - {top})
+    below = {top}
+    for part in nx.connected_components(rest):
+        if not part & supplies:
+            below |= part
+    return below
+
+
+def above_root(op: OperatedNet, r: int, below: set[int]) -> dict[str, list[int]]:
+    """Take out of service what is above the root in the working net.
+
+    Every bus of the root's component whose graph node is not in ``below`` (see
+    :func:`supply_component`), and every element at such a bus (branches with one end
+    there included, e.g. the transformer feeding the root), is set out of service in
+    ``op.net``; the graph is not changed.
+
+    Parameters
+    ----------
+    op : OperatedNet
+        Its working net is changed.
+    r : int
+        The root bus.
+    below : set of int
+        Graph nodes of the feeder below the root, the root included.
+
+    Returns
+    -------
+    dict
+        Element table -> indices set out of service (tables with none are left out).
+    """
+    net = op.net
+    comp = nx.node_connected_component(op.graph, op.node(r)) if op.node(r) in op.graph \
+        else {op.node(r)}
+    up_nodes = set(comp) - set(below)
+    buses = {int(b) for b in net.bus.index if op.node(int(b)) in up_nodes}
+    stars = {-1 - c for c in up_nodes if c < 0}  # three-winding transformers' centres
+    out: dict[str, list[int]] = {}
+    if not buses and not stars:
+        return out
+    for table in net:
+        if table.startswith(("res_", "_")) or table == "bus":
+            continue
+        frame = net[table]
+        if not hasattr(frame, "columns") or "in_service" not in frame.columns \
+                or not len(frame):
+            continue
+        ends = [c for c in _BUS_COLUMNS if c in frame.columns]
+        if not ends:  # switches have no in_service: their line or bus is what goes
+            continue
+        hit = np.zeros(len(frame), dtype=bool)
+        for c in ends:
+            hit |= frame[c].isin(buses).to_numpy()
+        if table == "trafo3w":
+            hit |= frame.index.isin(sorted(stars))
+        hit &= frame.in_service.astype(bool).to_numpy()
+        if hit.any():
+            out[table] = [int(i) for i in frame.index[hit]]
+            net[table].loc[frame.index[hit], "in_service"] = False
+    live = [b for b in sorted(buses) if bool(net.bus.in_service.get(b, True))]
+    net.bus.loc[live, "in_service"] = False
+    if live:
+        out = {"bus": live, **out}
+    return out
+
+
+#: Columns naming the bus (or buses) an element is connected to.
+_BUS_COLUMNS = ("bus", "from_bus", "to_bus", "hv_bus", "mv_bus", "lv_bus")
 
 
 def _no_path_message(op: OperatedNet, b: int, supplies: Sequence[int]) -> str:

@@ -45,6 +45,7 @@ from .linearise import (
 )
 from .operation import (
     PpcTree,
+    above_root,
     bus_index,
     bus_name,
     element_label,
@@ -71,8 +72,8 @@ def _dg_set(op: Any, dg_buses: Sequence[str | int] | None,
     given: dict[str, list[Any]] = {}
     if dg_params is not None:
         if dg_buses or dg_from_sgen:
-            raise BadInputError("give the DG buses once: a DG parameter file, --dg-buses or "
-                                "--dg-from-sgen")
+            raise BadInputError("give the DG buses once: dg_params=, dg_buses= or "
+                                "dg_from_sgen=True")
         rows = list(dg_params)
         dgs = [bus_index(work, r["bus"]) for r in rows]
         for key in ("id", "tau_s", "kappa_var_per_v2", "rating_var", "p_dg_w", "v_ref_v"):
@@ -81,10 +82,10 @@ def _dg_set(op: Any, dg_buses: Sequence[str | int] | None,
         return dgs, given
     if dg_from_sgen:
         if dg_buses:
-            raise BadInputError("give the DG buses once: --dg-buses or --dg-from-sgen")
+            raise BadInputError("give the DG buses once: dg_buses= or dg_from_sgen=True")
         sg = work.sgen[work.sgen.in_service.astype(bool)] if len(work.sgen) else work.sgen
         if not len(sg):
-            raise BadInputError("--dg-from-sgen: the net has no in-service sgen")
+            raise BadInputError("dg_from_sgen=True: the net has no in-service sgen")
         by_bus: dict[int, list[int]] = {}
         for idx, row in sg.iterrows():
             by_bus.setdefault(int(row.bus), []).append(int(idx))
@@ -102,7 +103,7 @@ def _dg_set(op: Any, dg_buses: Sequence[str | int] | None,
             work.sgen.loc[by_bus[b], "in_service"] = False
         given["p_dg_w"] = p
         given["rating_var"] = rating
-        notes.append(f"DGs at the {len(dgs)} buses of the in-service sgens (--dg-from-sgen): "
+        notes.append(f"DGs at the {len(dgs)} buses of the in-service sgens (dg_from_sgen=True): "
                      "their active power kept, their reactive power given to the droop, "
                      "rating = sgen sn_mva per phase (|P| where sn_mva is missing)")
         return dgs, given
@@ -150,8 +151,10 @@ def feeder_from_pandapower(
         Customers with a DG inverter (or ``dg_params``, or ``dg_from_sgen``).
     root : bus name or index, optional
         Hold this bus at a fixed voltage instead of modelling the supply (the paper's
-        convention: what is upstream of the root, its transformer included, is left
-        out). Default: the ``ext_grid`` supplying the DG buses.
+        convention). What is upstream of the root, on its side away from the DG buses
+        (its transformer, the other feeders, a meshed transmission ring), is left out
+        of the working copy and a note counts it; the feeder below the root must be
+        radial. Default: the ``ext_grid`` supplying the DG buses.
     connections : sequence of bus names or indices, optional
         Connection point of each customer (default: the deepest bus of its supply path
         that another customer's path shares, or the DG bus itself when it lies on
@@ -191,9 +194,12 @@ def feeder_from_pandapower(
     ------
     BadInputError
         Unknown buses, elements the model cannot represent, asymmetric elements, a net
-        meshed in operation, a DG bus with no path to the supply, a layout the lumped
-        model cannot represent (every line must belong to one customer's segment or
-        branch), a power flow that does not converge. Each message names the element.
+        meshed in operation (with ``root``: a feeder below the root meshed in
+        operation), a DG bus with no path to the supply (or above the root), a layout
+        the lumped model cannot represent (every line must belong to one customer's
+        segment or branch), a power flow that does not converge. Each message names the
+        element, and the options as this function's parameters (``root=``,
+        ``dg_params=``, ``model='ac'``).
 
     Notes
     -----
@@ -222,7 +228,7 @@ def feeder_from_pandapower(
     if len(names) != n or len(set(names)) != n:
         raise BadInputError("ids must be unique, one per DG bus")
     r_given = root is not None
-    r, _ = supply_component(op, dgs, None if root is None else bus_index(work, root))
+    r, feeder = supply_component(op, dgs, None if root is None else bus_index(work, root))
     for b in dgs:
         if op.node(b) == op.node(r):
             raise BadInputError(f"DG bus {bus_name(work, b)} is the substation bus")
@@ -230,10 +236,12 @@ def feeder_from_pandapower(
     v_base_root = float(work.bus.vn_kv[r]) * 1000 / math.sqrt(3)
     if r_given:
         v_sub = v_base_root if v_substation_v is None else float(v_substation_v)
+        dropped = above_root(op, r, feeder)
         work.ext_grid["in_service"] = False
         pp.create_ext_grid(work, r, vm_pu=v_sub / v_base_root)
-        notes.append(f"root {bus_name(work, r)} held at {v_sub:g} V (what is upstream of "
-                     "it, its transformer included, is left out)")
+        notes.append(f"root {bus_name(work, r)} held at {v_sub:g} V" + (
+            f" (what is upstream of it is left out: {_counted(dropped)})" if dropped
+            else " (nothing is upstream of it: no supply in its part of the net)"))
     else:
         eg_idx = grids.index[grids.bus.map(op.node) == op.node(r)][0]
         if v_substation_v is not None:
@@ -266,10 +274,10 @@ def feeder_from_pandapower(
         if not kap[k] > 0:
             raise BadInputError(f"customer at {bus_name(work, b)}: droop gain must be > 0 "
                                 "(a DG without load gets no default rating: give rating_var "
-                                "or kappa_var_per_v2, e.g. in --dg-params)")
-    src = ("given" if rating_var is not None else "from --dg-params" if "rating_var" in given
-           and dg_params is not None else "sgen sn_mva" if dg_from_sgen
-           else "load apparent power")
+                                "or kappa_var_per_v2, e.g. in dg_params=)")
+    src = ("given" if rating_var is not None
+           else "rating_var of dg_params=" if "rating_var" in given and dg_params is not None
+           else "sgen sn_mva" if dg_from_sgen else "load apparent power")
     notes.append(f"DG reactive rating = {src} per phase; kappa = rating / (2 v_ref * "
                  f"{deviation_at_rating:g} v_ref) unless given; DG active power "
                  + ("given" if p_dg_w is not None or "p_dg_w" in given else "0"))
@@ -337,6 +345,25 @@ def feeder_from_pandapower(
     return fm
 
 
+_ELEMENT_WORDS = {"bus": ("bus", "buses"), "line": ("line", "lines"),
+                  "trafo": ("transformer", "transformers"),
+                  "trafo3w": ("three-winding transformer", "three-winding transformers")}
+
+
+def _counted(dropped: Mapping[str, Sequence[int]]) -> str:
+    """``"3 buses, 3 lines, 1 transformer, 1 ext_grid, 1 load"`` (buses, branches, then
+    the other elements as pandapower names their tables)."""
+    first = [t for t in ("bus", "line", "trafo", "trafo3w", "impedance")
+             if t in dropped]
+    order = first + sorted(t for t in dropped if t not in first)
+    words = []
+    for t in order:
+        k = len(dropped[t])
+        one, many = _ELEMENT_WORDS.get(t, (t, t + "s"))
+        words.append(f"{k} {one if k == 1 else many}")
+    return ", ".join(words)
+
+
 def _replaced_sgens(net: Any, work: Any) -> list[int]:
     """sgens of the user's net that the working copy switched off (they became DGs)."""
     if not len(net.sgen):
@@ -353,7 +380,7 @@ def _rating_warnings(fm: FeederModel) -> list[str]:
             out.append(f"{c.id} at {c.bus}: nominal reactive output {q:.1f} var per phase is "
                        f"{abs(q) / c.rating_var:.2f} x its rating {c.rating_var:.1f} var: the "
                        "inverter would saturate; raise rating_var or lower kappa "
-                       "(--dg-params)")
+                       "(dg_params=)")
     return out
 
 
@@ -376,7 +403,7 @@ def _check_generators(work: Any, dgs: Sequence[int], model: str, notes: list[str
         if len(live) and model == "lindistflow":
             idx = int(live.index[0])
             raise BadInputError(f"{element_label(work, 'gen', idx)} holds its bus voltage, "
-                                "which LinDistFlow cannot represent: use --model ac")
+                                "which LinDistFlow cannot represent: use model='ac'")
         if len(live):
             notes.append(f"{len(live)} gen(s) hold their bus voltage at vm_pu (PV buses of "
                          "the power flow)")
@@ -535,7 +562,8 @@ def _ac_model(work: Any, tree: PpcTree, plan: PortLayout, lin: list[Customer],
         J = np.eye(n) + kap[:, None] * fm.sensitivity()
         q = q - np.linalg.solve(J, resid)
     raise BadInputError("the AC operating point of the DG droops did not converge in 40 "
-                        "Newton steps; check kappa (--dg-params) or use --model lindistflow")
+                        "Newton steps; check kappa (dg_params=) or use "
+                        "model='lindistflow'")
 
 
 def _per_customer(value: float | Sequence[float] | None, n: int, name: str) -> list[float]:

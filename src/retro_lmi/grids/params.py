@@ -5,7 +5,7 @@ One row (CSV) or object (JSON: a list, or ``{"dgs": [...]}``) per DG:
 ========================  ========================================================
 ``bus``                   bus name or index (required)
 ``id``                    subsystem id (default ``dg1, dg2, ...``)
-``tau_s``                 inverter time constant [s] (default: the command's ``--tau``)
+``tau_s``                 inverter time constant [s] (default: the builder's ``tau_s``)
 ``kappa_var_per_v2``      droop gain [var / V^2] per phase, or
 ``rating_var``            reactive rating [var] per phase (kappa then follows from it)
 ``p_dg_w``                DG active power [W] per phase (default 0; ``p_w`` or ``P``)

@@ -18,8 +18,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from .._process_state import current_umask
 from ..exceptions import FormatError
+from ..process_state import current_umask
 
 __all__ = ["check_output_path", "write_atomic", "write_json_atomic"]
 

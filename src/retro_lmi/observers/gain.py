@@ -112,4 +112,4 @@ def _require_hurwitz(m: FloatArray, who: str, what: str) -> None:
     raise UndecidedError(f"{who}: {what}: whether A + H C is Hurwitz cannot be decided "
                          f"(abscissa in [{float(b.lower[0]):.3g}, {float(b.upper[0]):.3g}], "
                          f"eigenvalue condition {float(b.condition[0]):.3g}); rescale the "
-                         "model or ask for a decay rate (--decay)")
+                         "model or ask for a decay rate (decay=)")

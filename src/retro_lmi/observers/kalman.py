@@ -45,8 +45,8 @@ from ..numerics import (
 from .detectability import check_detectable, eigen_radius, format_mode, unobservable_modes
 from .gain import FloatArray, LocalGain, _as_pair, _finish, _require_hurwitz
 
-__all__ = ["NOISE_FORMAT", "kalman_gain", "kalman_gains", "read_noise_cov",
-           "resolve_noise_cov"]
+__all__ = ["NOISE_FORMAT", "as_covariance", "as_noise_matrix", "kalman_gain", "kalman_gains",
+           "read_noise_cov", "resolve_noise_cov"]
 
 #: The ``format`` of a noise-covariance file.
 NOISE_FORMAT = "retro-lmi/noise@1"
@@ -54,8 +54,36 @@ NOISE_FORMAT = "retro-lmi/noise@1"
 _ENTRY_KEYS = {"process", "sensor", "G"}
 
 
-def _matrix(value: Any, shape: tuple[int, int], name: str, who: str) -> FloatArray:
-    """A covariance (or input matrix) from a number (times I, square only) or a matrix."""
+def as_noise_matrix(value: Any, shape: tuple[int, int], name: str, who: str) -> FloatArray:
+    """A covariance (or a noise input matrix) from a number (times I, square only) or a
+    matrix, checked.
+
+    Parameters
+    ----------
+    value : float or array_like
+        The number or the matrix.
+    shape : (int, int)
+        The shape expected.
+    name, who : str
+        The matrix and its owner, as the error messages name them.
+
+    Returns
+    -------
+    ndarray
+        The finite matrix of that shape.
+
+    Raises
+    ------
+    InvalidOptionError
+        Not a number or a matrix of finite numbers of a sane magnitude.
+    DimensionError
+        The wrong shape.
+
+    Examples
+    --------
+    >>> as_noise_matrix(2, (2, 2), "W", "s1").tolist()
+    [[2.0, 0.0], [0.0, 2.0]]
+    """
     label = f"{who}, {name}"
     if isinstance(value, bool):
         raise InvalidOptionError(f"{label}: expected a number or a matrix, found {value!r}")
@@ -77,9 +105,38 @@ def _matrix(value: Any, shape: tuple[int, int], name: str, who: str) -> FloatArr
     return m
 
 
-def _covariance(value: Any, size: int, name: str, who: str, *, definite: bool) -> FloatArray:
-    """A symmetric positive (semi)definite ``size x size`` covariance."""
-    m = _matrix(value, (size, size), name, who)
+def as_covariance(value: Any, size: int, name: str, who: str, *,
+                  definite: bool) -> FloatArray:
+    """A symmetric positive (semi)definite ``size x size`` covariance, checked.
+
+    Parameters
+    ----------
+    value : float or array_like
+        A number (times I) or a matrix (symmetric up to rounding).
+    size : int
+    name, who : str
+        The matrix and its owner, as the error messages name them.
+    definite : bool
+        Positive definite (a sensor covariance), else semidefinite.
+
+    Returns
+    -------
+    ndarray
+        The symmetrised matrix.
+
+    Raises
+    ------
+    InvalidOptionError
+        Not symmetric, not positive (semi)definite, or not a valid matrix.
+    DimensionError
+        The wrong shape.
+
+    Examples
+    --------
+    >>> as_covariance([[1.0, 0.5], [0.5, 1.0]], 2, "W", "s1", definite=True).tolist()
+    [[1.0, 0.5], [0.5, 1.0]]
+    """
+    m = as_noise_matrix(value, (size, size), name, who)
     scale = max(1.0, float(np.linalg.norm(m, 2))) if m.size else 1.0
     if m.size and float(np.abs(m - m.T).max()) > RICCATI_RTOL * scale:
         raise InvalidOptionError(f"{who}, {name}: a covariance must be symmetric "
@@ -181,17 +238,17 @@ def kalman_gain(
     n, l_ = a.shape[0], c.shape[0]
     who = f"subsystem {subsystem!r}" if subsystem else "local design"
     if G is None:
-        weff = _covariance(W, n, "process noise covariance W", who, definite=False)
+        weff = as_covariance(W, n, "process noise covariance W", who, definite=False)
     else:
         g = np.asarray(G, dtype=float)
         if g.ndim != 2 or g.shape[0] != n:
             raise DimensionError(f"{who}, process noise input G: expected shape ({n}, g), "
                                  f"found {g.shape}")
-        g = _matrix(g, g.shape, "process noise input G", who)
-        wg = _covariance(W, g.shape[1], "process noise covariance W", who, definite=False)
+        g = as_noise_matrix(g, g.shape, "process noise input G", who)
+        wg = as_covariance(W, g.shape[1], "process noise covariance W", who, definite=False)
         weff = g @ wg @ g.T
         weff = (weff + weff.T) / 2
-    v = _covariance(V, l_, "sensor noise covariance V", who, definite=True)
+    v = as_covariance(V, l_, "sensor noise covariance V", who, definite=True)
     check_detectable(a, c, subsystem=subsystem)
     notes = _check_stabilisable(a, weff, who)
     if l_ == 0:  # nothing measured: A is stable (detectable); S from the Lyapunov equation

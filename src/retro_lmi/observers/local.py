@@ -19,7 +19,9 @@ shape, or in chunks on workers); the parts are
   :class:`LocalLMISynthesizer` (with the direct CLARABEL form of
   :mod:`~retro_lmi.observers.local_conic`).
 
-Every name this module had before the split is still importable from it. Every answer
+Every observer name this module had before the split is still importable from it (a
+test that substitutes a function patches the part that looks it up, e.g.
+:mod:`~retro_lmi.observers.local_lmi` for ``solve``). Every answer
 is re-verified in numpy before it is returned, and every fallback and retry is
 recorded in :attr:`LocalGain.notes`.
 """
@@ -32,10 +34,8 @@ from typing import Any, Literal
 import numpy as np
 
 from ..exceptions import InvalidOptionError
-from ..lmi import solve as solve  # used by local_lmi; kept here for patching (_forward)
 from ..numerics import STABLE
 from ..system import Network
-from ._forward import forward_assignments
 from .detectability import UnobservableMode as UnobservableMode
 from .detectability import check_detectable as check_detectable
 from .detectability import eigen_radius as eigen_radius
@@ -46,7 +46,6 @@ from .gain import LocalGain as LocalGain
 from .gain import hurwitz_codes as hurwitz_codes
 from .kalman import kalman_gain as kalman_gain
 from .kalman import kalman_gains
-from .local_conic import _decay_lmi_direct as _decay_lmi_direct  # as solve, above
 from .local_lmi import DEFAULT_EPS as DEFAULT_EPS
 from .local_lmi import DEFAULT_MAX_GAIN as DEFAULT_MAX_GAIN
 from .local_lmi import LocalLMISynthesizer as LocalLMISynthesizer
@@ -214,7 +213,3 @@ def _riccati_batched(network: Network, Q: Any, R: Any) -> dict[str, LocalGain]:
                                         subsystems=[s.id for s in part])
             out.update({s.id: g for s, g in zip(part, gains, strict=True)})
     return {s.id: out[s.id] for s in network.subsystems}
-
-
-forward_assignments(__name__, [f"{__package__}.{part}" for part in (
-    "regions", "gain", "detectability", "riccati", "local_conic", "local_lmi")])

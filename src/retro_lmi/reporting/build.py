@@ -72,7 +72,7 @@ def _provenance(command: str | None) -> dict[str, Any]:
     try:
         version = metadata.version("retro_lmi")
     except metadata.PackageNotFoundError:  # pragma: no cover - running from a checkout
-        from .. import __version__ as version
+        from ..version import __version__ as version
     return {
         "command": command or "python API",
         "date": datetime.now(UTC).isoformat(timespec="seconds"),

@@ -31,9 +31,11 @@ Numerical conventions
 
 Layout
     :mod:`~retro_lmi.resilience.report` (:class:`Assumption1Report`),
-    :mod:`~retro_lmi.resilience.summary` (the mergeable subset summary, also used by
-    :mod:`retro_lmi.verification`), :mod:`~retro_lmi.resilience.runner` (chunks, checkpoints,
-    budgets, progress), :mod:`~retro_lmi.resilience.routes` (exact, brute force,
+    :mod:`~retro_lmi.resilience.summary` (:class:`SubsetSummary`, the mergeable subset
+    summary, also used by :mod:`retro_lmi.verification`),
+    :mod:`~retro_lmi.resilience.runner` (chunks, checkpoints, budgets, progress),
+    :mod:`~retro_lmi.resilience.margin` (the certified margin of an enumeration),
+    :mod:`~retro_lmi.resilience.routes` (exact, brute force,
     ``auto``), :mod:`~retro_lmi.resilience.certificates` (Lyapunov, dissipativity;
     their LMI building blocks are in :mod:`retro_lmi.lmi`), and the search route for
     large networks: :mod:`~retro_lmi.resilience.search` (parts, branch and bound),
@@ -47,7 +49,6 @@ Layout
 
 from __future__ import annotations
 
-from ..lmi import block_lyapunov_clarabel
 from ..numerics import DEFAULT_MARGIN as DEFAULT_MARGIN
 from .certificates import DissipativityCertificate as DissipativityCertificate
 from .certificates import LyapunovCertificate as LyapunovCertificate
@@ -75,15 +76,10 @@ from .search_state import SEARCH_CHECKPOINT_FORMAT as SEARCH_CHECKPOINT_FORMAT
 from .summary import MAX_LISTED as MAX_LISTED
 from .summary import WORST_DECIMALS as WORST_DECIMALS
 from .summary import Subset as Subset
-from .summary import _Summary as _Summary
+from .summary import SubsetSummary as SubsetSummary
 from .summary import summarise_mask_range as summarise_mask_range
 from .summary import summarise_values as summarise_values
 from .witness import Witness as Witness
-
-#: The hand-built CLARABEL form that :func:`lyapunov_certificate` solves; looked up here
-#: at call time, like the two certificates that :func:`check_assumption1` calls, so that
-#: a substitute set on this package (a test's ``monkeypatch``) is the one used.
-_lyapunov_clarabel = block_lyapunov_clarabel
 
 __all__ = [
     "DEFAULT_MARGIN",

@@ -34,8 +34,12 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from .. import lmi
+from ..lmi import min_eig_sym, verified_max_eig
 from ..numerics import EIG_BACKWARD_FACTOR, EPS
 from ..system import Network
+from .certificates import dissipativity_certificate, shifted_network
+from .patterns import pattern_certificate
 
 __all__ = ["PartBound", "bisect_decay", "block_certificate", "compositional_bound",
            "dissipativity_bound", "pattern_bound", "refine_margin"]
@@ -76,9 +80,6 @@ def block_certificate(cl: ClosedLoop, members: Sequence[int], full: Sequence[int
                       *, decay: float = 0.0, eps: float = 1.0) -> PartBound:
     """Lyapunov certificate with one full block on ``full`` (see the module text);
     ``Z = 0`` on ``members`` is the caller's responsibility."""
-    from .. import lmi
-    from ..lmi import min_eig_sym, verified_max_eig
-
     fset = set(full)
     order = list(full) + [k for k in members if k not in fset]
     idx = cl.states(order)
@@ -109,15 +110,9 @@ def block_certificate(cl: ClosedLoop, members: Sequence[int], full: Sequence[int
 def pattern_bound(network: Network, members: Sequence[int],
                   clusters: Sequence[Sequence[int]] = (), *, decay: float = 0.0
                   ) -> PartBound:
-    """The pattern certificate of :mod:`retro_lmi.resilience.patterns` on ``members``
-    (looked up when called, so that a substitute set there is the one used)."""
-    import importlib
-
-    # looked up at call time (the module of the pattern certificate; a test may
-    # substitute the function there)
-    patterns = importlib.import_module(".patterns", __package__)
-    cert = patterns.pattern_certificate(network, list(members), [list(c) for c in clusters],
-                                        decay=decay)
+    """The pattern certificate of :mod:`retro_lmi.resilience.patterns` on ``members``."""
+    cert = pattern_certificate(network, list(members), [list(c) for c in clusters],
+                               decay=decay)
     by = "pattern certificate" if clusters else "lyapunov certificate"
     if not cert.holds:
         return PartBound(False, math.nan, by, cert.reason or cert.status, list(cert.notes))
@@ -130,8 +125,6 @@ def pattern_bound(network: Network, members: Sequence[int],
 
 
 def _shifted(network: Network, decay: float) -> Network:
-    from .certificates import shifted_network
-
     return shifted_network(network, decay)
 
 
@@ -139,10 +132,8 @@ def dissipativity_bound(network: Network, members: Sequence[int], *, decay: floa
                         solver: str | None = None) -> PartBound:
     """The dissipativity certificate of ``Sigma_S`` with ``A_i + decay I``: every
     subset of ``S`` is well-posed with abscissa ``< -decay``."""
-    from .. import resilience as package
-
     sub = _shifted(network.restrict(list(members)), decay)
-    cert = package.dissipativity_certificate(sub, solver=solver)
+    cert = dissipativity_certificate(sub, solver=solver)
     by = "dissipativity certificate"
     if not cert.holds:
         return PartBound(False, math.nan, by, cert.reason, list(cert.notes))

@@ -30,7 +30,15 @@ from numpy.typing import NDArray
 
 from ..exceptions import InvalidOptionError
 from ..io import NetworkLike, as_network
-from ..lmi import block_diag_expr, max_eig_sym, min_eig_sym, solve, sym, verified_max_eig
+from ..lmi import (
+    block_diag_expr,
+    block_lyapunov_clarabel,
+    max_eig_sym,
+    min_eig_sym,
+    solve,
+    sym,
+    verified_max_eig,
+)
 from ..numerics import EIG_BACKWARD_FACTOR, EPS
 from ..system import Network, block_diag
 
@@ -109,7 +117,7 @@ def _too_big(what: str, need: float, max_memory: float) -> str:
     return (f"{what} skipped: it would take about "
             f"{'more than ' if not math.isfinite(need) else ''}"
             f"{format_bytes(need if math.isfinite(need) else max_memory)} of memory, more "
-            f"than max_memory = {format_bytes(max_memory)} (raise --max-memory to try it)")
+            f"than max_memory = {format_bytes(max_memory)} (raise max_memory= to try it)")
 
 
 @dataclass
@@ -209,7 +217,6 @@ def lyapunov_certificate(
     import cvxpy as cp
     import scipy.sparse as sp
 
-    from .. import resilience as package  # the CLARABEL form, substitutable there
     from ..exceptions import InfeasibleError, SolverError
 
     network = as_network(network)
@@ -256,7 +263,7 @@ def lyapunov_certificate(
     notes: list[str] = []
     if solver is None or solver.upper() == "CLARABEL":
         try:
-            Pv, status = package._lyapunov_clarabel(Acl, sizes, eps, time_limit=left())
+            Pv, status = block_lyapunov_clarabel(Acl, sizes, eps, time_limit=left())
             used = "CLARABEL (direct)"
             if status == "optimal_inaccurate":
                 from ..exceptions import InaccurateSolutionWarning

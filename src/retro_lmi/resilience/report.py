@@ -15,7 +15,7 @@ from .. import subsets as _subsets
 from ..numerics import FAILS, HOLDS, UNDECIDED_TEXT
 from ..results import ResultMixin, finite_or_none
 from ..system import Network
-from .summary import Subset, _Summary
+from .summary import Subset, SubsetSummary
 
 __all__ = ["Assumption1Report"]
 
@@ -219,7 +219,7 @@ class Assumption1Report(ResultMixin):
         }]
 
 
-def _report_from(network: Network, s: _Summary, method: str, seconds: float,
+def _report_from(network: Network, s: SubsetSummary, method: str, seconds: float,
                  notes: list[str] | None = None, *, complete: bool = True,
                  incomplete_reason: str = "", incomplete_advice: str = "") -> Assumption1Report:
     """The report of a summary: fails on any ill-posed or unstable sub-network found;
@@ -244,7 +244,7 @@ def _report_from(network: Network, s: _Summary, method: str, seconds: float,
                   "defective or badly conditioned eigenvalue, or a nearly singular "
                   "I - Z M)")
         advice = ("check that sub-network by hand (retro-lmi check on it alone, or "
-                  "high-precision eigenvalues); ask for a decay margin (--margin) to "
+                  "high-precision eigenvalues); ask for a decay margin (margin=) to "
                   "test a stricter property; rescale the model")
         if s.exact_skipped is not None:
             from ..exact import skip_reason
@@ -303,3 +303,21 @@ def _upper_enclosure(network: Network, subset: Subset) -> float | None:
         up = max(up, float(batch.bounds().upper.max()))
     return up if math.isfinite(up) else None
 
+
+def resume_advice(checkpoint: Any) -> str:
+    """What to do when a run's budget ran out: resume from ``checkpoint`` with a larger
+    budget, or (without one) rerun with a larger budget and a checkpoint file.
+
+    Parameters
+    ----------
+    checkpoint : path or None
+
+    Returns
+    -------
+    str
+        In the library's words (``budget=``, ``checkpoint=``); the CLI says its flags.
+    """
+    if checkpoint is not None:
+        return (f"rerun with checkpoint={str(checkpoint)!r} and a larger budget= to "
+                "resume")
+    return "rerun with a larger budget=, and checkpoint= FILE to make it resumable"

@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Iterable
-from typing import TYPE_CHECKING, Any, Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -30,13 +30,14 @@ from ..numerics import (
     WELL_POSED_RTOL,
 )
 from ..system import Network
-from .bounds import bisect_decay
+from .bounds import bisect_decay, compositional_bound
+from .certificates import dissipativity_certificate, lyapunov_certificate
+from .margin import enumeration_margin
 from .report import Assumption1Report, _report_from
-from .runner import _check_budget, _cost_chunks, _finish, _run_chunks
+from .runner import _check_budget, _check_options, _cost_chunks, _finish, _run_chunks
+from .search import _components, check_search
 from .summary import Subset, _summarise_masks, _summarise_subsets
-
-if TYPE_CHECKING:
-    from .certificates import DissipativityCertificate, LyapunovCertificate
+from .witness import _quick_subsets
 
 __all__ = [
     "AUTO_MAX_SUBSETS",
@@ -57,22 +58,6 @@ BRUTE_CHUNK = 1 << 16
 Method = Literal["auto", "exact", "brute", "certificate", "search"]
 #: The accepted values of ``method``.
 METHODS: tuple[Method, ...] = ("auto", "exact", "brute", "certificate", "search")
-
-
-def _certificates() -> tuple[Callable[..., LyapunovCertificate],
-                             Callable[..., DissipativityCertificate]]:
-    """The two certificate functions, looked up on :mod:`retro_lmi.resilience` when
-    called, so that a substitute set there (a test's ``monkeypatch``) is the one used."""
-    from .. import resilience as package
-
-    return package.lyapunov_certificate, package.dissipativity_certificate
-
-
-def _check_options(margin: float, jobs: int) -> None:
-    if not (isinstance(margin, int | float) and math.isfinite(margin) and margin >= 0):
-        raise InvalidOptionError(f"margin == {margin!r}, must be a finite number >= 0")
-    if not isinstance(jobs, int) or jobs < 1:
-        raise InvalidOptionError(f"jobs == {jobs!r}, must be an integer >= 1")
 
 
 def check_exact(
@@ -242,15 +227,12 @@ def check_brute_force(
     return rep
 
 
-
 def _certify_margin(network: Network, rep: Assumption1Report, margin: float, t0: float,
                     budget: float | None) -> None:
     """The certified margin of a holding enumeration (in place): a second pass over the
     strongly connected sub-networks with enclosures tight enough to prove
     ``(1 - CERTIFIED_MARGIN_RTOL)`` of the worst abscissa
-    (:func:`retro_lmi.evidence.enumeration_margin`), when it fits the budget."""
-    from ..evidence import enumeration_margin
-
+    (:func:`retro_lmi.resilience.margin.enumeration_margin`), when it fits the budget."""
     if not rep.holds:
         return
     elapsed = time.perf_counter() - t0
@@ -269,7 +251,7 @@ def _certify_margin(network: Network, rep: Assumption1Report, margin: float, t0:
     rep.notes.append(
         "certified margin: the second pass that encloses every sub-network tightly "
         + (f"was not run (predicted {predicted:.3g} s > {CERTIFIED_MARGIN_PASS_MAX_S:g} s; "
-           "a certificate file, --certificate, gets it)" if not fits else
+           "a certificate file, certificate=, gets it)" if not fits else
            "did not fit the time budget" if proved is None else "did not prove more")
         + (f"; every sub-network has abscissa < -{margin:g} (the margin asked for)"
            if margin > 0 else "; only stability (abscissa < 0) is proved") )
@@ -338,21 +320,6 @@ def _top_decay(network: Network, margin: float) -> float:
     return max(-worst, margin) if math.isfinite(worst) else margin
 
 
-def _quick_subsets(network: Network) -> list[Subset]:
-    """The cheap decisive candidates: every singleton, every two-way coupled pair, and
-    the strongly connected components of the full network (smallest first)."""
-    import networkx as nx
-
-    g = network.graph
-    cands: set[Subset] = {(k,) for k in range(network.N)}
-    for j, i in g.edges():
-        if i != j and g.has_edge(i, j):
-            cands.add(tuple(sorted((i, j))))
-    for comp in nx.strongly_connected_components(g):
-        cands.add(tuple(sorted(int(x) for x in comp)))
-    return sorted(cands, key=lambda c: (len(c), c))
-
-
 def _work(network: Network, subsets: Iterable[Subset]) -> float:
     """Work units (states^3 summed) of evaluating the given subsets."""
     sizes = np.diff(network.offsets["n"])
@@ -406,8 +373,6 @@ def _compositional_route(network: Network, margin: float, deadline: float,
     from ..kernels import closed_loop_batches
     from ..numerics import COMPOSITIONAL_CHUNK, STABLE
     from ..parallel import open_pool, resolve_backend
-    from .bounds import compositional_bound
-    from .search import _components
 
     if network.N <= 2 or network.has_algebraic_loops:
         return None   # nothing to compose, or not applicable
@@ -591,8 +556,6 @@ def check_assumption1(
             on_total(_subsets.count_strongly_connected_subsets(network.graph))
         return check_exact(network, budget=budget, **kw)
     if method == "search":
-        from .search import check_search
-
         return check_search(network, margin=margin, rtol=rtol, budget=budget,
                             checkpoint=checkpoint, progress=progress, on_total=on_total,
                             solver=solver, exact_step=exact_step, jobs=jobs,
@@ -642,7 +605,7 @@ def check_assumption1(
                     "smallest_unstable is a smallest one (every singleton and pair was "
                     "checked)" if small and singles_done else
                     "smallest_unstable is the smallest found, not proved smallest (run "
-                    "--method exact for that)"))
+                    "method='exact' for that)"))
             return rep
         # counted only as far as decides whether the exact check runs first (more
         # subsets than fit AUTO_EXACT_FIRST_S at the fixed cost per subset: it does not)
@@ -672,7 +635,6 @@ def check_assumption1(
         if comp is not None:
             return comp
     reasons = []
-    lyapunov_certificate, dissipativity_certificate = _certificates()
     top = _top_decay(network, margin)
     if not network.has_algebraic_loops:
         cert = lyapunov_certificate(network, solver=solver, decay=margin,
@@ -739,8 +701,6 @@ def check_assumption1(
             return comp
     why = f"certificates did not decide ({'; '.join(reasons)})"
     if method == "auto":
-        from .search import check_search
-
         rep = check_search(network, margin=margin, rtol=rtol, budget=left(),
                            checkpoint=checkpoint, progress=progress, on_total=on_total,
                            solver=solver, skip_whole=True, exact_step=exact_step,

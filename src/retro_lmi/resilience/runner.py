@@ -2,7 +2,7 @@
 
 A route (:func:`~retro_lmi.resilience.check_exact`,
 :func:`~retro_lmi.resilience.check_brute_force`) cuts its work into numbered chunks,
-each summarised by a function returning a :class:`~retro_lmi.resilience.summary._Summary`;
+each summarised by a function returning a :class:`~retro_lmi.resilience.summary.SubsetSummary`;
 :func:`_run_chunks` maps them (in this process or on workers, see
 :mod:`retro_lmi.parallel`), merges the summaries, saves a checkpoint at least every
 2 s, and stops on request; :func:`_finish` turns the outcome into a report.
@@ -20,8 +20,8 @@ import numpy as np
 
 from ..exceptions import FormatError, InvalidOptionError
 from ..system import Network
-from .report import Assumption1Report, _report_from
-from .summary import Subset, _Summary
+from .report import Assumption1Report, _report_from, resume_advice
+from .summary import Subset, SubsetSummary
 
 __all__ = ["CHECKPOINT_FORMAT", "CHUNK_COST"]
 
@@ -62,14 +62,14 @@ def read_checkpoint(path: Any, fmt: str, fingerprint: str) -> dict[str, Any] | N
         raise FormatError(f"checkpoint {p}: not a {fmt} file")
     if data.get("fingerprint") != fingerprint:
         raise FormatError(f"checkpoint {p} belongs to another system, method or options; "
-                         "remove it or give another --checkpoint file")
+                         "remove it or give another checkpoint= file")
     return data
 
 
-def _load_checkpoint(path: Any, fingerprint: str) -> tuple[set[int], _Summary]:
+def _load_checkpoint(path: Any, fingerprint: str) -> tuple[set[int], SubsetSummary]:
     data = read_checkpoint(path, CHECKPOINT_FORMAT, fingerprint)
     if data is None:
-        return set(), _Summary()
+        return set(), SubsetSummary()
     p = path
     summary = data.get("summary")
     missing = {"checked", "worst_value", "worst", "n_unstable", "smallest_unstable",
@@ -77,11 +77,11 @@ def _load_checkpoint(path: Any, fingerprint: str) -> tuple[set[int], _Summary]:
     if missing:
         raise FormatError(f"checkpoint {p}: its summary lacks {', '.join(sorted(missing))} "
                          "(written by another version of retro_lmi); remove it to start over")
-    return {int(x) for x in data["done"]}, _Summary.from_json(data["summary"])
+    return {int(x) for x in data["done"]}, SubsetSummary.from_json(data["summary"])
 
 
 def _save_checkpoint(path: Any, fingerprint: str, kind: str, done: set[int],
-                     summary: _Summary, complete: bool) -> None:
+                     summary: SubsetSummary, complete: bool) -> None:
     from ..io import write_json_atomic
 
     write_json_atomic(path, {"format": CHECKPOINT_FORMAT, "kind": kind,
@@ -93,7 +93,7 @@ def _run_chunks(
     network: Network,
     kind: str,
     tasks: Iterable[tuple[int, tuple[Any, ...]]],
-    func: Callable[..., _Summary],
+    func: Callable[..., SubsetSummary],
     *,
     margin: float,
     rtol: float | None,
@@ -106,7 +106,7 @@ def _run_chunks(
     progress: Callable[[int], None] | None,
     deadline: float | None = None,
     exact_step: bool = True,
-) -> tuple[_Summary, str, int]:
+) -> tuple[SubsetSummary, str, int]:
     """Run the chunk tasks, merging summaries; checkpoint and stop early on request.
 
     ``deadline`` (a ``time.perf_counter()`` value) stops the run after the chunk that
@@ -119,7 +119,7 @@ def _run_chunks(
 
     fp = _fingerprint(network, kind, margin, rtol, chunk, exact_step)
     done: set[int] = set()
-    total = _Summary()
+    total = SubsetSummary()
     if checkpoint is not None:
         done, total = _load_checkpoint(checkpoint, fp)
     resumed = len(done)
@@ -188,13 +188,20 @@ def _cost_chunks(network: Network, subsets: Iterable[Subset], max_count: int
 def _run_notes(stop: str, resumed: int) -> list[str]:
     notes = []
     if stop == "first_failure":
-        notes.append("stopped at the first failure (--first-failure): counts are partial "
+        notes.append("stopped at the first failure (first_failure=True): counts are partial "
                      "and smallest_unstable is the smallest found so far")
     if stop == "budget":
         notes.append("stopped when the time budget ran out: counts are partial")
     if resumed:
         notes.append(f"resumed from a checkpoint ({resumed} chunks already done)")
     return notes
+
+
+def _check_options(margin: float, jobs: int) -> None:
+    if not (isinstance(margin, int | float) and math.isfinite(margin) and margin >= 0):
+        raise InvalidOptionError(f"margin == {margin!r}, must be a finite number >= 0")
+    if not isinstance(jobs, int) or jobs < 1:
+        raise InvalidOptionError(f"jobs == {jobs!r}, must be an integer >= 1")
 
 
 def _check_budget(budget: float | None) -> None:
@@ -204,17 +211,15 @@ def _check_budget(budget: float | None) -> None:
                                  "seconds > 0")
 
 
-def _finish(network: Network, s: _Summary, method: str, t0: float, stop: str,
+def _finish(network: Network, s: SubsetSummary, method: str, t0: float, stop: str,
             resumed: int, budget: float | None, checkpoint: Any) -> Assumption1Report:
     """Report of a chunked run (complete, stopped at a failure, or out of budget)."""
-    again = (f"rerun with --checkpoint {checkpoint} and a larger --budget to resume"
-             if checkpoint is not None else
-             "rerun with a larger --budget, and --checkpoint FILE to make it resumable")
+    again = resume_advice(checkpoint)
     return _report_from(
         network, s, method, time.perf_counter() - t0, _run_notes(stop, resumed),
         complete=stop != "budget",
         incomplete_reason=(f"the time budget of {budget:g} s ran out after "
                            f"{s.checked:,} sub-networks, none unstable or ill-posed so far"
                            if stop == "budget" and budget is not None else ""),
-        incomplete_advice=again + "; --method certificate may decide without enumeration")
+        incomplete_advice=again + "; method='certificate' may decide without enumeration")
 

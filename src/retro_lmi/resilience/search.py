@@ -69,11 +69,20 @@ from .bounds import (
     pattern_bound,
     refine_margin,
 )
+from .margin import enumeration_margin
 from .report import Assumption1Report
 from .search_report import search_report
 from .search_state import SearchState
-from .summary import Subset, _Summary
-from .witness import Evaluator, SetGraph, Witness, _bad_sets, grow, minimal_witness
+from .summary import Subset, SubsetSummary
+from .witness import (
+    Evaluator,
+    SetGraph,
+    Witness,
+    _bad_sets,
+    _quick_subsets,
+    grow,
+    minimal_witness,
+)
 
 __all__ = ["check_search"]
 
@@ -146,11 +155,9 @@ class _Search:
             self.state.save(self.checkpoint, complete)
             self.last_save = time.perf_counter()
 
-    def tight(self, sets: list[Subset], part: _Summary, up: float) -> float:
+    def tight(self, sets: list[Subset], part: SubsetSummary, up: float) -> float:
         """The margin an enumeration proves: enclosures tight to 1 % of the worst
-        abscissa (:func:`retro_lmi.evidence.enumeration_margin`), else ``-up``."""
-        from ..evidence import enumeration_margin
-
+        abscissa (:func:`retro_lmi.resilience.margin.enumeration_margin`), else ``-up``."""
         cached = [self.ev.cache[c][0] for c in sets if c in self.ev.cache]
         worst = max([part.worst_value, *[v for v in cached if math.isfinite(v)]])
         # no deadline: the sets were just evaluated (at most SEARCH_EXACT_SUBSETS of
@@ -292,7 +299,7 @@ class _Search:
             out.append(c)
         return self.clusters(tuple(sorted(set().union(*map(set, out)))))
 
-    def bad_of(self, part: _Summary, sets: list[Subset]) -> Subset | None:
+    def bad_of(self, part: SubsetSummary, sets: list[Subset]) -> Subset | None:
         """A bad set among evaluated ones (ill-posed or unstable), fewest members."""
         cands = list(part.ill_posed) + ([part.smallest_unstable[0]]
                                         if part.smallest_unstable else [])
@@ -514,7 +521,7 @@ def _part_job(network: Network, opts: dict[str, Any], index: int, members: Subse
     counted: list[int] = []
     run = _Search(network, opts["margin"], opts["rtol"], deadline, opts["margin_steps"],
                   opts["solver"], opts["exact_subsets"], counted.append, opts["exact_step"])
-    out: _Result = {"kind": "open", "what": ("budget", []), "summary": _Summary(),
+    out: _Result = {"kind": "open", "what": ("budget", []), "summary": SubsetSummary(),
                     "notes": [], "lmis": 0, "evidence": None, "current": current,
                     "cache": {}, "screens": {}, "checked": 0}
     if subtree is None and run.late():
@@ -525,8 +532,8 @@ def _part_job(network: Network, opts: dict[str, Any], index: int, members: Subse
     zero_z = run.zero_z(members)
     if zero_z:
         run._cl = _worker_loop(network)
-    run.ev.summary = (_Summary() if current is None
-                      else _Summary.from_json(current["summary"]))
+    run.ev.summary = (SubsetSummary() if current is None
+                      else SubsetSummary.from_json(current["summary"]))
     if subtree is None:
         run.split_root = True
         kind, what = run.part(members, current, skip_whole)
@@ -555,7 +562,7 @@ def _join_split(run: _Search, members: Subset, first: _Result,
         if sub["kind"] in ("bad", "undecided"):
             out.update(kind=sub["kind"], what=sub["what"])
             break
-    summary = _Summary()
+    summary = SubsetSummary()
     for r in used:
         summary.merge(r["summary"])
     cache: dict[Subset, Any] = {}
@@ -640,7 +647,7 @@ def _search_parallel(run: _Search, comps: list[Subset], skip_whole: bool,
     for sset, x in run.ev.screens.items():
         if (i := inside(sset)) is not None:
             seeds[i][1][sset] = x
-    done0 = _Summary().merge(state.done)
+    done0 = SubsetSummary().merge(state.done)
     results: dict[int, _Result] = {}
     decided_here: set[int] = set()
     first_bad = len(comps)
@@ -648,7 +655,7 @@ def _search_parallel(run: _Search, comps: list[Subset], skip_whole: bool,
     tasks: dict[int, tuple[int, int | None]] = {}
 
     def not_run(i: int) -> _Result:
-        return {"kind": "open", "what": ("budget", []), "summary": _Summary(), "notes": [],
+        return {"kind": "open", "what": ("budget", []), "summary": SubsetSummary(), "notes": [],
                 "lmis": 0, "evidence": None, "current": state.in_progress(i), "cache": {},
                 "screens": {}}
 
@@ -739,7 +746,7 @@ def _search_parallel(run: _Search, comps: list[Subset], skip_whole: bool,
             del state.parts[i]
     state.done = done0
     open_parts: list[dict[str, Any]] = []
-    in_progress = _Summary()
+    in_progress = SubsetSummary()
     for i in sorted(results):
         if i > first_bad:
             continue
@@ -850,8 +857,7 @@ def check_search(
     ('fails', ['a', 'b'], True)
     """
     from ..parallel import resolve_backend
-    from .routes import _check_options, _quick_subsets
-    from .runner import _check_budget, _fingerprint
+    from .runner import _check_budget, _check_options, _fingerprint
 
     _check_options(margin, 1)
     _check_budget(budget)
@@ -881,7 +887,7 @@ def check_search(
         more = [c for c in big if run.ev.maybe_bad(c)]
         qpart = qpart.merge(run.ev.run(more)[0]) if more else qpart
         quick += more
-    quick_summary, run.ev.summary = run.ev.summary, _Summary()
+    quick_summary, run.ev.summary = run.ev.summary, SubsetSummary()
     comps = _components(network)
     if on_total is not None:
         on_total(len(comps))
@@ -913,9 +919,9 @@ def check_search(
             run.state.current = None
         run.state.partial.pop(i, None)
         if cur is not None:
-            run.ev.summary = _Summary.from_json(cur["summary"])
+            run.ev.summary = SubsetSummary.from_json(cur["summary"])
         else:
-            run.ev.summary = _Summary()
+            run.ev.summary = SubsetSummary()
         run.part_index = i
         kind, what = run.part(C, cur, skip_whole and len(C) == network.N)
         if kind == "open":
@@ -923,7 +929,7 @@ def check_search(
                                "reason": what[0]})
             continue
         run.state.done.merge(run.ev.summary)
-        run.ev.summary = _Summary()
+        run.ev.summary = SubsetSummary()
         if kind == "bad":
             bad = what
         elif kind == "undecided":

@@ -8,14 +8,14 @@ from typing import Any
 
 from ..numerics import HOLDS, UNDECIDED_TEXT
 from ..system import Network
-from .report import Assumption1Report, _report_from
-from .summary import Subset, _Summary
+from .report import Assumption1Report, _report_from, resume_advice
+from .summary import Subset, SubsetSummary
 from .witness import Witness
 
 __all__ = ["search_report"]
 
 
-def search_report(network: Network, total: _Summary, parts: list[dict[str, Any]],
+def search_report(network: Network, total: SubsetSummary, parts: list[dict[str, Any]],
                   open_parts: list[dict[str, Any]], witness: Witness | None,
                   candidate: tuple[Subset, float] | None, components: int,
                   notes: list[str], seconds: float, budget: float | None,
@@ -27,9 +27,7 @@ def search_report(network: Network, total: _Summary, parts: list[dict[str, Any]]
         return [ids[int(k)] for k in sub]
 
     n_open = sum(len(p["subsystems"]) for p in open_parts)
-    again = (f"rerun with --checkpoint {checkpoint} and a larger --budget to resume"
-             if checkpoint is not None else
-             "rerun with a larger --budget, and --checkpoint FILE to make it resumable")
+    again = resume_advice(checkpoint)
     reason = (f"{len(open_parts)} part(s) of the network ({n_open} subsystems) left open: "
               + "; ".join(sorted({str(p['reason']) for p in open_parts}))
               + (f" (budget {budget:g} s)" if budget is not None else ""))

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ..exceptions import FormatError
-from .summary import _Summary
+from .summary import SubsetSummary
 
 __all__ = ["SEARCH_CHECKPOINT_FORMAT", "SearchState"]
 
@@ -30,7 +30,7 @@ class SearchState:
     fingerprint: str
     #: part index -> record (positions; see :func:`retro_lmi.resilience.search.check_search`)
     parts: dict[int, dict[str, Any]] = field(default_factory=dict)
-    done: _Summary = field(default_factory=_Summary)
+    done: SubsetSummary = field(default_factory=SubsetSummary)
     #: branch-and-bound state of the part in progress, or None
     current: dict[str, Any] | None = None
     #: part index -> state of a part left in progress besides :attr:`current` (a
@@ -78,7 +78,7 @@ class SearchState:
         p = path
         try:
             return cls(fingerprint, {int(k): v for k, v in data["parts"].items()},
-                       _Summary.from_json(data["summary"]), data.get("current"),
+                       SubsetSummary.from_json(data["summary"]), data.get("current"),
                        {int(k): v for k, v in (data.get("partial") or {}).items()})
         except (KeyError, TypeError, ValueError) as exc:
             raise FormatError(f"checkpoint {p}: malformed ({exc}); remove it to start over"

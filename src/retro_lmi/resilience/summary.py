@@ -1,6 +1,6 @@
 """The order-independent summary of a set of checked sub-networks.
 
-A :class:`_Summary` counts the subsets checked, the unstable, ill-posed and undecided
+A :class:`SubsetSummary` counts the subsets checked, the unstable, ill-posed and undecided
 ones, and keeps the worst, a smallest unstable and an undecided example. Summaries
 merge with associative and commutative rules, so chunks may be evaluated in any order
 and on any worker. :func:`summarise_values` and :func:`summarise_mask_range` are also
@@ -55,11 +55,39 @@ def _worse(a: tuple[Subset, float], b: tuple[Subset, float] | None) -> bool:
 
 
 @dataclass
-class _Summary:
+class SubsetSummary:
     """Order-independent summary of a set of checked subsets (mergeable).
 
     Every field merges with an associative and commutative rule, so any chunking and
-    any order of the chunks gives the same summary.
+    any order of the chunks gives the same summary. The Assumption 1 routes and
+    :mod:`retro_lmi.verification` (one per design) build their reports from it.
+
+    Attributes
+    ----------
+    checked : int
+        Subsets checked.
+    worst_value : float
+        The largest computed abscissa (``-inf`` before any).
+    worst : (subset, float) or None
+        A subset attaining it.
+    n_unstable, n_ill_posed, n_undecided : int
+        How many subsets were unstable, ill-posed, undecided.
+    smallest_unstable : (subset, float) or None
+        An unstable subset with the fewest members, with its abscissa.
+    ill_posed : list of subset
+        The first :data:`MAX_LISTED` ill-posed subsets (fewest members first).
+    undecided : (subset, float, float) or None
+        An undecided subset with its abscissa enclosure.
+    exact_skipped : (int, float) or None
+        The largest block the exact step did not attempt.
+
+    Examples
+    --------
+    >>> a = SubsetSummary(checked=2, worst_value=-1.0, worst=((0,), -1.0))
+    >>> b = SubsetSummary(checked=1, worst_value=-0.5, worst=((1,), -0.5))
+    >>> s = a.merge(b)
+    >>> s.checked, s.worst
+    (3, ((1,), -0.5))
     """
 
     checked: int = 0
@@ -77,7 +105,18 @@ class _Summary:
     #: attempt (over its budget, :func:`retro_lmi.exact.skip_reason`)
     exact_skipped: tuple[int, float] | None = None
 
-    def merge(self, other: _Summary) -> _Summary:
+    def merge(self, other: SubsetSummary) -> SubsetSummary:
+        """Merge ``other`` into this summary (in place) and return it.
+
+        Parameters
+        ----------
+        other : SubsetSummary
+
+        Returns
+        -------
+        SubsetSummary
+            ``self``.
+        """
         self.checked += other.checked
         self.worst_value = max(self.worst_value, other.worst_value)
         if other.worst is not None and _worse(other.worst, self.worst):
@@ -122,7 +161,7 @@ class _Summary:
         }
 
     @classmethod
-    def from_json(cls, d: dict[str, Any]) -> _Summary:
+    def from_json(cls, d: dict[str, Any]) -> SubsetSummary:
         """Inverse of :meth:`to_json`."""
         su = d.get("smallest_unstable")
         w = d.get("worst")
@@ -169,13 +208,13 @@ def summarise_values(rows: NDArray[np.int64], alpha: NDArray[np.float64],
                      well_posed: NDArray[np.bool_], code: NDArray[np.int8],
                      lower: NDArray[np.float64] | None = None,
                      upper: NDArray[np.float64] | None = None,
-                     exact_skipped: tuple[int, float] | None = None) -> _Summary:
+                     exact_skipped: tuple[int, float] | None = None) -> SubsetSummary:
     """Summary of one batch of equally sized subsets with abscissas ``alpha`` and
     verdict codes ``code`` (:mod:`retro_lmi.numerics`); entries of ill-posed rows are
     ignored. ``lower``/``upper`` are the abscissa enclosures (for the undecided
     example); ``exact_skipped`` is the largest block the exact step did not attempt
     (kept when some row is undecided)."""
-    out = _Summary(checked=int(rows.shape[0]))
+    out = SubsetSummary(checked=int(rows.shape[0]))
     bad = np.nonzero(~well_posed)[0]
     if bad.size:
         out.n_ill_posed = int(bad.size)
@@ -214,7 +253,7 @@ def summarise_values(rows: NDArray[np.int64], alpha: NDArray[np.float64],
 
 
 def _summarise(batch: ClosedLoopBatch, margin: float, exact_step: bool = True
-               ) -> _Summary:
+               ) -> SubsetSummary:
     """Summary of a batch whose rows are strongly connected (each is one block)."""
     bd = batch.bounds(margin, exact_step=exact_step)
     return summarise_values(batch.rows, bd.value, batch.well_posed, bd.classify(margin),
@@ -222,23 +261,23 @@ def _summarise(batch: ClosedLoopBatch, margin: float, exact_step: bool = True
 
 
 def _summarise_subsets(network: Network, subsets: Sequence[Subset], margin: float,
-                       rtol: float | None, exact_step: bool = True) -> _Summary:
+                       rtol: float | None, exact_step: bool = True) -> SubsetSummary:
     """Summary of strongly connected subsets (the exact route); ``exact_step``: decide
     what the float enclosures leave open in exact arithmetic."""
-    total = _Summary()
+    total = SubsetSummary()
     for batch in closed_loop_batches(network, subsets, rtol=rtol):
         total.merge(_summarise(batch, margin, exact_step))
     return total
 
 
 def _summarise_masks(network: Network, start: int, stop: int, margin: float,
-                     rtol: float | None, exact_step: bool = True) -> _Summary:
+                     rtol: float | None, exact_step: bool = True) -> SubsetSummary:
     """Summary of every subset with a bitmask in ``[start, stop)`` (brute force): each
     subset is split into the strongly connected components of its induced coupling
     graph (bitset reachability), the distinct components are evaluated once, and a
     subset's abscissa is the largest over its components (block triangular ``A_cl``)."""
     lo, hi = max(int(start), 1), min(int(stop), 1 << network.N)
-    total = _Summary()
+    total = SubsetSummary()
     if lo >= hi:
         return total
     masks = np.arange(lo, hi, dtype=np.int64)
@@ -252,9 +291,9 @@ def _summarise_masks(network: Network, start: int, stop: int, margin: float,
 
 
 def summarise_mask_range(network: Network, lo: int, hi: int, sv: SubsetValues
-                         ) -> _Summary:
+                         ) -> SubsetSummary:
     """Summary of the subsets with bitmasks ``lo..hi-1`` from their combined values."""
-    total = _Summary()
+    total = SubsetSummary()
     masks = np.arange(lo, hi, dtype=np.int64)
     counts = _subsets.popcount(masks, network.N)
     for k, rows in _subsets.subset_masks_by_size(network.N, lo, hi).items():

@@ -34,7 +34,7 @@ from ..numerics import (
     UNSTABLE,
 )
 from ..system import Network
-from .summary import Subset, _Summary, summarise_values
+from .summary import Subset, SubsetSummary, summarise_values
 
 __all__ = ["Evaluator", "SetGraph", "Witness", "grow", "minimal_witness"]
 
@@ -126,7 +126,7 @@ class Evaluator:
     network: Network
     margin: float
     rtol: float | None
-    summary: _Summary = field(default_factory=_Summary)
+    summary: SubsetSummary = field(default_factory=SubsetSummary)
     #: subset -> (value, upper enclosure, bad); bad: unstable or ill-posed
     cache: dict[Subset, tuple[float, float, bool]] = field(default_factory=dict)
     #: called with the number of sets evaluated after each evaluation
@@ -138,11 +138,11 @@ class Evaluator:
     exact_step: bool = True
 
     def run(self, subsets: Sequence[Subset], *, keep: bool = True,
-            count: bool = True) -> tuple[_Summary, float]:
+            count: bool = True) -> tuple[SubsetSummary, float]:
         """Evaluate ``subsets`` (each strongly connected; cached ones are skipped):
         their summary and the largest upper enclosure among the well-posed ones."""
         todo = [s for s in dict.fromkeys(subsets) if s not in self.cache]
-        part = _Summary()
+        part = SubsetSummary()
         upper = max((self.cache[s][1] for s in subsets if s in self.cache),
                     default=-math.inf)
         for batch in closed_loop_batches(self.network, todo, rtol=self.rtol):
@@ -297,3 +297,16 @@ def grow(ev: Evaluator, sg: SetGraph, start: Subset, within: set[int],
             break
         cur, val = best, bv
     return cur
+
+
+def _quick_subsets(network: Network) -> list[Subset]:
+    """The cheap decisive candidates: every singleton, every two-way coupled pair, and
+    the strongly connected components of the full network (smallest first)."""
+    g = network.graph
+    cands: set[Subset] = {(k,) for k in range(network.N)}
+    for j, i in g.edges():
+        if i != j and g.has_edge(i, j):
+            cands.add(tuple(sorted((i, j))))
+    for comp in nx.strongly_connected_components(g):
+        cands.add(tuple(sorted(int(x) for x in comp)))
+    return sorted(cands, key=lambda c: (len(c), c))

@@ -146,7 +146,9 @@ class SubNetwork:
         rc = self.well_posedness_rcond()
         if rc > thr or rc > _policy.singular_rtol(self.phi.shape[0]):
             return True
-        return _policy.exact_det_is_zero(self.Z, self.M) is False
+        from ..exact import exact_det_is_zero  # python-flint, loaded when needed
+
+        return exact_det_is_zero(self.Z, self.M) is False
 
     def _solve_phi(self, rhs: FloatArray) -> FloatArray:
         if not self.is_well_posed():

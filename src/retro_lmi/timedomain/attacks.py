@@ -22,7 +22,6 @@ frequency in rad/s) or ``s3:w[0]:pulse:2.0,0.5@1`` (amplitude, duration).
 
 from __future__ import annotations
 
-import math
 import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -31,6 +30,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..exceptions import InvalidOptionError
+from ..numerics import MAX_INPUT_MAGNITUDE, input_magnitude_problem
 from ..options import as_list
 from ..system import Network
 
@@ -94,6 +94,16 @@ class Attack:
     hold_last : bool
         ``array`` only: keep the last value after the last sample.
 
+    Raises
+    ------
+    InvalidOptionError
+        One line naming the attack (its :attr:`label`) and the field: an unknown
+        channel or kind, a negative index or start, a number (``amplitude``, ``start``,
+        ``freq``, ``duration``, array ``times`` and ``values``) that is not finite or
+        larger in magnitude than :data:`~retro_lmi.numerics.MAX_INPUT_MAGNITUDE`
+        (:func:`~retro_lmi.numerics.input_magnitude_problem`), a pulse duration
+        ``<= 0``, array samples that are not 1-D, equally long and increasing from 0.
+
     Examples
     --------
     >>> a = Attack("s4", "r", 0, "step", 1.0, start=1.0)
@@ -125,9 +135,13 @@ class Attack:
                                       "an integer >= 0")
         for name in ("amplitude", "start", "freq", "duration"):
             v = getattr(self, name)
-            if not isinstance(v, int | float | np.floating) or not math.isfinite(v):
-                raise InvalidOptionError(f"attack on {self.subsystem!r}: {name} == {v!r}, must be "
-                                          "a finite number")
+            if isinstance(v, bool) or not isinstance(v, int | float | np.integer | np.floating):
+                raise InvalidOptionError(f"attack {self._name()}: {name} = {v!r} is not a "
+                                          "number")
+            problem = input_magnitude_problem(float(v))
+            if problem is not None:
+                raise InvalidOptionError(f"attack {self._name()}: {self._role(name)} = "
+                                          f"{float(v):g} {problem}")
         if self.start < 0:
             raise InvalidOptionError(f"attack on {self.subsystem!r}: start time {self.start} < 0")
         if self.kind == "pulse" and not self.duration > 0:
@@ -139,15 +153,31 @@ class Attack:
                 raise InvalidOptionError(
                     f"attack on {self.subsystem!r}: array attacks need equally "
                     f"long 1-D times and values, got {t.shape} and {v.shape}")
-            if not (np.all(np.isfinite(t)) and np.all(np.isfinite(v))):
-                raise InvalidOptionError(f"attack on {self.subsystem!r}: array times and values "
-                                          "must be finite (found NaN or inf)")
+            for name, arr in (("times", t), ("values", v)):
+                bad = np.flatnonzero(~(np.abs(arr) <= MAX_INPUT_MAGNITUDE))
+                if bad.size:
+                    k = int(bad[0])
+                    raise InvalidOptionError(
+                        f"attack {self._name()}: {name}[{k}] = {arr[k]:g} "
+                        f"{input_magnitude_problem(float(arr[k]))}")
             if t[0] != 0 or np.any(np.diff(t) <= 0):
                 raise InvalidOptionError(
                     f"attack on {self.subsystem!r}: array times must start at "
                     "0 (relative to start) and increase strictly")
             object.__setattr__(self, "times", tuple(float(x) for x in t))
             object.__setattr__(self, "values", tuple(float(x) for x in v))
+
+    def _name(self) -> str:
+        """The label, or ``on 'ID'`` while the fields cannot form one."""
+        try:
+            return self.label
+        except (TypeError, ValueError, KeyError):
+            return f"on {self.subsystem!r}"
+
+    def _role(self, name: str) -> str:
+        """The parameter as messages name it (the ramp's amplitude is its slope)."""
+        return {("ramp", "amplitude"): "amplitude (the ramp's slope per second)",
+                ("sin", "freq"): "freq (rad/s)"}.get((self.kind, name), name)
 
     @property
     def label(self) -> str:
@@ -261,7 +291,8 @@ def validate_attacks(network: Network, attacks: Attack | Iterable[Attack],
     ------
     InvalidOptionError
         Unknown subsystem id, a component index outside the channel, a start time
-        outside ``[0, t_end)``.
+        outside ``[0, t_end)``, a ramp whose value by ``t_end`` is larger than
+        :data:`~retro_lmi.numerics.MAX_INPUT_MAGNITUDE`.
     TypeError
         An item that is not an :class:`Attack` (a command-line string included: read
         it with :func:`parse_attack`).
@@ -291,6 +322,13 @@ def validate_attacks(network: Network, attacks: Attack | Iterable[Attack],
         if t_end is not None and not a.start < t_end:
             raise InvalidOptionError(f"attack {a.label}: start time {a.start:g} is outside the "
                                       f"horizon [0, {t_end:g})")
+        if t_end is not None and a.kind == "ramp" and np.isfinite(t_end):
+            peak = abs(a.amplitude) * (float(t_end) - a.start)
+            problem = input_magnitude_problem(peak)
+            if problem is not None:
+                raise InvalidOptionError(
+                    f"attack {a.label}: amplitude (the ramp's slope per second) = "
+                    f"{a.amplitude:g} reaches {peak:g} by t_end = {t_end:g}, which {problem}")
     return out
 
 

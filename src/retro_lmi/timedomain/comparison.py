@@ -14,6 +14,7 @@ from numpy.typing import NDArray
 
 from .attacks import Attack
 from .detect import DelayAtFalseAlarmRate, LocalDetection, RocCurve
+from .figures import plot_comparison, plot_roc
 from .simulate import SimulationResult
 
 __all__ = ["Comparison", "ComparisonRow"]
@@ -318,9 +319,7 @@ class Comparison:
 
     def plot_roc(self, *, attacked: str | None = None) -> Any:
         """The ROC curves (matplotlib, pyplot-free): a panel per test, a line per
-        design; see :func:`retro_lmi.plotting.plot_roc`."""
-        from ..plotting import plot_roc
-
+        design; see :func:`retro_lmi.timedomain.figures.plot_roc`."""
         return plot_roc(self, attacked=attacked)
 
     def _repr_html_(self) -> str:
@@ -351,6 +350,4 @@ class Comparison:
         -------
         matplotlib.figure.Figure
         """
-        from ..plotting import plot_comparison
-
         return plot_comparison(self, kind, attacked=attacked)

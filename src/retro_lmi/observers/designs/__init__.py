@@ -66,8 +66,9 @@ One design per module: :mod:`~retro_lmi.observers.designs.zero`,
 :mod:`~retro_lmi.observers.designs.retrofit`; their shared parts are the result
 (:mod:`~retro_lmi.observers.designs.base`), the sub-network error dynamics
 (:mod:`~retro_lmi.observers.designs.subnetworks`) and the block-diagonal LMIs
-(:mod:`~retro_lmi.observers.designs.block_lmi`). Every name this module had before the
-split is still importable from it.
+(:mod:`~retro_lmi.observers.designs.block_lmi`). Every design name this module had before the
+split is still importable from it (a test that substitutes a function patches the part
+that looks it up, e.g. :mod:`~retro_lmi.observers.designs.block_lmi` for ``solve``).
 """
 
 from __future__ import annotations
@@ -76,9 +77,7 @@ from collections.abc import Callable
 from typing import Any
 
 from ...exceptions import InvalidOptionError
-from ...lmi import solve as solve  # used by block_lmi; kept here for patching (_forward)
 from ...system import Network
-from .._forward import forward_assignments
 from ..gain import LocalGain as LocalGain
 from ..local import DEFAULT_EPS as DEFAULT_EPS
 from ..local import local_gains as local_gains
@@ -134,7 +133,3 @@ def design(network: Network, name: DesignMethod, /, **options: Any) -> Design:
         if "unexpected keyword" in str(exc):
             raise InvalidOptionError(f"design {name!r}: {exc}") from None
         raise
-
-
-forward_assignments(__name__, [f"{__name__}.{part}" for part in (
-    "base", "zero", "retrofit", "subnetworks", "block_lmi", "conventional", "naive")])

@@ -218,8 +218,8 @@ def naive_design(
         raise InvalidOptionError(
             f"naive design over all sub-networks needs 2^{N} - 1 = {total:,} LMIs "
             f"(N = {N} > max_subsystems = {max_subsystems}); raise max_subsystems "
-            "(--max-subsystems), use subsets='strongly_connected'"
-            + (" or 'full'" if reducible else "") + " (--subsets), or use the retrofit "
+            "(max_subsystems=), use subsets='strongly_connected'"
+            + (" or 'full'" if reducible else "") + ", or use the retrofit "
             "design")
     if subsets == "full" and not reducible:
         raise InvalidOptionError("subsets='full' is sufficient only when Z = 0; this network "
@@ -234,7 +234,7 @@ def naive_design(
             f"(estimate), more than the {_gb(budget)} "
             + ("available" if max_memory is None else "allowed (max_memory)")
             + "; use subsets='strongly_connected'" + (" or 'full'" if reducible else "")
-            + " (--subsets), or the retrofit design")
+            + ", or the retrofit design")
     if subsets == "all":
         family: list[tuple[int, ...]] = list(_subsets.all_subsets(N))
         blocks = list(_subsets.strongly_connected_subsets(network.graph))

@@ -153,7 +153,7 @@ def _verify_local_loops(network: Network, loc: dict[str, LocalGain]) -> dict[str
             f"retrofit design: whether A_i + H_i C_i is Hurwitz cannot be decided for "
             f"{_id_list(undecided)} (abscissa {loc[undecided[0]].abscissa:.3g} within "
             "rounding of 0, or an ill-conditioned eigenvalue); ask for a decay rate "
-            "(--decay) or rescale the model")
+            "(decay=) or rescale the model")
     slowest = max(loc.values(), key=lambda g: g.abscissa) if loc else None
     return {"status": "stable", "promise": "every local loop A_i + H_i C_i",
             "checked": len(loc),

@@ -53,7 +53,7 @@ from numpy.typing import NDArray
 
 from ...exceptions import InvalidOptionError
 from ...numerics import singular_rtol
-from ...observers.kalman import _covariance, _matrix, resolve_noise_cov
+from ...observers.kalman import as_covariance, as_noise_matrix, resolve_noise_cov
 from ...system import Network
 
 __all__ = ["NoiseChannels", "NoiseModel", "is_noisy", "noise_from_intensities",
@@ -150,8 +150,8 @@ def _entry(value: Any, size: int, key: str, sid: str
         raise InvalidOptionError(
             f"noise {key!r} of {sid!r}: expected a number, {size} standard deviation(s) "
             f"or a {size} x {size} covariance, found shape {a.shape}")
-    cov = _covariance(a, size, f"{_WHAT[key]} noise covariance", f"noise of {sid!r}",
-                      definite=False)
+    cov = as_covariance(a, size, f"{_WHAT[key]} noise covariance", f"noise of {sid!r}",
+                        definite=False)
     if not np.any(cov - np.diag(np.diag(cov))):   # no correlation: standard deviations
         return np.sqrt(np.clip(np.diag(cov), 0.0, None)), None
     return np.diag(cov).copy(), cov
@@ -313,18 +313,18 @@ def noise_from_intensities(network: Network, noise_cov: Mapping[str, Any], dt: f
         who = f"subsystem {s.id!r}"
         entry = cov[s.id]
         if entry.get("G") is None:
-            w = _covariance(entry["process"], s.n, "process noise intensity W", who,
-                            definite=False)
+            w = as_covariance(entry["process"], s.n, "process noise intensity W", who,
+                              definite=False)
         else:
             g = np.asarray(entry["G"], dtype=float)
-            g = _matrix(g, (s.n, g.shape[1] if g.ndim == 2 else -1), "process noise input G",
-                        who)
-            wg = _covariance(entry["process"], g.shape[1], "process noise intensity W", who,
-                             definite=False)
+            g = as_noise_matrix(g, (s.n, g.shape[1] if g.ndim == 2 else -1),
+                                "process noise input G", who)
+            wg = as_covariance(entry["process"], g.shape[1], "process noise intensity W",
+                               who, definite=False)
             w = g @ wg @ g.T
             w = (w + w.T) / 2
-        v = _covariance(entry["sensor"], s.l, "sensor noise intensity V", who,
-                        definite=False)
+        v = as_covariance(entry["sensor"], s.l, "sensor noise intensity V", who,
+                          definite=False)
         out["x"][s.id] = (w / dt).tolist()
         out["y"][s.id] = (v / dt).tolist()
     return out
