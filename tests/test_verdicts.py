@@ -260,7 +260,7 @@ def test_auto_undecided_when_no_certificate_decides_and_enumeration_does_not_fit
     r = check_assumption1(net, max_subsets=5000, budget=10)
     assert time.perf_counter() - t0 < 60
     assert r.verdict == "undecided" and not r.holds
-    assert r.reason and r.advice and "--budget" in r.advice
+    assert r.reason and r.advice and "budget=" in r.advice and "--" not in r.advice
 
 
 def test_budget_stops_an_explicit_exact_run():
