@@ -297,8 +297,11 @@ def test_mimo_transfer_function_is_the_subsystem(seed: int) -> None:
 def test_transfer_function_refusals() -> None:
     with pytest.raises(BadInputError, match=r"entry \(0, 0\) is improper"):
         Subsystem.from_statespace("s", control.tf([1.0, 2.0, 3.0], [1.0, 1.0]), 0, 0)
-    with pytest.raises(BadInputError, match="continuous-time"):
-        Subsystem.from_statespace("s", control.tf([1.0], [1.0, 0.5], 0.1), 0, 0)
+    # a discrete transfer function is taken with its period (issue 23); one without a
+    # period (python-control's dt=True) is refused
+    assert Subsystem.from_statespace("s", control.tf([1.0], [1.0, 0.5], 0.1), 0, 0).dt == 0.1
+    with pytest.raises(BadInputError, match="sampling period"):
+        Subsystem.from_statespace("s", control.tf([1.0], [1.0, 0.5], True), 0, 0)
     with pytest.raises(TypeError, match=r"subsystem 's': sys must be a control.StateSpace, "
                                         r"a control.TransferFunction .*; got float"):
         Subsystem.from_statespace("s", 3.0, 0, 0)

@@ -38,8 +38,10 @@ from .resilience import check_exact as check_exact
 from .resilience import lyapunov_certificate as lyapunov_certificate
 from .subsets import strongly_connected_subsets as strongly_connected_subsets
 from .system import Network as Network
+from .system import SamplingWarning as SamplingWarning
 from .system import SubNetwork as SubNetwork
 from .system import Subsystem as Subsystem
+from .system import discretize as discretize
 from .verification import VerificationReport as VerificationReport
 from .version import __version__ as __version__
 
@@ -67,10 +69,10 @@ __all__ = [
     "DimensionError", "FormatError", "IllPosedError", "InaccurateSolutionWarning",
     "InfeasibleError", "InvalidOptionError",
     "Isolation", "Network", "NotDetectableError", "RetroLMIError", "RunSettings",
-    "SolverError", "SubNetwork",
+    "SamplingWarning", "SolverError", "SubNetwork",
     "Subsystem", "VerificationError", "VerificationReport", "api", "audit", "check",
     "check_assumption1", "check_brute_force", "check_exact", "cigre_lv_five",
-    "compare_designs", "design", "grid_from_pandapower", "isolate", "load_example",
+    "compare_designs", "design", "discretize", "grid_from_pandapower", "isolate", "load_example",
     "lyapunov_certificate", "read_gains", "read_system", "report",
     "strongly_connected_subsets", "verify", "write_gains", "write_system",
 ]

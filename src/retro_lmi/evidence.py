@@ -593,7 +593,8 @@ def build_verification_certificate(network: Network, gains: Mapping[str, Any], *
     undecided = False
     for s in network.subsystems:
         m = s.A + H[s.id] @ s.C
-        bd = bounds_where(m[None], np.ones(1, dtype=bool), None, margin)
+        bd = bounds_where(m[None], np.ones(1, dtype=bool), None, margin,
+                          discrete=network.is_discrete)
         code = int(bd.classify(margin)[0])
         local.append({"subsystems": [s.id], "enclosure": [_num(float(bd.lower[0])),
                                                           _num(float(bd.upper[0]))]})

@@ -107,6 +107,7 @@ __all__ = [
     "closed_loop_exact",
     "decide_undecided",
     "exact_det_is_zero",
+    "exact_schur_stability",
     "exact_seconds",
     "exact_stability",
     "fmpq_matrix",
@@ -362,7 +363,8 @@ def is_strictly_hurwitz(coeffs: Sequence[Any]) -> bool:
     return len(minors) == len(coeffs) - 1 and all(d > 0 for d in minors)
 
 
-def exact_stability(A: flint.fmpq_mat, margin: float = 0.0) -> int:
+def exact_stability(A: flint.fmpq_mat, margin: float = 0.0, *,
+                    discrete: bool = False) -> int:
     """Exact verdict of a rational matrix against the margin: :data:`STABLE` when its
     spectral abscissa is ``< -margin``, :data:`UNSTABLE` otherwise (an eigenvalue with
     real part exactly ``-margin`` is unstable, as in :func:`~retro_lmi.numerics.classify`).
@@ -373,6 +375,9 @@ def exact_stability(A: flint.fmpq_mat, margin: float = 0.0) -> int:
         Square.
     margin : float
         ``>= 0``; its float is taken as the exact rational.
+    discrete : bool
+        Discrete time: :data:`STABLE` when the spectral radius is ``< 1 - margin``
+        (:func:`exact_schur_stability`).
 
     Returns
     -------
@@ -395,12 +400,75 @@ def exact_stability(A: flint.fmpq_mat, margin: float = 0.0) -> int:
         return STABLE
     if not (math.isfinite(margin) and margin >= 0):
         raise ValueError(f"exact_stability: margin == {margin!r}, must be finite and >= 0")
+    if discrete:
+        return exact_schur_stability(A, margin)
     shifted = A + _eye(n, _q(margin)) if margin else A
     # d (A + m I) with d > 0 the common denominator is an integer matrix with the
     # eigenvalues d (lambda + m): the same signs, and an integer monic charpoly
     num, _den = shifted.numer_denom()
     coeffs = list(reversed(num.charpoly().coeffs()))   # descending, a_0 = 1
     minors = _routh_minors(coeffs)
+    return STABLE if len(minors) == n and all(d > 0 for d in minors) else UNSTABLE
+
+
+def exact_schur_stability(A: flint.fmpq_mat, margin: float = 0.0) -> int:
+    """Exact discrete-time verdict: :data:`STABLE` when every eigenvalue of ``A`` has
+    modulus ``< r = 1 - margin`` (``r`` the exact rational of the float), else
+    :data:`UNSTABLE` (an eigenvalue exactly on the circle ``|z| = r`` is unstable).
+
+    The disk is mapped to the left half plane: with ``p(z) = det(z I - A)`` of degree
+    ``n``, ``z = r (1 + s) / (1 - s)`` maps ``|z| < r`` onto ``Re s < 0`` (``|1 + s| <
+    |1 - s|``), and
+
+    ``q(s) = (1 - s)^n p(r (1 + s) / (1 - s)) = sum_k c_k r^k (1 + s)^k (1 - s)^(n-k)``
+
+    (``p(z) = sum_k c_k z^k``) is a real polynomial whose roots are the images of the
+    roots of ``p``. Its coefficient of ``s^n`` is ``(-1)^n p(-r)``: when it is zero,
+    ``-r`` is an eigenvalue (on the circle: unstable); otherwise ``q`` has degree ``n``,
+    its ``n`` roots are the images of the ``n`` eigenvalues, and ``A`` is stable iff
+    ``q`` (sign normalised) is strictly Hurwitz, decided exactly by the Routh scheme of
+    :func:`exact_stability`. No tolerance enters.
+
+    Parameters
+    ----------
+    A : flint.fmpq_mat
+    margin : float
+        ``0 <= margin``; ``margin >= 1`` leaves no disk: unstable.
+
+    Returns
+    -------
+    int
+
+    Examples
+    --------
+    A Jordan block at 1023/1024 is stable; at modulus 1, or with margin 1/1024, not:
+
+    >>> J = fmpq_matrix(np.array([[1 - 2.0**-10, 1.0], [0.0, 1 - 2.0**-10]]))
+    >>> exact_schur_stability(J), exact_schur_stability(J, 2.0**-10)
+    (1, -1)
+    >>> exact_schur_stability(fmpq_matrix(np.array([[0.0, -1.0], [1.0, 0.0]])))
+    -1
+    """
+    n = A.nrows()
+    if n == 0:
+        return STABLE
+    r = flint.fmpq(1) - _q(margin)
+    if r <= 0:
+        return UNSTABLE
+    c = A.charpoly().coeffs()   # ascending: p(z) = sum_k c[k] z^k
+    one_plus = flint.fmpq_poly([1, 1])
+    one_minus = flint.fmpq_poly([1, -1])
+    q = flint.fmpq_poly([0])
+    rk = flint.fmpq(1)
+    for k in range(n + 1):
+        q += c[k] * rk * one_plus**k * one_minus ** (n - k)
+        rk *= r
+    if q.degree() < n:
+        return UNSTABLE   # -r is an eigenvalue: on the circle
+    if q.coeffs()[n] < 0:
+        q = -q
+    ints = list(reversed(q.numer().coeffs()))   # descending integers, a_0 > 0
+    minors = _routh_minors(ints)
     return STABLE if len(minors) == n and all(d > 0 for d in minors) else UNSTABLE
 
 
@@ -453,7 +521,8 @@ def within_budget(states: int, loops: bool = False) -> bool:
 def decide_undecided(bounds: AbscissaBounds, margin: float,
                      matrix_of: Callable[[int], flint.fmpq_mat | None], *,
                      eligible: NDArray[np.bool_] | None = None,
-                     states: int | None = None, loops: bool = False) -> AbscissaBounds:
+                     states: int | None = None, loops: bool = False,
+                     discrete: bool = False) -> AbscissaBounds:
     """The exact step on the blocks the float enclosures left undecided.
 
     Parameters
@@ -472,6 +541,10 @@ def decide_undecided(bounds: AbscissaBounds, margin: float,
         size (then the budget is checked after forming it).
     loops : bool
         The blocks are formed through ``(I - Z_I M_II)^-1`` (the dearer cost model).
+    discrete : bool
+        Discrete-time blocks: the bounds are of ``rho - 1``
+        (:func:`~retro_lmi.numerics.radius_bounds`) and the exact verdict is
+        :func:`exact_schur_stability`.
 
     Returns
     -------
@@ -518,14 +591,15 @@ def decide_undecided(bounds: AbscissaBounds, margin: float,
         if states is None and not within_budget(n, loops):
             skipped = _larger(skipped, (n, exact_seconds(n, loops)))
             continue
-        verdict = exact_stability(m, margin)
+        verdict = exact_stability(m, margin, discrete=discrete)
         exact[r] = verdict
         if verdict == STABLE:
             upper[r] = min(upper[r], -margin)
         else:
             lower[r] = max(lower[r], -margin)
         if not math.isfinite(value[r]) and n:
-            value[r] = float(np.linalg.eigvals(to_float(m)).real.max())
+            eig = np.linalg.eigvals(to_float(m))
+            value[r] = float(np.abs(eig).max() - 1.0 if discrete else eig.real.max())
     return replace(bounds, value=value, lower=lower, upper=upper, exact=exact,
                    exact_margin=float(margin), exact_skipped=skipped)
 

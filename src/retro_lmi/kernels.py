@@ -26,7 +26,7 @@ from .numerics import (
     UNDECIDED,
     WELL_POSED_RTOL,
     AbscissaBounds,
-    abscissa_bounds,
+    growth_bounds,
     singular_rtol,
     structurally_invertible,
 )
@@ -227,7 +227,8 @@ class ClosedLoopBatch:
         -------
         AbscissaBounds
         """
-        bd = bounds_where(self.A_cl, self.well_posed, self.scale, margin)
+        discrete = self.network is not None and self.network.is_discrete
+        bd = bounds_where(self.A_cl, self.well_posed, self.scale, margin, discrete=discrete)
         if not exact_step or self.network is None:
             return bd
         return exact_step_rows(self.network, self.rows, bd, self.well_posed, margin)
@@ -268,20 +269,23 @@ def exact_step_rows(network: Network, rows: IntArray, bounds: AbscissaBounds,
         return cl.A if cl.well_posed else None
 
     return decide_undecided(bounds, margin, matrix_of, eligible=ok, states=states,
-                            loops=network.has_algebraic_loops)
+                            loops=network.has_algebraic_loops,
+                            discrete=network.is_discrete)
 
 
 def bounds_where(stack: FloatArray, ok: NDArray[np.bool_], scale: FloatArray | None,
-                 margin: float) -> AbscissaBounds:
-    """:func:`~retro_lmi.numerics.abscissa_bounds` on the rows ``ok`` of a stack; the
-    other rows get value NaN and the interval ``(-inf, inf)``."""
+                 margin: float, *, discrete: bool = False) -> AbscissaBounds:
+    """:func:`~retro_lmi.numerics.growth_bounds` on the rows ``ok`` of a stack (the
+    spectral abscissa, or ``rho - 1`` in discrete time); the other rows get value NaN
+    and the interval ``(-inf, inf)``."""
     nb = stack.shape[0]
     value = np.full(nb, np.nan)
     lower = np.full(nb, -np.inf)
     upper = np.full(nb, np.inf)
     cond = np.full(nb, np.inf)
     if np.any(ok):
-        b = abscissa_bounds(stack[ok], None if scale is None else scale[ok], margin=margin)
+        b = growth_bounds(stack[ok], None if scale is None else scale[ok], margin=margin,
+                          discrete=discrete)
         value[ok], lower[ok], upper[ok], cond[ok] = b.value, b.lower, b.upper, b.condition
         if scale is not None:
             # no information where the matrix could not be formed accurately

@@ -49,6 +49,14 @@ Bounds on the abscissa
     ``||y_i|| ||x_i|| / |y_i^* x_i|`` are reported as the conditioning estimate.
     Where a lower bound is finite, ``max(value - lower, upper - value)`` is an error
     radius of the computed eigenvalues (Henrici's or Bauer-Fike's).
+Discrete time
+    A discrete-time block (``x[k+1] = A x[k]``) is stable when its spectral radius is
+    ``< 1 - margin``: the margin is a contraction requirement (each step shrinks the
+    slowest mode by at least the factor ``1 - margin``). Its enclosure is of
+    ``rho(A) - 1`` (:func:`radius_bounds`: inclusion discs around the computed
+    eigenvalues, the spectral norm as a screen), so that the verdict rule above, and
+    every margin, read the same in both time bases; the exact step decides what the
+    discs leave open (:func:`retro_lmi.exact.exact_stability` with ``discrete=True``).
 Well-posedness
     ``I - Z_I M_II`` is invertible *by structure* when the channel graph of the pattern
     of ``Z_I M_II`` is acyclic (the matrix is unit triangular after a permutation: its
@@ -81,6 +89,7 @@ from numpy.typing import NDArray
 
 __all__ = [
     "CERTIFICATE_MARGIN_FRACTION",
+    "CONTINUOUS_ONLY",
     "DECAY_BISECTION_RTOL",
     "DEFAULT_MARGIN",
     "EIG_BACKWARD_FACTOR",
@@ -114,6 +123,8 @@ __all__ = [
     "AbscissaBounds",
     "abscissa_bounds",
     "classify",
+    "growth_bounds",
+    "radius_bounds",
     "input_magnitude_problem",
     "lmi_holds",
     "lmi_tolerance",
@@ -132,6 +143,11 @@ EPS = float(np.finfo(float).eps)
 MAX_INPUT_MAGNITUDE = math.sqrt(float(np.finfo(float).max))
 #: Backward error of the eigenvalue and formation steps: ``||E|| <= factor d EPS scale``.
 EIG_BACKWARD_FACTOR = 10.0
+#: Why a continuous-time certificate (a Lyapunov or dissipativity inequality in
+#: ``A^T P + P A``) does not apply to a discrete-time network.
+CONTINUOUS_ONLY = ("continuous-time certificate (A^T P + P A < 0): not for a discrete-time "
+                   "network; the exact check and the block-diagonal Stein certificate "
+                   "decide it")
 #: Default decay requirement: stable means abscissa ``< -margin`` (absolute).
 DEFAULT_MARGIN = 0.0
 #: ``I - Z_I M_II`` counts as numerically singular when
@@ -452,6 +468,24 @@ def _count(tier: str, n: int) -> None:
         _TIER_COUNTS[tier] += int(n)
 
 
+def _prepared(stack: FloatArray, scale: FloatArray | None, who: str
+              ) -> AbscissaBounds | tuple[FloatArray, int, int, FloatArray, FloatArray,
+                                          FloatArray]:
+    """The stack as floats, its sizes, norms, data scales and error radii; for an empty
+    stack (or empty matrices) the bounds themselves (``-inf``: nothing to be unstable)."""
+    stack = np.asarray(stack, dtype=float)
+    nb = stack.shape[0]
+    d = stack.shape[-1] if stack.ndim == 3 else 0
+    if nb == 0 or d == 0:
+        empty = np.full(nb, -np.inf)
+        return AbscissaBounds(empty, empty.copy(), empty.copy(), np.ones(nb))
+    if not np.all(np.isfinite(stack)):
+        raise ValueError(f"{who}: the matrices hold NaN or infinite entries")
+    norm = _frob(stack)
+    sc = norm if scale is None else np.maximum(norm, np.asarray(scale, dtype=float))
+    return stack, nb, d, norm, sc, EIG_BACKWARD_FACTOR * d * EPS * sc
+
+
 def abscissa_bounds(stack: FloatArray, scale: FloatArray | None = None, *,
                     margin: float = DEFAULT_MARGIN) -> AbscissaBounds:
     """Spectral abscissa of each matrix of a ``(b, d, d)`` stack, with an enclosure.
@@ -482,17 +516,10 @@ def abscissa_bounds(stack: FloatArray, scale: FloatArray | None = None, *,
     >>> bool(b.lower[0] <= -0.002 <= b.upper[0])
     True
     """
-    stack = np.asarray(stack, dtype=float)
-    nb = stack.shape[0]
-    d = stack.shape[-1] if stack.ndim == 3 else 0
-    if nb == 0 or d == 0:
-        empty = np.full(nb, -np.inf)
-        return AbscissaBounds(empty, empty.copy(), empty.copy(), np.ones(nb))
-    if not np.all(np.isfinite(stack)):
-        raise ValueError("abscissa_bounds: the matrices hold NaN or infinite entries")
-    norm = _frob(stack)
-    sc = norm if scale is None else np.maximum(norm, np.asarray(scale, dtype=float))
-    err = EIG_BACKWARD_FACTOR * d * EPS * sc
+    prep = _prepared(stack, scale, "abscissa_bounds")
+    if isinstance(prep, AbscissaBounds):
+        return prep
+    stack, nb, d, norm, sc, err = prep
     lam = np.empty((nb, d), dtype=complex)
     value = np.full(nb, np.nan)
     upper = np.full(nb, np.inf)
@@ -552,6 +579,125 @@ def abscissa_bounds(stack: FloatArray, scale: FloatArray | None = None, *,
         _count("bauer_fike", int(np.sum(code3 != UNDECIDED)))
         _count("undecided", int(np.sum(code3 == UNDECIDED)))
     return AbscissaBounds(value, lower, upper, cond)
+
+
+def growth_bounds(stack: FloatArray, scale: FloatArray | None = None, *,
+                  margin: float = DEFAULT_MARGIN, discrete: bool = False) -> AbscissaBounds:
+    """The growth of each matrix of a stack, with an enclosure, in its time base.
+
+    Continuous time: the spectral abscissa (:func:`abscissa_bounds`). Discrete time:
+    ``rho(A) - 1`` (:func:`radius_bounds`). Either way a block is stable when
+    ``upper < -margin`` (:func:`classify`): in discrete time the margin is a contraction
+    requirement, ``rho(A) < 1 - margin``.
+
+    Parameters
+    ----------
+    stack : ndarray (b, d, d)
+    scale : ndarray (b,), optional
+    margin : float
+    discrete : bool
+
+    Returns
+    -------
+    AbscissaBounds
+    """
+    if discrete:
+        return radius_bounds(stack, scale, margin=margin)
+    return abscissa_bounds(stack, scale, margin=margin)
+
+
+def radius_bounds(stack: FloatArray, scale: FloatArray | None = None, *,
+                  margin: float = DEFAULT_MARGIN) -> AbscissaBounds:
+    """``rho(A) - 1`` of each matrix of a ``(b, d, d)`` stack, with an enclosure: the
+    discrete-time counterpart of :func:`abscissa_bounds` (stable: ``rho(A) < 1 - margin``,
+    i.e. ``upper < -margin``).
+
+    Enclosures: every eigenvalue of the exact matrix lies within the inclusion radius
+    ``r`` of a computed one (Henrici's radius up to :data:`HENRICI_MAX_DIM` states,
+    Bauer-Fike's where that does not decide, the error radius ``err`` as in
+    :func:`abscissa_bounds`), so ``rho <= max |lambda_hat| + r``; also
+    ``rho <= ||A||_2 + 2 err`` (the spectral norm, a screen that needs no eigenvector).
+    The component of overlapping discs around the computed eigenvalue of largest
+    modulus holds a true eigenvalue, so ``rho >= min_{j in C} |lambda_hat_j| - r``.
+
+    Parameters
+    ----------
+    stack : ndarray (b, d, d)
+    scale : ndarray (b,), optional
+        As for :func:`abscissa_bounds`.
+    margin : float
+        The verdicts to decide (only the blocks the cheap tiers leave open take the
+        eigenvector step).
+
+    Returns
+    -------
+    AbscissaBounds
+        ``value``, ``lower``, ``upper`` are of ``rho - 1`` (``-inf`` for empty matrices).
+
+    Examples
+    --------
+    A Jordan block at 0.999 (defective, inside the unit disk) and a rotation by 1 rad
+    scaled to modulus 1.001:
+
+    >>> jordan = np.array([[0.999, 1.0], [0.0, 0.999]])
+    >>> c, s = 1.001 * np.cos(1.0), 1.001 * np.sin(1.0)
+    >>> b = radius_bounds(np.stack([jordan, np.array([[c, -s], [s, c]])]))
+    >>> b.classify().tolist()
+    [1, -1]
+    >>> bool(b.lower[1] <= 0.001 <= b.upper[1])
+    True
+    """
+    prep = _prepared(stack, scale, "radius_bounds")
+    if isinstance(prep, AbscissaBounds):
+        return prep
+    stack, nb, d, norm, sc, err = prep
+    lam = np.asarray(np.linalg.eigvals(stack), dtype=complex)
+    mod = np.abs(lam).max(axis=-1)
+    rad = _henrici(lam, norm, sc, err, d) if d <= HENRICI_MAX_DIM else np.full(nb, np.inf)
+    with np.errstate(over="ignore", invalid="ignore"):
+        spectral_norm = np.linalg.norm(stack, 2, axis=(-2, -1))
+    upper = np.minimum(mod + rad, spectral_norm + 2 * err)
+    lower = np.full(nb, -np.inf)
+    cond = np.ones(nb)
+    for row in np.nonzero(upper - 1.0 >= -margin)[0].tolist():
+        lower[row] = _component_lower_modulus(lam[row], float(rad[row]))
+    todo = np.nonzero(classify(lower - 1.0, upper - 1.0, margin) == UNDECIDED)[0]
+    _count("radius_henrici", nb - todo.size)
+    if todo.size:
+        lam3, rbest, c3 = _bauer_fike(stack[todo], norm[todo], sc[todo], err[todo], d)
+        lam[todo] = lam3
+        mod[todo] = np.abs(lam3).max(axis=-1)
+        upper[todo] = np.minimum(upper[todo], mod[todo] + rbest)
+        rad[todo] = np.minimum(rad[todo], rbest)
+        cond[todo] = c3
+        for k, row in enumerate(todo.tolist()):
+            lower[row] = max(lower[row], _component_lower_modulus(lam3[k], float(rbest[k])))
+    return AbscissaBounds(mod - 1.0, lower - 1.0, upper - 1.0, cond)
+
+
+def _component(lam: NDArray[np.complex128], rho: float, start: int) -> NDArray[np.bool_]:
+    """The connected component of discs of radius ``rho`` around ``lam`` that holds
+    ``lam[start]`` (two discs touch when their centres are within ``2 rho``)."""
+    member = np.zeros(lam.size, dtype=bool)
+    member[start] = True
+    frontier = [start]
+    while frontier:
+        k = frontier.pop()
+        near = (np.abs(lam - lam[k]) <= 2 * rho) & ~member
+        idx = np.nonzero(near)[0]
+        member[idx] = True
+        frontier.extend(int(i) for i in idx)
+    return member
+
+
+def _component_lower_modulus(lam: NDArray[np.complex128], rho: float) -> float:
+    """Lower bound on the spectral radius: the component of overlapping discs (radius
+    ``rho``) around the computed eigenvalue of largest modulus holds a true eigenvalue."""
+    if not math.isfinite(rho):
+        return -math.inf
+    start = int(np.argmax(np.abs(lam)))
+    member = _component(lam, rho, start)
+    return float(np.abs(lam[member]).min() - rho)
 
 
 def _no_select(re: float, im: float) -> int:  # pragma: no cover - LAPACK never calls it
@@ -880,15 +1026,7 @@ def _component_lower(lam: NDArray[np.complex128], rho: float) -> float:
     if not math.isfinite(rho):
         return -math.inf
     start = int(np.argmax(lam.real))
-    member = np.zeros(lam.size, dtype=bool)
-    member[start] = True
-    frontier = [start]
-    while frontier:
-        k = frontier.pop()
-        near = (np.abs(lam - lam[k]) <= 2 * rho) & ~member
-        idx = np.nonzero(near)[0]
-        member[idx] = True
-        frontier.extend(int(i) for i in idx)
+    member = _component(lam, rho, start)
     return float(lam.real[member].min() - rho)
 
 

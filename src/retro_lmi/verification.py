@@ -59,7 +59,7 @@ from .numerics import (
     UNDECIDED_TEXT,
     WELL_POSED_RTOL,
     AbscissaBounds,
-    abscissa_bounds,
+    growth_bounds,
 )
 from .observers.realize import retrofit_condition_markov, retrofit_error_blocks, stack_blocks
 from .options import as_list
@@ -452,7 +452,8 @@ def _local_bounds(network: Network, H: Sequence[FloatArray], margin: float,
         m = s.A + H[k] @ s.C
         scale = float(np.linalg.norm(s.A)) + float(np.linalg.norm(H[k])) * float(
             np.linalg.norm(s.C))
-        b = abscissa_bounds(m[None], np.array([scale]), margin=margin)
+        b = growth_bounds(m[None], np.array([scale]), margin=margin,
+                          discrete=network.is_discrete)
         value[k], lower[k], upper[k], cond[k] = b.value[0], b.lower[0], b.upper[0], \
             b.condition[0]
     out = AbscissaBounds(value, lower, upper, cond)
@@ -465,7 +466,7 @@ def _local_bounds(network: Network, H: Sequence[FloatArray], margin: float,
     def local_exact(k: int) -> Any:
         return fmpq_matrix(subs[k].A) + fmpq_matrix(H[k]) * fmpq_matrix(subs[k].C)
 
-    return decide_undecided(out, margin, local_exact)
+    return decide_undecided(out, margin, local_exact, discrete=network.is_discrete)
 
 
 def _frob(stack: FloatArray) -> FloatArray:
@@ -510,7 +511,7 @@ def _component_values(network: Network, comps: NDArray[np.int64] | Sequence[Any]
         ill[sel] = ~ok
         assert b.C_cl is not None and b.x_index is not None and b.y_index is not None
         ix, iy = b.x_index, b.y_index
-        plant = bounds_where(b.A_cl, ok, b.scale, margin)
+        plant = bounds_where(b.A_cl, ok, b.scale, margin, discrete=network.is_discrete)
         if exact_step:
             plant = exact_step_rows(network, b.rows, plant, ok, margin)
         plant_code = plant.classify(margin)
@@ -527,7 +528,7 @@ def _component_values(network: Network, comps: NDArray[np.int64] | Sequence[Any]
         if "conventional" in wanted:
             assert b.scale is not None
             sc = b.scale + _frob(Hb) * _frob(np.abs(Ccl))
-            conv = bounds_where(Acl + HC, ok, sc, margin)
+            conv = bounds_where(Acl + HC, ok, sc, margin, discrete=network.is_discrete)
             if exact_step:
                 conv = _conventional_exact(network, b.rows, Hb, conv, ok, margin)
             for t, arr in enumerate((conv.value, conv.lower, conv.upper)):
@@ -581,7 +582,8 @@ def _conventional_exact(network: Network, rows: NDArray[np.int64], Hb: FloatArra
 
     states = int(Hb.shape[1])
     return decide_undecided(conv, margin, matrix_of, eligible=ok, states=states,
-                            loops=network.has_algebraic_loops)
+                            loops=network.has_algebraic_loops,
+                            discrete=network.is_discrete)
 
 
 def _retrofit_structure_error(Acl: FloatArray, Ccl: FloatArray, H: FloatArray,

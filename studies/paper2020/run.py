@@ -46,6 +46,7 @@ from retro_lmi.grids import FeederModel, cigre_lv_five
 from retro_lmi.observers.designs import retrofit_design
 from retro_lmi.plotting import plot_outputs, plot_residuals
 from retro_lmi.resilience import check_brute_force, check_exact
+from retro_lmi.system import SamplingWarning, discretize
 from retro_lmi.timedomain.attacks import Attack
 from retro_lmi.timedomain.compare import Comparison, compare_designs
 from retro_lmi.timedomain.simulate import Simulator, disconnect
@@ -417,6 +418,91 @@ def noise_study(model: FeederModel, gains: dict[str, Any], dt: float, *, quick: 
     return out
 
 
+#: The sampling periods of the sampled-data row (s).
+SAMPLING_PERIODS = (0.001, 0.01, 0.1, 0.5)
+
+
+def _sampled_holds(net: Any, T: float) -> tuple[bool, float]:
+    """Assumption 1 of ``net`` sampled at ``T`` (ZOH, exact route): holds, worst rho - 1."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", SamplingWarning)
+        rep = check_exact(discretize(net, T))
+    return bool(rep.holds), float(rep.worst_abscissa)
+
+
+def sampling_study(model: FeederModel, out: Path, *, quick: bool) -> dict[str, Any]:
+    """(Beyond the paper) the CIGRE feeder sampled at 1, 10, 100 and 500 ms (each
+    subsystem ZOH with its inputs held; the couplings act at the samples): Assumption 1
+    (spectral radius < 1 on every sub-network), the retrofit design (local DARE gains,
+    Q = R = 1) verified on every sub-network, the detection times of the designs that
+    exist in discrete time (H_i = 0 and retrofit; the LMI designs are continuous-time),
+    and the largest period at which Assumption 1 still holds (bisection)."""
+    from matplotlib.figure import Figure
+
+    net = model.network
+    rows: dict[str, Any] = {}
+    for T in SAMPLING_PERIODS:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", SamplingWarning)
+            net_d = discretize(net, T)
+        notes = [str(w.message) for w in caught if issubclass(w.category, SamplingWarning)]
+        ex = check_exact(net_d)
+        row: dict[str, Any] = {"assumption1": ex.holds, "worst_rho_minus_1": ex.worst_abscissa,
+                               "notes": notes}
+        if ex.holds:
+            d = retrofit_design(net_d, Q=WEIGHTS["Q"], R=WEIGHTS["R"])
+            ver = verify_gains(net_d, d.gains, method="brute")
+            row["verify"] = {k: {"status": v.status, "worst_rho_minus_1": v.worst_abscissa}
+                             for k, v in ver.results.items() if k in ("zero", "retrofit")}
+            row["theorem_max_error"] = ver["retrofit"].theorem_max_error
+            cmp = compare_designs(net_d, d, ("zero", "retrofit"), attacks=[_attack(1.0)],
+                                  t_end=10.0, threshold=THRESHOLD)
+            row["t_detect"] = {r.design: r.detection_time for r in cmp.rows}
+        rows[f"{T:g}"] = row
+    # the largest period that keeps Assumption 1: double until it fails, then bisect
+    lo, hi, top = 0.5, None, 200.0
+    T = 0.5
+    while T <= top:
+        if _sampled_holds(net, T)[0]:
+            lo, T = T, 2 * T
+        else:
+            hi = T
+            break
+    bisect: dict[str, Any] = {"tried_up_to": top}
+    if hi is None:
+        at_top = _sampled_holds(net, top)[1]
+        bisect.update(largest=None, worst_rho_minus_1_at_top=at_top,
+                      note=f"no period up to {top:g} s breaks Assumption 1 (worst rho - 1 = "
+                           f"{at_top:.3g} at {top:g} s): as T grows each sampled subsystem "
+                           "tends to its DC gain, and the feeder's DC loop gain is below 1")
+    else:
+        steps = 8 if quick else 30
+        for _ in range(steps):
+            mid = 0.5 * (lo + hi)
+            if _sampled_holds(net, mid)[0]:
+                lo = mid
+            else:
+                hi = mid
+            if hi - lo < 1e-4 * hi:
+                break
+        bisect.update(largest=lo, smallest_failing=hi,
+                      note=f"Assumption 1 holds at {lo:.5g} s and fails at {hi:.5g} s")
+    fig = Figure(figsize=(6, 3.2), layout="constrained")
+    ax = fig.add_subplot()
+    grid = np.geomspace(1e-3, (hi or top) * 1.5, 40 if quick else 120)
+    worst = [_sampled_holds(net, float(T))[1] for T in grid]
+    ax.semilogx(grid, worst, "k-")
+    ax.axhline(0.0, color="k", ls="--", lw=0.8)
+    if hi is not None:
+        ax.axvline(lo, color="r", ls="-.", lw=0.8, label=f"largest period {lo:.3g} s")
+        ax.legend(fontsize=8)
+    ax.set_xlabel("sampling period T [s]")
+    ax.set_ylabel("worst rho - 1 over sub-networks")
+    ax.set_title("CIGRE feeder sampled (ZOH): Assumption 1 holds below 0")
+    return {"periods": rows, "bisection": bisect,
+            "files": _save(fig, out, "fig_sampling_period")}
+
+
 def _fmt(x: float | None, nd: int = 2) -> str:
     return "-" if x is None or not math.isfinite(x) else f"{x:.{nd}f}"
 
@@ -540,6 +626,31 @@ def claims_table(r: dict[str, Any]) -> str:
             f"while the slowest moves only from {poles['root_held'][0]:.3f} to "
             f"{poles['transformer_modelled'][0]:.3f} /s (tau = 1 s and the droop gains set "
             "it)"))
+    if "sampling" in r:
+        s = r["sampling"]
+        per = s["periods"]
+        txt = []
+        for T, row in per.items():
+            det = row.get("t_detect", {})
+            verdict = "holds" if row["assumption1"] else "fails"
+            txt.append(f"T = {float(T) * 1e3:g} ms: A1 {verdict}"
+                       f" (worst rho - 1 = {row['worst_rho_minus_1']:.3g})"
+                       + (f", t_detect H_i=0 {_fmt(det.get('zero'))}, retrofit "
+                          f"{_fmt(det.get('retrofit'))}" if det else ""))
+        b = s["bisection"]
+        rows.append((
+            "(beyond the paper) the feeder sampled (each DG's controller and observer "
+            "digital, ZOH)",
+            "; ".join(txt) + f"; {b['note']}",
+            "our finding (not a claim of the paper)",
+            "each subsystem is discretised with its inputs held and the couplings act at "
+            "the samples (retro-lmi discretize); the retrofit gains are local DARE gains "
+            "(Q = R = 1 per sample), verified on every sub-network; a DARE with per-sample "
+            "weights at a short period is a much faster observer than the continuous LQR "
+            "with the same numbers (it acts like weights Q / T), so its detection times "
+            "are not those of the continuous rows; the H_i = 0 times match the continuous "
+            "3.79 s to within a sample at 1-10 ms. The conventional and naive LMI designs "
+            "are continuous-time and have no discrete form here yet"))
     lines = [f"# Claims of the paper and what this study finds ({r['mode']} run)", "",
              "| claim | our number | verdict | why |", "|---|---|---|---|"]
     for c in rows:
@@ -602,6 +713,7 @@ def main(argv: list[str] | None = None) -> int:
         r["detection_calibrated"] = detection_study(m_cal, g_cal, dt, out, " calibrated")
     r["noise"] = noise_study(model, gains, 0.01, quick=args.quick, seed=args.seed)
     r["transformer_modelled"] = transformer_study(model, dt, out)
+    r["sampling"] = sampling_study(model, out, quick=args.quick)
     r["seconds"] = time.perf_counter() - t0
     text = json.dumps(r, indent=1, default=float)
     tmp = out / "results.json.tmp"

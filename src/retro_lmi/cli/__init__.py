@@ -63,7 +63,7 @@ import warnings
 from pathlib import Path
 from typing import Any
 
-from . import audit, check, design, examples, grid, isolate, report, simulate, verify
+from . import audit, check, design, discretize, examples, grid, isolate, report, simulate, verify
 from . import common as _common
 from .common import (  # noqa: F401 - re-exported for scripts and tests
     EXIT_BAD_INPUT,
@@ -109,6 +109,7 @@ app.command(cls=Command)(grid.grid)
 app.command("examples", cls=Command)(examples.examples_cmd)
 app.command("report", cls=Command)(report.report)
 app.command("audit", cls=Command)(audit.audit)
+app.command("discretize", cls=Command)(discretize.discretize)
 
 
 #: Seconds an interrupted run has to end by itself (save its checkpoint, print its

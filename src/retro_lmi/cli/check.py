@@ -138,7 +138,8 @@ def check(
         _print_json(d)
     else:
         typer.echo(f"Assumption 1 {verdict.upper()} for {net.name or 'system'} "
-                   f"(N = {net.N})")
+                   f"(N = {net.N}" + (f", discrete time, dt = {net.dt:g} s)" if net.is_discrete
+                                      else ")"))
         if verdict == UNDECIDED_TEXT:
             typer.echo(f"  reason:            {_flag_words(report.reason or 'not given')}")
             if report.advice:
@@ -152,7 +153,11 @@ def check(
                    f"of {count_for_text(report.subsets_total)}")
         kind = "upper bound" if report.worst_is_bound else "at " + _fmt_subset(
             report.worst_subset)
-        typer.echo(f"  worst abscissa:    {_fmt_num(report.worst_abscissa)} ({kind})")
+        if net.is_discrete:
+            typer.echo(f"  worst rho - 1:     {_fmt_num(report.worst_abscissa)} ({kind}; "
+                       "stable: spectral radius < 1 - margin)")
+        else:
+            typer.echo(f"  worst abscissa:    {_fmt_num(report.worst_abscissa)} ({kind})")
         typer.echo(f"  well-posed:        {'yes' if report.well_posed else 'no'}")
         if report.ill_posed_subsets:
             shown = ", ".join(_fmt_subset(s) for s in report.ill_posed_subsets[:5])

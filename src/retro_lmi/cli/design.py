@@ -277,7 +277,8 @@ def design(
             typer.echo(f"  note: {_flag_words(note)}")
         if d.local:
             worst = max(d.local.values(), key=lambda g: g.abscissa)
-            typer.echo(f"  slowest local error pole: {worst.abscissa:.6g}")
+            what = "largest local rho - 1" if net.is_discrete else "slowest local error pole"
+            typer.echo(f"  {what}: {worst.abscissa:.6g}")
         if output is not None:
             typer.echo(f"  gains written to {output}")
         else:

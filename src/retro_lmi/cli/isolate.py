@@ -64,7 +64,9 @@ def isolate(
                                                   "Sigma_i when its local test fires; "
                                                   "report the healthy ones cut.")] = False,
     t_end: Annotated[float, typer.Option("--t-end", help="Horizon (s).")] = 10.0,
-    dt: Annotated[float, typer.Option(help="Step (s).")] = 0.01,
+    dt: Annotated[float | None, typer.Option(
+        help="Step (s; default 0.01). A discrete-time system steps at its sampling "
+        "period (the system file's dt).", show_default=False)] = None,
     x0: X0Opt = None,
     e0: E0Opt = None,
     arm_after: ArmAfterOpt = 0.0,
@@ -88,7 +90,7 @@ def isolate(
 
     net = _load_system(system, None)
     designs, H = _designs_and_gains(net, design, gains, "zero,conventional,retrofit")
-    noise_d = _read_noise(noise, noise_cov, net, dt)
+    noise_d = _read_noise(noise, noise_cov, net, net.dt or (0.01 if dt is None else dt))
     # every value and combination rule is RunSettings.validate's (its errors name the
     # flags, cli.common.SETTING_FLAGS)
     with _errors():

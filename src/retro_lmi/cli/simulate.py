@@ -99,7 +99,9 @@ def simulate(
         "--roc-horizon", help="With --roc: detection window after the attack start (s; "
         "default up to --t-end).", show_default=False)] = None,
     t_end: Annotated[float, typer.Option("--t-end", help="Horizon (s).")] = 10.0,
-    dt: Annotated[float, typer.Option(help="Step (s).")] = 0.01,
+    dt: Annotated[float | None, typer.Option(
+        help="Step (s; default 0.01). A discrete-time system steps at its sampling "
+        "period (the system file's dt).", show_default=False)] = None,
     x0: X0Opt = None,
     e0: E0Opt = None,
     arm_after: ArmAfterOpt = 0.0,
@@ -143,7 +145,7 @@ def simulate(
     with _errors():
         evs = [ev_disconnect(ids, t) if k == "d" else ev_reconnect(ids, t)
                for t, k, ids in sorted(events, key=lambda e: e[0])]
-    noise_d = _read_noise(noise, noise_cov, net, dt)
+    noise_d = _read_noise(noise, noise_cov, net, net.dt or (0.01 if dt is None else dt))
     # every value and combination rule is RunSettings.validate's (its errors name the
     # flags, cli.common.SETTING_FLAGS)
     with _errors():
@@ -172,7 +174,7 @@ def simulate(
     _check_memory(net, designs, attacks, run, held=(len(designs) if (outputs or plot)
                                                      else 1) + bool(attacks))
 
-    report: dict[str, Any] = {"system": net.name, "t_end": run.t_end, "dt": run.dt,
+    report: dict[str, Any] = {"system": net.name, "t_end": run.t_end, "dt": run.step,
                               "attacks": [a.label for a in attacks],
                               "after_cut": run.cut_mode, **run.start(net), "designs": {}}
     if noise_cov is not None:   # the per-sample covariances the intensities gave
@@ -214,7 +216,7 @@ def simulate(
     if json_out:
         _print_json(report)
         return
-    typer.echo(f"simulated {net.name or 'system'} for {run.t_end:g} s (dt {run.dt:g}), "
+    typer.echo(f"simulated {net.name or 'system'} for {run.t_end:g} s (dt {run.step:g}), "
                f"attacks: {', '.join(report['attacks']) or 'none'}")
     for d, entry in report["designs"].items():
         typer.echo(f"  {d:12s} " + _detection_line(entry, first, t_end))
@@ -255,7 +257,7 @@ def _check_memory(net: Network, designs: list[str], attacks: list[Any], run: Any
         trajectory_size,
     )
 
-    t_end, dt = run.t_end, run.dt
+    t_end, dt = run.t_end, run.step
     size = max((trajectory_size(net, t_end, dt, design=d, attacks=attacks,
                                 noise=run.noise_map, events=run.events) for d in designs),
                key=lambda s: s.nbytes)

@@ -94,7 +94,8 @@ def verify(
             typer.echo(f"  ill-posed sub-networks: {shown}: I - Z M is singular there, "
                        "so no observer is defined on them (Assumption 1 fails)")
         for name, r in rep.results.items():
-            typer.echo(f"  {name:12s} {r.status}: worst abscissa "
+            typer.echo(f"  {name:12s} {r.status}: worst "
+                       f"{'rho - 1' if net.is_discrete else 'abscissa'} "
                        f"{_fmt_num(r.worst_abscissa, '+.6g')} at {_fmt_subset(r.worst_subset)}; "
                        f"unstable {r.n_unstable:,} of {r.subsets_checked:,}; full network "
                        f"{_fmt_num(r.full_abscissa, '+.6g')}")

@@ -2,10 +2,15 @@
 
 System::
 
-    {"format": "retro-lmi/system@1", "name": "...",
+    {"format": "retro-lmi/system@1", "name": "...", "dt": null,
      "subsystems": [{"id": "s1", "A": [[..]], "L": [[..]], "W": [[..]], "C": [[..]],
                      "B": .., "Z": .., "U": .., "E": .., "D": ..}],   (B Z U E D optional)
      "couplings": [{"to": "s1", "from": "s2", "M": [[..]]}]}
+
+``dt`` is the time base: absent or null for continuous time (``x' = A x + L v + B r``),
+the sampling period in seconds for discrete time (``x[k+1] = A x[k] + L v[k] + B r[k]``;
+the output and interconnection equations are the same). Any other top-level key is
+refused (a misspelt ``"dt"`` must not silently give a continuous network).
 
 Gains::
 

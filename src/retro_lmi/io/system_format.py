@@ -15,11 +15,14 @@ from ..system import MATRIX_NAMES, Network, SubNetwork, Subsystem
 from .files import _read_json, write_json_atomic
 from .matrices import _check_format, _in_source, _matrix, _tolist, _where
 
-__all__ = ["SYSTEM_FORMAT", "HasNetwork", "NetworkLike", "as_network", "read_system",
-           "system_from_dict", "system_to_dict", "write_system"]
+__all__ = ["SYSTEM_FORMAT", "TOP_LEVEL_KEYS", "HasNetwork", "NetworkLike", "as_network",
+           "read_system", "system_from_dict", "system_to_dict", "write_system"]
 
 
 SYSTEM_FORMAT = "retro-lmi/system@1"
+#: The top-level keys of a system file (any other is refused): ``dt`` is the sampling
+#: period of a discrete-time network (absent or null: continuous time).
+TOP_LEVEL_KEYS = ("format", "name", "dt", "subsystems", "couplings")
 
 _REQUIRED = ("A", "L", "W", "C")
 _OPTIONAL = ("B", "Z", "U", "E", "D")
@@ -42,7 +45,8 @@ def system_from_dict(data: Mapping[str, Any], *, source: str = "system") -> Netw
     Raises
     ------
     FormatError
-        Unknown format, missing keys, non-numeric, non-finite or too large entries
+        Unknown format, an unknown top-level key, a ``dt`` that is not null or a
+        number > 0, missing keys, non-numeric, non-finite or too large entries
         (:data:`~retro_lmi.numerics.MAX_INPUT_MAGNITUDE`), unknown ids in couplings,
         duplicate ids.
     DimensionError
@@ -56,6 +60,16 @@ def system_from_dict(data: Mapping[str, Any], *, source: str = "system") -> Netw
     ('a',)
     """
     _check_format(data, SYSTEM_FORMAT, source)
+    unknown_top = set(data) - set(TOP_LEVEL_KEYS)
+    if unknown_top:
+        raise FormatError(f"{source}: unknown top-level key(s) "
+                          f"{', '.join(sorted(map(str, unknown_top)))}; a "
+                          f"{SYSTEM_FORMAT} file has {', '.join(TOP_LEVEL_KEYS)}")
+    dt = data.get("dt")
+    if dt is not None and (isinstance(dt, bool) or not isinstance(dt, int | float)
+                           or not (np.isfinite(dt) and dt > 0)):
+        raise FormatError(f"{source}: 'dt' must be null (continuous time) or the sampling "
+                          f"period in seconds, a number > 0; found {dt!r}")
     if "subsystems" not in data:
         raise FormatError(f"{source}: missing required key 'subsystems'")
     raw_subs = data["subsystems"]
@@ -124,7 +138,8 @@ def system_from_dict(data: Mapping[str, Any], *, source: str = "system") -> Netw
         cpl[(to, frm)] = _matrix(c["M"], f"{source}: coupling to {to!r} from {frm!r}, key 'M'")
     name = data.get("name") or ""
     try:
-        return Network(tuple(subs), cpl, name=str(name))
+        return Network(tuple(subs), cpl, name=str(name),
+                       dt=None if dt is None else float(dt))
     except ValueError as exc:
         raise _in_source(exc, source) from None
 
@@ -147,7 +162,11 @@ def system_to_dict(network: Network) -> dict[str, Any]:
                 item[key] = _tolist(mat)
         subs.append(item)
     cpl = [{"to": to, "from": frm, "M": _tolist(M)} for (to, frm), M in network.couplings.items()]
-    return {"format": SYSTEM_FORMAT, "name": network.name, "subsystems": subs, "couplings": cpl}
+    out: dict[str, Any] = {"format": SYSTEM_FORMAT, "name": network.name}
+    if network.dt is not None:
+        out["dt"] = network.dt
+    out.update(subsystems=subs, couplings=cpl)
+    return out
 
 
 def read_system(path: str | os.PathLike[str]) -> Network:

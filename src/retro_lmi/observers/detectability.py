@@ -15,7 +15,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..exceptions import NotDetectableError, UndecidedError
-from ..numerics import PBH_RTOL, STABLE, abscissa_bounds
+from ..numerics import PBH_RTOL, STABLE, growth_bounds
 from .gain import _as_pair
 
 __all__ = [
@@ -52,7 +52,8 @@ class UnobservableMode:
 
 
 def unobservable_modes(A: ArrayLike, C: ArrayLike, *, eigenvalues: ArrayLike | None = None,
-                       radius: float | None = None) -> list[UnobservableMode]:
+                       radius: float | None = None, discrete: bool = False
+                       ) -> list[UnobservableMode]:
     """The modes of ``A`` that are not proved stable and not seen by ``C`` (PBH test).
 
     Parameters
@@ -67,6 +68,9 @@ def unobservable_modes(A: ArrayLike, C: ArrayLike, *, eigenvalues: ArrayLike | N
         Error radius of the candidate eigenvalues (default: from
         :func:`retro_lmi.numerics.abscissa_bounds` of ``A``). Eigenvalues with
         ``Re lambda < -radius`` are stable and are not tested.
+    discrete : bool
+        Discrete time: stable means ``|lambda| < 1`` (``|lambda| - 1 < -radius`` is not
+        tested).
 
     Returns
     -------
@@ -87,7 +91,7 @@ def unobservable_modes(A: ArrayLike, C: ArrayLike, *, eigenvalues: ArrayLike | N
     if n == 0:
         return []
     if eigenvalues is None or radius is None:
-        b = abscissa_bounds(a[None])
+        b = growth_bounds(a[None], discrete=discrete)
         if eigenvalues is None and b.classify()[0] == STABLE:
             return []
         if radius is None:
@@ -99,14 +103,15 @@ def unobservable_modes(A: ArrayLike, C: ArrayLike, *, eigenvalues: ArrayLike | N
     seen: set[complex] = set()
     for lam in lams:
         # A is real: lambda and its conjugate have the same PBH rank
-        if lam.real < -radius or lam.imag < 0 or complex(lam) in seen:
+        growth = abs(lam) - 1.0 if discrete else lam.real
+        if growth < -radius or lam.imag < 0 or complex(lam) in seen:
             continue
         seen.add(complex(lam))
         pbh = np.vstack([a - lam * np.eye(n), c.astype(complex)])
         _, sv, vh = np.linalg.svd(pbh)
         if sv[-1] <= PBH_RTOL * scale:
             out.append(UnobservableMode(complex(lam), float(sv[-1]), np.conj(vh[-1]),
-                                        bool(lam.real >= radius)))
+                                        bool(growth >= radius)))
     return out
 
 
@@ -135,7 +140,7 @@ def eigen_radius(b: Any, k: int = 0) -> float:
 
 
 def check_detectable(A: ArrayLike, C: ArrayLike, *, subsystem: str = "",
-                     tol: float | None = None) -> None:
+                     tol: float | None = None, discrete: bool = False) -> None:
     """Raise :class:`NotDetectableError` unless ``(A, C)`` is detectable.
 
     PBH test (:func:`unobservable_modes`): every eigenvalue ``lambda`` of ``A`` not
@@ -150,6 +155,8 @@ def check_detectable(A: ArrayLike, C: ArrayLike, *, subsystem: str = "",
     tol : float, optional
         Error radius of the eigenvalues (default: from
         :func:`~retro_lmi.numerics.abscissa_bounds`).
+    discrete : bool
+        Discrete time: a mode is stable when ``|lambda| < 1``.
 
     Raises
     ------
@@ -168,7 +175,7 @@ def check_detectable(A: ArrayLike, C: ArrayLike, *, subsystem: str = "",
     retro_lmi.exceptions.NotDetectableError: subsystem 's1': (A, C) is not detectable: ...
     """
     a, c = _as_pair(A, C, subsystem)
-    modes = unobservable_modes(a, c, radius=tol)
+    modes = unobservable_modes(a, c, radius=tol, discrete=discrete)
     who = f"subsystem {subsystem!r}: " if subsystem else ""
     for m in modes:
         if m.unstable:

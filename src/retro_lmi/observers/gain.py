@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..exceptions import BadInputError, DimensionError, UndecidedError, VerificationError
-from ..numerics import STABLE, UNSTABLE, abscissa_bounds
+from ..numerics import STABLE, UNSTABLE, growth_bounds
 
 __all__ = ["FloatArray", "LocalGain", "hurwitz_codes"]
 
@@ -33,7 +33,8 @@ class LocalGain:
     eigenvalues : ndarray
         Of ``A_i + H_i C_i``.
     abscissa : float
-        Spectral abscissa of ``A_i + H_i C_i`` (``< 0``).
+        Growth of ``A_i + H_i C_i`` (``< 0``): its spectral abscissa, or in discrete
+        time its spectral radius minus 1.
     method : str
         ``riccati``, ``kalman`` (Kalman-Bucy, :mod:`~retro_lmi.observers.kalman`), ``lmi`` or
         ``zero``.
@@ -76,17 +77,18 @@ def _as_pair(A: ArrayLike, C: ArrayLike, subsystem: str) -> tuple[FloatArray, Fl
     return a, c
 
 def _finish(a: FloatArray, c: FloatArray, H: FloatArray, method: str, subsystem: str,
-            t0: float, **kw: Any) -> LocalGain:
+            t0: float, discrete: bool = False, **kw: Any) -> LocalGain:
     eig = np.linalg.eigvals(a + H @ c) if c.size else np.linalg.eigvals(a)
-    absc = float(np.max(eig.real))
+    absc = float(np.max(np.abs(eig)) - 1.0 if discrete else np.max(eig.real))
     return LocalGain(H=H, eigenvalues=np.asarray(eig, dtype=complex), abscissa=absc, method=method,
                      seconds=time.perf_counter() - t0,
                      gain_norm=float(np.linalg.norm(H, 2)) if H.size else 0.0, **kw)
 
 
-def hurwitz_codes(stack: ArrayLike) -> NDArray[np.int8]:
+def hurwitz_codes(stack: ArrayLike, discrete: bool = False) -> NDArray[np.int8]:
     """Verdict codes (:data:`~retro_lmi.numerics.STABLE`, ``UNDECIDED``, ``UNSTABLE``)
-    of each matrix of a ``(b, d, d)`` stack, by :func:`~retro_lmi.numerics.abscissa_bounds`.
+    of each matrix of a ``(b, d, d)`` stack, by :func:`~retro_lmi.numerics.abscissa_bounds`
+    (``discrete``: Schur stability, :func:`~retro_lmi.numerics.radius_bounds`).
 
     Examples
     --------
@@ -96,16 +98,20 @@ def hurwitz_codes(stack: ArrayLike) -> NDArray[np.int8]:
     st = np.asarray(stack, dtype=float)
     if st.shape[0] == 0:
         return np.zeros(0, dtype=np.int8)
-    return abscissa_bounds(st).classify()
+    return growth_bounds(st, discrete=discrete).classify()
 
 
-def _require_hurwitz(m: FloatArray, who: str, what: str) -> None:
-    """Raise unless ``m`` is proved Hurwitz: VerificationError when it is proved not to
-    be, UndecidedError when the arithmetic cannot tell."""
-    b = abscissa_bounds(m[None])
+def _require_hurwitz(m: FloatArray, who: str, what: str, discrete: bool = False) -> None:
+    """Raise unless ``m`` is proved Hurwitz (``discrete``: Schur, spectral radius
+    ``< 1``): VerificationError when it is proved not to be, UndecidedError when the
+    arithmetic cannot tell."""
+    b = growth_bounds(m[None], discrete=discrete)
     code = int(b.classify()[0])
     if code == STABLE:
         return
+    if code == UNSTABLE and discrete:
+        raise VerificationError(f"{who}: {what} leaves A + H C with spectral radius "
+                                f"{1.0 + float(b.value[0]):.6g} >= 1")
     if code == UNSTABLE:
         raise VerificationError(f"{who}: {what} leaves A + H C with spectral abscissa "
                                 f"{float(b.value[0]):.6g} >= 0")

@@ -144,6 +144,8 @@ def local_gains(
     dict
         ``{id: LocalGain}``.
     """
+    if network.is_discrete:
+        return _discrete_gains(network, method, Q, R, region, decay, noise_cov)
     if region is not None and decay is not None:
         raise InvalidOptionError("give either region or decay, not both")
     if decay is not None:
@@ -176,6 +178,20 @@ def local_gains(
     for k in sorted(parts):
         out.update(parts[k])
     return {s.id: out[s.id] for s in network.subsystems}
+
+
+def _discrete_gains(network: Network, method: str, Q: Any, R: Any, region: Any,
+                    decay: Any, noise_cov: Any) -> dict[str, LocalGain]:
+    """Local gains of a discrete-time network: each from its own DARE
+    (:func:`~retro_lmi.observers.riccati.dare_gain`)."""
+    from .riccati import dare_gain
+
+    if method != "riccati" or region is not None or decay is not None or noise_cov:
+        raise InvalidOptionError(
+            f"network {network.name!r} is discrete (dt = {network.dt:g}): its local gains "
+            "come from the discrete Riccati equation (method='riccati' with Q and R); "
+            "LMI regions, decay rates and noise intensities are for continuous time")
+    return {s.id: dare_gain(s.A, s.C, Q=Q, R=R, subsystem=s.id) for s in network.subsystems}
 
 
 def _local_range(network: Network, start: int, stop: int, method: str,

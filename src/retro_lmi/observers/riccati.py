@@ -19,7 +19,7 @@ from ..numerics import PSD_RTOL, RICCATI_RTOL, STABLE, singular_rtol
 from .detectability import check_detectable
 from .gain import FloatArray, LocalGain, _as_pair, _finish, _require_hurwitz, hurwitz_codes
 
-__all__ = ["riccati_gain", "riccati_gains_batch"]
+__all__ = ["dare_gain", "riccati_gain", "riccati_gains_batch"]
 
 
 def _weight(w: ArrayLike | float | None, size: int, name: str, who: str) -> FloatArray:
@@ -106,6 +106,73 @@ def riccati_gain(
     H = -X @ c.T @ np.linalg.inv(r)
     out = _finish(a, c, H, "riccati", subsystem, t0, P=X, solver="scipy.solve_continuous_are")
     _require_hurwitz(a + H @ c, who, "the Riccati gain")
+    return out
+
+
+def dare_gain(
+    A: ArrayLike,
+    C: ArrayLike,
+    *,
+    Q: ArrayLike | float | None = None,
+    R: ArrayLike | float | None = None,
+    subsystem: str = "",
+) -> LocalGain:
+    """Discrete-time observer gain from the discrete Riccati equation (DARE).
+
+    ``X = A X A^T - A X C^T (C X C^T + R)^{-1} C X A^T + Q``
+    (``scipy.linalg.solve_discrete_are`` on ``(A^T, C^T)``), and the predictor gain
+    ``L = A X C^T (C X C^T + R)^{-1}`` of ``x_hat[k+1] = A x_hat[k] + L (y[k] - y_hat[k])``,
+    the gain of ``control.dlqe(A, I, C, Q, R)``. In this package's sign convention
+    ``H = -L``, so that ``A + H C = A - L C`` has spectral radius ``< 1`` (proved by
+    :func:`~retro_lmi.numerics.radius_bounds` before the gain is returned).
+
+    Parameters
+    ----------
+    A, C : array_like
+        ``n x n`` and ``l x n`` (the discrete-time matrices).
+    Q, R : array_like or float, optional
+        Weights (process and measurement noise covariances): as for
+        :func:`riccati_gain`; default identities.
+    subsystem : str
+        Named in errors.
+
+    Returns
+    -------
+    LocalGain
+        ``abscissa`` is ``rho(A + H C) - 1``; ``P`` the DARE solution ``X``.
+
+    Raises
+    ------
+    NotDetectableError
+        A mode with ``|lambda| >= 1`` not seen by ``C``.
+    VerificationError
+        The DARE has no stabilising solution, or its gain does not stabilise.
+
+    Examples
+    --------
+    >>> g = dare_gain([[1.0, 0.1], [0.0, 1.0]], [[1.0, 0.0]])
+    >>> bool(g.abscissa < 0), g.method
+    (True, 'riccati')
+    """
+    t0 = time.perf_counter()
+    a, c = _as_pair(A, C, subsystem)
+    n, l_ = a.shape[0], c.shape[0]
+    who = f"subsystem {subsystem!r}" if subsystem else "local design"
+    check_detectable(a, c, subsystem=subsystem, discrete=True)
+    if l_ == 0:
+        return _finish(a, c, np.zeros((n, 0)), "riccati", subsystem, t0, discrete=True)
+    q = _weight(Q, n, "Q", who)
+    r = _weight(R, l_, "R", who)
+    _check_weights(q, r, who)
+    try:
+        X = sla.solve_discrete_are(a.T, c.T, q, r)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise VerificationError(f"{who}: the discrete observer Riccati equation has no "
+                                f"stabilising solution ({exc})") from None
+    H = -np.linalg.solve((c @ X @ c.T + r).T, (a @ X @ c.T).T).T
+    out = _finish(a, c, H, "riccati", subsystem, t0, discrete=True, P=X,
+                  solver="scipy.solve_discrete_are")
+    _require_hurwitz(a + H @ c, who, "the DARE gain", discrete=True)
     return out
 
 

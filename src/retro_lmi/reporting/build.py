@@ -40,6 +40,10 @@ def _network_section(network: Network) -> dict[str, Any]:
         "edges": int(network.graph.number_of_edges()),
         "symmetric": bool(network.is_symmetric),
         "algebraic_loops": bool(network.has_algebraic_loops),
+        "time_base": ("continuous" if network.dt is None else
+                      f"discrete, sampling period {network.dt:g} s (stable: spectral "
+                      "radius < 1 - margin)"),
+        "dt": network.dt,
         "ids": list(network.ids[:30]),
         "ids_more": max(0, network.N - 30),
         "has_references": any(s.m > 0 for s in network.subsystems),

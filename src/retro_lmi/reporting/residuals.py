@@ -109,7 +109,8 @@ def residuals_section(network: Network, rows: Sequence[DesignRow], budget: float
     limits: list[str] = []
     plant = next((r.full_abscissa for r in rows if r.name == "zero"), None)
     n_states = network.dims["n"]
-    steps = round(t_end / DT_S) + 1
+    step = network.dt if network.dt is not None else DT_S   # a discrete network's period
+    steps = round(t_end / step) + 1
     sims: dict[str, Any] = {}
     no_gain: dict[str, str] = {}
     per_attack = 0.0
@@ -117,7 +118,7 @@ def residuals_section(network: Network, rows: Sequence[DesignRow], budget: float
         if r.gains is None:
             continue
         full = r.full_abscissa
-        sims[r.name] = Simulator(network, r.gains, design=r.name, dt=DT_S)
+        sims[r.name] = Simulator(network, r.gains, design=r.name, dt=step)
         # verified unstable: no DC gain; unknown (not verified: None, ill-posed: NaN):
         # residual_dc_gain decides, block by block
         if plant is not None and full is not None and (plant >= 0 or full >= 0):
@@ -175,7 +176,7 @@ def residuals_section(network: Network, rows: Sequence[DesignRow], budget: float
             t_det = detection_times(res, det, after=attack.start)[sid]
             delay = float(t_det - attack.start) if math.isfinite(t_det) else None
             rr.delay[name] = delay
-            stat = det.statistic(res.residual, DT_S)[:, 0]
+            stat = det.statistic(res.residual, step)[:, 0]
             curves[sid][name] = (res.t, stat, None if delay is None else float(t_det))
         table.append(rr)
     designs = list(sims)
@@ -202,7 +203,8 @@ def residuals_section(network: Network, rows: Sequence[DesignRow], budget: float
         "figure_reasons": reasons,
         "t_end": t_end,
         "horizon_reason": horizon_reason,
-        "dt": DT_S,
+        "dt": step,
+        "time_base": network.time_base,
         "threshold": THRESHOLD,
         "attack_start": ATTACK_START_S,
         "predicted_seconds_per_attack": per_attack,

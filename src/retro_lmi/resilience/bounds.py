@@ -36,7 +36,7 @@ import scipy.sparse.linalg as spla
 
 from .. import lmi
 from ..lmi import min_eig_sym, verified_max_eig
-from ..numerics import EIG_BACKWARD_FACTOR, EPS
+from ..numerics import CONTINUOUS_ONLY, EIG_BACKWARD_FACTOR, EPS
 from ..system import Network
 from .certificates import dissipativity_certificate, shifted_network
 from .patterns import pattern_certificate
@@ -71,6 +71,7 @@ class ClosedLoop:
         self.off = network.offsets["n"]
         self.scale = spla.norm(st["A"]) + spla.norm(st["L"]) * spla.norm(st["M"]) * \
             spla.norm(st["W"])
+        self.discrete = network.is_discrete
 
     def states(self, members: Sequence[int]) -> np.ndarray:
         return np.concatenate([np.arange(self.off[k], self.off[k + 1]) for k in members])
@@ -87,6 +88,8 @@ def block_certificate(cl: ClosedLoop, members: Sequence[int], full: Sequence[int
     sizes = ([sum(int(cl.off[k + 1] - cl.off[k]) for k in full)] if full else []) + [
         int(cl.off[k + 1] - cl.off[k]) for k in order[len(full):]]
     by = "lyapunov certificate"
+    if cl.discrete:
+        return PartBound(False, math.nan, by, CONTINUOUS_ONLY)
     try:
         blocks, status = lmi.block_lyapunov_clarabel(a, sizes, eps)
     except (KeyboardInterrupt, SystemExit):
@@ -111,9 +114,11 @@ def pattern_bound(network: Network, members: Sequence[int],
                   clusters: Sequence[Sequence[int]] = (), *, decay: float = 0.0
                   ) -> PartBound:
     """The pattern certificate of :mod:`retro_lmi.resilience.patterns` on ``members``."""
+    by = "pattern certificate" if clusters else "lyapunov certificate"
+    if network.is_discrete:
+        return PartBound(False, math.nan, by, CONTINUOUS_ONLY)
     cert = pattern_certificate(network, list(members), [list(c) for c in clusters],
                                decay=decay)
-    by = "pattern certificate" if clusters else "lyapunov certificate"
     if not cert.holds:
         return PartBound(False, math.nan, by, cert.reason or cert.status, list(cert.notes))
     blocks = getattr(cert, "blocks", None)
@@ -132,9 +137,11 @@ def dissipativity_bound(network: Network, members: Sequence[int], *, decay: floa
                         solver: str | None = None) -> PartBound:
     """The dissipativity certificate of ``Sigma_S`` with ``A_i + decay I``: every
     subset of ``S`` is well-posed with abscissa ``< -decay``."""
+    by = "dissipativity certificate"
+    if network.is_discrete:
+        return PartBound(False, math.nan, by, CONTINUOUS_ONLY)
     sub = _shifted(network.restrict(list(members)), decay)
     cert = dissipativity_certificate(sub, solver=solver)
-    by = "dissipativity certificate"
     if not cert.holds:
         return PartBound(False, math.nan, by, cert.reason, list(cert.notes))
     ev = {"kind": "dissipativity", "decay": float(decay), "members": tuple(members),

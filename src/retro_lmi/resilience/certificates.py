@@ -39,7 +39,7 @@ from ..lmi import (
     sym,
     verified_max_eig,
 )
-from ..numerics import EIG_BACKWARD_FACTOR, EPS
+from ..numerics import CONTINUOUS_ONLY, EIG_BACKWARD_FACTOR, EPS
 from ..system import Network, block_diag
 
 __all__ = [
@@ -48,6 +48,7 @@ __all__ = [
     "dissipativity_certificate",
     "dissipativity_sdp_bytes",
     "lyapunov_certificate",
+    "stein_certificate",
     "lyapunov_sdp_bytes",
 ]
 
@@ -163,6 +164,14 @@ class LyapunovCertificate:
     decay: float = 0.0
 
 
+def _check_eps_decay(eps: float, decay: float) -> None:
+    """``eps > 0`` and ``decay`` finite and ``>= 0`` (else InvalidOptionError)."""
+    if not eps > 0:
+        raise InvalidOptionError(f"eps == {eps!r}, must be > 0")
+    if not (math.isfinite(decay) and decay >= 0):
+        raise InvalidOptionError(f"decay == {decay!r}, must be a finite number >= 0")
+
+
 def lyapunov_certificate(
     network: NetworkLike,
     *,
@@ -221,15 +230,15 @@ def lyapunov_certificate(
 
     network = as_network(network)
     t0 = time.perf_counter()
-    if not eps > 0:
-        raise InvalidOptionError(f"eps == {eps!r}, must be > 0")
-    if not (math.isfinite(decay) and decay >= 0):
-        raise InvalidOptionError(f"decay == {decay!r}, must be a finite number >= 0")
+    _check_eps_decay(eps, decay)
     if network.has_algebraic_loops:
         return LyapunovCertificate(False, False, [], math.nan, math.nan, math.nan, math.nan,
                                    "not_applicable", "", time.perf_counter() - t0,
                                    "algebraic loops (Z != 0): A_cl(I) is not a principal "
                                    "submatrix of A_cl; use the exact check")
+    if network.is_discrete:
+        return stein_certificate(network, solver=solver, eps=eps, decay=decay,
+                                 time_limit=time_limit)
     import scipy.sparse.linalg as spla
 
     from ..exceptions import SolverTimeLimit
@@ -335,6 +344,127 @@ def lyapunov_certificate(
                                (lmax + 2 * pmax * form) / (2 * pmax) - decay, status, used,
                                time.perf_counter() - t0, reason, notes, decay)
 
+
+
+def stein_certificate(network: NetworkLike, *, solver: str | None = None,
+                      eps: float = 1.0, decay: float = 0.0,
+                      time_limit: float | None = None) -> LyapunovCertificate:
+    """The discrete-time block-diagonal certificate: ``P = blkdiag(P_i) >= I`` with
+    ``Ad^T P Ad - P <= -eps I``, ``Ad = A_cl / (1 - decay)`` (the Stein inequality).
+
+    **Why it proves every sub-network stable.** For a sub-network ``S`` without
+    algebraic loops, ``A_cl(S)`` is the principal block submatrix of ``A_cl`` on ``S``.
+    With ``P`` block diagonal, ``(Ad^T P Ad)_SS = sum_k (Ad)_kS^T P_k (Ad)_kS`` over
+    *every* block row ``k``, which is ``Ad(S)^T P_S Ad(S)`` plus the terms of the rows
+    outside ``S``, each positive semidefinite. So
+    ``Ad(S)^T P_S Ad(S) - P_S <= (Ad^T P Ad - P)_SS <= -eps I``: the Stein inequality
+    holds on ``S`` with ``P_S > 0``, hence ``rho(A_cl(S)) < 1 - decay``. (The
+    continuous argument takes principal submatrices of ``A^T P + P A``; here the
+    discarded rows only help.) From ``Ad^T P Ad <= (1 - eps / ||P||) P`` the certified
+    radius is ``rho(A_cl(S)) <= (1 - decay) sqrt(1 - eps' / ||P||)`` with ``eps'`` the
+    margin re-checked in numpy.
+
+    Parameters
+    ----------
+    network : Network, FeederModel or path
+        Discrete time, without algebraic loops.
+    solver : {"CLARABEL", "SCS"}, optional
+    eps : float
+        Margin of the inequality (``> 0``).
+    decay : float
+        The contraction margin to prove (``0 <= decay < 1``: ``rho < 1 - decay``).
+    time_limit : float, optional
+        Seconds for the solve.
+
+    Returns
+    -------
+    LyapunovCertificate
+        ``max_eig`` is that of ``Ad^T P Ad - P``; ``decay_bound`` is the certified
+        ``rho - 1`` (the growth of :func:`~retro_lmi.numerics.radius_bounds`).
+
+    Examples
+    --------
+    >>> from retro_lmi.system import Subsystem
+    >>> s = [Subsystem(k, [[-0.9]], [[1.0]], [[1.0]], [[1.0]]) for k in "ab"]
+    >>> net = Network(s, {("a", "b"): [[0.05]], ("b", "a"): [[0.05]]}, dt=0.1)
+    >>> c = stein_certificate(net)
+    >>> c.holds, c.decay_bound < 0
+    (True, True)
+    """
+    import cvxpy as cp
+    import scipy.sparse.linalg as spla
+
+    from ..exceptions import SolverError, SolverTimeLimit
+
+    network = as_network(network)
+    t0 = time.perf_counter()
+    _check_eps_decay(eps, decay)
+    if decay >= 1:
+        return LyapunovCertificate(False, True, [], math.nan, math.nan, math.nan, math.nan,
+                                   "infeasible", "", time.perf_counter() - t0,
+                                   f"decay == {decay:g}: no matrix has rho < 1 - decay <= 0",
+                                   [], decay)
+    if not network.is_discrete:
+        raise InvalidOptionError("the Stein certificate is for a discrete-time network; "
+                                 "use lyapunov_certificate")
+    if network.has_algebraic_loops:
+        return LyapunovCertificate(False, False, [], math.nan, math.nan, math.nan, math.nan,
+                                   "not_applicable", "", time.perf_counter() - t0,
+                                   "algebraic loops (Z != 0): A_cl(I) is not a principal "
+                                   "submatrix of A_cl; use the exact check", [], decay)
+    st = network.sparse
+    Acl = (st["A"] + st["L"] @ (st["M"] @ st["W"])).tocsr() / (1.0 - decay)
+    sizes = [s.n for s in network.subsystems]
+    off_n = network.offsets["n"]
+    ntot = Acl.shape[0]
+    blocks = [cp.Variable((n, n), symmetric=True) for n in sizes]
+    zero = [[np.zeros((sizes[i], sizes[j])) for j in range(network.N)]
+            for i in range(network.N)]
+    P = cp.bmat([[blocks[i] if i == j else zero[i][j] for j in range(network.N)]
+                 for i in range(network.N)]) if network.N > 1 else blocks[0]
+    rows = [blocks[k] @ Acl[off_n[k]:off_n[k + 1], :] for k in range(network.N)]
+    PA = cp.vstack(rows) if network.N > 1 else rows[0]
+    lmi_ = cp.bmat([[P - eps * np.eye(ntot), PA.T], [PA, P]])
+    cons = [b >> np.eye(b.shape[0]) for b in blocks] + [0.5 * (lmi_ + lmi_.T) >> 0]
+    prob = cp.Problem(cp.Minimize(sum(cp.trace(b) for b in blocks)), cons)
+    notes: list[str] = []
+    try:
+        info = solve(prob, context="Stein certificate of Assumption 1 (discrete time)",
+                     solver=solver, time_limit=time_limit)
+    except SolverTimeLimit as exc:
+        return LyapunovCertificate(False, True, [], math.nan, math.nan, math.nan,
+                                   math.nan, "time_limit", "", time.perf_counter() - t0,
+                                   f"the block-diagonal Stein SDP ran out of time: {exc}",
+                                   notes, decay)
+    except SolverError as exc:
+        return LyapunovCertificate(False, True, [], math.nan, math.nan, math.nan,
+                                   math.nan, "infeasible_or_failed", "",
+                                   time.perf_counter() - t0,
+                                   f"no block-diagonal Stein certificate: {exc}", notes,
+                                   decay)
+    if len(info.attempts) > 1:
+        notes.append("Stein certificate: solver attempts: " + "; ".join(info.attempts))
+    Pv = [np.asarray(sym(np.asarray(b.value, dtype=float))) for b in blocks]
+    Pd = block_diag(Pv)
+    Ad = Acl.toarray()
+    lmax = verified_max_eig(Ad.T @ Pd @ Ad - Pd)
+    pmin = min(min_eig_sym(b) for b in Pv)
+    pmax = max(float(np.linalg.eigvalsh(b)[-1]) for b in Pv)
+    # rounding in forming A_cl (relative to its data) moves Ad^T P Ad by at most
+    # 2 ||P|| ||Ad|| delta + ||P|| delta^2
+    delta = EIG_BACKWARD_FACTOR * ntot * EPS * (
+        float(spla.norm(st["A"])) + float(spla.norm(st["L"])) * float(spla.norm(st["M"]))
+        * float(spla.norm(st["W"]))) / (1.0 - decay)
+    form = pmax * (2 * float(np.linalg.norm(Ad, 2)) * delta + delta**2)
+    ok = bool(pmin > 0.5 and lmax + form < -0.5 * eps)
+    reason = "" if ok else (
+        f"solver answer failed the numpy re-check (min eig P = {pmin:.3g}, "
+        f"max eig of Ad^T P Ad - P = {lmax:.3g})")
+    contraction = math.sqrt(max(0.0, 1.0 + (lmax + form) / pmax)) if ok else math.nan
+    notes.append("discrete time: block-diagonal Stein certificate (Ad^T P Ad - P < 0)")
+    return LyapunovCertificate(ok, True, Pv if ok else [], lmax, pmin, pmax,
+                               (1.0 - decay) * contraction - 1.0, info.status, info.solver,
+                               time.perf_counter() - t0, reason, notes, decay)
 
 
 def shifted_network(network: Network, decay: float) -> Network:
@@ -459,10 +589,11 @@ def dissipativity_certificate(network: Network, *, solver: str | None = None,
     from ..exceptions import SolverError, SolverTimeLimit
 
     t0 = time.perf_counter()
-    if not eps > 0:
-        raise InvalidOptionError(f"eps == {eps!r}, must be > 0")
-    if not (math.isfinite(decay) and decay >= 0):
-        raise InvalidOptionError(f"decay == {decay!r}, must be a finite number >= 0")
+    _check_eps_decay(eps, decay)
+    if network.is_discrete:
+        return DissipativityCertificate(False, [], [], [], [], math.nan, math.nan, math.nan,
+                                        "not_applicable", "", time.perf_counter() - t0,
+                                        CONTINUOUS_ONLY)
     if max_memory is not None:
         need = dissipativity_sdp_bytes(network, limit=max_memory)
         if need > max_memory:

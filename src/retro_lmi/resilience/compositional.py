@@ -89,6 +89,7 @@ from ..exceptions import InvalidOptionError
 from ..numerics import (
     COMPOSITIONAL_CHUNK,
     COMPOSITIONAL_SLACK_RTOL,
+    CONTINUOUS_ONLY,
     EIG_BACKWARD_FACTOR,
     EPS,
     lmi_tolerance,
@@ -358,6 +359,9 @@ def aggregate_certificate(network: Network, members: Sequence[int] | None = None
     t0 = time.perf_counter()
     _check_decay(decay)
     mem = _members(network, members)
+    if network.is_discrete:
+        return AggregateCertificate(False, False, mem, decay, seconds=time.perf_counter() - t0,
+                                    reason=CONTINUOUS_ONLY)
     if _has_loops(network, mem):
         return AggregateCertificate(False, False, mem, decay, seconds=time.perf_counter() - t0,
                                     reason="algebraic loops (Z != 0)")
@@ -1122,6 +1126,10 @@ def compositional_certificate(network: Network, members: Sequence[int] | None = 
     _check_decay(decay)
     deadline = math.inf if budget is None else t0 + budget
     mem = _members(network, members)
+    if network.is_discrete:
+        return CompositionalCertificate(False, False, mem, decay,
+                                        seconds=time.perf_counter() - t0,
+                                        reason=CONTINUOUS_ONLY)
     if _has_loops(network, mem):
         return CompositionalCertificate(False, False, mem, decay,
                                         seconds=time.perf_counter() - t0,

@@ -43,6 +43,7 @@ from ..exceptions import InfeasibleError, InvalidOptionError
 from ..lmi import min_eig_sym, verified_max_eig
 from ..numerics import (
     CERTIFICATE_MARGIN_FRACTION,
+    CONTINUOUS_ONLY,
     DENSE_CONE_MAX_STATES,
     EIG_BACKWARD_FACTOR,
     EPS,
@@ -265,6 +266,8 @@ def pattern_certificate(network: Network, members: Sequence[int],
                                      f"({sorted(set(Hs) & seen)})")
         seen |= set(Hs)
         cl.append(Hs)
+    if network.is_discrete:
+        raise InvalidOptionError("the pattern certificate is a " + CONTINUOUS_ONLY)
     loops = [network.ids[k] for k in S if np.any(network.subsystems[k].Z)]
     if loops:
         raise InvalidOptionError(

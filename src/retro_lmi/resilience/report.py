@@ -7,7 +7,9 @@ incomplete, holds otherwise.
 
 from __future__ import annotations
 
+import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -135,6 +137,11 @@ class Assumption1Report(ResultMixin):
     #: Lyapunov or dissipativity blocks of a certificate route; not part of ``to_dict``.
     evidence: list[dict[str, Any]] | None = field(default=None, compare=False)
     certificate: str | None = None
+    #: ``"continuous"`` or ``"discrete"``; in discrete time ``worst_abscissa`` and the
+    #: margins are of ``rho - 1`` (stable: spectral radius ``< 1 - margin``).
+    time_base: str = "continuous"
+    #: The sampling period of a discrete-time network (s); None in continuous time.
+    dt: float | None = None
 
     @property
     def decided_by_text(self) -> str:
@@ -155,6 +162,8 @@ class Assumption1Report(ResultMixin):
         return {
             "assumption1": self.holds,
             "verdict": self.verdict,
+            "time_base": self.time_base,
+            "dt": self.dt,
             "reason": self.reason,
             "advice": self.advice,
             "n_undecided": self.n_undecided,
@@ -321,3 +330,49 @@ def resume_advice(checkpoint: Any) -> str:
         return (f"rerun with checkpoint={str(checkpoint)!r} and a larger budget= to "
                 "resume")
     return "rerun with a larger budget=, and checkpoint= FILE to make it resumable"
+
+
+def with_time_base(report: Assumption1Report, network: Any) -> Assumption1Report:
+    """``report`` with the time base of ``network`` recorded (``time_base``, ``dt``).
+
+    Parameters
+    ----------
+    report : Assumption1Report
+    network : Network
+
+    Returns
+    -------
+    Assumption1Report
+        The same object.
+    """
+    report.time_base = network.time_base
+    report.dt = network.dt
+    if network.dt is not None and not any("discrete time" in n for n in report.notes):
+        report.notes.append(f"discrete time (dt = {network.dt:g} s): stable means spectral "
+                            "radius < 1 - margin; worst_abscissa is rho - 1")
+    return report
+
+
+def records_time_base(check: Callable[..., Assumption1Report]
+                      ) -> Callable[..., Assumption1Report]:
+    """Decorate a check of Assumption 1 so that its report records the network's time
+    base (:func:`with_time_base`); the network is read once, before the check.
+
+    Parameters
+    ----------
+    check : callable
+        ``check(network, **options) -> Assumption1Report``.
+
+    Returns
+    -------
+    callable
+        The same signature and docstring.
+    """
+    @functools.wraps(check)
+    def checked(network: Any, *args: Any, **kwargs: Any) -> Assumption1Report:
+        from ..io import as_network
+
+        net = as_network(network)
+        return with_time_base(check(net, *args, **kwargs), net)
+
+    return checked

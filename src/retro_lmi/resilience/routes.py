@@ -33,7 +33,7 @@ from ..system import Network
 from .bounds import bisect_decay, compositional_bound
 from .certificates import dissipativity_certificate, lyapunov_certificate
 from .margin import enumeration_margin
-from .report import Assumption1Report, _report_from
+from .report import Assumption1Report, _report_from, records_time_base
 from .runner import _check_budget, _check_options, _cost_chunks, _finish, _run_chunks
 from .search import _components, check_search
 from .summary import Subset, _summarise_masks, _summarise_subsets
@@ -60,6 +60,7 @@ Method = Literal["auto", "exact", "brute", "certificate", "search"]
 METHODS: tuple[Method, ...] = ("auto", "exact", "brute", "certificate", "search")
 
 
+@records_time_base
 def check_exact(
     network: NetworkLike,
     *,
@@ -144,6 +145,7 @@ def check_exact(
 
 
 
+@records_time_base
 def check_brute_force(
     network: NetworkLike,
     *,
@@ -436,6 +438,7 @@ def _compositional_route(network: Network, margin: float, deadline: float,
     return rep
 
 
+@records_time_base
 def check_assumption1(
     network: NetworkLike,
     *,
@@ -659,14 +662,20 @@ def check_assumption1(
                 n_ill_posed=0, n_unstable=0, subsets_checked=0,
                 subsets_total=_subsets.total_subsets(network.N), method="certificate",
                 seconds=time.perf_counter() - t0, worst_is_bound=True,
-                notes=notes + [f"decided by a block-diagonal Lyapunov certificate "
-                               f"({cert.solver}, {cert.status}) of (A_cl + a I)^T P + "
-                               f"P (A_cl + a I) < 0 at decay a = {stated:.6g}"
-                               "; worst_abscissa is the certified upper bound"],
-                decided_by="block-diagonal Lyapunov certificate",
+                notes=notes + [(
+                    f"decided by a block-diagonal Stein certificate ({cert.solver}, "
+                    f"{cert.status}) of Ad^T P Ad - P < 0, Ad = A_cl / (1 - a), at "
+                    f"a = {stated:.6g}; worst_abscissa is the certified rho - 1"
+                    if network.is_discrete else
+                    f"decided by a block-diagonal Lyapunov certificate "
+                    f"({cert.solver}, {cert.status}) of (A_cl + a I)^T P + "
+                    f"P (A_cl + a I) < 0 at decay a = {stated:.6g}"
+                    "; worst_abscissa is the certified upper bound")],
+                decided_by=("block-diagonal Stein certificate" if network.is_discrete
+                            else "block-diagonal Lyapunov certificate"),
                 certified_margin=stated)
-            rep.evidence = [{"kind": "lyapunov", "decay": stated,
-                             "P": list(cert.P)}]
+            rep.evidence = [{"kind": "stein" if network.is_discrete else "lyapunov",
+                             "decay": stated, "P": list(cert.P)}]
             return rep
         reasons.append(f"Lyapunov: {cert.reason}")
     dcert = dissipativity_certificate(network, solver=solver, decay=margin,

@@ -70,7 +70,7 @@ from .bounds import (
     refine_margin,
 )
 from .margin import enumeration_margin
-from .report import Assumption1Report
+from .report import Assumption1Report, records_time_base
 from .search_report import search_report
 from .search_state import SearchState
 from .summary import Subset, SubsetSummary
@@ -775,6 +775,7 @@ def _search_parallel(run: _Search, comps: list[Subset], skip_whole: bool,
     return bad, open_parts
 
 
+@records_time_base
 def check_search(
     network: Network,
     *,

@@ -27,6 +27,8 @@ from __future__ import annotations
 
 import logging
 
+from .discretize import DISCRETIZE_METHODS, DiscretizeMethod, SamplingWarning, discretize
+
 # the private names (imported "as" themselves) are names of the former single module
 # that other modules import and that stay importable from here
 from .matrices import _OPTIONAL as _OPTIONAL
@@ -42,11 +44,15 @@ from .subnetwork import WELL_POSED_RTOL, SubNetwork
 from .subsystem import Subsystem
 
 __all__ = [
+    "DISCRETIZE_METHODS",
     "WELL_POSED_RTOL",
+    "DiscretizeMethod",
+    "SamplingWarning",
     "Network",
     "SubNetwork",
     "Subsystem",
     "block_diag",
+    "discretize",
 ]
 
 logger = logging.getLogger(__name__)

@@ -60,6 +60,33 @@ def _normalise_couplings(
     return out
 
 
+def _one_time_base(subs: tuple[Subsystem, ...], dt: float | None, name: str
+                   ) -> tuple[tuple[Subsystem, ...], float | None]:
+    """The subsystems, each with the network's time base, and the sampling period
+    (None: continuous); mixed time bases are refused, naming the subsystems."""
+    from .transfer import check_time_base
+
+    own = check_time_base(dt, f"network {name!r}" if name else "network")
+    said: dict[float, list[str]] = {}
+    for s in subs:
+        if s.dt is not None:
+            said.setdefault(s.dt, []).append(s.id)
+    if own is not None:
+        said.setdefault(own, [])
+    if len(said) > 1:
+        def base(x: float) -> str:
+            return "continuous" if x == 0 else f"dt = {x:g} s"
+        parts = "; ".join(f"{base(x)}: {', '.join(ids) if ids else 'the network'}"
+                          for x, ids in sorted(said.items()))
+        raise BadInputError(f"mixed time bases ({parts}): a network has one time base; "
+                            "discretize the continuous subsystems (retro_lmi.discretize) or "
+                            "give them all the same dt")
+    period = next(iter(said), 0.0) or None
+    if period is not None:
+        subs = tuple(s if s.dt == period else s.with_time_base(period) for s in subs)
+    return subs, period
+
+
 @dataclass(frozen=True, eq=False, init=False)
 class Network:
     """N subsystems and their couplings ``v_i = sum_j M_ij w_j``.
@@ -73,6 +100,12 @@ class Network:
         ``p_to x q_from``. An all-zero ``M`` is kept but adds no graph edge.
     name : str, optional
         A label used in reports.
+    dt : float, optional
+        The time base (python-control's ``dt``): ``None`` (default) takes the
+        subsystems' (continuous when none says), ``0`` continuous, ``T > 0`` discrete
+        with sampling period ``T``: ``x[k+1] = A x[k] + L v[k] + B r[k]``, the output and
+        interconnection equations unchanged. A network has one time base: subsystems
+        that say another are refused (named); those that say none take the network's.
 
     Raises
     ------
@@ -94,6 +127,8 @@ class Network:
     subsystems: tuple[Subsystem, ...]
     couplings: Mapping[tuple[str, str], FloatArray]
     name: str
+    #: Sampling period (s) of a discrete-time network; None: continuous time.
+    dt: float | None
 
     def __getstate__(self) -> dict[str, Any]:
         """The fields only: the cached stacks, graph and closed-loop maps (and any cache
@@ -101,7 +136,7 @@ class Network:
         network pickles to the size of its matrices (it is sent to every worker); they
         are recomputed on use after unpickling."""
         return {"subsystems": self.subsystems, "couplings": self.couplings,
-                "name": self.name}
+                "name": self.name, "dt": self.dt}
 
     def __init__(
         self,
@@ -109,6 +144,7 @@ class Network:
         couplings: Mapping[tuple[str, str], ArrayLike]
         | Iterable[tuple[str, str, ArrayLike]] = (),
         name: str = "",
+        dt: float | None = None,
     ) -> None:
         object.__setattr__(self, "name", str(name))
         subs = tuple(subsystems)
@@ -117,6 +153,8 @@ class Network:
         for s in subs:
             if not isinstance(s, Subsystem):
                 raise TypeError(f"subsystems must be Subsystem objects, got {type(s).__name__}")
+        subs, period = _one_time_base(subs, dt, self.name)
+        object.__setattr__(self, "dt", period)
         ids = [s.id for s in subs]
         seen: set[str] = set()
         for i in ids:
@@ -141,6 +179,16 @@ class Network:
         object.__setattr__(self, "couplings", cpl)
 
     # ------------------------------------------------------------------ basics
+    @property
+    def is_discrete(self) -> bool:
+        """Discrete time (a sampling period :attr:`dt`)."""
+        return self.dt is not None
+
+    @property
+    def time_base(self) -> str:
+        """``"continuous"`` or ``"discrete"`` (the period is :attr:`dt`)."""
+        return "discrete" if self.dt is not None else "continuous"
+
     @property
     def N(self) -> int:
         """Number of subsystems."""
@@ -407,12 +455,14 @@ class Network:
         keep = {self.ids[k] for k in members}
         subs = [self.subsystems[k] for k in members]
         cpl = {k: v for k, v in self.couplings.items() if k[0] in keep and k[1] in keep}
-        return Network(tuple(subs), cpl, name=self.name)
+        return Network(tuple(subs), cpl, name=self.name, dt=self.dt)
 
     def describe(self) -> dict[str, Any]:
         """A short summary (sizes, edges, symmetry, feedthrough) for reports."""
         return {
             "name": self.name,
+            "time_base": self.time_base,
+            "dt": self.dt,
             "N": self.N,
             "states": self.dims["n"],
             "edges": self.graph.number_of_edges(),

@@ -265,6 +265,7 @@ class SubNetwork:
             D = np.zeros((D.shape[0], 1))
             inputs = ["no_reference"]
         sysname = "Sigma_{" + ",".join(self.ids) + "}"
-        return control.ss(self.A_cl, B, self.C_cl, D, name=sysname, inputs=inputs,
+        return control.ss(self.A_cl, B, self.C_cl, D, self.network.dt or 0, name=sysname,
+                          inputs=inputs,
                           outputs=self.signal_names("l", "y"),
                           states=self.signal_names("n", "x"))

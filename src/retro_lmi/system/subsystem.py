@@ -10,7 +10,7 @@ from numpy.typing import ArrayLike
 
 from ..exceptions import BadInputError, DimensionError
 from .matrices import _OPTIONAL, _REQUIRED, MATRIX_NAMES, FloatArray, _as_matrix, _check_shape
-from .transfer import statespace_matrices
+from .transfer import check_time_base, statespace_matrices, time_base_of
 
 __all__ = ["Subsystem"]
 
@@ -34,6 +34,10 @@ class Subsystem:
     m : int, optional
         Number of reference inputs when none of ``B``, ``U``, ``D`` is given
         (default 0).
+    dt : float, optional
+        The time base, as python-control says it: ``None`` unspecified (the network's;
+        default), ``0`` continuous time, ``T > 0`` discrete time with sampling period
+        ``T`` (``x[k+1] = A x[k] + L v[k] + B r[k]``).
 
     Raises
     ------
@@ -61,6 +65,7 @@ class Subsystem:
     E: FloatArray
     D: FloatArray
     m: int
+    dt: float | None
 
     def __init__(
         self,
@@ -76,6 +81,7 @@ class Subsystem:
         E: ArrayLike | None = None,
         D: ArrayLike | None = None,
         m: int | None = None,
+        dt: float | None = None,
     ) -> None:
         if not isinstance(id, str) or not id:
             raise BadInputError(f"subsystem id must be a non-empty string, got {id!r}")
@@ -122,6 +128,30 @@ class Subsystem:
         for k, v in mats.items():
             object.__setattr__(self, k, v)
         object.__setattr__(self, "m", m)
+        object.__setattr__(self, "dt", check_time_base(dt, owner))
+
+    @property
+    def is_discrete(self) -> bool:
+        """Discrete time (``dt > 0``)."""
+        return bool(self.dt)
+
+    def with_time_base(self, dt: float | None) -> Subsystem:
+        """The same subsystem with the time base ``dt`` (a copy; the matrices are
+        shared, they are read-only).
+
+        Parameters
+        ----------
+        dt : float or None
+            As for the constructor.
+
+        Returns
+        -------
+        Subsystem
+        """
+        out = object.__new__(Subsystem)
+        out.__dict__.update(self.__dict__)
+        object.__setattr__(out, "dt", check_time_base(dt, f"subsystem {self.id!r}"))
+        return out
 
     @property
     def n(self) -> int:
@@ -177,9 +207,11 @@ class Subsystem:
         ----------
         id : str
         sys : control.StateSpace, control.TransferFunction or object with ``A, B, C, D``
-            Continuous time. A transfer function (SISO or MIMO, slycot or not) is
-            realised minimally, its state count the McMillan degree
-            (:mod:`retro_lmi.system.transfer`).
+            Continuous or discrete time: the subsystem takes its time base from
+            ``sys.dt`` (0 continuous, ``T > 0`` discrete with period ``T``; python-control's
+            ``dt=True``, discrete without a period, is refused). A transfer function
+            (SISO or MIMO, slycot or not) is realised minimally, its state count the
+            McMillan degree (:mod:`retro_lmi.system.transfer`).
         n_v, n_w : int
             Numbers of interconnection inputs and outputs.
 
@@ -190,8 +222,8 @@ class Subsystem:
         Raises
         ------
         BadInputError
-            A discrete-time system, an improper transfer function, or ``n_v``/``n_w``
-            outside the input/output counts.
+            A discrete-time system without a sampling period, an improper transfer
+            function, or ``n_v``/``n_w`` outside the input/output counts.
         TypeError
             ``sys`` is none of the above.
 
@@ -208,18 +240,20 @@ class Subsystem:
         (1, 1, 1)
         """
         A, B, C, D = statespace_matrices(sys, f"subsystem {id!r}")
+        dt = time_base_of(sys, f"subsystem {id!r}")
         n_in, n_out = B.shape[1], C.shape[0]
         if not (0 <= int(n_v) <= n_in and 0 <= int(n_w) <= n_out):
             raise BadInputError(f"subsystem {id!r}: n_v = {n_v} and n_w = {n_w} must lie in "
                                 f"0..{n_in} (inputs) and 0..{n_out} (outputs)")
         v, w = int(n_v), int(n_w)
         return cls(id, A, B[:, :v], C[:w, :], C[w:, :], B=B[:, v:], Z=D[:w, :v],
-                   U=D[:w, v:], E=D[w:, :v], D=D[w:, v:], m=n_in - v)
+                   U=D[:w, v:], E=D[w:, :v], D=D[w:, v:], m=n_in - v, dt=dt)
 
     def to_statespace(self) -> Any:
         """The open subsystem as a :class:`control.StateSpace` from ``(v, r)`` to ``(w, y)``.
 
-        The inverse of :meth:`from_statespace` (``n_v = p``, ``n_w = q``).
+        The inverse of :meth:`from_statespace` (``n_v = p``, ``n_w = q``); a discrete
+        subsystem gives a discrete system with the same ``dt``.
 
         Returns
         -------
@@ -234,4 +268,4 @@ class Subsystem:
             B, D = np.zeros((self.n, 1)), np.zeros((C.shape[0], 1))
         if C.shape[0] == 0:
             C, D = np.zeros((1, self.n)), np.zeros((1, B.shape[1]))
-        return control.ss(self.A, B, C, D, name=self.id)
+        return control.ss(self.A, B, C, D, self.dt or 0, name=self.id)

@@ -23,12 +23,74 @@ from .. import numerics as _policy
 from ..exceptions import BadInputError
 from .matrices import FloatArray
 
-__all__ = ["statespace_matrices"]
+__all__ = ["check_time_base", "statespace_matrices", "time_base_of"]
+
+
+def check_time_base(dt: Any, owner: str) -> float | None:
+    """A time base as python-control says it: ``None`` (unspecified), ``0.0``
+    (continuous) or a sampling period ``T > 0`` (discrete).
+
+    Parameters
+    ----------
+    dt : None, number
+    owner : str
+        Who has it, named in the error.
+
+    Returns
+    -------
+    float or None
+
+    Raises
+    ------
+    BadInputError
+        ``True`` (discrete without a period), a bool, a negative or non-finite number.
+
+    Examples
+    --------
+    >>> check_time_base(None, "s"), check_time_base(0, "s"), check_time_base(0.05, "s")
+    (None, 0.0, 0.05)
+    """
+    import math
+
+    if dt is None:
+        return None
+    if dt is True:
+        raise BadInputError(f"{owner}: dt=True (discrete time without a sampling period): "
+                            "give the sampling period in seconds")
+    if isinstance(dt, bool) or not isinstance(dt, int | float | np.integer | np.floating):
+        raise BadInputError(f"{owner}: dt must be None, 0 (continuous) or a sampling "
+                            f"period > 0 (s); got {dt!r}")
+    x = float(dt)
+    if not (math.isfinite(x) and x >= 0):
+        raise BadInputError(f"{owner}: dt = {dt!r}: must be 0 (continuous) or a finite "
+                            "sampling period > 0 (s)")
+    return x
+
+
+def time_base_of(sys: Any, owner: str) -> float:
+    """The time base of a python-control system (``sys.dt``; 0 when it has none).
+
+    Parameters
+    ----------
+    sys : object
+    owner : str
+
+    Returns
+    -------
+    float
+        0.0 (continuous) or the sampling period.
+    """
+    dt = getattr(sys, "dt", 0)
+    out = check_time_base(0 if dt is None else dt, owner)
+    assert out is not None
+    return out
 
 
 def statespace_matrices(sys: Any, owner: str, name: str = "sys"
                         ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """``(A, B, C, D)`` of a continuous-time state-space model or transfer function.
+    """``(A, B, C, D)`` of a state-space model or transfer function (continuous or
+    discrete: the matrices do not depend on the time base, :func:`time_base_of` reads
+    it).
 
     Parameters
     ----------
@@ -46,7 +108,7 @@ def statespace_matrices(sys: Any, owner: str, name: str = "sys"
     Raises
     ------
     BadInputError
-        A discrete-time system, or an improper transfer function entry.
+        An improper transfer function entry.
     TypeError
         ``sys`` is neither a state-space model nor a transfer function.
 
@@ -57,9 +119,6 @@ def statespace_matrices(sys: Any, owner: str, name: str = "sys"
     >>> A.shape, round(float((D - C @ np.linalg.solve(A, B))[0, 0]), 12)   # DC gain 2/3
     ((1, 1), 0.666666666667)
     """
-    dt = getattr(sys, "dt", 0)
-    if dt not in (0, None) and dt is not False:
-        raise BadInputError(f"{owner}: {name} must be a continuous-time system (dt = {dt})")
     if all(hasattr(sys, k) for k in "ABCD"):
         A, B, C, D = (np.atleast_2d(np.asarray(getattr(sys, k), dtype=float))
                       for k in "ABCD")

@@ -315,7 +315,7 @@ def compare_designs(
     run = RunSettings.build(settings, **options).validate(network)
     scenarios = attack_scenarios(network, attacks, run.t_end)
     run.check_scenarios(scenarios)
-    t_end, dt, noise_d = float(run.t_end), float(run.dt), run.noise_map
+    t_end, dt, noise_d = float(run.t_end), float(run.step), run.noise_map
     x_0, e_0 = run.x0, run.e0
     rows = []
     for name in names:

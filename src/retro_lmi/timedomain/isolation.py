@@ -323,7 +323,7 @@ def isolate(
         done = 0
         for d in designs:
             name = one_of("design", d, DESIGN_NAMES)
-            sim = Simulator(network, gains_for(gains, name), design=name, dt=run.dt,
+            sim = Simulator(network, gains_for(gains, name), design=name, dt=run.step,
                             after_cut=run.cut_mode)
             for scenario in scenarios:
                 entries.append(_monte_carlo(sim, scenario, run))
@@ -331,7 +331,7 @@ def isolate(
                 if progress is not None:
                     progress(done, len(designs) * len(scenarios))
     cal_s = run.calibration_length if run.far is not None else None
-    record = {"t_end": run.t_end, "dt": run.dt, "threshold": run.test_threshold,
+    record = {"t_end": run.t_end, "dt": run.step, "threshold": run.test_threshold,
               "noise": run.noise_map, "far": run.far, "runs": run.n_runs,
               "seed": run.noise_seed,
               "test": run.far_test if run.far is not None else "normalized",

@@ -68,13 +68,13 @@ __all__ = ["SeparationCase", "SeparationReport", "island_modes", "separation_rep
 FloatArray = NDArray[np.float64]
 
 
-def _abscissa(F: FloatArray) -> tuple[float, bool | None]:
+def _abscissa(F: FloatArray, discrete: bool = False) -> tuple[float, bool | None]:
     """The spectral abscissa of ``F`` (the largest over its strongly connected blocks,
     numerically) and the verdict of its enclosure (True stable, False unstable, None
     undecided in floating point)."""
     if not F.size:
         return -math.inf, True
-    code, value, _, _ = joint_stability(F)
+    code, value, _, _ = joint_stability(F, discrete=discrete)
     return value, None if code not in (STABLE, UNSTABLE) else code == STABLE
 
 
@@ -291,6 +291,10 @@ def separation_report(
     (True, True, [])
     """
     network = as_network(network)
+    if network.is_discrete:
+        raise InvalidOptionError(f"network {network.name!r} is discrete (dt = "
+                                 f"{network.dt:g}): the separation analysis (its island DC "
+                                 "gains and predictions) is for continuous time")
     run = RunSettings.build(settings, **options).validate(network, task="separation")
     if not isinstance(attack, str | Attack):
         raise TypeError(f"attack: give one Attack or its string; got {type(attack).__name__}")
@@ -313,8 +317,8 @@ def separation_report(
                               keep_results=True)
         for name, row in zip(names, cmp.rows, strict=True):
             cases.append(_case(network, gains, row, name, a, mode, run.test_threshold,
-                               run.dt))
-    record = {"t_end": run.t_end, "dt": run.dt, "threshold": run.test_threshold,
+                               run.step))
+    record = {"t_end": run.t_end, "dt": run.step, "threshold": run.test_threshold,
               "cut_at": "alarm" if cut_at is None else float(cut_at),
               "attack": a.label, "modes": list(cut_modes), "designs": list(names)}
     return SeparationReport(network.name, a.subsystem, cases, record)

@@ -185,7 +185,8 @@ class RunSettings:
     Parameters
     ----------
     t_end, dt : float
-        Horizon and step (s); ``0 < dt <= t_end``.
+        Horizon and step (s); ``0 < dt <= t_end``. Default step 0.01 s; a
+        discrete-time network steps at its sampling period (another ``dt`` is refused).
     noise : mapping, optional
         ``{"y": spec, "x": spec}`` (:func:`~retro_lmi.timedomain.simulate.noise.parse_noise`).
     seed : int, optional
@@ -239,7 +240,7 @@ class RunSettings:
     """
 
     t_end: float = 10.0
-    dt: float = 0.01
+    dt: float | None = None
     noise: Mapping[str, Any] | None = None
     seed: int | None = None
     threshold: float | None = None
@@ -287,6 +288,12 @@ class RunSettings:
         return dataclasses.replace(settings, checked_for=None, **options)
 
     # -- the values a run uses -------------------------------------------------------
+    @property
+    def step(self) -> float:
+        """The step (s): ``dt``, default 0.01 (validated settings of a discrete network
+        carry its sampling period)."""
+        return 0.01 if self.dt is None else float(self.dt)
+
     @property
     def n_runs(self) -> int:
         """Monte Carlo runs (``runs``, default :data:`DEFAULT_RUNS`)."""
@@ -349,7 +356,7 @@ class RunSettings:
 
     def to_dict(self, network: Network) -> dict[str, Any]:
         """The settings as JSON-safe values, defaults resolved (events as labels)."""
-        return {"t_end": float(self.t_end), "dt": float(self.dt),
+        return {"t_end": float(self.t_end), "dt": self.step,
                 "noise": self.noise_map, "seed": self.noise_seed,
                 "threshold": self.test_threshold, "far": self.far,
                 "runs": self.n_runs,
@@ -391,7 +398,15 @@ class RunSettings:
         """
         task = _choice(task, "task", TASKS)
         t_end = _number(self.t_end, "t_end", minimum=0.0, unit="s")
-        dt = _number(self.dt, "dt", minimum=0.0, unit="s")
+        if network.dt is not None:
+            if self.dt is not None and abs(_number(self.dt, "dt", minimum=0.0, unit="s")
+                                           - network.dt) > 1e-9:
+                raise SettingError(f"{{0}} {self.dt!r}: the network is discrete; it steps at "
+                                   f"its sampling period {network.dt:g} s (give that or "
+                                   "nothing)", "dt")
+            dt = float(network.dt)
+        else:
+            dt = _number(0.01 if self.dt is None else self.dt, "dt", minimum=0.0, unit="s")
         if dt > t_end:
             raise SettingError(f"{{0}} {dt:g}: must be > 0 and <= {{1}} ({t_end:g} s)",
                                "dt", "t_end")

@@ -108,8 +108,9 @@ def retrofit_design(
         subsets_covered=_subsets.total_subsets(network.N), local=loc, settings=settings,
         notes=["local gains from (A_i, C_i) only; eq. 6 error spectrum on every "
                "sub-network = spec A_cl(I) U spec(A_i + H_i C_i)",
-               "every A_i + H_i C_i proved Hurwitz; stability on every sub-network also "
-               "needs Assumption 1 (not checked here: run retro-lmi check)"]
+               f"every A_i + H_i C_i proved {_stable_word(network)}; "
+               "stability on every sub-network also needs Assumption 1 (not checked "
+               "here: run retro-lmi check)"]
         + kalman + _local_notes(loc),
         verification=verification,
     )
@@ -139,15 +140,16 @@ def _verify_local_loops(network: Network, loc: dict[str, LocalGain]) -> dict[str
         for start in range(0, len(subs), 4096):
             part = subs[start:start + 4096]
             stack = np.stack([s.A + np.asarray(loc[s.id].H) @ s.C for s in part])
-            codes = hurwitz_codes(stack)
+            codes = hurwitz_codes(stack, discrete=network.is_discrete)
             unstable += [s.id for s, c in zip(part, codes, strict=True) if c == UNSTABLE]
             undecided += [s.id for s, c in zip(part, codes, strict=True) if c == UNDECIDED]
     if unstable:
         worst = max(unstable, key=lambda k: loc[k].abscissa)
         raise UnstableDesignError(
-            f"retrofit design: A_i + H_i C_i is not Hurwitz for {_id_list(unstable)} "
+            f"retrofit design: A_i + H_i C_i is not "
+            f"{'Schur' if network.is_discrete else 'Hurwitz'} for {_id_list(unstable)} "
             f"(subsystem {worst!r}: mode lambda = "
-            f"{format_mode(_rightmost(loc[worst].eigenvalues))})")
+            f"{format_mode(_rightmost(loc[worst].eigenvalues, network.is_discrete))})")
     if undecided:
         raise UndecidedError(
             f"retrofit design: whether A_i + H_i C_i is Hurwitz cannot be decided for "
@@ -158,9 +160,18 @@ def _verify_local_loops(network: Network, loc: dict[str, LocalGain]) -> dict[str
     return {"status": "stable", "promise": "every local loop A_i + H_i C_i",
             "checked": len(loc),
             "worst_local_abscissa": slowest.abscissa if slowest else None,
-            "certificate": "eigenvalue enclosure (numerics.abscissa_bounds)"}
+            "certificate": ("spectral radius enclosure (numerics.radius_bounds)"
+                            if network.is_discrete else
+                            "eigenvalue enclosure (numerics.abscissa_bounds)")}
 
 
-def _rightmost(eigs: Any) -> complex:
+def _stable_word(network: Network) -> str:
+    """How the local loops are stable in the network's time base."""
+    return ("Schur (spectral radius < 1, local DARE gains)" if network.is_discrete
+            else "Hurwitz")
+
+
+def _rightmost(eigs: Any, discrete: bool = False) -> complex:
     z = np.asarray(eigs, dtype=complex).ravel()
-    return complex(z[int(np.argmax(z.real))]) if z.size else complex(math.nan)
+    key = np.abs(z) if discrete else z.real
+    return complex(z[int(np.argmax(key))]) if z.size else complex(math.nan)

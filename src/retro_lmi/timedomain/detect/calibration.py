@@ -101,7 +101,8 @@ def rate_interval(counts: ArrayLike, hours: float,
 
 def error_decay_rate(sim: Simulator) -> float:
     """Decay rate (1/s) of the slowest mode of the estimation error of ``sim`` on the
-    full network: ``-max Re lambda`` of the error (and compensator) dynamics, the joint
+    full network: ``-max Re lambda`` of the error (and compensator) dynamics (in discrete
+    time ``-ln(rho) / dt``), the joint
     matrix in the coordinates ``[x; x_hat - x; chi]`` without its plant block (the
     residual of a noise-only run is a function of the error alone).
 
@@ -123,7 +124,12 @@ def error_decay_rate(sim: Simulator) -> float:
     Ti = np.eye(F.shape[0])
     Ti[n:2 * n, :n] = np.eye(n)
     E = (T @ F @ Ti)[n:, n:]
-    rate = -float(np.max(np.linalg.eigvals(E).real)) if E.size else math.inf
+    if E.size and sim.network.is_discrete:
+        # x[k+1] = E x[k]: the slowest mode shrinks by rho per sample, rate -ln(rho)/dt
+        rho = float(np.max(np.abs(np.linalg.eigvals(E))))
+        rate = -math.log(rho) / sim.dt if rho > 0 else math.inf
+    else:
+        rate = -float(np.max(np.linalg.eigvals(E).real)) if E.size else math.inf
     if not rate > 0:
         raise InvalidOptionError(
             f"the {sim.design} observer's estimation error is not stable on the full "
@@ -630,7 +636,8 @@ def delay_at_false_alarm_rate(
     in_alarm = 0
     for residual, onset in zip(mc.attacked, mc.onsets, strict=True):
         d = detections_of(mc.t, mc.own_residual(residual), det, start=mc.attack.start,
-                           onset=onset, arm_after=arm_after)[mc.attack.subsystem]
+                          onset=onset, arm_after=arm_after,
+                          sampled=sim.network.is_discrete)[mc.attack.subsystem]
         in_alarm += d.in_alarm_at_start
         delays.append(d.time - mc.attack.start)
     return DelayAtFalseAlarmRate(sim.design, test, det.threshold, target_per_hour,
@@ -745,7 +752,7 @@ def first_alarms_at_false_alarm_rate(sim: Simulator, attack: Attack, *, test: Te
     in_alarm = []
     for residual, onset in zip(mc.attacked, mc.onsets, strict=True):
         d = detections_of(mc.t, residual, per, start=attack.start, onset=onset,
-                          arm_after=arm_after)
+                          arm_after=arm_after, sampled=sim.network.is_discrete)
         for k in ids:
             first[k].append(d[k].time)
         in_alarm.append(d[attack.subsystem].in_alarm_at_start)

@@ -14,9 +14,10 @@ FloatArray = NDArray[np.float64]
 
 
 def first_crossing(t: FloatArray, s: FloatArray, threshold: float,
-                   after: float = -math.inf) -> float:
+                   after: float = -math.inf, *, sampled: bool = False) -> float:
     """First time ``s`` exceeds ``threshold`` at or after ``after``, interpolated
-    linearly between samples; ``nan`` if never.
+    linearly between samples (``sampled``: the first sample above it, as a digital
+    detector that runs at the samples sees it); ``nan`` if never.
 
     A primitive: when ``s`` is already above the threshold at ``after``, the answer is
     the first sample at or after ``after``. That is *not* a detection time of an attack
@@ -31,7 +32,7 @@ def first_crossing(t: FloatArray, s: FloatArray, threshold: float,
     if idx.size == 0:
         return math.nan
     k = int(idx[0])
-    if k == 0 or t[k - 1] < after or s[k - 1] > threshold:
+    if sampled or k == 0 or t[k - 1] < after or s[k - 1] > threshold:
         return float(t[k])
     s0, s1 = float(s[k - 1]), float(s[k])
     return float(t[k - 1] + (threshold - s0) / (s1 - s0) * (t[k] - t[k - 1]))

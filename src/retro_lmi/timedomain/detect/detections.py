@@ -186,16 +186,19 @@ def detections(result: SimulationResult, detector: Detector, *, start: float,
     (nan, 'already in alarm at attack start', 1, 0.0)
     """
     return detections_of(result.t, result.residual, detector, start=start, onset=onset,
-                          false_alarms_before=false_alarms_before, arm_after=arm_after)
+                         false_alarms_before=false_alarms_before, arm_after=arm_after,
+                         sampled=result.sample_period is not None)
 
 
 def detections_of(t_all: NDArray[np.float64], residual: NDArray[np.float64],
                    detector: Detector, *, start: float,
                    onset: Mapping[str, float] | None = None,
                    false_alarms_before: float | None = None,
-                   arm_after: float = 0.0) -> dict[str, LocalDetection]:
+                   arm_after: float = 0.0, sampled: bool = False
+                   ) -> dict[str, LocalDetection]:
     """:func:`detections` of a residual series ``(K, l)`` on the times ``t_all`` (the
-    same semantics and parameters; for runs kept as arrays, not as results)."""
+    same semantics and parameters; for runs kept as arrays, not as results;
+    ``sampled``: a discrete-time run, detection times at samples)."""
     arm = check_arm_after(arm_after)
     dt = float(np.median(np.diff(t_all))) if t_all.size > 1 else 1.0
     stat = detector.statistic(residual, dt)
@@ -206,18 +209,18 @@ def detections_of(t_all: NDArray[np.float64], residual: NDArray[np.float64],
     for k, sid in enumerate(detector.slices):
         t_i = start if onset is None else float(onset.get(sid, start))
         before = t_i if false_alarms_before is None else false_alarms_before
-        out[sid] = _local_detection(t, stat[armed, k], thr, t_i, before)
+        out[sid] = _local_detection(t, stat[armed, k], thr, t_i, before, sampled)
     return out
 
 
 def _local_detection(t: NDArray[np.float64], s: NDArray[np.float64], thr: float,
-                     t_i: float, before: float) -> LocalDetection:
+                     t_i: float, before: float, sampled: bool = False) -> LocalDetection:
     """One test's :class:`LocalDetection` from its armed statistic ``s`` on ``t``, the
     onset ``t_i`` and the end of the false-alarm count ``before``."""
     count, first = _false_alarms(t, s, thr, before)
     pre = np.flatnonzero(t < t_i)
     in_alarm = bool(pre.size and s[pre[-1]] > thr)
-    time = math.nan if in_alarm else first_crossing(t, s, thr, t_i)
+    time = math.nan if in_alarm else first_crossing(t, s, thr, t_i, sampled=sampled)
     return LocalDetection(time, in_alarm, count, first)
 
 

@@ -12,7 +12,7 @@ import scipy.linalg as sla
 from numpy.typing import NDArray
 
 from ...exceptions import BadInputError, UndecidedError
-from ...numerics import STABLE, UNSTABLE, abscissa_bounds, classify
+from ...numerics import STABLE, UNSTABLE, classify, growth_bounds
 from ..attacks import Attack
 from ..simulate import Simulator
 
@@ -36,7 +36,9 @@ def residual_dc_gain(sim: Simulator, attack: Attack,
     """DC gain from a unit attack (its channel and component) to every local residual.
 
     ``gamma = -C F^{-1} G + D`` of the joint plant + observer system (the realisation
-    the simulator uses) on the given topology (default: all connected). The attack's
+    the simulator uses) on the given topology (default: all connected); in discrete
+    time the gain at ``z = 1``, ``gamma = C (I - F)^{-1} G + D`` (the steady state of
+    ``z[k+1] = F z[k] + G u``). The attack's
     waveform and amplitude do not enter: it is the gain per unit of the attacked
     component.
 
@@ -75,6 +77,8 @@ def residual_dc_gain(sim: Simulator, attack: Attack,
     topo, lu = _dc_factor(sim, conn)
     j = _attack_input(sim, attack)
     g = topo.G[:, j]
+    # continuous: F x + g = 0; discrete: x = F x + g, i.e. (F - I) x + g = 0 (the LU
+    # factors are those of F - I then, see _dc_factor)
     x_ss = -sla.lu_solve(lu, g) if lu is not None else np.zeros(0)
     dc = topo.Cz["residual"] @ x_ss + topo.Du["residual"][:, j]
     return {sid: dc[sl].copy() for sid, sl in residual_slices(net).items()}
@@ -94,18 +98,20 @@ def _dc_factor(sim: Simulator, conn: frozenset[str]) -> tuple[Any, Any]:
         F = topo.F
         hit = (topo, None)
         if F.size:
-            code, _, lower, upper = joint_stability(F)
+            discrete = sim.network.is_discrete
+            code, _, lower, upper = joint_stability(F, discrete=discrete)
             if code != STABLE:
                 what = ("is not stable" if code == UNSTABLE else
                         "cannot be shown stable in floating point")
                 kind = BadInputError if code == UNSTABLE else UndecidedError
                 hit = kind(
                     f"design {sim.design!r}: the joint plant + observer system {what} on "
-                    f"this topology (spectral abscissa in [{lower:.3g}, {upper:.3g}]): the "
+                    f"this topology ({'spectral radius - 1' if discrete else 'spectral abscissa'}"
+                    f" in [{lower:.3g}, {upper:.3g}]): the "
                     "residual has no DC gain to normalise the test (are the plant and the "
                     "gains stable?)")
             else:
-                hit = (topo, sla.lu_factor(F))
+                hit = (topo, sla.lu_factor(F - np.eye(F.shape[0]) if discrete else F))
         cache[key] = hit
     if isinstance(hit, Exception):
         raise hit
@@ -119,10 +125,12 @@ def _attack_input(sim: Simulator, attack: Attack) -> int:
     return base + Simulator._attack_col(sim.network, attack)
 
 
-def joint_stability(F: FloatArray) -> tuple[int, float, float, float]:
-    """Verdict code, computed abscissa and abscissa enclosure ``(lower, upper)`` of
-    ``F`` from its strongly connected blocks (the spectrum of a block triangular matrix
-    is the union of its diagonal blocks')."""
+def joint_stability(F: FloatArray, discrete: bool = False
+                    ) -> tuple[int, float, float, float]:
+    """Verdict code, computed growth and its enclosure ``(lower, upper)`` of ``F`` from
+    its strongly connected blocks (the spectrum of a block triangular matrix is the
+    union of its diagonal blocks'): the spectral abscissa, or ``rho - 1`` with
+    ``discrete``."""
     from scipy.sparse import csr_matrix
     from scipy.sparse.csgraph import connected_components
 
@@ -130,7 +138,7 @@ def joint_stability(F: FloatArray) -> tuple[int, float, float, float]:
     value, lower, upper = -math.inf, -math.inf, -math.inf
     for c in range(nc):
         idx = np.flatnonzero(label == c)
-        b = abscissa_bounds(F[np.ix_(idx, idx)][None])
+        b = growth_bounds(F[np.ix_(idx, idx)][None], discrete=discrete)
         value = max(value, float(b.value[0]))
         lower, upper = max(lower, float(b.lower[0])), max(upper, float(b.upper[0]))
     code = int(classify(np.array([lower]), np.array([upper]))[0])

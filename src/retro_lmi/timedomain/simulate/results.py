@@ -116,6 +116,9 @@ class SimulationResult:
     attacks: list[Attack] = field(default_factory=list)
 
     slices: dict[str, dict[str, slice]] = field(default_factory=dict)
+    #: The sampling period of a discrete-time network's run (its samples are the
+    #: instants ``k dt``; alarms are at samples); None in continuous time.
+    sample_period: float | None = None
 
     def __post_init__(self) -> None:
         if not self.slices:

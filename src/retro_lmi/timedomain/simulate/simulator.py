@@ -34,7 +34,7 @@ from .stepping import (
     step_open_residual,
 )
 
-__all__ = ["AFTER_CUT", "AfterCut", "Simulator", "simulate"]
+__all__ = ["AFTER_CUT", "AfterCut", "Simulator", "sample_step", "simulate"]
 
 FloatArray = NDArray[np.float64]
 #: What the detection unit does after a cut (see :class:`Simulator`).
@@ -103,18 +103,15 @@ class Simulator:
     """
 
     def __init__(self, network: NetworkLike, gains: Any = None, *,
-                 design: DesignName = "retrofit", dt: float = 0.01,
+                 design: DesignName = "retrofit", dt: float | None = None,
                  after_cut: AfterCut = "separate") -> None:
         if after_cut not in AFTER_CUT:
             raise InvalidOptionError(f"after_cut == {after_cut!r}: use "
                                      f"{' or '.join(AFTER_CUT)}")
         if design not in OBSERVER_KIND:
             raise InvalidOptionError(f"design {design!r}: use {', '.join(OBSERVER_KIND)}")
-        check_scalar(dt, "dt", minimum=0.0)
-        if dt < MIN_DT:
-            raise InvalidOptionError(f"dt == {dt!r} is below {MIN_DT:g} s, the smallest "
-                                     f"step (times are matched to {TIME_TOL:g} s)")
         network = as_network(network)
+        dt = sample_step(network, dt)
         if design == "zero" or gains is None:
             if design != "zero":
                 raise InvalidOptionError(f"design {design!r} needs gains")
@@ -158,7 +155,13 @@ class Simulator:
         hit = self._disc.get(key)
         if hit is not None:
             return hit
-        out = discretise_exact(self._topology(connected), h, cols, plan)
+        if self.network.is_discrete:
+            # the difference equations themselves: one step is one sample
+            topo = self._topology(connected)
+            out = (np.ascontiguousarray(topo.F),
+                   np.ascontiguousarray(topo.G[:, list(cols)]))
+        else:
+            out = discretise_exact(self._topology(connected), h, cols, plan)
         if len(self._disc) > 256:
             self._disc.clear()
         self._disc[key] = out
@@ -419,8 +422,13 @@ class Simulator:
         grid: FloatArray = np.arange(K + 1, dtype=float) * self.dt
         if grid[-1] < t_end - 1e-12:
             grid = np.append(grid, t_end)
-        extra = [e.time for e in evs] + [b for a in attacks for b in a.breakpoints()]
-        t = _merge_times(grid, [x for x in extra if x < t_end], t_end)
+        if net.is_discrete:
+            # samples only: an attack is sampled (and held) at each instant k dt, and
+            # events act at samples (checked in _check_events)
+            t = grid[: K + 1]
+        else:
+            extra = [e.time for e in evs] + [b for a in attacks for b in a.breakpoints()]
+            t = _merge_times(grid, [x for x in extra if x < t_end], t_end)
         del grid
 
         # input columns actually used
@@ -439,7 +447,7 @@ class Simulator:
         T = t.size
         att_pos = [pos[base[{"r": "ar", "x": "x", "w": "w", "y": "y"}[a.channel]]
                        + self._attack_col(net, a)] for a in attacks]
-        plan = input_plan(attacks, att_pos)
+        plan = HOLD if net.is_discrete else input_plan(attacks, att_pos)
         W = np.zeros((T, len(cols) + plan.width))
         U = W[:, :len(cols)]
         W[:, len(cols):] = step_inputs(plan, attacks, att_pos, t)
@@ -477,6 +485,11 @@ class Simulator:
                 raise InvalidOptionError(
                     f"{e.kind} event at t = {e.time:g} is outside the horizon "
                     f"[0, {t_end:g})")
+            if net.dt is not None and abs(e.time / net.dt - round(e.time / net.dt)) \
+                    > TIME_TOL / net.dt:
+                raise InvalidOptionError(
+                    f"{e.kind} event at t = {e.time:g}: not a sample instant of the "
+                    f"discrete network (dt = {net.dt:g} s); events act at samples k dt")
             for sid in list(e.subsystems) + list(e.reference):
                 if sid not in net.index:
                     raise InvalidOptionError(
@@ -507,8 +520,39 @@ class Simulator:
 
 
 
+def sample_step(network: Network, dt: float | None) -> float:
+    """The simulation step of ``network``: ``dt`` (default 0.01 s) in continuous time;
+    in discrete time the sampling period (a ``dt`` that differs is refused).
+
+    Parameters
+    ----------
+    network : Network
+    dt : float or None
+
+    Returns
+    -------
+    float
+
+    Raises
+    ------
+    InvalidOptionError
+        ``dt`` not finite and >= :data:`MIN_DT`, or not the period of a discrete network.
+    """
+    if network.dt is not None:
+        if dt is not None and abs(float(dt) - network.dt) > TIME_TOL:
+            raise InvalidOptionError(f"dt == {dt!r}: a discrete-time network steps at its "
+                                     f"sampling period, dt = {network.dt:g} s (give that "
+                                     "or nothing)")
+        return float(network.dt)
+    step = 0.01 if dt is None else check_scalar(dt, "dt", minimum=0.0)
+    if step < MIN_DT:
+        raise InvalidOptionError(f"dt == {dt!r} is below {MIN_DT:g} s, the smallest "
+                                 f"step (times are matched to {TIME_TOL:g} s)")
+    return step
+
+
 def simulate(network: NetworkLike, gains: Any, t_end: float, *,
-             design: DesignName = "retrofit", dt: float = 0.01,
+             design: DesignName = "retrofit", dt: float | None = None,
              after_cut: AfterCut = "separate", **kw: Any) -> SimulationResult:
     """One-call simulation: ``Simulator(network, gains, design=design, dt=dt,
     after_cut=after_cut).run(...)``.

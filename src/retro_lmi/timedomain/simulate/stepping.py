@@ -295,4 +295,4 @@ def make_result(sim: Simulator, t: FloatArray, Z: FloatArray | None, U: FloatArr
         y=out["y"], y_hat=out["y_hat"], residual=out["residual"], w=out["w"],
         w_hat=out["w_hat"], topology=topology, alarms=alarms, ids=net.ids,
         design=sim.design, signal_names=column_names(net), attacks=list(attacks),
-        slices=subsystem_slices(net))
+        slices=subsystem_slices(net), sample_period=net.dt)
