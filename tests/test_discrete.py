@@ -355,3 +355,39 @@ def test_cli_discretize_check_and_bad_input(tmp_path):
     bad = tmp_path / "mixed.json"
     bad.write_text(json.dumps({**mixed, "dT": 1}))
     assert "unknown top-level key" in assert_bad_input(*invoke("check", str(bad)))
+
+
+# ------------------------------------------------------------------ evidence and audit
+def test_discrete_certificates_are_audited_exactly(tmp_path):
+    """The second program re-checks discrete evidence: enumeration blocks by the exact
+    Schur test, the Stein inequality exactly, a witness of rho >= 1; a continuous kind
+    of evidence on a discrete system (or a Stein one on a continuous system) is invalid."""
+    from retro_lmi.auditor import audit
+
+    s = [Subsystem(k, [[-0.9]], [[1.0]], [[1.0]], [[1.0]]) for k in "ab"]
+    net = Network(s, {("a", "b"): [[0.05]], ("b", "a"): [[0.05]]}, dt=0.1)
+    sysd = system_to_dict(net)
+    for method, kind in (("exact", "enumeration"), ("certificate", "stein")):
+        path = tmp_path / f"{method}.json"
+        assert rl.check(net, method, certificate=path).holds
+        res = audit(sysd, path)
+        assert res.status == "valid" and res.parts[0]["kind"] == kind, res
+    cert = json.loads((tmp_path / "certificate.json").read_text())
+    forged = json.loads(json.dumps(cert))
+    forged["parts"][0]["evidence"]["kind"] = "lyapunov"
+    assert audit(sysd, forged).status == "invalid"
+    wrong = json.loads(json.dumps(cert))
+    P = wrong["parts"][0]["evidence"]["P"]
+    P[next(iter(P))] = [[1e-9]]           # P_a tiny: P - Ad^T P Ad is not positive
+    assert audit(sysd, wrong).status == "invalid"
+    # rho = 1.5 with a negative eigenvalue: the witness is checked by the Schur test
+    s2 = [Subsystem("a", [[-1.5]], [[0.1]], [[1.0]], [[1.0]]),
+          Subsystem("b", [[-0.2]], [[0.1]], [[1.0]], [[1.0]])]
+    bad = Network(s2, {("a", "b"): [[0.1]], ("b", "a"): [[0.1]]}, dt=0.1)
+    path = tmp_path / "fails.json"
+    assert rl.check(bad, "exact", certificate=path).verdict == "fails"
+    res = audit(system_to_dict(bad), path)
+    assert res.status == "valid" and res.verdict == "fails"
+    write_system(tmp_path / "bad.json", bad)
+    rc, _, _ = invoke("audit", str(tmp_path / "bad.json"), str(path))
+    assert rc == 0

@@ -37,7 +37,7 @@ from fractions import Fraction
 from typing import Any, TypeGuard
 
 import flint
-from flint import arb_mat, fmpq, fmpq_mat, fmpz_poly
+from flint import arb_mat, fmpq, fmpq_mat, fmpq_poly, fmpz_poly
 
 __all__ = ["AuditInputError", "AuditResult", "audit", "system_sha256"]
 
@@ -329,9 +329,46 @@ def _shift(A: fmpq_mat, c: fmpq) -> fmpq_mat:
     return A + _eye(A.nrows()) * c
 
 
-def _stable(A: fmpq_mat, c: fmpq) -> bool:
-    """Abscissa of A < -c, exactly."""
+def _schur(A: fmpq_mat, c: fmpq) -> bool:
+    """Exactly: every eigenvalue of A has modulus < 1 - c (discrete-time stability
+    against the contraction margin c). The disc |z| < r = 1 - c is mapped onto the open
+    left half plane by z = r (1 + s) / (1 - s); q(s) = (1 - s)^n p(r (1 + s)/(1 - s)),
+    p(z) = det(z I - A), has the images of the eigenvalues as roots; its s^n coefficient
+    is (-1)^n p(-r) (zero: -r is an eigenvalue, on the circle). Then Routh's test."""
+    n = A.nrows()
+    if n == 0:
+        return True
+    r = fmpq(1) - c
+    if r <= 0:
+        return False
+    p = A.charpoly().coeffs()          # ascending
+    q = fmpq_poly([0])
+    rk = fmpq(1)
+    for k in range(n + 1):
+        q += p[k] * rk * fmpq_poly([1, 1]) ** k * fmpq_poly([1, -1]) ** (n - k)
+        rk *= r
+    if q.degree() < n:
+        return False
+    a = q.coeffs()[::-1]               # highest power first
+    if a[0] < 0:
+        a = [-x for x in a]
+    return bool(_routh([x / a[0] for x in a]))
+
+
+def _stable(A: fmpq_mat, c: fmpq, discrete: bool = False) -> bool:
+    """Abscissa of A < -c, exactly (``discrete``: spectral radius < 1 - c)."""
+    if discrete:
+        return _schur(A, c)
     return _hurwitz(_shift(A, c))
+
+
+def _at_most(A: fmpq_mat, c: fmpq, discrete: bool) -> bool | None:
+    """Growth of A <= -c (abscissa, or in discrete time rho - 1): exactly in continuous
+    time (:func:`_abscissa_at_most`); in discrete time proved by the strict test only
+    (None when it fails: a tie on the circle is left open)."""
+    if not discrete:
+        return _abscissa_at_most(A, c)
+    return True if _schur(A, c) else None
 
 
 def _abscissa_at_most(A: fmpq_mat, c: fmpq) -> bool | None:
@@ -558,13 +595,15 @@ def _enumeration(net: _Net, part: list[str], ev: Mapping[str, Any], margin: fmpq
         _, A = net.closed(J)
         if A is None:
             raise _Invalid(f"block {_name(J)} is ill-posed: det(I - Z M) = 0")
-        if cm is not None and cm > margin and _stable(A, cm):
+        disc = net.dt is not None
+        if cm is not None and cm > margin and _stable(A, cm, disc):
             continue  # stable against cm, so against the margin too
-        if not _stable(A, margin):
+        if not _stable(A, margin, disc):
             raise _Invalid(f"block {_name(J)} is not stable: an eigenvalue of "
-                           f"A_cl has real part >= -{float(margin)!r}")
+                           + (f"A_cl has modulus >= 1 - {float(margin)!r}" if disc else
+                              f"A_cl has real part >= -{float(margin)!r}"))
         if cm is not None and cm > margin:
-            ok = _abscissa_at_most(A, cm)
+            ok = _at_most(A, cm, disc)
             if not ok:
                 msg = (f"block {_name(J)}: abscissa <= -certified_margin "
                        f"{float(cm)!r}")
@@ -600,6 +639,31 @@ def _lyapunov(net: _Net, part: list[str], ev: Mapping[str, Any], margin: fmpq,
     clock.check("checking the Lyapunov inequality")
     _definite(Ap.transpose() * P + P * Ap, "(A + aI)^T P + P (A + aI)", -1)
     return (f"P > 0 and (A + aI)^T P + P (A + aI) < 0 with a = {float(a)!r} on "
+            f"{A.nrows()} states")
+
+
+def _stein(net: _Net, part: list[str], ev: Mapping[str, Any], margin: fmpq,
+           clock: _Clock) -> str:
+    """Discrete time: P = blkdiag(P_i) > 0 and P - Ad^T P Ad > 0, Ad = A_cl / (1 - a),
+    a >= margin, Z = 0 on the part. For every subset S (a principal block submatrix of
+    A_cl) the rows outside S only add positive semidefinite terms to (Ad^T P Ad)_SS, so
+    the Stein inequality holds on S and rho(A_cl(S)) < 1 - a <= 1 - margin."""
+    a = _decay_without_loops(net, part, ev, margin, "stein")
+    if not a < 1:
+        raise _Invalid(f"decay {float(a)!r} >= 1: no contraction margin")
+    Ps = {}
+    for i in part:
+        n = net.sub[i]["n"]
+        Ps[i] = _block_of(ev, "P", i, n, n, True)
+        clock.check(f"checking P[{i!r}]")
+        _definite(Ps[i], f"P[{i!r}]")
+    A = net.diag("A", part) + net.diag("L", part) * net.coupling(part) * net.diag("W", part)
+    Ad = A * (fmpq(1) / (fmpq(1) - a))
+    sizes = [net.sub[i]["n"] for i in part]
+    P = _blocks({(k, k): Ps[i] for k, i in enumerate(part)}, sizes, sizes)
+    clock.check("checking the Stein inequality")
+    _definite(P - Ad.transpose() * P * Ad, "P - Ad^T P Ad")
+    return (f"P > 0 and P - Ad^T P Ad > 0, Ad = A_cl / (1 - a), a = {float(a)!r}, on "
             f"{A.nrows()} states")
 
 
@@ -1120,10 +1184,12 @@ def _witness(net: _Net, cert: Mapping[str, Any], margin: fmpq) -> tuple[list[str
     if not _ids(J) or len(set(J)) != len(J) or not set(J) <= set(net.ids):
         raise _Invalid(f"witness subsystems {J!r} are not distinct ids of the system")
     name, m = _name(J), repr(float(margin))
+    disc = net.dt is not None
     if kind == "local_unstable" and cert.get("claim") == "retrofit_verification" and len(J) == 1:
-        if _hurwitz(_shift(_local(net, cert)[J[0]], margin)):
+        if _stable(_local(net, cert)[J[0]], margin, disc):
             raise _Invalid(f"witness {name}: A_i + H_i C_i is stable against margin {m}")
-        return J, kind, f"{name}: A_i + H_i C_i + {m} I is not strictly Hurwitz"
+        return J, kind, (f"{name}: A_i + H_i C_i has an eigenvalue of modulus >= 1 - {m}"
+                         if disc else f"{name}: A_i + H_i C_i + {m} I is not strictly Hurwitz")
     det, A = net.closed(J)
     if kind == "ill_posed":
         if det != 0:
@@ -1132,9 +1198,12 @@ def _witness(net: _Net, cert: Mapping[str, Any], margin: fmpq) -> tuple[list[str
     if kind == "unstable":
         if A is None:
             raise _Invalid(f"witness {name} is ill-posed, not unstable")
-        if _stable(A, margin):
+        if _stable(A, margin, disc):
             raise _Invalid(f"witness {name} is stable: every eigenvalue of A_cl has "
-                           f"real part < -{m}")
+                           + (f"modulus < 1 - {m}" if disc else f"real part < -{m}"))
+        if disc:
+            return J, kind, (f"{name} is unstable: A_cl has an eigenvalue of modulus >= "
+                             f"1 - {m} (exact Schur test)")
         return J, kind, (f"{name} is unstable: A_cl + {m} I is not strictly Hurwitz "
                          "(a Hurwitz determinant <= 0)")
     raise _Invalid(f"unknown witness kind {kind!r}")
@@ -1146,10 +1215,11 @@ def _check_local(net: _Net, cert: Mapping[str, Any], margin: fmpq, cm: fmpq | No
               for e in cert.get("local") or []]
     if sorted(map(str, listed)) != sorted(str([i]) for i in net.ids):
         raise _Invalid("'local' must list every subsystem once")
+    disc = net.dt is not None
     for i, A in loc.items():
-        if not _stable(A, margin):
+        if not _stable(A, margin, disc):
             raise _Invalid(f"A_i + H_i C_i of {i!r} is not stable against the margin")
-        ok = True if cm is None or cm <= margin else _abscissa_at_most(A, cm)
+        ok = True if cm is None or cm <= margin else _at_most(A, cm, disc)
         if not ok:
             msg = f"A_i + H_i C_i of {i!r}: abscissa <= -certified_margin"
             raise _Invalid(msg + " is false") if ok is False else _Undecided(msg + " open")
@@ -1241,9 +1311,6 @@ def audit(system: Any, certificate: Any, *, budget: float | None = 60.0) -> Audi
             raise _Invalid("verdict 'undecided': nothing to prove")
         if verdict not in ("holds", "fails"):
             raise _Invalid(f"unknown verdict {verdict!r}")
-        if net.dt is not None:
-            return done("undecided", f"discrete-time system (dt = {net.dt!r}): "
-                                     "certificate@1 covers continuous time only")
         if verdict == "fails":
             J, wkind, detail = _witness(net, cert, margin)
             parts.append({"subsystems": J, "kind": wkind, "status": "valid", "detail": detail})
@@ -1262,8 +1329,15 @@ def audit(system: Any, certificate: Any, *, budget: float | None = 60.0) -> Audi
         parts.append(entry)
         try:
             clock.check(f"starting part {k + 1} of {len(raw)}")
+            if net.dt is not None and kind not in ("enumeration", "stein"):
+                raise _Invalid(f"{kind} evidence is a continuous-time certificate; the "
+                               f"system is discrete (dt = {net.dt!r}): only enumeration and "
+                               "stein evidence apply")
+            if net.dt is None and kind == "stein":
+                raise _Invalid("stein evidence is a discrete-time certificate; the system "
+                               "is continuous")
             if kind in ("lyapunov", "dissipativity", "pattern", "branch_and_bound",
-                        "aggregate", "compositional") and \
+                        "aggregate", "compositional", "stein") and \
                     cm is not None and \
                     cm > _number(ev.get("decay"), "decay"):
                 raise _Invalid(f"certified_margin {float(cm)!r} > decay {ev.get('decay')!r}")
@@ -1271,6 +1345,8 @@ def audit(system: Any, certificate: Any, *, budget: float | None = 60.0) -> Audi
                 entry["detail"] = _enumeration(net, part, ev, margin, cm, clock)
             elif kind == "lyapunov":
                 entry["detail"] = _lyapunov(net, part, ev, margin, clock)
+            elif kind == "stein":
+                entry["detail"] = _stein(net, part, ev, margin, clock)
             elif kind == "dissipativity":
                 entry["detail"] = _dissipativity(net, part, ev, margin, clock)
             elif kind == "pattern":

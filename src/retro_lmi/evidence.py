@@ -309,8 +309,8 @@ def _part_evidence(network: Network, part: Subset, evidence: list[dict[str, Any]
         members = ev.get("subsystems")
         if members is not None and not set(part) <= set(members):
             continue
-        if ev["kind"] == "lyapunov":
-            return {"kind": "lyapunov", "decay": float(ev["decay"]),
+        if ev["kind"] in ("lyapunov", "stein"):
+            return {"kind": ev["kind"], "decay": float(ev["decay"]),
                     "P": _restrict(_per_subsystem(network, ev, "P"), part, ids)}
         if ev["kind"] == "dissipativity":
             out: dict[str, Any] = {"kind": "dissipativity", "decay": float(ev["decay"])}
