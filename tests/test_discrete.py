@@ -391,3 +391,30 @@ def test_discrete_certificates_are_audited_exactly(tmp_path):
     write_system(tmp_path / "bad.json", bad)
     rc, _, _ = invoke("audit", str(tmp_path / "bad.json"), str(path))
     assert rc == 0
+
+
+def test_disk_region_lmi_gains_place_the_local_loops_in_the_disk():
+    """The local LMI of a disk region (Chilali-Gahinet) in discrete time: every
+    eigenvalue of A_i + H_i C_i in |z - c| < r, checked by numpy; a half-plane region is
+    refused (it does not make a loop Schur)."""
+    from retro_lmi.observers.designs import retrofit_design
+    from retro_lmi.observers.local_lmi import lmi_gain
+    from retro_lmi.observers.regions import Region
+
+    rng = np.random.default_rng(8)
+    for _ in range(10):
+        n = int(rng.integers(1, 4))
+        A = rng.standard_normal((n, n)) * 0.9
+        C = rng.standard_normal((1, n))
+        for disk in ((0.0, 0.7), (0.3, 0.5)):
+            g = lmi_gain(A, C, region=Region(disk=disk), discrete=True)
+            eig = np.linalg.eigvals(A + g.H @ C)
+            assert np.all(np.abs(eig - disk[0]) < disk[1])
+            assert abs(g.abscissa - (np.abs(eig).max() - 1.0)) < 1e-12
+    net = discretize(rl.load_example("path6"), 0.05)
+    d = retrofit_design(net, method="lmi", decay=0.2)
+    assert max(np.abs(np.linalg.eigvals(net[k].A + np.asarray(d.gains[k]) @ net[k].C)).max()
+               for k in net.ids) < 0.8
+    assert rl.verify(net, d).passed
+    with pytest.raises(InvalidOptionError, match="disk inside the unit disk"):
+        retrofit_design(net, method="lmi", region=Region(decay=0.5))

@@ -144,6 +144,8 @@ def local_gains(
     dict
         ``{id: LocalGain}``.
     """
+    if region is not None and decay is not None:
+        raise InvalidOptionError("give either region or decay, not both")
     if network.is_discrete:
         return _discrete_gains(network, method, Q, R, region, decay, noise_cov)
     if region is not None and decay is not None:
@@ -182,16 +184,35 @@ def local_gains(
 
 def _discrete_gains(network: Network, method: str, Q: Any, R: Any, region: Any,
                     decay: Any, noise_cov: Any) -> dict[str, LocalGain]:
-    """Local gains of a discrete-time network: each from its own DARE
-    (:func:`~retro_lmi.observers.riccati.dare_gain`)."""
+    """Local gains of a discrete-time network, each from its own ``(A_i, C_i)``: the
+    DARE (:func:`~retro_lmi.observers.riccati.dare_gain`, ``method="riccati"``), or the
+    LMI of a disk region inside the unit disk (``method="lmi"``; ``decay=m`` is the disk
+    ``|z| < 1 - m``, default the unit disk)."""
     from .riccati import dare_gain
 
-    if method != "riccati" or region is not None or decay is not None or noise_cov:
-        raise InvalidOptionError(
-            f"network {network.name!r} is discrete (dt = {network.dt:g}): its local gains "
-            "come from the discrete Riccati equation (method='riccati' with Q and R); "
-            "LMI regions, decay rates and noise intensities are for continuous time")
-    return {s.id: dare_gain(s.A, s.C, Q=Q, R=R, subsystem=s.id) for s in network.subsystems}
+    where = f"network {network.name!r} is discrete (dt = {network.dt:g})"
+    if noise_cov:
+        raise InvalidOptionError(f"{where}: noise intensities (noise_cov) are for "
+                                 "continuous time; give the per-sample covariances as Q "
+                                 "and R")
+    if method == "riccati":
+        if region is not None or decay is not None:
+            raise InvalidOptionError(f"{where}: its Riccati gains come from the discrete "
+                                     "Riccati equation (Q and R); a region or decay needs "
+                                     "method='lmi'")
+        return {s.id: dare_gain(s.A, s.C, Q=Q, R=R, subsystem=s.id)
+                for s in network.subsystems}
+    if method == "lmi":
+        if decay is not None:
+            if not (isinstance(decay, int | float) and 0 <= decay < 1):
+                raise InvalidOptionError(f"{where}: decay == {decay!r} is a contraction "
+                                         "margin there, in [0, 1)")
+            region = Region(disk=(0.0, 1.0 - float(decay)))
+        reg = region if region is not None else Region(disk=(0.0, 1.0))
+        return {s.id: lmi_gain(s.A, s.C, region=reg, subsystem=s.id, discrete=True)
+                for s in network.subsystems}
+    raise InvalidOptionError(f"{where}: local method {method!r}: use riccati (DARE) or lmi "
+                             "(a disk region)")
 
 
 def _local_range(network: Network, start: int, stop: int, method: str,

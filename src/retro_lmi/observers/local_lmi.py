@@ -41,7 +41,7 @@ from ..exceptions import (
 from ..lmi import lmi_recheck, scs_options, solve
 from ..numerics import LMI_EPS, LOCAL_DECAY_BISECTION_RTOL
 from .detectability import check_detectable
-from .gain import FloatArray, LocalGain, _as_pair, _finish
+from .gain import FloatArray, LocalGain, _as_pair, _finish, _require_hurwitz
 from .local_conic import _decay_lmi_direct
 from .regions import Region, _region_blocks
 
@@ -308,6 +308,7 @@ def lmi_gain(
     max_gain: float | None = None,
     solver: str | None = None,
     subsystem: str = "",
+    discrete: bool = False,
 ) -> LocalGain:
     """Minimum-gain ``H`` with the spectrum of ``A + H C`` in a region (LMI route).
 
@@ -325,6 +326,10 @@ def lmi_gain(
     solver : str, optional
     subsystem : str
         Named in errors.
+    discrete : bool
+        ``(A, C)`` are discrete-time: detectability is for ``|lambda| >= 1`` and the
+        region must be a disk inside the unit disk (Schur stability), e.g.
+        ``Region(disk=(0.0, 0.9))``.
 
     Returns
     -------
@@ -339,16 +344,23 @@ def lmi_gain(
     if region is not None and decay is not None:
         raise InvalidOptionError("give either region or decay, not both")
     reg = region or Region(decay=0.0 if decay is None else decay)
+    if discrete:
+        inside = (reg.disk is not None and reg.decay is None and reg.sector is None
+                  and abs(reg.disk[0]) + reg.disk[1] <= 1.0)
+        if not inside:
+            raise InvalidOptionError(f"region {reg.describe()}: a discrete-time gain needs "
+                                     "a disk inside the unit disk (|center| + radius <= 1)")
     a, c = _as_pair(A, C, subsystem)
     if c.shape[0] == 0:
         t0 = time.perf_counter()
-        check_detectable(a, c, subsystem=subsystem)
-        out = _finish(a, c, np.zeros((a.shape[0], 0)), "lmi", subsystem, t0)
+        check_detectable(a, c, subsystem=subsystem, discrete=discrete)
+        out = _finish(a, c, np.zeros((a.shape[0], 0)), "lmi", subsystem, t0,
+                      discrete=discrete)
         if reg.violation(out.eigenvalues) >= 0:
             raise InfeasibleError(f"subsystem {subsystem!r}: no measurements and the "
                                   f"spectrum of A is not in {reg.describe()}")
         return out
-    check_detectable(a, c, subsystem=subsystem)
+    check_detectable(a, c, subsystem=subsystem, discrete=discrete)
     # retry ladder: a tenfold margin, then the other solver; the numpy re-check decides.
     # Only an infeasible answer to the requested margin is an answer: a tenfold margin
     # that is infeasible proves nothing about the requested one.
@@ -378,6 +390,10 @@ def lmi_gain(
                 notes.append(f"retry {k} (eps {e:g}, solver {sv or 'default'}) gave the "
                              "verified answer")
             out.notes[:0] = notes
+            if discrete:   # the growth in discrete time, proved Schur
+                out.abscissa = float(np.max(np.abs(out.eigenvalues))) - 1.0
+                _require_hurwitz(a + out.H @ c, f"subsystem {subsystem!r}", "the LMI gain",
+                                 discrete=True)
             return out
     assert last is not None
     who = f"local LMI design, subsystem {subsystem!r}" if subsystem else "local LMI design"
