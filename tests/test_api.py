@@ -54,12 +54,16 @@ def test_from_statespace_blocks_by_hand():
     assert_allclose(s.D, [[0.6], [0.9]])
 
 
-def test_from_statespace_refuses_bad_splits_and_discrete_time():
+def test_from_statespace_refuses_bad_splits_and_periodless_discrete_time():
     g = control.ss([[-1.0]], [[1.0]], [[1.0]], [[0.0]])
     with pytest.raises(BadInputError, match="n_v"):
         Subsystem.from_statespace("s", g, n_v=2, n_w=0)
-    with pytest.raises(BadInputError, match="continuous-time"):
-        Subsystem.from_statespace("s", control.ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], 0.1),
+    # a discrete system takes its period (issue 23); one without a period is refused
+    d = Subsystem.from_statespace("s", control.ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], 0.1),
+                                  n_v=1, n_w=1)
+    assert d.dt == 0.1
+    with pytest.raises(BadInputError, match="sampling period"):
+        Subsystem.from_statespace("s", control.ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], True),
                                   n_v=1, n_w=1)
 
 

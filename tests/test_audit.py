@@ -810,9 +810,12 @@ def test_budget_discrete_time_and_malformed_evidence():
     res = audit(sysd, cert, budget=1e-9)
     assert res.status == "undecided" and "budget" in res.reason and res.exit_code == 3
     assert res.parts and res.parts[0]["status"] == "undecided"
+    # the same enumeration on the system read as discrete time (issue 23): the blocks are
+    # re-checked by the Schur test; this ring's blocks (continuous-stable) have
+    # eigenvalues outside the unit circle, so the claim is invalid there
     dt = dict(sysd, dt=0.1)
     res = audit(dt, cert_of(dt, parts=enumeration_parts(sysd)))
-    assert res.status == "undecided" and "discrete" in res.reason
+    assert res.status == "invalid" and "modulus" in res.reason, res
     broken = lyap_cert(ring(3, 2))
     del broken["parts"][0]["evidence"]["P"]["s2"]
     res = audit(ring(3, 2), broken)

@@ -180,9 +180,9 @@ def test_auto_decides_an_unstable_singleton_before_enclosing_large_components(mo
     sizes: list[int] = []
     real = kernels.bounds_where
 
-    def spy(stack, ok, scale, margin):
+    def spy(stack, ok, scale, margin, **kw):
         sizes.append(int(stack.shape[-1]) if stack.ndim == 3 else 0)
-        return real(stack, ok, scale, margin)
+        return real(stack, ok, scale, margin, **kw)
 
     monkeypatch.setattr(kernels, "bounds_where", spy)
     r = check_assumption1(net, method="auto")

@@ -112,7 +112,7 @@ def test_assumption1_to_dict_keys_unchanged() -> None:
             "smallest_unstable", "ill_posed_subsets", "n_ill_posed", "n_unstable",
             "subsets_checked", "subsets_total", "method", "seconds", "worst_is_bound",
             "notes", "certified_margin", "lmis_solved", "components", "witness", "open_parts",
-            "best_candidate", "certificate"}
+            "best_candidate", "certificate", "time_base", "dt"}
     rep = rl.check(_stable_pair())
     assert isinstance(rep, Assumption1Report)
     assert set(rep.to_dict()) == keys

@@ -187,7 +187,7 @@ def detections(result: SimulationResult, detector: Detector, *, start: float,
     """
     return detections_of(result.t, result.residual, detector, start=start, onset=onset,
                          false_alarms_before=false_alarms_before, arm_after=arm_after,
-                         sampled=result.sample_period is not None)
+                         sampled=getattr(result, "sample_period", None) is not None)
 
 
 def detections_of(t_all: NDArray[np.float64], residual: NDArray[np.float64],
