@@ -287,11 +287,41 @@ def test_discrete_retrofit_spectrum_theorem_on_every_subnetwork(T):
     assert v.passed and v.results["retrofit"].worst_abscissa < 0
 
 
-def test_continuous_only_designs_are_refused_on_a_discrete_network():
+@pytest.mark.parametrize("seed", range(4))
+def test_discrete_lmi_designs_against_the_enumeration(seed):
+    """The eq. 2 LMIs in Stein form: the conventional gains make the full network's
+    error dynamics contract at the certified margin, the naive ones every sub-network
+    (numpy spectral radii of A_cl(S) + H_S C_cl(S) on every subset)."""
+    rng = np.random.default_rng(seed)
+    subs = [Subsystem(f"s{k}", np.diag(rng.uniform(0.3, 1.1, 2)) + np.triu(
+        rng.standard_normal((2, 2)) * 0.2, 1), rng.standard_normal((2, 1)) * 0.2,
+        rng.standard_normal((1, 2)) * 0.2, rng.standard_normal((1, 2))) for k in range(4)]
+    cpl = {(f"s{i}", f"s{j}"): [[rng.standard_normal() * 0.3]] for i in range(4)
+           for j in range(4) if i != j and rng.random() < 0.5}
+    net = Network(subs, cpl, dt=0.1)
+
+    def rho(gains, S):
+        sub = net.subnetwork(list(S))
+        H = sla.block_diag(*[np.asarray(gains[net.ids[k]]) for k in S])
+        return float(np.max(np.abs(np.linalg.eigvals(sub.A_cl + H @ sub.C_cl))))
+
+    conv = rl.design(net, "conventional")
+    assert rho(conv.gains, range(net.N)) < 1.0
+    naive = rl.design(net, "naive")
+    for r in range(1, net.N + 1):
+        for S in itertools.combinations(range(net.N), r):
+            assert rho(naive.gains, S) < 1.0, S
+    # verify (eq. 2 with the naive gains, every sub-network): stable, as enumerated; the
+    # plant itself is not (some A_i has rho > 1), so the zero design is unstable
+    v = rl.verify(net, naive)
+    assert v.results["conventional"].status == "stable"
+    assert (v.results["zero"].status == "stable") == all(
+        rho({k: np.zeros((2, 1)) for k in net.ids}, S) < 1
+        for r in range(1, net.N + 1) for S in itertools.combinations(range(net.N), r))
+
+
+def test_continuous_only_options_are_refused_on_a_discrete_network():
     net = discretize(radial_feeder(3), 0.05)
-    for name in ("conventional", "naive"):
-        with pytest.raises(InvalidOptionError, match="discrete"):
-            rl.design(net, name)
     with pytest.raises(InvalidOptionError, match="discrete Riccati"):
         rl.design(net, "retrofit", decay=0.5)
 
@@ -345,8 +375,8 @@ def test_cli_discretize_check_and_bad_input(tmp_path):
         *invoke("discretize", str(out), "--dt", "0.1", "-o", str(tmp_path / "x.json")))
     assert "--dt" in assert_bad_input(
         *invoke("discretize", str(src), "--dt", "0", "-o", str(tmp_path / "x.json")))
-    assert "discrete" in assert_bad_input(
-        *invoke("design", str(out), "--method", "conventional"))
+    assert "disk inside the unit disk" in assert_bad_input(
+        *invoke("design", str(out), "--method", "retrofit", "--decay", "0.5"))
     assert "sampling period" in assert_bad_input(
         *invoke("simulate", str(out), "--design", "zero", "--attack", "s1:r[0]:step:1@1",
                 "--dt", "0.01"))

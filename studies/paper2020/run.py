@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 
 from retro_lmi.grids import FeederModel, cigre_lv_five
-from retro_lmi.observers.designs import retrofit_design
+from retro_lmi.observers.designs import conventional_design, retrofit_design
 from retro_lmi.plotting import plot_outputs, plot_residuals
 from retro_lmi.resilience import check_brute_force, check_exact
 from retro_lmi.system import SamplingWarning, discretize
@@ -455,8 +455,11 @@ def sampling_study(model: FeederModel, out: Path, *, quick: bool) -> dict[str, A
             row["verify"] = {k: {"status": v.status, "worst_rho_minus_1": v.worst_abscissa}
                              for k, v in ver.results.items() if k in ("zero", "retrofit")}
             row["theorem_max_error"] = ver["retrofit"].theorem_max_error
-            cmp = compare_designs(net_d, d, ("zero", "retrofit"), attacks=[_attack(1.0)],
-                                  t_end=10.0, threshold=THRESHOLD)
+            conv = conventional_design(net_d)
+            cmp = compare_designs(net_d, {"zero": d, "retrofit": d, "conventional": conv},
+                                  ("zero", "retrofit", "conventional"),
+                                  attacks=[_attack(1.0)], t_end=10.0, threshold=THRESHOLD)
+            row["conventional_contraction"] = conv.settings.get("decay")
             row["t_detect"] = {r.design: r.detection_time for r in cmp.rows}
         rows[f"{T:g}"] = row
     # the largest period that keeps Assumption 1: double until it fails, then bisect
@@ -636,7 +639,8 @@ def claims_table(r: dict[str, Any]) -> str:
             txt.append(f"T = {float(T) * 1e3:g} ms: A1 {verdict}"
                        f" (worst rho - 1 = {row['worst_rho_minus_1']:.3g})"
                        + (f", t_detect H_i=0 {_fmt(det.get('zero'))}, retrofit "
-                          f"{_fmt(det.get('retrofit'))}" if det else ""))
+                          f"{_fmt(det.get('retrofit'))}, conventional (Stein LMI) "
+                          f"{_fmt(det.get('conventional'))}" if det else ""))
         b = s["bisection"]
         rows.append((
             "(beyond the paper) the feeder sampled (each DG's controller and observer "
@@ -649,8 +653,9 @@ def claims_table(r: dict[str, Any]) -> str:
             "weights at a short period is a much faster observer than the continuous LQR "
             "with the same numbers (it acts like weights Q / T), so its detection times "
             "are not those of the continuous rows; the H_i = 0 times match the continuous "
-            "3.79 s to within a sample at 1-10 ms. The conventional and naive LMI designs "
-            "are continuous-time and have no discrete form here yet"))
+            "3.79 s to within a sample at 1-10 ms. The conventional gains are the eq. 2 "
+            "LMI in Stein form on the full network (its own gains, not the local ones the "
+            "continuous rows share with the retrofit design)"))
     lines = [f"# Claims of the paper and what this study finds ({r['mode']} run)", "",
              "| claim | our number | verdict | why |", "|---|---|---|---|"]
     for c in rows:

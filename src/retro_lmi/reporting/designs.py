@@ -38,12 +38,6 @@ if TYPE_CHECKING:  # pragma: no cover - the annotation only
 __all__ = ["designs_section"]
 
 
-#: Why the LMI designs have no row in a discrete-time report.
-DISCRETE_LMI_NOTE = ("a continuous-time LMI synthesis (half-plane regions); the "
-                     "network is discrete and the disk-region synthesis is not available "
-                     "yet")
-
-
 def _row_from_verification(row: DesignRow, ver: Any, key: str) -> None:
     r = ver[key]
     row.worst_abscissa = r.worst_abscissa
@@ -182,9 +176,7 @@ def designs_section(network: Network, gains: Mapping[str, ArrayLike] | None,
         conv = DesignRow("conventional", "structured LMI on the full network, eq. 2",
                          predicted_seconds=predict_conventional_seconds(network))
         assert conv.predicted_seconds is not None
-        if network.is_discrete:
-            conv.message = DISCRETE_LMI_NOTE
-        elif conv.predicted_seconds <= options.budget_s:
+        if conv.predicted_seconds <= options.budget_s:
             _synthesise(conv, lambda: conventional_design(network, method="structured"),
                         assumption1)
         else:
@@ -199,9 +191,7 @@ def designs_section(network: Network, gains: Mapping[str, ArrayLike] | None,
     total = _subsets.total_subsets(N)
     naive = DesignRow("naive", "one LMI per sub-network, eq. 2", n_lmis=total)
     naive.predicted_seconds = predict_naive_seconds(network)
-    if network.is_discrete:
-        naive.message = DISCRETE_LMI_NOTE
-    elif naive.predicted_seconds <= options.naive_budget_s:
+    if naive.predicted_seconds <= options.naive_budget_s:
         _synthesise(naive, lambda: naive_design(network, subsets="all", max_subsystems=N),
                     assumption1)
     else:

@@ -95,8 +95,15 @@ def _block_lmis(
             Pd = cp.bmat([[P[k] if a == b else np.zeros((na, nb)) for b, (kb, nb) in
                            enumerate(blocks_p)] for a, (k, na) in enumerate(blocks_p)]) \
                 if len(blocks_p) > 1 else P[blocks_p[0][0]]
-            S = X + X.T + 2 * alpha * Pd
-            cons.append(S << -eps * np.eye(F.shape[0]))
+            if network.is_discrete:
+                # Stein form: rho(F + H G) < 1 - alpha with X = P (F + H G), Y = P H:
+                # [[(1 - alpha) P, X^T], [X, (1 - alpha) P]] > 0 (Schur complement)
+                m = F.shape[0]
+                S = cp.bmat([[(1 - alpha) * Pd, X.T], [X, (1 - alpha) * Pd]])
+                cons.append(0.5 * (S + S.T) >> eps * np.eye(2 * m))
+            else:
+                S = X + X.T + 2 * alpha * Pd
+                cons.append(S << -eps * np.eye(F.shape[0]))
             n_subset_lmis += 1
     prob = cp.Problem(cp.Minimize(t), cons)
     build = time.perf_counter() - t0
@@ -130,7 +137,10 @@ def _block_lmis(
                 Pb = _blkdiag([Pv[k] for k in members])
                 Yb = _blkdiag([Yv[k] for k in members])
                 X = Pb @ F + Yb @ G
-                S = X + X.T + 2 * a * Pb
+                if network.is_discrete:   # the Stein form, negated: must be < 0
+                    S = -np.block([[(1 - a) * Pb, X.T], [X, (1 - a) * Pb]])
+                else:
+                    S = X + X.T + 2 * a * Pb
                 fn, gn = float(np.linalg.norm(F, 2)), float(np.linalg.norm(G, 2)) if G.size \
                     else 0.0
                 pn = float(np.linalg.norm(Pb, 2))

@@ -86,12 +86,6 @@ def conventional_design(
     >>> d.n_lmis, d.subsets_covered, d.verification["status"]
     (1, 1, 'stable')
     """
-    if network.is_discrete:
-        raise InvalidOptionError(
-            f"the conventional design is an LMI synthesis in continuous time (half-plane "
-            f"regions); network {network.name!r} is discrete (dt = {network.dt:g}): its "
-            "disk-region synthesis is not available yet; use the retrofit design (local "
-            "DARE gains) or zero")
     t0 = time.perf_counter()
     _check_design_options(decay, eps, max_gain)
     if method not in ("structured", "local"):

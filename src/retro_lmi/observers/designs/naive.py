@@ -195,12 +195,6 @@ def naive_design(
     >>> d.n_lmis, d.verification["status"]
     (7, 'stable')
     """
-    if network.is_discrete:
-        raise InvalidOptionError(
-            f"the naive design is an LMI synthesis in continuous time (half-plane "
-            f"regions); network {network.name!r} is discrete (dt = {network.dt:g}): its "
-            "disk-region synthesis is not available yet; use the retrofit design (local "
-            "DARE gains) or zero")
     t0 = time.perf_counter()
     _check_design_options(decay, eps, max_gain)
     if isinstance(max_subsystems, bool) or not isinstance(max_subsystems, int | np.integer) \

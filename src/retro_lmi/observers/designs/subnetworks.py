@@ -24,7 +24,7 @@ from ...exceptions import (
     VerificationError,
 )
 from ...kernels import closed_loop_batches
-from ...numerics import STABLE, UNDECIDED, UNSTABLE, abscissa_bounds
+from ...numerics import STABLE, UNDECIDED, UNSTABLE, growth_bounds
 from ...system import Network
 from ..detectability import eigen_radius, format_mode, unobservable_modes
 from ..gain import FloatArray
@@ -108,10 +108,11 @@ def _error_bounds(network: Network, gains: dict[str, FloatArray] | None,
             err = d.A_cl + H @ d.C_cl
             scale = d.scale + np.linalg.norm(H, axis=(1, 2)) * np.linalg.norm(d.C_cl,
                                                                               axis=(1, 2))
-        b = abscissa_bounds(err, scale)
+        b = growth_bounds(err, scale, discrete=network.is_discrete)
         parts.append(b)
         lam = np.linalg.eigvals(err)
-        modes += [complex(z[int(np.argmax(z.real))]) for z in lam]
+        modes += [complex(z[int(np.argmax(np.abs(z) if network.is_discrete else z.real))])
+                  for z in lam]
         out_blocks += [tuple(int(x) for x in r) for r in d.rows]
     if not parts:
         empty = np.zeros(0)
@@ -204,14 +205,15 @@ def _check_detectable_network(network: Network, targets: Sequence[tuple[int, ...
                 if idx.size == 0:
                     continue
                 blk = A[np.ix_(idx, idx)]
-                b = abscissa_bounds(blk[None])
+                b = growth_bounds(blk[None], discrete=network.is_discrete)
                 if b.classify()[0] == STABLE:
                     continue
                 lams += list(np.linalg.eigvals(blk))
                 radius = max(radius, eigen_radius(b))
             if not lams:
                 continue
-            modes = unobservable_modes(A, C, eigenvalues=lams, radius=radius)
+            modes = unobservable_modes(A, C, eigenvalues=lams, radius=radius,
+                                       discrete=network.is_discrete)
             name = ("the full network" if len(members) == network.N
                     else f"the sub-network {_fmt_ids(network, members)}")
             for m in modes:
