@@ -15,6 +15,7 @@ import itertools
 import json
 import math
 import warnings
+from typing import Any
 
 import control
 import numpy as np
@@ -448,3 +449,34 @@ def test_disk_region_lmi_gains_place_the_local_loops_in_the_disk():
     assert rl.verify(net, d).passed
     with pytest.raises(InvalidOptionError, match="disk inside the unit disk"):
         retrofit_design(net, method="lmi", region=Region(decay=0.5))
+
+
+def _pandapower_nets() -> dict[str, Any]:
+    pytest.importorskip("pandapower")
+    from test_grid_nets import NETS  # the curated nets and DG buses of the grid tests
+
+    return NETS
+
+
+@pytest.mark.parametrize("name", ["kerber_landnetz", "kerber_dorfnetz", "kerber_vorstadt",
+                                  "dickert_lv", "cigre_lv", "cigre_mv", "synthetic_vc_lv",
+                                  "case33bw"])
+def test_discrete_retrofit_theorem_on_pandapower_grids(name):
+    """The discrete retrofit spectrum theorem on every sub-network of the nets pandapower
+    ships (8 grids x 3 periods = 24 sampled grids), against numpy eigenvalues."""
+    factory, dgs = _pandapower_nets()[name]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model = rl.grid_from_pandapower(factory(), dgs)
+    for T in (0.01, 0.1, 0.5):
+        net = discretize(model.network, T)
+        H = rl.design(net, "retrofit").gains
+        for r in range(1, net.N + 1):
+            for S in itertools.combinations(net.ids, r):
+                got = np.sort_complex(np.linalg.eigvals(
+                    error_matrix(net, H, S, kind="retrofit")))
+                parts = [np.linalg.eigvals(net.subnetwork([net.index[k] for k in S]).A_cl)]
+                parts += [np.linalg.eigvals(net[k].A + np.asarray(H[k]) @ net[k].C)
+                          for k in S]
+                np.testing.assert_allclose(got, np.sort_complex(np.concatenate(parts)),
+                                           atol=1e-8 * max(1.0, float(np.abs(got).max())))
