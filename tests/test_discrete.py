@@ -422,6 +422,11 @@ def test_discrete_certificates_are_audited_exactly(tmp_path):
     write_system(tmp_path / "bad.json", bad)
     rc, _, _ = invoke("audit", str(tmp_path / "bad.json"), str(path))
     assert rc == 0
+    # the audit reads the system as the package does: a misspelt "dt" is refused
+    from retro_lmi.auditor import AuditInputError
+
+    with pytest.raises(AuditInputError, match="unknown top-level key"):
+        audit({**system_to_dict(bad), "Dt": 0.1}, path)
 
 
 def test_disk_region_lmi_gains_place_the_local_loops_in_the_disk():

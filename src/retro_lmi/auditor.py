@@ -124,6 +124,10 @@ def _ncols(rows: list[list[float]]) -> int:
     return len(rows[0]) if rows else 0
 
 
+#: The top-level keys of a system file (any other is refused, as the package's reader does).
+_TOP_LEVEL = ("format", "name", "meta", "dt", "subsystems", "couplings")
+
+
 def _canonical(system: Mapping[str, Any]) -> dict[str, Any]:
     """The canonical content of a ``retro-lmi/system@1`` dict (spec, steps 1-2)."""
     subs, ids = [], []
@@ -168,9 +172,13 @@ def _canonical(system: Mapping[str, Any]) -> dict[str, Any]:
     cpl.sort(key=lambda c: (c["to"], c["from"]))
     if len({(c["to"], c["from"]) for c in cpl}) != len(cpl):
         raise AuditInputError("system: a coupling is given twice")
+    unknown = sorted(str(k) for k in system if k not in _TOP_LEVEL)
+    if unknown:   # a misspelt "dt" must not make a discrete system continuous
+        raise AuditInputError(f"system: unknown top-level key(s) {', '.join(unknown)}")
     dt = system.get("dt")
-    if dt is not None and (isinstance(dt, bool) or not isinstance(dt, int | float)):
-        raise AuditInputError("system: 'dt' must be a number or null")
+    if dt is not None and (isinstance(dt, bool) or not isinstance(dt, int | float)
+                           or not (math.isfinite(dt) and dt > 0)):
+        raise AuditInputError("system: 'dt' must be null or a sampling period > 0")
     return {"format": SYSTEM_FORMAT, "dt": None if dt is None else float(dt),
             "subsystems": subs, "couplings": cpl}
 

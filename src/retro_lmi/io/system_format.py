@@ -22,7 +22,7 @@ __all__ = ["SYSTEM_FORMAT", "TOP_LEVEL_KEYS", "HasNetwork", "NetworkLike", "as_n
 SYSTEM_FORMAT = "retro-lmi/system@1"
 #: The top-level keys of a system file (any other is refused): ``dt`` is the sampling
 #: period of a discrete-time network (absent or null: continuous time).
-TOP_LEVEL_KEYS = ("format", "name", "dt", "subsystems", "couplings")
+TOP_LEVEL_KEYS = ("format", "name", "meta", "dt", "subsystems", "couplings")
 
 _REQUIRED = ("A", "L", "W", "C")
 _OPTIONAL = ("B", "Z", "U", "E", "D")
