@@ -631,9 +631,10 @@ def _decay_without_loops(net: _Net, part: list[str], ev: Mapping[str, Any], marg
     return a
 
 
-def _lyapunov(net: _Net, part: list[str], ev: Mapping[str, Any], margin: fmpq,
-              clock: _Clock) -> str:
-    a = _decay_without_loops(net, part, ev, margin, "lyapunov")
+def _diagonal_P(net: _Net, part: list[str], ev: Mapping[str, Any], clock: _Clock
+                ) -> tuple[fmpq_mat, fmpq_mat]:
+    """``P = blkdiag(P_i)`` of the evidence, each ``P_i > 0`` checked exactly, and the
+    part's closed loop ``A_cl = A + L M W`` (no algebraic loops)."""
     Ps = {}
     for i in part:
         n = net.sub[i]["n"]
@@ -641,9 +642,15 @@ def _lyapunov(net: _Net, part: list[str], ev: Mapping[str, Any], margin: fmpq,
         clock.check(f"checking P[{i!r}]")
         _definite(Ps[i], f"P[{i!r}]")
     A = net.diag("A", part) + net.diag("L", part) * net.coupling(part) * net.diag("W", part)
+    sizes = [net.sub[i]["n"] for i in part]
+    return _blocks({(k, k): Ps[i] for k, i in enumerate(part)}, sizes, sizes), A
+
+
+def _lyapunov(net: _Net, part: list[str], ev: Mapping[str, Any], margin: fmpq,
+              clock: _Clock) -> str:
+    a = _decay_without_loops(net, part, ev, margin, "lyapunov")
+    P, A = _diagonal_P(net, part, ev, clock)
     Ap = _shift(A, a)
-    P = _blocks({(k, k): Ps[i] for k, i in enumerate(part)}, [net.sub[i]["n"] for i in part],
-                [net.sub[i]["n"] for i in part])
     clock.check("checking the Lyapunov inequality")
     _definite(Ap.transpose() * P + P * Ap, "(A + aI)^T P + P (A + aI)", -1)
     return (f"P > 0 and (A + aI)^T P + P (A + aI) < 0 with a = {float(a)!r} on "
@@ -659,16 +666,8 @@ def _stein(net: _Net, part: list[str], ev: Mapping[str, Any], margin: fmpq,
     a = _decay_without_loops(net, part, ev, margin, "stein")
     if not a < 1:
         raise _Invalid(f"decay {float(a)!r} >= 1: no contraction margin")
-    Ps = {}
-    for i in part:
-        n = net.sub[i]["n"]
-        Ps[i] = _block_of(ev, "P", i, n, n, True)
-        clock.check(f"checking P[{i!r}]")
-        _definite(Ps[i], f"P[{i!r}]")
-    A = net.diag("A", part) + net.diag("L", part) * net.coupling(part) * net.diag("W", part)
+    P, A = _diagonal_P(net, part, ev, clock)
     Ad = A * (fmpq(1) / (fmpq(1) - a))
-    sizes = [net.sub[i]["n"] for i in part]
-    P = _blocks({(k, k): Ps[i] for k, i in enumerate(part)}, sizes, sizes)
     clock.check("checking the Stein inequality")
     _definite(P - Ad.transpose() * P * Ad, "P - Ad^T P Ad")
     return (f"P > 0 and P - Ad^T P Ad > 0, Ad = A_cl / (1 - a), a = {float(a)!r}, on "
