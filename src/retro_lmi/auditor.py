@@ -1014,19 +1014,39 @@ def _supply_blocks(ev: Mapping[str, Any], i: str, n: int, p: int, q: int, clock:
     return P, Q, S, R
 
 
+def _storage_change(s: Mapping[str, Any], P: fmpq_mat, a: fmpq, discrete: bool
+                    ) -> fmpq_mat:
+    """The storage's change along ``(x, v)``: ``[[A'^T P + P A', P L], [L^T P, 0]]``
+    with ``A' = A + aI`` (continuous), or ``[A' L']^T P [A' L'] - diag(P, 0)`` with
+    ``A' = A / (1 - a)``, ``L' = L / (1 - a)`` (discrete: ``V(x[k+1]) - V(x[k])`` of the
+    network scaled by ``1 / (1 - a)``)."""
+    n, p = s["n"], s["p"]
+    if discrete:
+        f = fmpq(1) / (fmpq(1) - a)
+        AL = _blocks({(0, 0): s["A"] * f, (0, 1): s["L"] * f}, [n], [n, p])
+        E = _blocks({(0, 0): _eye(n)}, [n], [n, p])
+        return AL.transpose() * P * AL - E.transpose() * P * E
+    Ap = _shift(s["A"], a)
+    return _blocks({(0, 0): Ap.transpose() * P + P * Ap, (0, 1): P * s["L"],
+                    (1, 0): s["L"].transpose() * P}, [n, p], [n, p])
+
+
 def _dissipativity(net: _Net, part: list[str], ev: Mapping[str, Any], margin: fmpq,
-                   clock: _Clock) -> str:
+                   clock: _Clock, discrete: bool = False) -> str:
+    """Local storage and supply rates with the coupling inequality; ``discrete`` (kind
+    ``discrete_dissipativity``): the storage's change per step in the local inequality
+    (:func:`_storage_change`), ``a < 1``."""
     a = _number(ev.get("decay"), "decay")
     if a < margin:
         raise _Invalid(f"decay {float(a)!r} < margin {float(margin)!r}")
+    if discrete and not a < 1:
+        raise _Invalid(f"decay {float(a)!r} >= 1: no contraction margin")
     Q, S, R = {}, {}, {}
     for i in part:
         s = net.sub[i]
         n, p, q = s["n"], s["p"], s["q"]
         P, Q[i], S[i], R[i] = _supply_blocks(ev, i, n, p, q, clock)
-        Ap = _shift(s["A"], a)
-        top = _blocks({(0, 0): Ap.transpose() * P + P * Ap, (0, 1): P * s["L"],
-                       (1, 0): s["L"].transpose() * P}, [n, p], [n, p])
+        top = _storage_change(s, P, a, discrete)
         F = _blocks({(0, 1): _eye(p), (1, 0): s["W"], (1, 1): s["Z"]}, [p, q], [n, p])
         Pi = _blocks({(0, 0): Q[i], (0, 1): S[i], (1, 0): S[i].transpose(), (1, 1): R[i]},
                      [p, q], [p, q])
@@ -1055,15 +1075,24 @@ def _is_zero(m: fmpq_mat) -> bool:
 
 
 def _aggregate(net: _Net, part: list[str], ev: Mapping[str, Any], margin: fmpq,
-               clock: _Clock) -> str:
+               clock: _Clock, discrete: bool = False) -> str:
     """The aggregate (vector Lyapunov) certificate: local bounds ``mu_i``, coupling bounds
-    ``gamma_ij`` and the row test ``mu_i d_i + sum_j gamma_ij d_j + a d_i < 0``."""
-    a = _decay_without_loops(net, part, ev, margin, "aggregate")
+    ``gamma_ij`` and the row test ``mu_i d_i + sum_j gamma_ij d_j + a d_i < 0``.
+
+    ``discrete`` (kind ``discrete_aggregate``): ``mu_i >= 0`` bounds the norm,
+    ``Ahat_i^T P_i Ahat_i <= mu_i^2 P_i``, and the row test is
+    ``mu_i d_i + sum_j gamma_ij d_j < (1 - a) d_i`` with ``a < 1``: the weighted maximum
+    of the ``P_i`` norms contracts by a factor below ``1 - a`` per step on every
+    sub-network, so every spectral radius is ``< 1 - a``."""
+    kind = "discrete_aggregate" if discrete else "aggregate"
+    a = _decay_without_loops(net, part, ev, margin, kind)
+    if discrete and not a < 1:
+        raise _Invalid(f"decay {float(a)!r} >= 1: no contraction margin")
     inpart = set(part)
     mu, d = _scalars(ev, "mu", part), _scalars(ev, "d", part)
     raw = ev.get("gamma")
     if not isinstance(raw, list):
-        raise _Invalid("aggregate evidence without a list gamma of [to, from, g]")
+        raise _Invalid(f"{kind} evidence without a list gamma of [to, from, g]")
     gamma: dict[tuple[str, str], fmpq] = {}
     for e in raw:
         if not (isinstance(e, list) and len(e) == 3 and isinstance(e[0], str)
@@ -1090,6 +1119,12 @@ def _aggregate(net: _Net, part: list[str], ev: Mapping[str, Any], margin: fmpq,
         for frm, M in net.into[i]:
             if frm == i:
                 Ah = Ah + s["L"] * M * s["W"]
+        if discrete:
+            if mu[i] < 0:
+                raise _Invalid(f"mu[{i!r}] is negative (a norm bound)")
+            if not _psd(P[i] * (mu[i] * mu[i]) - Ah.transpose() * P[i] * Ah):
+                raise _Invalid(f"local bound of {i!r}: Ahat^T P Ahat <= mu^2 P is false")
+            continue
         X = Ah.transpose() * P[i] + P[i] * Ah
         if not _psd(P[i] * (2 * mu[i]) - X):
             raise _Invalid(f"local bound of {i!r}: Ahat^T P + P Ahat <= 2 mu P is false")
@@ -1107,21 +1142,31 @@ def _aggregate(net: _Net, part: list[str], ev: Mapping[str, Any], margin: fmpq,
             if not _psd(P[j] * (g * g) - K.transpose() * P[i] * K):
                 raise _Invalid(f"coupling bound {i!r} <- {j!r}: K^T P_i K <= gamma^2 P_j "
                                "is false")
-    rows = {i: mu[i] * d[i] + a * d[i] for i in part}
+    # continuous: mu_i d_i + sum_j gamma_ij d_j + a d_i < 0; discrete: the same sum
+    # minus (1 - a) d_i < 0
+    rows = {i: mu[i] * d[i] - (1 - a) * d[i] if discrete else mu[i] * d[i] + a * d[i]
+            for i in part}
     for (i, j), g in gamma.items():
         rows[i] += g * d[j]
     if bad := [i for i in part if not rows[i] < 0]:
-        raise _Invalid(f"row test mu_i d_i + sum_j gamma_ij d_j + a d_i < 0 fails for "
-                       f"{_name(bad)}")
+        test = ("mu_i d_i + sum_j gamma_ij d_j < (1 - a) d_i" if discrete else
+                "mu_i d_i + sum_j gamma_ij d_j + a d_i < 0")
+        raise _Invalid(f"row test {test} fails for {_name(bad)}")
     return (f"{len(part)} local bounds, {len(gamma)} coupling bounds and the row test of "
-            f"-G hold with a = {float(a)!r}")
+            f"{'I - G' if discrete else '-G'} hold with a = {float(a)!r}")
 
 
 def _compositional(net: _Net, part: list[str], ev: Mapping[str, Any], margin: fmpq,
-                   clock: _Clock) -> str:
+                   clock: _Clock, discrete: bool = False) -> str:
     """The compositional dissipativity certificate: local inequalities with margins
-    ``tau_i`` and the weak diagonal dominance of ``H`` (assembled block-sparse)."""
-    a = _decay_without_loops(net, part, ev, margin, "compositional")
+    ``tau_i`` and the weak diagonal dominance of ``H`` (assembled block-sparse).
+    ``discrete`` (kind ``discrete_compositional``): the storage's change per step of the
+    network scaled by ``1 / (1 - a)`` in the local inequality (:func:`_storage_change`),
+    ``a < 1``; ``H`` is the same."""
+    kind = "discrete_compositional" if discrete else "compositional"
+    a = _decay_without_loops(net, part, ev, margin, kind)
+    if discrete and not a < 1:
+        raise _Invalid(f"decay {float(a)!r} >= 1: no contraction margin")
     tau = _scalars(ev, "tau", part)
     Q, S, R = {}, {}, {}
     for i in part:
@@ -1130,9 +1175,8 @@ def _compositional(net: _Net, part: list[str], ev: Mapping[str, Any], margin: fm
         P, Q[i], S[i], R[i] = _supply_blocks(ev, i, n, p, q, clock)
         if not tau[i] > 0:
             raise _Invalid(f"tau[{i!r}] is not > 0")
-        Ap = _shift(s["A"], a)
-        top = _blocks({(0, 0): Ap.transpose() * P + P * Ap + _eye(n) * tau[i],
-                       (0, 1): P * s["L"], (1, 0): s["L"].transpose() * P}, [n, p], [n, p])
+        top = _storage_change(s, P, a, discrete) + _blocks(
+            {(0, 0): _eye(n) * tau[i]}, [n, p], [n, p])
         F = _blocks({(0, 1): _eye(p), (1, 0): s["W"]}, [p, q], [n, p])
         Pi = _blocks({(0, 0): Q[i], (0, 1): S[i], (1, 0): S[i].transpose(), (1, 1): R[i]},
                      [p, q], [p, q])
@@ -1264,6 +1308,12 @@ def _parts_problem(net: _Net, raw: list[Any]) -> str:
 
 # --------------------------------------------------------------------------- audit
 
+#: The evidence kinds that prove discrete-time stability (enumeration first: it is the
+#: one kind of both time bases).
+_DISCRETE_KINDS = ("enumeration", "stein", "discrete_aggregate", "discrete_dissipativity",
+                   "discrete_compositional")
+
+
 def audit(system: Any, certificate: Any, *, budget: float | None = 60.0) -> AuditResult:
     """Re-check a certificate against a system, independently of the checker.
 
@@ -1336,15 +1386,15 @@ def audit(system: Any, certificate: Any, *, budget: float | None = 60.0) -> Audi
         parts.append(entry)
         try:
             clock.check(f"starting part {k + 1} of {len(raw)}")
-            if net.dt is not None and kind not in ("enumeration", "stein"):
+            if net.dt is not None and kind not in _DISCRETE_KINDS:
                 raise _Invalid(f"{kind} evidence is a continuous-time certificate; the "
-                               f"system is discrete (dt = {net.dt!r}): only enumeration and "
-                               "stein evidence apply")
-            if net.dt is None and kind == "stein":
-                raise _Invalid("stein evidence is a discrete-time certificate; the system "
-                               "is continuous")
+                               f"system is discrete (dt = {net.dt!r}): only "
+                               f"{', '.join(_DISCRETE_KINDS)} evidence apply")
+            if net.dt is None and kind in _DISCRETE_KINDS[1:]:
+                raise _Invalid(f"{kind} evidence is a discrete-time certificate; the "
+                               "system is continuous")
             if kind in ("lyapunov", "dissipativity", "pattern", "branch_and_bound",
-                        "aggregate", "compositional", "stein") and \
+                        "aggregate", "compositional", *_DISCRETE_KINDS[1:]) and \
                     cm is not None and \
                     cm > _number(ev.get("decay"), "decay"):
                 raise _Invalid(f"certified_margin {float(cm)!r} > decay {ev.get('decay')!r}")
@@ -1354,16 +1404,19 @@ def audit(system: Any, certificate: Any, *, budget: float | None = 60.0) -> Audi
                 entry["detail"] = _lyapunov(net, part, ev, margin, clock)
             elif kind == "stein":
                 entry["detail"] = _stein(net, part, ev, margin, clock)
-            elif kind == "dissipativity":
-                entry["detail"] = _dissipativity(net, part, ev, margin, clock)
+            elif kind in ("dissipativity", "discrete_dissipativity"):
+                entry["detail"] = _dissipativity(net, part, ev, margin, clock,
+                                                 discrete=kind == "discrete_dissipativity")
             elif kind == "pattern":
                 entry["detail"] = _pattern(net, part, ev, margin, clock)
             elif kind == "branch_and_bound":
                 entry["detail"] = _branch_and_bound(net, part, ev, margin, clock)
-            elif kind == "aggregate":
-                entry["detail"] = _aggregate(net, part, ev, margin, clock)
-            elif kind == "compositional":
-                entry["detail"] = _compositional(net, part, ev, margin, clock)
+            elif kind in ("aggregate", "discrete_aggregate"):
+                entry["detail"] = _aggregate(net, part, ev, margin, clock,
+                                             discrete=kind == "discrete_aggregate")
+            elif kind in ("compositional", "discrete_compositional"):
+                entry["detail"] = _compositional(net, part, ev, margin, clock,
+                                                 discrete=kind == "discrete_compositional")
             else:
                 raise _Undecided(f"evidence kind {kind!r} is unknown to this audit")
         except _Invalid as exc:

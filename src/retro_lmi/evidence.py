@@ -301,7 +301,7 @@ def _part_evidence(network: Network, part: Subset, evidence: list[dict[str, Any]
                    budget_left: list[int]) -> dict[str, Any]:
     ids = network.ids
     for ev in evidence:
-        if ev["kind"] in ("aggregate", "compositional"):
+        if ev["kind"] in COMPOSITIONAL_KINDS:
             got = _compositional_evidence(network, part, ev)
             if got is not None:
                 return got
@@ -312,8 +312,8 @@ def _part_evidence(network: Network, part: Subset, evidence: list[dict[str, Any]
         if ev["kind"] in ("lyapunov", "stein"):
             return {"kind": ev["kind"], "decay": float(ev["decay"]),
                     "P": _restrict(_per_subsystem(network, ev, "P"), part, ids)}
-        if ev["kind"] == "dissipativity":
-            out: dict[str, Any] = {"kind": "dissipativity", "decay": float(ev["decay"])}
+        if ev["kind"] in ("dissipativity", "discrete_dissipativity"):
+            out: dict[str, Any] = {"kind": ev["kind"], "decay": float(ev["decay"])}
             for key in ("P", "Q", "S", "R"):
                 out[key] = _restrict(_per_subsystem(network, ev, key), part, ids,
                                      symmetric=key != "S")
@@ -332,9 +332,15 @@ def _part_evidence(network: Network, part: Subset, evidence: list[dict[str, Any]
     return _enumeration_part(network, part, margin, worst, deadline, budget_left)
 
 
+#: The evidence kinds of the compositional route (continuous and discrete time).
+COMPOSITIONAL_KINDS = ("aggregate", "compositional", "discrete_aggregate",
+                       "discrete_compositional")
+
+
 def _compositional_evidence(network: Network, part: Subset, ev: Mapping[str, Any]
                             ) -> dict[str, Any] | None:
-    """The ``aggregate`` or ``compositional`` evidence of a part (docs/pages/certificates.md)
+    """The ``aggregate`` or ``compositional`` evidence of a part (their ``discrete_``
+    kinds in discrete time; docs/pages/certificates.md)
     from the route's record (members by id, blocks as rows); None when it does not cover
     the part.
 
@@ -345,11 +351,11 @@ def _compositional_evidence(network: Network, part: Subset, ev: Mapping[str, Any
     ids = network.ids
     names = [ids[k] for k in part]
     members = {str(i) for i in ev["subsystems"]}
-    if not set(names) <= members or (ev["kind"] == "compositional"
-                                     and set(names) != members):
+    aggregate = ev["kind"] in ("aggregate", "discrete_aggregate")
+    if not set(names) <= members or (not aggregate and set(names) != members):
         return None
     out: dict[str, Any] = {"kind": ev["kind"], "decay": float(ev["decay"])}
-    if ev["kind"] == "aggregate":
+    if aggregate:
         inside = set(names)
         out["P"] = {i: _sym(ev["P"][i]) for i in names}
         # a member without states has mu = -inf; the comparison matrix uses -1 for it
@@ -390,11 +396,12 @@ def _search_part(network: Network, part: Subset, records: list[dict[str, Any]],
         if not sub.has_algebraic_loops:
             lc = lyapunov_certificate(sub, decay=a)
             if lc.holds:
-                return {"kind": "lyapunov", "decay": a,
+                return {"kind": "stein" if sub.is_discrete else "lyapunov", "decay": a,
                         "P": _restrict(lc.P, tuple(local), sub.ids)}
         dc = dissipativity_certificate(sub, decay=a)
         if dc.holds:
-            out: dict[str, Any] = {"kind": "dissipativity", "decay": a}
+            out: dict[str, Any] = {"kind": "discrete_dissipativity" if sub.is_discrete
+                                   else "dissipativity", "decay": a}
             for key in ("P", "Q", "S", "R"):
                 out[key] = _restrict(getattr(dc, key), tuple(local), sub.ids,
                                      symmetric=key != "S")

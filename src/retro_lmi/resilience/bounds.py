@@ -136,15 +136,15 @@ def _shifted(network: Network, decay: float) -> Network:
 def dissipativity_bound(network: Network, members: Sequence[int], *, decay: float = 0.0,
                         solver: str | None = None) -> PartBound:
     """The dissipativity certificate of ``Sigma_S`` with ``A_i + decay I``: every
-    subset of ``S`` is well-posed with abscissa ``< -decay``."""
+    subset of ``S`` is well-posed with abscissa ``< -decay`` (discrete time: ``A_i``,
+    ``L_i`` divided by ``1 - decay``, spectral radius ``< 1 - decay``)."""
     by = "dissipativity certificate"
-    if network.is_discrete:
-        return PartBound(False, math.nan, by, CONTINUOUS_ONLY)
     sub = _shifted(network.restrict(list(members)), decay)
     cert = dissipativity_certificate(sub, solver=solver)
     if not cert.holds:
         return PartBound(False, math.nan, by, cert.reason, list(cert.notes))
-    ev = {"kind": "dissipativity", "decay": float(decay), "members": tuple(members),
+    ev = {"kind": "discrete_dissipativity" if network.is_discrete else "dissipativity",
+          "decay": float(decay), "members": tuple(members),
           **{key: list(getattr(cert, key)) for key in ("P", "Q", "S", "R")}}
     return PartBound(True, -decay, by, "", list(cert.notes), ev)
 
@@ -187,7 +187,8 @@ def compositional_bound(network: Network, members: Sequence[int], *, decay: floa
         # state a decay just below the one proved, so that the row test holds strictly
         a = decay + (ag.beta - decay) * (1.0 - 1e-3)
         pos = {k: t for t, k in enumerate(c)}
-        ev = {"kind": "aggregate", "subsystems": names, "decay": a,
+        ev = {"kind": "discrete_aggregate" if network.is_discrete else "aggregate",
+              "subsystems": names, "decay": a,
               "P": {ids[k]: _rows(ag.P[pos[k]]) for k in c},
               "mu": {ids[k]: float(ag.mu[pos[k]]) for k in c},
               "gamma": [[ids[c[i]], ids[c[j]], float(g)] for i, j, g in ag.gamma],
@@ -199,7 +200,8 @@ def compositional_bound(network: Network, members: Sequence[int], *, decay: floa
     by = "compositional dissipativity certificate"
     if not cc.holds:
         return PartBound(False, math.nan, by, f"{ag.reason}; {cc.reason}", notes)
-    ev = {"kind": "compositional", "subsystems": names, "decay": float(cc.decay),
+    ev = {"kind": "discrete_compositional" if network.is_discrete else "compositional",
+          "subsystems": names, "decay": float(cc.decay),
           **{key: {ids[k]: _rows(getattr(cc, key)[t]) for t, k in enumerate(c)}
              for key in ("P", "Q", "S", "R")},
           "tau": {ids[k]: float(cc.tau[t]) for t, k in enumerate(c)}}

@@ -39,7 +39,7 @@ from ..lmi import (
     sym,
     verified_max_eig,
 )
-from ..numerics import CONTINUOUS_ONLY, EIG_BACKWARD_FACTOR, EPS
+from ..numerics import EIG_BACKWARD_FACTOR, EPS
 from ..system import Network, block_diag
 
 __all__ = [
@@ -469,7 +469,10 @@ def stein_certificate(network: NetworkLike, *, solver: str | None = None,
 
 def shifted_network(network: Network, decay: float) -> Network:
     """The network with every ``A_i`` replaced by ``A_i + decay I`` (its sub-networks'
-    closed loops are ``A_cl(I) + decay I``).
+    closed loops are ``A_cl(I) + decay I``); in discrete time the network with every
+    ``A_i`` and ``L_i`` divided by ``1 - decay`` (closed loops ``A_cl(I) / (1 - decay)``:
+    ``rho < 1`` there is ``rho(A_cl(I)) < 1 - decay``; ``W``, ``Z`` and so
+    well-posedness unchanged).
 
     Examples
     --------
@@ -477,14 +480,43 @@ def shifted_network(network: Network, decay: float) -> Network:
     >>> net = Network([Subsystem("a", [[-1.0]], [[1.0]], [[1.0]], [[1.0]])])
     >>> float(shifted_network(net, 0.5).subsystems[0].A[0, 0])
     -0.5
+    >>> float(shifted_network(Network(net.subsystems, dt=0.1), 0.5).subsystems[0].A[0, 0])
+    -2.0
     """
     if decay == 0:
         return network
     from ..system import Subsystem
 
-    subs = [Subsystem(s.id, s.A + decay * np.eye(s.n), s.L, s.W, s.C, B=s.B, Z=s.Z, U=s.U,
-                      E=s.E, D=s.D) for s in network.subsystems]
-    return Network(tuple(subs), network.couplings, name=network.name)
+    if network.is_discrete:
+        if not decay < 1:
+            raise InvalidOptionError(f"decay == {decay:g}: a contraction margin is < 1")
+        f = 1.0 / (1.0 - decay)
+        subs = [Subsystem(s.id, f * s.A, f * s.L, s.W, s.C, B=s.B, Z=s.Z, U=s.U, E=s.E,
+                          D=s.D, dt=network.dt) for s in network.subsystems]
+    else:
+        subs = [Subsystem(s.id, s.A + decay * np.eye(s.n), s.L, s.W, s.C, B=s.B, Z=s.Z,
+                          U=s.U, E=s.E, D=s.D, dt=network.dt) for s in network.subsystems]
+    return Network(tuple(subs), network.couplings, name=network.name, dt=network.dt)
+
+
+def storage_form(s: Any, P: Any, discrete: bool = False) -> Any:
+    """The storage's change along ``(x, v)`` as a quadratic form: continuous time
+    ``[[A^T P + P A, P L], [L^T P, 0]]`` (the derivative of ``x^T P x``), discrete time
+    ``[A L]^T P [A L] - diag(P, 0)`` (``V(x[k+1]) - V(x[k])``). ``P`` may be a numpy
+    array or a cvxpy expression (both forms are products with constant matrices).
+
+    Examples
+    --------
+    >>> from retro_lmi.system import Subsystem
+    >>> s = Subsystem("a", [[0.5]], [[1.0]], [[1.0]], [[1.0]])
+    >>> storage_form(s, np.eye(1), discrete=True).tolist()
+    [[-0.75, 0.5], [0.5, 1.0]]
+    """
+    AL = np.hstack([s.A, s.L])
+    E = np.eye(s.n, s.n + s.p)
+    if discrete:
+        return AL.T @ P @ AL - E.T @ P @ E
+    return E.T @ P @ AL + AL.T @ P @ E
 
 
 @dataclass
@@ -533,6 +565,16 @@ def dissipativity_certificate(network: Network, *, solver: str | None = None,
     With ``decay > 0`` every ``A_i`` is replaced by ``A_i + decay I``: a certificate then
     proves every sub-network well-posed with spectral abscissa ``< -decay`` (the
     shifted network's ``A_cl(I)`` is ``A_cl(I) + decay I``).
+
+    **Discrete time** (``network.is_discrete``): the storage's derivative becomes its
+    change per step, ``V_i(x[k+1]) - V_i(x[k])``, so the local inequality reads
+    ``[A_i L_i]^T P_i [A_i L_i] - diag(P_i, 0) - F_i^T Pi_i F_i <= -eps I``
+    (:func:`storage_form`); the coupling inequality is unchanged. The proof below
+    carries over word for word with ``V_I[k+1] - V_I[k] < sum s_i <= 0`` (a strictly
+    decreasing quadratic Lyapunov function: ``rho(A_cl(I)) < 1``), and well-posedness
+    needs only ``V_i(L_i v) >= 0`` at ``x = 0``. ``decay`` is then the contraction margin:
+    ``A_i`` and ``L_i`` are divided by ``1 - decay`` (:func:`shifted_network`), which
+    divides every ``A_cl(I)`` by it, so a certificate proves ``rho < 1 - decay``.
 
     Find ``P_i >= I`` and supply rates ``s_i(v, w) = [v; w]^T Pi_i [v; w]`` with
     ``Pi_i = [[Q_i, S_i], [S_i^T, R_i]]``, ``Q_i >= 0`` (the v-v block), such that
@@ -590,10 +632,12 @@ def dissipativity_certificate(network: Network, *, solver: str | None = None,
 
     t0 = time.perf_counter()
     _check_eps_decay(eps, decay)
-    if network.is_discrete:
+    discrete = network.is_discrete
+    if discrete and decay >= 1:
         return DissipativityCertificate(False, [], [], [], [], math.nan, math.nan, math.nan,
-                                        "not_applicable", "", time.perf_counter() - t0,
-                                        CONTINUOUS_ONLY)
+                                        "infeasible", "", time.perf_counter() - t0,
+                                        f"decay == {decay:g}: no matrix has rho < 1 - "
+                                        "decay <= 0", [], decay)
     if max_memory is not None:
         need = dissipativity_sdp_bytes(network, limit=max_memory)
         if need > max_memory:
@@ -625,9 +669,7 @@ def dissipativity_certificate(network: Network, *, solver: str | None = None,
         if s.p:
             cons.append(Q[k] >> 0)
         F = np.block([[np.zeros((s.p, s.n)), np.eye(s.p)], [s.W, s.Z]])
-        top = cp.bmat([[s.A.T @ P[k] + P[k] @ s.A, P[k] @ s.L],
-                       [s.L.T @ P[k], np.zeros((s.p, s.p))]]) if s.p else \
-            s.A.T @ P[k] + P[k] @ s.A
+        top = storage_form(s, P[k], discrete)
         if s.p or s.q:
             top = top - F.T @ pi_block(k) @ F
         d = s.n + s.p
@@ -680,9 +722,7 @@ def dissipativity_certificate(network: Network, *, solver: str | None = None,
     for k, s in enumerate(subs):
         F = np.block([[np.zeros((s.p, s.n)), np.eye(s.p)], [s.W, s.Z]])
         Pi = np.block([[Qv[k], Sv[k]], [Sv[k].T, Rv[k]]])
-        top = np.block([[s.A.T @ Pv[k] + Pv[k] @ s.A, Pv[k] @ s.L],
-                        [s.L.T @ Pv[k], np.zeros((s.p, s.p))]])
-        local = max(local, max_eig_sym(top - F.T @ Pi @ F))
+        local = max(local, max_eig_sym(storage_form(s, Pv[k], discrete) - F.T @ Pi @ F))
     Qb_v, Sb_v, Rb_v = block_diag(Qv), block_diag(Sv), block_diag(Rv)
     coupling = max_eig_sym(Rb_v + M.T @ Qb_v @ M + M.T @ Sb_v + Sb_v.T @ M) if qt else \
         -math.inf

@@ -38,6 +38,26 @@ Aggregate (vector Lyapunov) certificate, :func:`aggregate_certificate`
     solution of ``Ahat_i^T P + P Ahat_i = -I``, by the local figure
     ``mu_i + |P_i^(1/2) L_i| |W_i P_i^(-1/2)| (row_i col_i)^(1/2)`` (``row_i``, ``col_i``:
     the sums of the coupling norms into and out of ``i``).
+Aggregate certificate in discrete time (``x[k+1] = A_cl x[k]``)
+    The same blocks with ``mu_i`` a norm bound and a contraction margin ``a``
+    (``0 <= a < 1``)::
+
+        Ahat_i^T P_i Ahat_i <= mu_i^2 P_i,    K_ij^T P_i K_ij <= gamma_ij^2 P_j,
+
+    and ``d > 0`` with ``mu_i d_i + sum_j gamma_ij d_j < (1 - a) d_i`` (``I - G`` a
+    nonsingular M-matrix, ``G >= 0``: ``rho(G) < 1``). *Every sub-network then has
+    spectral radius < 1 - a.* Proof: ``x_i[k+1] = Ahat_i x_i[k] + sum_{j in I, j != i}
+    K_ij x_j[k]`` and the triangle inequality in the ``P_i`` norm give
+    ``r_i[k+1] <= mu_i r_i[k] + sum_j gamma_ij r_j[k]``; with ``V = max_{i in I} r_i / d_i``
+    and ``r_j <= V d_j``, ``V[k+1] <= max_i ((G_II d_I)_i / d_i) V[k] <= (1 - beta) V[k]``
+    (the rows of ``I`` only lose the nonnegative terms of the subsystems outside it),
+    ``beta = min_i ((I - G) d)_i / d_i > a``: ``V`` (a norm of ``x``) contracts by
+    ``1 - beta`` per step, so ``rho(A_cl(I)) <= 1 - beta < 1 - a``. ``d`` comes from a
+    sparse LU solve of ``(I - G) d = 1`` and inverse iterations as above; the candidate
+    blocks are the identity, the modal basis (``mu_i`` the spectral radius of a
+    diagonalisable ``Ahat_i``) and the Stein solution of ``Ahat_i^T X Ahat_i - X = -I``
+    (then ``mu_i^2 <= 1 - 1 / lambda_max(X)``). In both time bases ``beta`` is the decay
+    proved: the abscissa bound ``-beta``, or the radius bound ``1 - beta``.
 Compositional dissipativity certificate, :func:`compositional_certificate`
     Storage ``P_i > 0``, supply rates
     ``s_i(v, w) = v^T Q_i v + 2 v^T S_i w + w^T R_i w`` with ``Q_i >= 0`` and
@@ -68,6 +88,17 @@ Compositional dissipativity certificate, :func:`compositional_certificate`
     local certificates are local certificates) that make ``H`` diagonally dominant with
     the largest slack. The result is re-checked in numpy before it is reported; its
     limit is what is certified, not the LP's claim.
+Compositional dissipativity certificate in discrete time
+    The storage's change per step replaces its derivative: the network is scaled by
+    ``1 / (1 - a)`` (``Ahat_i = A_i / (1 - a)``, ``L_i / (1 - a)``; ``rho < 1`` there is
+    ``rho(A_cl(I)) < 1 - a``) and the local inequality reads
+    ``[Ahat_i L_i]^T P_i [Ahat_i L_i] - diag(P_i, 0) - F_i^T Pi_i F_i + tau_i diag(I, 0)
+    <= 0``; ``H`` and its diagonal dominance are unchanged. The proof above goes through
+    with ``V[k+1] - V[k] <= sum_i (s_i - tau_i |x_i|^2) <= -c V[k]``: ``V`` contracts by
+    ``1 - c`` per step. The local SDPs take it through the Schur complement
+    (:func:`_build_local`). A strictly proper sampled unit is never passive in discrete
+    time (the supply must pay for ``L^T P L``), so the passivity-type supplies work at
+    short periods only; the gain-type ones are the small-gain argument.
 
 Every answer is re-verified in numpy with the margins of :mod:`retro_lmi.numerics`, and
 the evidence they write (kinds ``aggregate`` and ``compositional`` of
@@ -89,7 +120,6 @@ from ..exceptions import InvalidOptionError
 from ..numerics import (
     COMPOSITIONAL_CHUNK,
     COMPOSITIONAL_SLACK_RTOL,
-    CONTINUOUS_ONLY,
     EIG_BACKWARD_FACTOR,
     EPS,
     lmi_tolerance,
@@ -114,24 +144,28 @@ class AggregateCertificate:
     Attributes
     ----------
     holds : bool
-        Verified: every sub-network of ``members`` has abscissa ``< -decay``.
+        Verified: every sub-network of ``members`` has abscissa ``< -decay`` (discrete
+        time: spectral radius ``< 1 - decay``).
     applicable : bool
         No algebraic loops among the members.
     members : tuple of int
         Positions of the subsystems the certificate covers.
     decay : float
-        The decay rate proved (at least the one asked for when ``holds``).
+        The decay rate proved (at least the one asked for when ``holds``; in discrete
+        time the contraction margin).
     P : list of ndarray
         ``P_i`` per member (empty unless ``holds``).
     mu : ndarray
-        ``mu_i`` per member.
+        ``mu_i`` per member (discrete time: the norm bounds).
     gamma : list of (int, int, float)
         ``(i, j, gamma_ij)`` per coupling ``j -> i`` inside ``members`` (positions).
     d : ndarray
-        The positive vector with ``(G d)_i + decay d_i < 0``.
+        The positive vector with ``(G d)_i + decay d_i < 0`` (discrete time:
+        ``(G d)_i < (1 - decay) d_i``).
     beta : float
         ``min_i -(G d)_i / d_i`` with ``G`` at decay 0: the bound ``-beta`` on every
-        sub-network's abscissa.
+        sub-network's abscissa (discrete time ``min_i ((I - G) d)_i / d_i``: the bound
+        ``1 - beta`` on every spectral radius).
     seconds : float
     reason : str
         Why it does not hold, when it does not.
@@ -234,7 +268,8 @@ def _couplings(network: Network, members: tuple[int, ...]
 
 def local_matrices(network: Network, members: tuple[int, ...], decay: float,
                    with_self: bool = True) -> list[FloatArray]:
-    """``Ahat_i = A_i (+ L_i M_ii W_i) + decay I`` per member (see the module text).
+    """``Ahat_i = A_i (+ L_i M_ii W_i) + decay I`` per member (see the module text); in
+    discrete time ``(A_i (+ L_i M_ii W_i)) / (1 - decay)``.
 
     Examples
     --------
@@ -248,11 +283,39 @@ def local_matrices(network: Network, members: tuple[int, ...], decay: float,
     out = []
     for k in members:
         s = network.subsystems[k]
-        a = s.A + decay * np.eye(s.n)
-        if k in selfc:
-            a = a + s.L @ selfc[k] @ s.W
-        out.append(a)
+        a = s.A + s.L @ selfc[k] @ s.W if k in selfc else s.A
+        out.append(a / (1.0 - decay) if network.is_discrete else a + decay * np.eye(s.n))
     return out
+
+
+def _is_discrete(s: Any) -> bool:
+    """Whether a subsystem (or a :class:`_Scaled` unit) is discrete-time."""
+    return bool(getattr(s, "dt", None))
+
+
+@dataclass(frozen=True)
+class _Scaled:
+    """The parts of a discrete-time subsystem the compositional certificate reads, with
+    ``L`` divided by ``1 - decay`` (``A`` is divided in :func:`local_matrices`): the
+    network scaled so that ``rho < 1`` there is ``rho < 1 - decay`` here. Cheaper than
+    building :class:`~retro_lmi.system.Subsystem` objects (10^5 of them)."""
+
+    id: str
+    L: FloatArray
+    W: FloatArray
+    dt: float
+
+    @property
+    def n(self) -> int:
+        return int(self.L.shape[0])
+
+    @property
+    def p(self) -> int:
+        return int(self.L.shape[1])
+
+    @property
+    def q(self) -> int:
+        return int(self.W.shape[0])
 
 
 def _by_order(mats: Sequence[FloatArray]) -> dict[int, IntArray]:
@@ -267,8 +330,9 @@ def _sym(x: FloatArray) -> FloatArray:
 
 
 # ----------------------------------------------------------- aggregate certificate
-def _candidates(A: FloatArray) -> list[FloatArray]:
-    """Candidate ``P`` stacks for a ``(b, n, n)`` stack: identity, modal, Lyapunov."""
+def _candidates(A: FloatArray, discrete: bool = False) -> list[FloatArray]:
+    """Candidate ``P`` stacks for a ``(b, n, n)`` stack: identity, modal, Lyapunov (in
+    discrete time the Stein solution of ``A^T X A - X = -I``)."""
     b, n, _ = A.shape
     eye = np.broadcast_to(np.eye(n), (b, n, n)).copy()
     out = [eye]
@@ -286,10 +350,15 @@ def _candidates(A: FloatArray) -> list[FloatArray]:
         except np.linalg.LinAlgError:
             pass
     if n <= 8:
-        # A^T X + X A = -I as one linear system per block: (I kron A^T + A^T kron I)
+        # A^T X + X A = -I (discrete: A^T X A - X = -I) as one linear system per block,
+        # row-major vec: vec(B X C) = (B kron C^T) vec(X)
         At = np.swapaxes(A, -1, -2)
-        K = np.einsum("ij,bkl->bikjl", np.eye(n), At).reshape(b, n * n, n * n) + \
-            np.einsum("bij,kl->bikjl", At, np.eye(n)).reshape(b, n * n, n * n)
+        if discrete:
+            K = np.einsum("bij,bkl->bikjl", At, At).reshape(b, n * n, n * n) - \
+                np.eye(n * n)
+        else:
+            K = np.einsum("ij,bkl->bikjl", np.eye(n), At).reshape(b, n * n, n * n) + \
+                np.einsum("bij,kl->bikjl", At, np.eye(n)).reshape(b, n * n, n * n)
         try:
             X = np.linalg.solve(K, -np.broadcast_to(np.eye(n).reshape(-1), (b, n * n))[..., None])
             X = _sym(X.reshape(b, n, n))
@@ -319,8 +388,12 @@ def _norm2(X: FloatArray) -> FloatArray:
     return np.asarray(np.linalg.norm(X, 2, axis=(-2, -1)), dtype=float)
 
 
-def _mu(A: FloatArray, R: FloatArray, Ri: FloatArray) -> FloatArray:
-    """``lambda_max(sym(R A R^-1))``: the log-norm of ``A`` in the ``P`` norm."""
+def _mu(A: FloatArray, R: FloatArray, Ri: FloatArray, discrete: bool = False
+        ) -> FloatArray:
+    """``lambda_max(sym(R A R^-1))``: the log-norm of ``A`` in the ``P`` norm; in discrete
+    time ``||R A R^-1||_2``, the norm of ``A`` induced by the ``P`` norm."""
+    if discrete:
+        return _norm2(R @ A @ Ri)
     return np.asarray(np.linalg.eigvalsh(_sym(R @ A @ Ri))[:, -1], dtype=float)
 
 
@@ -336,15 +409,18 @@ def aggregate_certificate(network: Network, members: Sequence[int] | None = None
     members : sequence of int, optional
         Positions (a strongly connected component, typically).
     decay : float
-        The decay rate to prove (the user's margin, ``>= 0``).
+        The decay rate to prove (the user's margin, ``>= 0``; on a discrete-time
+        network the contraction margin, ``rho < 1 - decay``).
     iterations : int
-        Inverse iterations towards the Perron vector of ``-G`` (a larger ``beta``).
+        Inverse iterations towards the Perron vector of ``-G`` (``I - G`` in discrete
+        time; a larger ``beta``).
 
     Returns
     -------
     AggregateCertificate
         ``holds`` only after the numpy re-check of every local inequality and of
-        ``(G d)_i + decay d_i < 0`` with the rounding of its evaluation.
+        ``(G d)_i + decay d_i < 0`` (discrete time ``(G d)_i < (1 - decay) d_i``) with the
+        rounding of its evaluation.
 
     Examples
     --------
@@ -359,12 +435,14 @@ def aggregate_certificate(network: Network, members: Sequence[int] | None = None
     t0 = time.perf_counter()
     _check_decay(decay)
     mem = _members(network, members)
-    if network.is_discrete:
-        return AggregateCertificate(False, False, mem, decay, seconds=time.perf_counter() - t0,
-                                    reason=CONTINUOUS_ONLY)
+    discrete = network.is_discrete
     if _has_loops(network, mem):
         return AggregateCertificate(False, False, mem, decay, seconds=time.perf_counter() - t0,
                                     reason="algebraic loops (Z != 0)")
+    if discrete and decay >= 1:
+        return AggregateCertificate(False, True, mem, decay, seconds=time.perf_counter() - t0,
+                                    reason=f"decay == {decay:g}: no matrix has rho < 1 - "
+                                           "decay <= 0")
     subs = [network.subsystems[k] for k in mem]
     pos = {k: t for t, k in enumerate(mem)}
     selfc, cross = _couplings(network, mem)
@@ -389,7 +467,7 @@ def aggregate_certificate(network: Network, members: Sequence[int] | None = None
         if n == 0:
             for t in idx:
                 P[t] = Rf[t] = Rfi[t] = np.zeros((0, 0))
-                mu[t] = -math.inf
+                mu[t] = 0.0 if discrete else -math.inf
             continue
         A = np.stack([Ahat[t] for t in idx])
         Ls = np.stack([subs[t].L for t in idx]).reshape(idx.size, n, p)
@@ -398,12 +476,12 @@ def aggregate_certificate(network: Network, members: Sequence[int] | None = None
         best = np.full(idx.size, math.inf)
         pick = np.full(idx.size, -1)
         cands: list[tuple[FloatArray, FloatArray, FloatArray, FloatArray]] = []
-        for cand in _candidates(A):
+        for cand in _candidates(A, discrete):
             parts = _chol_parts(cand)
             if parts is None:
                 continue
             R, Ri = parts
-            mu_c = _mu(A, R, Ri)
+            mu_c = _mu(A, R, Ri, discrete)
             lw = np.zeros(idx.size)
             if p and q:
                 lw = _norm2(R @ Ls) * _norm2(Ws @ Ri)
@@ -429,7 +507,9 @@ def aggregate_certificate(network: Network, members: Sequence[int] | None = None
             continue
         A = np.stack([Ahat[t] for t in idx])
         Pt = np.stack([P[t] for t in idx])
-        S = np.swapaxes(A, -1, -2) @ Pt + Pt @ A - 2 * mu_b[idx][:, None, None] * Pt
+        At = np.swapaxes(A, -1, -2)
+        S = (At @ Pt @ A - (mu_b[idx] ** 2)[:, None, None] * Pt) if discrete else \
+            At @ Pt + Pt @ A - 2 * mu_b[idx][:, None, None] * Pt
         top = np.linalg.eigvalsh(_sym(S))[:, -1]
         if np.any(top >= 0):
             bad = subs[int(idx[int(np.argmax(top))])].id
@@ -471,18 +551,20 @@ def aggregate_certificate(network: Network, members: Sequence[int] | None = None
     rows = np.array([g[0] for g in gam], dtype=np.int64)
     cols = np.array([g[1] for g in gam], dtype=np.int64)
     vals = np.array([g[2] for g in gam], dtype=float)
-    G = sp.csr_matrix((np.concatenate([mu_g, vals]),
+    # the M-matrix T of the row test (T d)_i > decay d_i: -G in continuous time,
+    # I - G in discrete time (G >= 0 there: mu_i is a norm)
+    Tm = sp.csr_matrix((np.concatenate([(1.0 - mu_g) if discrete else -mu_g, -vals]),
                        (np.concatenate([np.arange(m), rows]),
                         np.concatenate([np.arange(m), cols]))), shape=(m, m))
-    absG = abs(G)
-    deg = np.diff(G.indptr).astype(float)
+    absT = abs(Tm)
+    deg = np.diff(Tm.indptr).astype(float)
     with np.errstate(all="ignore"):
         try:
-            # minimum degree on the pattern of G^T + G (symmetric for lossless or
+            # minimum degree on the pattern of T^T + T (symmetric for lossless or
             # two-way couplings): 5-6 times less fill and time than the default COLAMD
             # on random graphs of degree 3 (N = 10^4: 3.9 -> 0.7 s); d is re-checked
             # below whatever the ordering
-            lu = spla.splu((-G).tocsc(), permc_spec="MMD_AT_PLUS_A")
+            lu = spla.splu(Tm.tocsc(), permc_spec="MMD_AT_PLUS_A")
             d = lu.solve(np.ones(m))
         except RuntimeError as exc:
             return AggregateCertificate(False, True, mem, decay,
@@ -492,9 +574,9 @@ def aggregate_certificate(network: Network, members: Sequence[int] | None = None
         def beta_of(v: FloatArray) -> float:
             if not (np.all(np.isfinite(v)) and np.all(v > 0)):
                 return -math.inf
-            gd = G @ v
-            err = EIG_BACKWARD_FACTOR * (deg + 2) * EPS * (absG @ v)
-            return float(np.min(-(gd + err) / v))
+            td = Tm @ v
+            err = EIG_BACKWARD_FACTOR * (deg + 2) * EPS * (absT @ v)
+            return float(np.min((td - err) / v))
 
         best_d, best_b = d, beta_of(d)
         v = d
@@ -506,7 +588,8 @@ def aggregate_certificate(network: Network, members: Sequence[int] | None = None
             if bv > best_b:
                 best_d, best_b = v, bv
     if not best_b > decay:
-        why = ("-G is not a nonsingular M-matrix: the comparison system is not stable"
+        mm = "I - G" if discrete else "-G"
+        why = (f"{mm} is not a nonsingular M-matrix: the comparison system is not stable"
                if not best_b > 0 else f"it proves decay {best_b:.6g} < {decay:g}")
         return AggregateCertificate(False, True, mem, decay, mu=mu_b, d=best_d, beta=best_b,
                                     seconds=time.perf_counter() - t0,
@@ -627,8 +710,8 @@ def _local_supplies(subs: Sequence[Any], Ahat: Sequence[FloatArray], kappa: Floa
     return out
 
 
-def _build_local(sdp: Any, n: int, p: int, q: int, shape: int, data: FloatArray
-                 ) -> tuple[int, int, int, int]:
+def _build_local(sdp: Any, n: int, p: int, q: int, shape: int, data: FloatArray,
+                 discrete: bool = False) -> tuple[int, int, int, int]:
     """Add one subsystem's local SDP of one shape to ``sdp``; ``data`` holds
     ``vec(Ahat), vec(L), vec(W), vec(W^T W), scale, kappa, rate`` (row-major). Every
     coefficient is affine in ``data`` (what :func:`_solve_batched` relies on).
@@ -637,7 +720,14 @@ def _build_local(sdp: Any, n: int, p: int, q: int, shape: int, data: FloatArray
     rate (``V' <= -rate V`` up to the factor ``n``) instead of a linear trade of ``g``
     against ``tau``, which is bang-bang (``tau`` at its cap with ``g`` many times the
     squared L2 gain, or ``tau`` at its floor, too small for the numpy re-check) and is
-    not invariant to the scale of the storage."""
+    not invariant to the scale of the storage.
+
+    ``discrete``: the local inequality
+    ``[Ah L]^T P [Ah L] - diag(P, 0) - F^T Pi F + tau diag(I, 0) <= 0`` is quadratic in
+    the data; by the Schur complement (``P > 0``) it is the cone
+    ``[[diag(P, 0) + F^T Pi F - tau diag(I, 0), [Ah L]^T P], [P [Ah L], P]] >= 0`` of
+    size ``n + p + n``, affine in the data again: the ``(n + p)`` terms are those of
+    continuous time, padded with ``n`` zero columns."""
     o = 0
 
     def take(r: int, c: int) -> FloatArray:
@@ -656,7 +746,8 @@ def _build_local(sdp: Any, n: int, p: int, q: int, shape: int, data: FloatArray
     tQ = sdp.add_block(1, trace_weight=10.0 * (kappa + 1.0) if shape == _PASS else 1.0)
     tT = sdp.add_block(1, trace_weight=-1e-6 if shape == _GAIN else 0.0)
     eye_d = np.eye(d)
-    terms: list[tuple[int, Any, Any]] = [(tP, eye_d[:n], -np.hstack([Ah, L]))]
+    terms: list[tuple[int, Any, Any]] = [] if discrete else \
+        [(tP, eye_d[:n], -np.hstack([Ah, L]))]
     terms += [(tQ, eye_d[r:r + 1], 0.5 * eye_d[r:r + 1]) for r in range(n, d)]
     terms += [(tT, eye_d[r:r + 1], -0.5 * eye_d[r:r + 1]) for r in range(n)]
     const = np.zeros((d, d))
@@ -680,6 +771,13 @@ def _build_local(sdp: Any, n: int, p: int, q: int, shape: int, data: FloatArray
         sdp.add_cone([(tT, np.eye(1), 0.5 * np.eye(1))]
                      + [(tP, np.eye(n)[:, r:r + 1],
                          -0.5 * rate * np.eye(n)[:, r:r + 1]) for r in range(n)])
+    if discrete:
+        big = np.eye(d + n)
+        terms = [(t, np.hstack([Lm, np.zeros((Lm.shape[0], n))]),
+                  np.hstack([Rm, np.zeros((Rm.shape[0], n))])) for t, Lm, Rm in terms]
+        terms += [(tP, big[:n], 0.5 * big[:n]), (tP, big[d:], 0.5 * big[d:]),
+                  (tP, big[d:], np.hstack([Ah, L, np.zeros((n, n))]))]
+        const = np.block([[const, np.zeros((d, n))], [np.zeros((n, d + n))]])
     sdp.add_cone(terms, const)
     sdp.add_lower_bound(tP, 0.0)
     sdp.add_lower_bound(tQ, 1e-6 * sc)   # the v-v block strictly negative
@@ -693,14 +791,19 @@ def _local_data(s: Any, Ah: FloatArray, kappa: float) -> FloatArray:
         np.linalg.norm(s.W)) + 1.0
     # the gain shape's local rate: a tenth of the unit's margin -abscissa(Ahat) (the
     # squared L2 gain of the unit shifted by about rate / 2 is what it then costs)
-    margin = -float(np.max(np.linalg.eigvals(Ah).real)) if Ah.size else 0.0
+    if not Ah.size:
+        margin = 0.0
+    elif _is_discrete(s):   # the fraction of V a step removes: about 1 - rho^2
+        margin = 1.0 - float(np.max(np.abs(np.linalg.eigvals(Ah)))) ** 2
+    else:
+        margin = -float(np.max(np.linalg.eigvals(Ah).real))
     rate = _GAIN_RATE * max(margin, 0.0)
     return np.concatenate([Ah.ravel(), s.L.ravel(), s.W.ravel(), (s.W.T @ s.W).ravel(),
                            [sc, kappa, rate]])
 
 
-def _solve_batched(n: int, p: int, q: int, shape: int, data: FloatArray
-                   ) -> list[list[FloatArray]] | None:
+def _solve_batched(n: int, p: int, q: int, shape: int, data: FloatArray,
+                   discrete: bool = False) -> list[list[FloatArray]] | None:
     """The local SDPs of ``B`` subsystems of equal sizes and one shape in one CLARABEL
     solve, assembled without a python loop over the subsystems: the problem's data are
     affine in ``data`` (``B x k``), so one template built at ``0`` and at each unit
@@ -715,7 +818,7 @@ def _solve_batched(n: int, p: int, q: int, shape: int, data: FloatArray
 
     def form(theta: FloatArray) -> tuple[Any, FloatArray, FloatArray, list[int], Any]:
         sdp = SparseSDP()
-        _build_local(sdp, n, p, q, shape, theta)
+        _build_local(sdp, n, p, q, shape, theta, discrete)
         A, b, qv, dims = sdp.standard_form()
         return A.tocoo(), b, qv, dims, sdp
 
@@ -773,7 +876,7 @@ def _solve_local(subs: Sequence[Any], Ahat: Sequence[FloatArray], kappa: FloatAr
     got: dict[int, Supply] = {}
     for (n, p, q), ks in groups.items():
         data = np.stack([_local_data(subs[k], Ahat[k], float(kappa[k])) for k in ks])
-        blocks = _solve_batched(n, p, q, shape, data)
+        blocks = _solve_batched(n, p, q, shape, data, _is_discrete(subs[ks[0]]))
         if blocks is None:
             continue
         cand = []
@@ -804,12 +907,12 @@ def _supply_matrices(s: Any, shape: int, qv: float, rv: float
 def local_matrix(s: Any, Ahat: FloatArray, P: FloatArray, Q: FloatArray, S: FloatArray,
                  R: FloatArray) -> FloatArray:
     """``N = [[A^T P + P A, P L], [L^T P, 0]] - F^T Pi F`` (``Z = 0``): the local
-    inequality of the compositional certificate is ``N + tau diag(I_n, 0) <= 0``."""
+    inequality of the compositional certificate is ``N + tau diag(I_n, 0) <= 0``; in
+    discrete time the first term is ``[A L]^T P [A L] - diag(P, 0)``."""
     n, p = s.n, s.p
-    top = np.zeros((n + p, n + p))
-    top[:n, :n] = Ahat.T @ P + P @ Ahat
-    top[:n, n:] = P @ s.L
-    top[n:, :n] = s.L.T @ P
+    AL = np.hstack([Ahat, s.L])
+    E = np.eye(n, n + p)
+    top = AL.T @ P @ AL - E.T @ P @ E if _is_discrete(s) else E.T @ P @ AL + AL.T @ P @ E
     F = np.block([[np.zeros((p, n)), np.eye(p)], [s.W, np.zeros((s.q, p))]])
     Pi = np.block([[Q, S], [S.T, R]])
     return _sym(top - F.T @ Pi @ F)
@@ -862,10 +965,14 @@ def local_holds_many(subs: Sequence[Any], Ahat: Sequence[FloatArray],
         Qt = np.stack([Q[t] for t in tl]).reshape(b, p, p)
         St = np.stack([S[t] for t in tl]).reshape(b, p, q)
         Rt = np.stack([R[t] for t in tl]).reshape(b, q, q)
+        AL = np.concatenate([A, L], axis=-1)
         top = np.zeros((b, n + p, n + p))
-        top[:, :n, :n] = np.swapaxes(A, -1, -2) @ Pt + Pt @ A
-        top[:, :n, n:] = Pt @ L
-        top[:, n:, :n] = np.swapaxes(L, -1, -2) @ Pt
+        if _is_discrete(subs[tl[0]]):
+            top = np.swapaxes(AL, -1, -2) @ Pt @ AL
+            top[:, :n, :n] -= Pt
+        else:
+            top[:, :n, :] = Pt @ AL
+            top = top + np.swapaxes(top, -1, -2)
         F = np.zeros((b, p + q, n + p))
         F[:, :p, n:] = np.eye(p)
         F[:, p:, :n] = W
@@ -1078,6 +1185,16 @@ def _combine(subs: Sequence[Any], sup: Sequence[Sequence[Any]], lam: FloatArray
     return Pl, Ql, Sl, Rl, used
 
 
+def _units(network: Network, mem: tuple[int, ...], decay: float) -> list[Any]:
+    """The members as the local problems read them: the subsystems, or in discrete time
+    :class:`_Scaled` units with ``L_i / (1 - decay)``."""
+    if not network.is_discrete:
+        return [network.subsystems[k] for k in mem]
+    f = 1.0 / (1.0 - decay)
+    dt = float(network.dt or 0.0)
+    return [_Scaled(s.id, s.L * f, s.W, dt) for s in (network.subsystems[k] for k in mem)]
+
+
 def _weights_ok(network: Network, mem: tuple[int, ...], subs: Sequence[Any],
                 sup: Sequence[Sequence[Any]], lam: FloatArray) -> bool:
     """Whether these weights make ``H`` weakly diagonally dominant (float test; the
@@ -1126,15 +1243,17 @@ def compositional_certificate(network: Network, members: Sequence[int] | None = 
     _check_decay(decay)
     deadline = math.inf if budget is None else t0 + budget
     mem = _members(network, members)
-    if network.is_discrete:
-        return CompositionalCertificate(False, False, mem, decay,
-                                        seconds=time.perf_counter() - t0,
-                                        reason=CONTINUOUS_ONLY)
+    discrete = network.is_discrete
     if _has_loops(network, mem):
         return CompositionalCertificate(False, False, mem, decay,
                                         seconds=time.perf_counter() - t0,
                                         reason="algebraic loops (Z != 0)")
-    subs = [network.subsystems[k] for k in mem]
+    if discrete and decay >= 1:
+        return CompositionalCertificate(False, True, mem, decay,
+                                        seconds=time.perf_counter() - t0,
+                                        reason=f"decay == {decay:g}: no matrix has rho < 1 "
+                                               "- decay <= 0")
+    subs = _units(network, mem, decay)
     m = len(mem)
     notes: list[str] = []
     Ahat = local_matrices(network, mem, decay, with_self=False)
@@ -1213,7 +1332,22 @@ def compositional_certificate(network: Network, members: Sequence[int] | None = 
     has = pmax > 0
     c = float(np.min(tau[has] / pmax[has])) if np.any(has) else 0.0
     proved, tau2 = decay, tau
-    if c > 0:
+    if c > 0 and discrete:
+        # V[k+1] <= (1 - c) V[k]: |x| contracts by sqrt(1 - c) per step, so no margin
+        # above a_max = 1 - (1 - decay) sqrt(1 - c) follows from these blocks. Dividing
+        # by 1 - a2 instead of 1 - decay multiplies [Ahat L] by f > 1 (it changes the
+        # whole local matrix, not only its x-block): the margins a2 between decay and
+        # a_max are tried from the largest down, each re-checked with tau / 2
+        a_max = 1.0 - (1.0 - decay) * math.sqrt(max(1.0 - c, 0.0))
+        t2 = np.where(has, 0.5 * tau, 0.0)
+        for k in range(1, 11):
+            a2 = decay + (a_max - decay) * 2.0 ** -k
+            if a2 > decay and np.all(local_holds_many(
+                    _units(network, mem, a2),
+                    local_matrices(network, mem, a2, with_self=False), Pl, Ql, Sl, Rl, t2)):
+                proved, tau2 = a2, t2
+                break
+    elif c > 0:
         a2 = decay + 0.25 * c
         t2 = np.where(has, tau - 2 * (a2 - decay) * pmax, 0.0)
         A2 = local_matrices(network, mem, a2, with_self=False)

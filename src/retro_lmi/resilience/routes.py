@@ -695,12 +695,18 @@ def check_assumption1(
             smallest_unstable=None, ill_posed_subsets=[], n_ill_posed=0, n_unstable=0,
             subsets_checked=0, subsets_total=_subsets.total_subsets(network.N),
             method="certificate", seconds=time.perf_counter() - t0, worst_is_bound=True,
-            notes=notes + [f"decided by a dissipativity certificate ({dcert.solver}, "
-                           f"{dcert.status}) with every A_i shifted by a = {dproved:.6g}: "
-                           "every sub-network is well-posed with abscissa < -a "
-                           "(worst_abscissa is that bound)"],
+            notes=notes + [(
+                f"decided by a discrete-time dissipativity certificate ({dcert.solver}, "
+                f"{dcert.status}) with every A_i, L_i divided by 1 - a, a = {dproved:.6g}: "
+                "every sub-network is well-posed with spectral radius < 1 - a "
+                "(worst_abscissa is the certified rho - 1)" if network.is_discrete else
+                f"decided by a dissipativity certificate ({dcert.solver}, "
+                f"{dcert.status}) with every A_i shifted by a = {dproved:.6g}: "
+                "every sub-network is well-posed with abscissa < -a "
+                "(worst_abscissa is that bound)")],
             decided_by="dissipativity certificate", certified_margin=dproved)
-        rep.evidence = [{"kind": "dissipativity", "decay": dproved, "P": list(dcert.P),
+        rep.evidence = [{"kind": "discrete_dissipativity" if network.is_discrete
+                         else "dissipativity", "decay": dproved, "P": list(dcert.P),
                          "Q": list(dcert.Q), "S": list(dcert.S), "R": list(dcert.R)}]
         return rep
     reasons.append(f"dissipativity: {dcert.reason}")

@@ -135,11 +135,19 @@ class _Search:
         ``full <= I <= members`` at ``decay``."""
         self.lmis += 1
         if not zero_z:
-            return dissipativity_bound(self.network, members, decay=decay,
-                                       solver=self.solver)
+            return self._dissipativity(members, decay)
         if full or not clusters:
             return block_certificate(self.cl, members, full, decay=decay)
         return pattern_bound(self.network, members, clusters, decay=decay)
+
+    def _dissipativity(self, members: Subset, decay: float) -> PartBound:
+        """:func:`dissipativity_bound`, in continuous time only: the search's part
+        certificates and their branch-and-bound evidence are continuous-time (on a
+        discrete network its parts are enumerated)."""
+        if self.network.is_discrete:
+            return PartBound(False, math.nan, "dissipativity certificate",
+                             "the search's part certificates are continuous-time")
+        return dissipativity_bound(self.network, members, decay=decay, solver=self.solver)
 
     def top_decay(self, members: Subset) -> float:
         """No decay above ``-(largest abscissa of a set evaluated in the part)``."""
@@ -327,8 +335,7 @@ class _Search:
                 continue
             self.lmis += 1
             r = (block_certificate(self.cl, nb, decay=self.margin) if zero_z else
-                 dissipativity_bound(self.network, nb, decay=self.margin,
-                                     solver=self.solver))
+                 self._dissipativity(nb, self.margin))
             if r.holds:
                 covered.append(set(nb))
                 continue
