@@ -14,6 +14,12 @@ For given gains ``H_i`` the same gains are evaluated three ways on every sub-net
   eigenvalue lists. The retrofit condition ``G_{omega(mu,nu)} K_i = 0`` of every
   subsystem is checked by its Markov parameters.
 
+On a discrete-time network (``network.is_discrete``) every "abscissa" here is the
+growth ``rho - 1`` of the error matrix (its spectral radius minus 1), stable means
+``rho < 1 - margin``, the enclosures are those of :func:`retro_lmi.numerics.radius_bounds`
+and the exact step is the exact Schur test; the structure of the error matrices, and so
+everything else, is the same in both time bases.
+
 All three error matrices are block triangular over the strongly connected components
 of ``G[I]`` (as ``A_cl(I)`` is), so every abscissa is the largest over the diagonal
 blocks of the components, each with the enclosure of
@@ -91,7 +97,8 @@ class DesignVerification(ResultMixin):
     design : str
         ``zero``, ``conventional`` or ``retrofit``.
     worst_abscissa : float
-        Largest spectral abscissa of the error dynamics over the sub-networks checked.
+        Largest spectral abscissa of the error dynamics over the sub-networks checked
+        (discrete time: the largest spectral radius minus 1).
     worst_subset : list of str
         Fewest-member sub-network attaining it.
     n_unstable : int
@@ -101,7 +108,8 @@ class DesignVerification(ResultMixin):
     full_abscissa : float
         The full network alone.
     local_abscissa : dict or None
-        ``retrofit``: spectral abscissa of ``A_i + H_i C_i`` per id.
+        ``retrofit``: spectral abscissa of ``A_i + H_i C_i`` per id (discrete time:
+        ``rho(A_i + H_i C_i) - 1``).
     theorem_max_error : float or None
         ``retrofit``: largest relative size of the block of the ``(e - chi, chi)`` form
         that must vanish, and of the deviations of its diagonal blocks from ``A_cl(I)``
@@ -302,7 +310,8 @@ def verify_gains(
     budget: float | None = None,
     exact_step: bool = True,
 ) -> VerificationReport:
-    """Spectral abscissa of each observer's error dynamics on every sub-network.
+    """Spectral abscissa of each observer's error dynamics on every sub-network
+    (discrete time: spectral radius minus 1).
 
     Parameters
     ----------
@@ -316,7 +325,8 @@ def verify_gains(
     method : {"auto", "exact", "brute"}
         ``auto``: ``brute`` for ``N <= 12``, else ``exact``.
     margin : float
-        Stable means abscissa ``< -margin``.
+        Stable means abscissa ``< -margin`` (discrete time: spectral radius
+        ``< 1 - margin``).
     rtol : float
         Well-posedness threshold (see :func:`~retro_lmi.kernels.closed_loop_batches`).
     max_brute : int

@@ -789,13 +789,16 @@ def _parse_noise(text: str | None) -> dict[str, float]:
 NoiseCovOpt = Annotated[Path | None, typer.Option(
     "--noise-cov", help="Process and sensor noise intensities W_i, V_i in this JSON file "
     "(retro-lmi/noise@1, as design --noise-cov), sampled with covariances W_i/dt on x and "
-    "V_i/dt on y; excludes --noise.", show_default=False)]
+    "V_i/dt on y (a discrete-time system: W_i, V_i are the per-sample covariances); "
+    "excludes --noise.", show_default=False)]
 
 
 def _read_noise(noise: str | None, noise_cov: Path | None, net: Network, dt: float
                 ) -> dict[str, Any]:
     """The run's noise from ``--noise`` or ``--noise-cov`` (not both: exit 2, one line);
-    the intensities become per-sample covariances for the step ``dt``."""
+    the intensities become per-sample covariances for the step ``dt``. On a
+    discrete-time network the file holds the per-sample covariances themselves (as for
+    ``design --noise-cov``, the discrete Kalman filter): they are used as given."""
     if noise_cov is None:
         return dict(_parse_noise(noise))
     if noise is not None:
@@ -805,7 +808,9 @@ def _read_noise(noise: str | None, noise_cov: Path | None, net: Network, dt: flo
     from ..timedomain.simulate.noise import noise_from_intensities
 
     with _bad_input():
-        return noise_from_intensities(net, read_noise_cov(noise_cov), dt)
+        # discrete time: per-sample covariances, i.e. the conversion with a unit step
+        return noise_from_intensities(net, read_noise_cov(noise_cov),
+                                      1.0 if net.is_discrete else dt)
     raise AssertionError("unreachable")
 
 

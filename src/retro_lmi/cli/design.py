@@ -132,9 +132,13 @@ def design(
                                                        "N above this (>= 1; default 12).")
                               ] = None,
     noise_cov: Annotated[Path | None, typer.Option("--noise-cov", help="Retrofit: local "
-                                                   "Kalman-Bucy gains from the process and "
-                                                   "sensor noise covariances in this JSON "
-                                                   "file (retro-lmi/noise@1).")] = None,
+                                                   "Kalman gains from the process and "
+                                                   "sensor noise in this JSON file "
+                                                   "(retro-lmi/noise@1): intensities "
+                                                   "(Kalman-Bucy) on a continuous-time "
+                                                   "system, per-sample covariances (the "
+                                                   "discrete Kalman filter) on a "
+                                                   "discrete-time one.")] = None,
     output: Annotated[Path | None, typer.Option("-o", "--output", help="Write the gains "
                                                 "(retro-lmi/gains@1).")] = None,
     jobs: Annotated[int | None, typer.Option(help="Retrofit: workers for the local "
@@ -193,7 +197,7 @@ def design(
         clash = sorted(given & {"--decay", "--region", "--lqr-q", "--lqr-r", "--max-gain",
                                 "--max-decay"})
         if noise_cov is not None and clash:
-            _fail(f"--noise-cov (Kalman-Bucy gains from the covariances) excludes {clash[0]} "
+            _fail(f"--noise-cov (Kalman gains from the covariances) excludes {clash[0]} "
                   "(it sets the Riccati weights Q = W, R = V itself)")
         if max_decay and given & {"--decay", "--region", "--lqr-q", "--lqr-r"}:
             _fail("--max-decay maximises the decay rate: it excludes --decay, --region, "

@@ -39,7 +39,8 @@ def verify(
     budget: Annotated[float, typer.Option(help="Seconds (> 0); past it the verification "
                                           "stops, incomplete (exit 3).")] = 60.0,
     margin: Annotated[float, typer.Option(help="Stable means spectral abscissa "
-                                          "< -margin (>= 0).")] = 0.0,
+                                          "< -margin (>= 0); on a discrete-time system "
+                                          "spectral radius < 1 - margin.")] = 0.0,
     certificate: Annotated[Path | None, typer.Option(
         help="Write the proof of the retrofit verification to this file "
              "(retro-lmi/certificate@1; re-check it with retro-lmi audit SYSTEM FILE).")

@@ -177,15 +177,17 @@ def check_detectable(A: ArrayLike, C: ArrayLike, *, subsystem: str = "",
     a, c = _as_pair(A, C, subsystem)
     modes = unobservable_modes(a, c, radius=tol, discrete=discrete)
     who = f"subsystem {subsystem!r}: " if subsystem else ""
+    stable = "Schur" if discrete else "Hurwitz"
     for m in modes:
         if m.unstable:
             raise NotDetectableError(
                 f"{who}(A, C) is not detectable: the mode lambda = {format_mode(m.eigenvalue)} is "
-                "not stable and not seen by C, so no gain H makes A + H C Hurwitz")
+                f"not stable and not seen by C, so no gain H makes A + H C {stable}")
     if modes:
         m = modes[0]
+        edge = "its modulus is 1" if discrete else "its real part is 0"
         raise UndecidedError(
             f"{who}detectability undecided: the mode lambda = {format_mode(m.eigenvalue)} is not "
-            "seen by C and its real part is 0 to within rounding, so no gain can move it "
+            f"seen by C and {edge} to within rounding, so no gain can move it "
             "and its stability cannot be decided; shift or damp that mode in the model, "
             "or measure it")

@@ -36,12 +36,13 @@ class LocalGain:
         Growth of ``A_i + H_i C_i`` (``< 0``): its spectral abscissa, or in discrete
         time its spectral radius minus 1.
     method : str
-        ``riccati``, ``kalman`` (Kalman-Bucy, :mod:`~retro_lmi.observers.kalman`), ``lmi`` or
-        ``zero``.
+        ``riccati``, ``kalman`` (Kalman-Bucy, or in discrete time the steady-state
+        discrete Kalman filter: :mod:`~retro_lmi.observers.kalman`), ``lmi`` or ``zero``.
     status, solver : str
     seconds : float
     P : ndarray or None
-        The Lyapunov matrix (LMI route) or the Riccati solution.
+        The Lyapunov matrix (LMI route) or the Riccati solution (``kalman``: the local
+        filter's steady-state error covariance, in discrete time the a-priori one).
     gain_norm : float
         ``||H_i||_2``.
     lmi_margin : float

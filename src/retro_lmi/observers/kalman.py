@@ -1,21 +1,41 @@
-"""Local Kalman-Bucy gains: the Riccati gains taken from noise covariances.
+"""Local Kalman gains: the Riccati gains taken from noise covariances.
 
-Each subsystem ``x_i' = A_i x_i + G_i w_i``, ``y_i = C_i x_i + v_i`` with white process
-noise ``w_i`` (covariance ``W_i``) and sensor noise ``v_i`` (covariance ``V_i > 0``)
-has the stationary Kalman-Bucy filter ``x_hat' = A x_hat + K (y - y_hat)`` with
+**Continuous time (Kalman-Bucy).** Each subsystem ``x_i' = A_i x_i + G_i w_i``,
+``y_i = C_i x_i + v_i`` with white process noise ``w_i`` of *intensity* ``W_i``
+(``E w(t) w(s)^T = W_i delta(t - s)``) and sensor noise ``v_i`` of intensity
+``V_i > 0`` has the stationary Kalman-Bucy filter ``x_hat' = A x_hat + K (y - y_hat)``
+with
 
     A S + S A^T - S C^T V^{-1} C S + G W G^T = 0,      K = S C^T V^{-1},
 
 ``S`` the stabilising solution (the steady-state error covariance).
 
+**Discrete time (the discrete Kalman filter).** On a discrete-time network
+(``Network.is_discrete``) the same numbers are *per-sample covariances*:
+``x_i[k+1] = A_i x_i[k] + G_i w_i[k]``, ``y_i[k] = C_i x_i[k] + v_i[k]``,
+``Cov w_i[k] = W_i``, ``Cov v_i[k] = V_i > 0``, white in ``k``. The stationary filter
+in predictor form ``x_hat[k+1] = A x_hat[k] + L (y[k] - y_hat[k])`` has
+
+    P = A P A^T - A P C^T (C P C^T + V)^{-1} C P A^T + G W G^T,
+    L = A P C^T (C P C^T + V)^{-1},
+
+``P`` the stabilising solution: the steady-state *a-priori* error covariance
+``Cov(x[k] - x_hat[k])``, ``x_hat[k]`` the estimate from ``y[0..k-1]``. ``L`` is the
+gain of ``control.dlqe(A, G, C, W, V)`` (python-control returns this predictor gain,
+with estimator poles ``eig(A - L C)``); the measurement-update (filter) gain is
+``M = P C^T (C P C^T + V)^{-1}``, ``L = A M`` (:func:`discrete_kalman_gain`).
+
 **Sign.** The project writes the error feedback ``H_i (y_hat_i - y_i)``
-(docs/pages/theory.md). ``K (y - y_hat) = -K (y_hat - y)``, so ``H_i = -K_i`` and the
-error ``e = x_hat - x`` obeys ``e' = (A_i + H_i C_i) e = (A_i - K_i C_i) e`` (noise
-aside): the filter's stable error matrix is the project's local loop. The gain is the
-dual-LQR gain of :func:`~retro_lmi.observers.riccati.riccati_gain` with
-``Q = G W G^T`` and ``R = V``; what this module adds is the covariances' checks, the
-stabilisability test of ``(A, (G W G^T)^{1/2})`` and the per-subsystem covariances of
-a network (:func:`kalman_gains`).
+(docs/pages/theory.md). ``K (y - y_hat) = -K (y_hat - y)``, so ``H_i = -K_i`` (in
+discrete time ``H_i = -L_i``) and the error ``e = x_hat - x`` obeys
+``e' = (A_i + H_i C_i) e`` (``e[k+1] = (A_i + H_i C_i) e[k]``), noise aside: the
+filter's stable error matrix is the project's local loop. The gain is the dual-LQR
+gain of :func:`~retro_lmi.observers.riccati.riccati_gain` (discrete:
+:func:`~retro_lmi.observers.riccati.dare_gain`) with ``Q = G W G^T`` and ``R = V``;
+what this module adds is the covariances' checks, the stabilisability test of
+``(A, (G W G^T)^{1/2})`` (no mode on the imaginary axis, in discrete time on the unit
+circle, without process noise) and the per-subsystem covariances of a network
+(:func:`kalman_gains`, which picks the time base of the network).
 
 The gain depends on ``(A_i, C_i, W_i, V_i)`` only, so the retrofit property (local
 gains) and the eq. 6 spectrum theorem are untouched.
@@ -38,15 +58,16 @@ from ..numerics import (
     PBH_RTOL,
     PSD_RTOL,
     RICCATI_RTOL,
-    abscissa_bounds,
+    growth_bounds,
     input_magnitude_problem,
     singular_rtol,
 )
 from .detectability import check_detectable, eigen_radius, format_mode, unobservable_modes
 from .gain import FloatArray, LocalGain, _as_pair, _finish, _require_hurwitz
+from .riccati import dare_gain
 
-__all__ = ["NOISE_FORMAT", "as_covariance", "as_noise_matrix", "kalman_gain", "kalman_gains",
-           "read_noise_cov", "resolve_noise_cov"]
+__all__ = ["NOISE_FORMAT", "as_covariance", "as_noise_matrix", "discrete_kalman_gain",
+           "kalman_gain", "kalman_gains", "read_noise_cov", "resolve_noise_cov"]
 
 #: The ``format`` of a noise-covariance file.
 NOISE_FORMAT = "retro-lmi/noise@1"
@@ -159,23 +180,48 @@ def _psd_sqrt(m: FloatArray) -> FloatArray:
     return (U * np.sqrt(np.clip(w, 0.0, None))) @ U.T
 
 
-def _check_stabilisable(a: FloatArray, w: FloatArray, who: str) -> list[str]:
+def _check_stabilisable(a: FloatArray, w: FloatArray, who: str,
+                        discrete: bool = False) -> list[str]:
     """``(A, W^{1/2})`` may miss unstable modes (the filter still stabilises them) but no
-    mode on the imaginary axis: there the filter Riccati equation has no stabilising
-    solution. Raise for that; return notes for the unstable modes without noise."""
-    radius = eigen_radius(abscissa_bounds(a[None]))
+    mode on the imaginary axis (``discrete``: on the unit circle): there the filter
+    Riccati equation has no stabilising solution. Raise for that; return notes for the
+    unstable modes without noise."""
+    radius = eigen_radius(growth_bounds(a[None], discrete=discrete))
     tol = max(radius, PBH_RTOL * max(1.0, float(np.linalg.norm(a, 2))))
-    modes = unobservable_modes(a.T, _psd_sqrt(w).T, radius=tol)
-    marginal = [m for m in modes if not m.eigenvalue.real > tol]
+    modes = unobservable_modes(a.T, _psd_sqrt(w).T, radius=tol, discrete=discrete)
+    growth = (lambda z: abs(z) - 1.0) if discrete else (lambda z: z.real)
+    marginal = [m for m in modes if not growth(m.eigenvalue) > tol]
+    where = "on the unit circle" if discrete else "on the imaginary axis"
     if marginal:
         lam = format_mode(marginal[0].eigenvalue)
         raise InvalidOptionError(
-            f"{who}: (A, W^(1/2)) is not stabilisable: the mode lambda = {lam} is on the "
-            "imaginary axis (to within rounding) and receives no process noise, so the "
-            "filter Riccati equation has no stabilising solution; give that mode process "
-            "noise (W > 0 on it)")
+            f"{who}: (A, W^(1/2)) is not stabilisable: the mode lambda = {lam} is {where} "
+            "(to within rounding) and receives no process noise, so the "
+            f"{'discrete ' if discrete else ''}filter Riccati equation has no stabilising "
+            "solution; give that mode process noise (W > 0 on it)")
+    gain = "discrete Kalman gain" if discrete else "Kalman-Bucy gain"
     return [f"the unstable mode lambda = {format_mode(m.eigenvalue)} receives no process "
-            "noise; the Kalman-Bucy gain still stabilises it" for m in modes if m.unstable]
+            f"noise; the {gain} still stabilises it" for m in modes if m.unstable]
+
+
+def _noise_matrices(a: FloatArray, c: FloatArray, W: Any, V: Any, G: Any, who: str,
+                    what: str = "covariance") -> tuple[FloatArray, FloatArray]:
+    """The checked process noise on ``x`` (``W``, or ``G W G^T``) and sensor noise ``V``
+    of one subsystem."""
+    n, l_ = a.shape[0], c.shape[0]
+    if G is None:
+        weff = as_covariance(W, n, f"process noise {what} W", who, definite=False)
+    else:
+        g = np.asarray(G, dtype=float)
+        if g.ndim != 2 or g.shape[0] != n:
+            raise DimensionError(f"{who}, process noise input G: expected shape ({n}, g), "
+                                 f"found {g.shape}")
+        g = as_noise_matrix(g, g.shape, "process noise input G", who)
+        wg = as_covariance(W, g.shape[1], f"process noise {what} W", who, definite=False)
+        weff = g @ wg @ g.T
+        weff = (weff + weff.T) / 2
+    v = as_covariance(V, l_, f"sensor noise {what} V", who, definite=True)
+    return weff, v
 
 
 def kalman_gain(
@@ -187,7 +233,9 @@ def kalman_gain(
     G: ArrayLike | None = None,
     subsystem: str = "",
 ) -> LocalGain:
-    """The local Kalman-Bucy gain of ``(A, C)`` for process and sensor noise.
+    """The local Kalman-Bucy gain of ``(A, C)`` for process and sensor noise
+    intensities (continuous time; for per-sample covariances in discrete time see
+    :func:`discrete_kalman_gain`).
 
     Solves ``A S + S A^T - S C^T V^{-1} C S + G W G^T = 0`` for the stabilising ``S``
     (``scipy.linalg.solve_continuous_are``), re-checks its residual relative to the
@@ -201,10 +249,11 @@ def kalman_gain(
     A, C : array_like
         ``n x n`` and ``l x n``.
     W : array_like or float
-        Process-noise covariance, positive semidefinite: ``n x n`` on ``x`` (a number
-        means ``W I``), or ``g x g`` on the noise input ``G``.
+        Process-noise intensity (the covariance of the white noise per unit time,
+        ``E w(t) w(s)^T = W delta(t - s)``), positive semidefinite: ``n x n`` on ``x``
+        (a number means ``W I``), or ``g x g`` on the noise input ``G``.
     V : array_like or float
-        Sensor-noise covariance, ``l x l`` positive definite (a number means ``V I``).
+        Sensor-noise intensity, ``l x l`` positive definite (a number means ``V I``).
     G : array_like, optional
         ``n x g`` process-noise input matrix (default ``I``: the noise acts on ``x``).
     subsystem : str
@@ -237,18 +286,7 @@ def kalman_gain(
     a, c = _as_pair(A, C, subsystem)
     n, l_ = a.shape[0], c.shape[0]
     who = f"subsystem {subsystem!r}" if subsystem else "local design"
-    if G is None:
-        weff = as_covariance(W, n, "process noise covariance W", who, definite=False)
-    else:
-        g = np.asarray(G, dtype=float)
-        if g.ndim != 2 or g.shape[0] != n:
-            raise DimensionError(f"{who}, process noise input G: expected shape ({n}, g), "
-                                 f"found {g.shape}")
-        g = as_noise_matrix(g, g.shape, "process noise input G", who)
-        wg = as_covariance(W, g.shape[1], "process noise covariance W", who, definite=False)
-        weff = g @ wg @ g.T
-        weff = (weff + weff.T) / 2
-    v = as_covariance(V, l_, "sensor noise covariance V", who, definite=True)
+    weff, v = _noise_matrices(a, c, W, V, G, who)
     check_detectable(a, c, subsystem=subsystem)
     notes = _check_stabilisable(a, weff, who)
     if l_ == 0:  # nothing measured: A is stable (detectable); S from the Lyapunov equation
@@ -283,6 +321,108 @@ def kalman_gain(
     return out
 
 
+def discrete_kalman_gain(
+    A: ArrayLike,
+    C: ArrayLike,
+    *,
+    W: ArrayLike | float,
+    V: ArrayLike | float,
+    G: ArrayLike | None = None,
+    subsystem: str = "",
+) -> LocalGain:
+    """The local steady-state discrete Kalman filter gain of ``(A, C)`` for per-sample
+    process and sensor noise covariances (discrete time).
+
+    For ``x[k+1] = A x[k] + G w[k]``, ``y[k] = C x[k] + v[k]`` with ``Cov w[k] = W``,
+    ``Cov v[k] = V > 0`` (white, uncorrelated), solves the filter DARE
+
+        P = A P A^T - A P C^T (C P C^T + V)^{-1} C P A^T + G W G^T
+
+    for the stabilising ``P`` (:func:`~retro_lmi.observers.riccati.dare_gain` with
+    ``Q = G W G^T`` and ``R = V``), re-checks its residual relative to the sizes of its
+    terms (:data:`~retro_lmi.numerics.RICCATI_RTOL`) and that it is positive
+    semidefinite, and returns ``H = -L = -A P C^T (C P C^T + V)^{-1}``: the predictor
+    filter ``x_hat[k+1] = A x_hat[k] + L (y[k] - y_hat[k])`` written in the project's
+    convention ``H (y_hat - y)``, so the error ``e = x_hat - x`` obeys
+    ``e[k+1] = (A + H C) e[k] - G w[k] - H v[k]`` and ``A + H C = A - L C`` has
+    spectral radius ``< 1`` (proved by :func:`~retro_lmi.numerics.radius_bounds`).
+    ``L`` is the gain of ``control.dlqe(A, G, C, W, V)``; the measurement-update
+    (filter) gain is ``M = P C^T (C P C^T + V)^{-1}``, with ``L = A M``.
+
+    Parameters
+    ----------
+    A, C : array_like
+        ``n x n`` and ``l x n`` (the discrete-time matrices).
+    W : array_like or float
+        Per-sample process-noise covariance, positive semidefinite: ``n x n`` on ``x``
+        (a number means ``W I``), or ``g x g`` on the noise input ``G``.
+    V : array_like or float
+        Per-sample sensor-noise covariance, ``l x l`` positive definite (a number means
+        ``V I``).
+    G : array_like, optional
+        ``n x g`` process-noise input matrix (default ``I``).
+    subsystem : str
+        Named in errors.
+
+    Returns
+    -------
+    LocalGain
+        ``method="kalman"``; ``abscissa`` is ``rho(A + H C) - 1``; ``P`` is the
+        steady-state a-priori error covariance ``Cov(x[k] - x_hat[k])`` of the local
+        filter, the solution of
+        ``P = (A + H C) P (A + H C)^T + G W G^T + H V H^T``.
+
+    Raises
+    ------
+    NotDetectableError
+        ``(A, C)`` is not detectable (a mode with ``|lambda| >= 1`` not seen by ``C``).
+    InvalidOptionError, DimensionError
+        A covariance of the wrong shape, not symmetric, not positive semidefinite
+        (``W``) or definite (``V``); or ``(A, (G W G^T)^{1/2})`` has a mode on the unit
+        circle that no process noise reaches (no stabilising solution exists).
+    VerificationError
+        The DARE has no stabilising solution, or its solution fails the residual,
+        semidefiniteness or stability re-check.
+
+    Examples
+    --------
+    >>> g = discrete_kalman_gain([[1.0, 0.1], [0.0, 1.0]], [[1.0, 0.0]], W=0.01, V=0.1)
+    >>> bool(g.abscissa < 0), g.method
+    (True, 'kalman')
+    """
+    t0 = time.perf_counter()
+    a, c = _as_pair(A, C, subsystem)
+    n, l_ = a.shape[0], c.shape[0]
+    who = f"subsystem {subsystem!r}" if subsystem else "local design"
+    weff, v = _noise_matrices(a, c, W, V, G, who)
+    check_detectable(a, c, subsystem=subsystem, discrete=True)
+    notes = _check_stabilisable(a, weff, who, discrete=True)
+    if l_ == 0:  # nothing measured: A is Schur (detectable); P from the Stein equation
+        P = sla.solve_discrete_lyapunov(a, weff)
+        out = _finish(a, c, np.zeros((n, 0)), "kalman", subsystem, t0, discrete=True,
+                      P=(P + P.T) / 2, solver="scipy.solve_discrete_lyapunov")
+        out.notes += notes
+        return out
+    g = dare_gain(a, c, Q=weff, R=v, subsystem=subsystem)
+    assert g.P is not None
+    P = (g.P + g.P.T) / 2
+    apc = a @ P @ c.T
+    s_ = c @ P @ c.T + v
+    terms = (a @ P @ a.T, apc @ np.linalg.solve(s_, apc.T), weff, P)
+    res = terms[0] - terms[1] + terms[2] - terms[3]
+    scale = sum(float(np.linalg.norm(t)) for t in terms)
+    if float(np.linalg.norm(res)) > RICCATI_RTOL * max(scale, np.finfo(float).tiny):
+        raise VerificationError(f"{who}: the discrete filter Riccati solution fails its "
+                                f"residual check (relative residual "
+                                f"{float(np.linalg.norm(res)) / max(scale, 1e-300):.3g})")
+    if np.linalg.eigvalsh(P)[0] < -PSD_RTOL * max(1.0, float(np.linalg.norm(P))):
+        raise VerificationError(f"{who}: the discrete filter Riccati solution is not "
+                                "positive semidefinite")
+    g.method, g.P, g.seconds = "kalman", P, time.perf_counter() - t0
+    g.notes += notes
+    return g
+
+
 def _entry(value: Any, key: str) -> dict[str, Any]:
     if not isinstance(value, Mapping):
         raise InvalidOptionError(f"noise covariances, {key}: expected an object "
@@ -306,13 +446,16 @@ def resolve_noise_cov(network: Any, noise_cov: Mapping[str, Any]) -> dict[str, d
         file form ``{"format": "retro-lmi/noise@1", "default": entry, "subsystems":
         {id: entry}}`` (:func:`read_noise_cov`) is accepted too. A key that is neither a
         subsystem id nor ``default`` is an error; so is a subsystem left without a
-        process or sensor covariance.
+        process or sensor covariance. The numbers are noise intensities on a
+        continuous-time network and per-sample covariances on a discrete-time one
+        (see :func:`kalman_gains`).
 
     Returns
     -------
     dict
         ``{id: entry}`` for every subsystem, in network order (matrices unchecked:
-        :func:`kalman_gain` checks them, naming the subsystem and the matrix).
+        :func:`kalman_gain` / :func:`discrete_kalman_gain` check them, naming the
+        subsystem and the matrix).
 
     Examples
     --------
@@ -364,8 +507,23 @@ def resolve_noise_cov(network: Any, noise_cov: Mapping[str, Any]) -> dict[str, d
 
 
 def kalman_gains(network: Any, noise_cov: Mapping[str, Any]) -> dict[str, LocalGain]:
-    """:func:`kalman_gain` for every subsystem, each from its own ``(A_i, C_i)`` and
-    covariances (:func:`resolve_noise_cov`).
+    """The local Kalman gain of every subsystem, each from its own ``(A_i, C_i)`` and
+    noise (:func:`resolve_noise_cov`), in the network's time base.
+
+    Parameters
+    ----------
+    network : Network
+    noise_cov : mapping
+        As :func:`resolve_noise_cov` takes it. On a continuous-time network the numbers
+        are intensities and the gains are Kalman-Bucy gains (:func:`kalman_gain`); on a
+        discrete-time one (``network.is_discrete``) they are per-sample covariances and
+        the gains are those of the steady-state discrete Kalman filter
+        (:func:`discrete_kalman_gain`).
+
+    Returns
+    -------
+    dict
+        ``{id: LocalGain}`` in network order.
 
     Examples
     --------
@@ -375,8 +533,9 @@ def kalman_gains(network: Any, noise_cov: Mapping[str, Any]) -> dict[str, LocalG
     True
     """
     cov = resolve_noise_cov(network, noise_cov)
-    return {s.id: kalman_gain(s.A, s.C, W=cov[s.id]["process"], V=cov[s.id]["sensor"],
-                              G=cov[s.id].get("G"), subsystem=s.id)
+    one = discrete_kalman_gain if getattr(network, "is_discrete", False) else kalman_gain
+    return {s.id: one(s.A, s.C, W=cov[s.id]["process"], V=cov[s.id]["sensor"],
+                      G=cov[s.id].get("G"), subsystem=s.id)
             for s in network.subsystems}
 
 
@@ -386,6 +545,12 @@ def read_noise_cov(path: str | Path) -> dict[str, Any]:
     ``{"format": "retro-lmi/noise@1", "default": {"process": W, "sensor": V},
     "subsystems": {"s1": {"process": W_1, "sensor": V_1, "G": G_1}}}``; ``default``,
     ``subsystems`` and ``G`` are optional, a number means that multiple of the identity.
+    For a continuous-time network ``W`` and ``V`` are intensities (Kalman-Bucy), for a
+    discrete-time one per-sample covariances (the discrete Kalman filter).
+
+    Parameters
+    ----------
+    path : str or Path
 
     Returns
     -------

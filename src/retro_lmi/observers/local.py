@@ -12,8 +12,10 @@ shape, or in chunks on workers); the parts are
 * :mod:`~retro_lmi.observers.detectability`: the PBH test (:func:`check_detectable`);
 * :mod:`~retro_lmi.observers.riccati`: **Riccati / LQR** (the paper's choice),
   :func:`riccati_gain` and :func:`riccati_gains_batch`;
-* :mod:`~retro_lmi.observers.kalman`: **Kalman-Bucy** gains from process and sensor
-  noise covariances (``noise_cov``), :func:`kalman_gain` and :func:`kalman_gains`;
+* :mod:`~retro_lmi.observers.kalman`: **Kalman** gains from process and sensor noise
+  (``noise_cov``): Kalman-Bucy gains from intensities in continuous time
+  (:func:`kalman_gain`), steady-state discrete Kalman filter gains from per-sample
+  covariances in discrete time (:func:`discrete_kalman_gain`), and :func:`kalman_gains`;
 * :mod:`~retro_lmi.observers.local_lmi`: **LMI** (Chilali & Gahinet D-regions),
   :func:`lmi_gain`, :func:`max_decay_gain` and the compiled
   :class:`LocalLMISynthesizer` (with the direct CLARABEL form of
@@ -44,6 +46,7 @@ from .detectability import unobservable_modes as unobservable_modes
 from .gain import FloatArray as FloatArray
 from .gain import LocalGain as LocalGain
 from .gain import hurwitz_codes as hurwitz_codes
+from .kalman import discrete_kalman_gain as discrete_kalman_gain
 from .kalman import kalman_gain as kalman_gain
 from .kalman import kalman_gains
 from .local_lmi import DEFAULT_EPS as DEFAULT_EPS
@@ -64,6 +67,7 @@ __all__ = [
     "Region",
     "UnobservableMode",
     "check_detectable",
+    "discrete_kalman_gain",
     "eigen_radius",
     "format_mode",
     "hurwitz_codes",
@@ -134,9 +138,13 @@ def local_gains(
     noise_cov : mapping, optional
         Per subsystem id ``{"process": W_i, "sensor": V_i}`` (and/or a shared
         ``"default"``; see :func:`~retro_lmi.observers.kalman.resolve_noise_cov`): the
-        gains are then the local Kalman-Bucy gains
-        (:func:`~retro_lmi.observers.kalman.kalman_gain`, ``H_i = -S_i C_i^T V_i^{-1}``),
-        solved one by one (each a small Riccati equation). Only with
+        gains are then the local Kalman gains, solved one by one (each a small Riccati
+        equation). On a continuous-time network ``W_i``, ``V_i`` are intensities and the
+        gains the Kalman-Bucy gains (:func:`~retro_lmi.observers.kalman.kalman_gain`,
+        ``H_i = -S_i C_i^T V_i^{-1}``); on a discrete-time network they are per-sample
+        covariances and the gains those of the steady-state discrete Kalman filter
+        (:func:`~retro_lmi.observers.kalman.discrete_kalman_gain`,
+        ``H_i = -A_i P_i C_i^T (C_i P_i C_i^T + V_i)^{-1}``). Only with
         ``method="riccati"`` and without ``Q``, ``R``, ``region`` or ``decay``.
 
     Returns
@@ -185,16 +193,22 @@ def local_gains(
 def _discrete_gains(network: Network, method: str, Q: Any, R: Any, region: Any,
                     decay: Any, noise_cov: Any) -> dict[str, LocalGain]:
     """Local gains of a discrete-time network, each from its own ``(A_i, C_i)``: the
-    DARE (:func:`~retro_lmi.observers.riccati.dare_gain`, ``method="riccati"``), or the
-    LMI of a disk region inside the unit disk (``method="lmi"``; ``decay=m`` is the disk
+    DARE (:func:`~retro_lmi.observers.riccati.dare_gain`, ``method="riccati"``), the
+    steady-state discrete Kalman filter of per-sample noise covariances (``noise_cov``,
+    :func:`~retro_lmi.observers.kalman.discrete_kalman_gain`), or the LMI of a disk
+    region inside the unit disk (``method="lmi"``; ``decay=m`` is the disk
     ``|z| < 1 - m``, default the unit disk)."""
     from .riccati import dare_gain
 
     where = f"network {network.name!r} is discrete (dt = {network.dt:g})"
-    if noise_cov:
-        raise InvalidOptionError(f"{where}: noise intensities (noise_cov) are for "
-                                 "continuous time; give the per-sample covariances as Q "
-                                 "and R")
+    if noise_cov is not None:
+        if method != "riccati" or region is not None or decay is not None or \
+                Q is not None or R is not None:
+            raise InvalidOptionError(f"{where}: noise_cov gives the discrete Kalman filter "
+                                     "gains of the per-sample covariances (the DARE with "
+                                     "Q = G W G^T and R = V): it excludes method='lmi' / "
+                                     "'max-decay', region, decay, Q and R")
+        return kalman_gains(network, noise_cov)
     if method == "riccati":
         if region is not None or decay is not None:
             raise InvalidOptionError(f"{where}: its Riccati gains come from the discrete "

@@ -3,9 +3,11 @@
 Each gain is designed from ``(A_i, C_i)`` alone (:func:`retro_lmi.observers.local.local_gains`);
 the eq. 6 error spectrum on every sub-network is ``spec A_cl(I) U spec(A_i + H_i C_i)``.
 Every local loop ``A_i + H_i C_i`` is proved Hurwitz before the design is returned.
-With ``noise_cov`` the local gains are the Kalman-Bucy gains of the given process and
-sensor covariances (:mod:`retro_lmi.observers.kalman`); they are still local, so the
-theorem holds for them unchanged.
+With ``noise_cov`` the local gains are the Kalman gains of the given process and sensor
+noise (:mod:`retro_lmi.observers.kalman`): Kalman-Bucy gains of intensities on a
+continuous-time network, steady-state discrete Kalman filter gains of per-sample
+covariances on a discrete-time one; they are still local, so the theorem holds for them
+unchanged.
 """
 
 from __future__ import annotations
@@ -58,10 +60,15 @@ def retrofit_design(
     method, region, decay, Q, R, max_gain, eps, solver, jobs, backend, scheduler
         See :func:`local_gains`.
     noise_cov : mapping, optional
-        ``{id: {"process": W_i, "sensor": V_i}, "default": {...}}``: the local gains are
-        the Kalman-Bucy gains ``H_i = -S_i C_i^T V_i^{-1}`` of these covariances
-        (:func:`~retro_lmi.observers.kalman.kalman_gain`; excludes ``Q``, ``R`` and the
-        LMI routes). Recorded in ``settings`` and ``notes``.
+        ``{id: {"process": W_i, "sensor": V_i}, "default": {...}}`` (excludes ``Q``,
+        ``R`` and the LMI routes). Continuous time: ``W_i``, ``V_i`` are intensities and
+        the local gains the Kalman-Bucy gains ``H_i = -S_i C_i^T V_i^{-1}``
+        (:func:`~retro_lmi.observers.kalman.kalman_gain`). Discrete time: they are
+        per-sample covariances and the local gains those of the steady-state discrete
+        Kalman filter, ``H_i = -A_i P_i C_i^T (C_i P_i C_i^T + V_i)^{-1}``
+        (:func:`~retro_lmi.observers.kalman.discrete_kalman_gain`). Recorded in
+        ``settings`` and ``notes``; ``Design.local[id].P`` is the local filter's
+        steady-state (discrete: a-priori) error covariance.
 
     Returns
     -------
@@ -86,7 +93,18 @@ def retrofit_design(
     if region is not None or decay is not None:
         settings["region"] = (region or Region(decay=decay)).to_dict()
     kalman: list[str] = []
-    if noise_cov is not None:
+    if noise_cov is not None and network.is_discrete:
+        settings["method"] = "kalman"
+        settings["local_gains"] = "discrete-kalman"
+        settings["noise"] = "discrete Kalman filter, per-sample covariances"
+        settings["noise_cov"] = _noise_repr(noise_cov)
+        kalman = ["local gains are steady-state discrete Kalman filter gains (discrete "
+                  "Kalman filter, per-sample covariances Cov w_i[k] = W_i, Cov v_i[k] = "
+                  "V_i): H_i = -A_i P_i C_i^T (C_i P_i C_i^T + V_i)^{-1}, P_i = A_i P_i "
+                  "A_i^T - A_i P_i C_i^T (C_i P_i C_i^T + V_i)^{-1} C_i P_i A_i^T + G_i W_i "
+                  "G_i^T (Design.local[id].P = P_i, the steady-state a-priori error "
+                  "covariance of the local filter)"]
+    elif noise_cov is not None:
         settings["method"] = "kalman"
         settings["local_gains"] = "kalman-bucy"
         settings["noise_cov"] = _noise_repr(noise_cov)
