@@ -53,10 +53,13 @@ Discrete time
     A discrete-time block (``x[k+1] = A x[k]``) is stable when its spectral radius is
     ``< 1 - margin``: the margin is a contraction requirement (each step shrinks the
     slowest mode by at least the factor ``1 - margin``). Its enclosure is of
-    ``rho(A) - 1`` (:func:`radius_bounds`: inclusion discs around the computed
-    eigenvalues, the spectral norm as a screen), so that the verdict rule above, and
-    every margin, read the same in both time bases; the exact step decides what the
-    discs leave open (:func:`retro_lmi.exact.exact_stability` with ``discrete=True``).
+    ``rho(A) - 1`` (:func:`radius_bounds`: Henrici's inclusion discs around the computed
+    eigenvalues and the spectral norm as screens, then the Schur form on circles
+    ``|z| = r`` instead of lines: the same comparison matrix, with the distances of the
+    diagonal blocks from the circle, bounded on the whole circle; Bauer-Fike last), so
+    that the verdict rule above, and every margin, read the same in both time bases; the
+    exact step decides what the enclosures leave open
+    (:func:`retro_lmi.exact.exact_stability` with ``discrete=True``).
 Well-posedness
     ``I - Z_I M_II`` is invertible *by structure* when the channel graph of the pattern
     of ``Z_I M_II`` is acyclic (the matrix is unit triangular after a permutation: its
@@ -457,8 +460,8 @@ def _frob(stack: NDArray[Any]) -> FloatArray:
         return np.asarray(np.sqrt(np.sum(np.abs(stack) ** 2, axis=(-2, -1))), dtype=float)
 
 
-#: Tier counts of :func:`abscissa_bounds` (a benchmark sets a ``Counter`` here; None:
-#: not counted).
+#: Tier counts of :func:`abscissa_bounds` and of :func:`radius_bounds` (its tiers prefixed
+#: ``radius_``) (a benchmark sets a ``Counter`` here; None: not counted).
 _TIER_COUNTS: Any = None
 
 
@@ -612,13 +615,27 @@ def radius_bounds(stack: FloatArray, scale: FloatArray | None = None, *,
     discrete-time counterpart of :func:`abscissa_bounds` (stable: ``rho(A) < 1 - margin``,
     i.e. ``upper < -margin``).
 
-    Enclosures: every eigenvalue of the exact matrix lies within the inclusion radius
-    ``r`` of a computed one (Henrici's radius up to :data:`HENRICI_MAX_DIM` states,
-    Bauer-Fike's where that does not decide, the error radius ``err`` as in
-    :func:`abscissa_bounds`), so ``rho <= max |lambda_hat| + r``; also
-    ``rho <= ||A||_2 + 2 err`` (the spectral norm, a screen that needs no eigenvector).
-    The component of overlapping discs around the computed eigenvalue of largest
-    modulus holds a true eigenvalue, so ``rho >= min_{j in C} |lambda_hat_j| - r``.
+    Tiers, each on the blocks the previous ones leave undecided (the error radius
+    ``err`` as in :func:`abscissa_bounds`):
+
+    1. Up to :data:`HENRICI_MAX_DIM` states, the computed eigenvalues and Henrici's
+       inclusion radius ``r``: ``rho <= max |lambda_hat| + r``, and the component of
+       overlapping discs around the computed eigenvalue of largest modulus holds a true
+       eigenvalue, so ``rho >= min_{j in C} |lambda_hat_j| - r``. Then (every size) the
+       spectral norm, ``rho <= ||A||_2 + 2 err`` (a screen without eigenvectors, skipped
+       where the largest column or row norm already reaches ``1 - margin``).
+    2. The real Schur form without Schur vectors (every larger block): circles ``|z| =
+       r`` between the computed spectral radius and ``1 - margin``, decided by the
+       comparison matrix of the quasi-triangular factor (:func:`_schur_count` with
+       :func:`_circle_diagonal`). A circle with no eigenvalue of ``T`` outside proves
+       ``rho < r`` (the smallest such ``r`` is the upper bound), one with some proves
+       ``rho > r`` (the largest such ``r`` is the lower bound). Where such circles run
+       through a crowd of eigenvalues and the computed radius is beyond ``1 - margin``,
+       a small circle around the computed eigenvalue ``c`` of largest modulus that
+       proves an eigenvalue inside gives ``rho > |c| - r`` (:func:`_schur_isolated`).
+    3. Bauer-Fike's inclusion radius from the computed eigenvectors, bounds as in 1.
+
+    The shift by 1 is rounded outward (exact for ``1/2 <= rho <= 2``).
 
     Parameters
     ----------
@@ -626,8 +643,9 @@ def radius_bounds(stack: FloatArray, scale: FloatArray | None = None, *,
     scale : ndarray (b,), optional
         As for :func:`abscissa_bounds`.
     margin : float
-        The verdicts to decide (only the blocks the cheap tiers leave open take the
-        eigenvector step).
+        The verdicts to decide: the Schur tier tests circles between the computed
+        spectral radius and ``1 - margin``, and only the blocks the cheaper tiers leave
+        open take the eigenvector step.
 
     Returns
     -------
@@ -646,23 +664,89 @@ def radius_bounds(stack: FloatArray, scale: FloatArray | None = None, *,
     [1, -1]
     >>> bool(b.lower[1] <= 0.001 <= b.upper[1])
     True
+
+    A 12-state block with its spectral radius 0.99 behind a large non-normal part is
+    decided by the Schur tier (no eigenvector):
+
+    >>> rng = np.random.default_rng(0)
+    >>> T = np.triu(rng.standard_normal((12, 12)), 1)
+    >>> T += np.diag(np.linspace(-0.99, 0.99, 12))
+    >>> b = radius_bounds(T[None])
+    >>> b.classify().tolist(), bool(-0.01 <= b.upper[0] < 0.0)
+    ([1], True)
     """
     prep = _prepared(stack, scale, "radius_bounds")
     if isinstance(prep, AbscissaBounds):
         return prep
     stack, nb, d, norm, sc, err = prep
-    lam = np.asarray(np.linalg.eigvals(stack), dtype=complex)
-    mod = np.abs(lam).max(axis=-1)
-    rad = _henrici(lam, norm, sc, err, d) if d <= HENRICI_MAX_DIM else np.full(nb, np.inf)
-    with np.errstate(over="ignore", invalid="ignore"):
-        spectral_norm = np.linalg.norm(stack, 2, axis=(-2, -1))
-    upper = np.minimum(mod + rad, spectral_norm + 2 * err)
+    lam = np.zeros((nb, d), dtype=complex)
+    mod = np.full(nb, np.nan)
+    rad = np.full(nb, np.inf)
+    upper = np.full(nb, np.inf)
     lower = np.full(nb, -np.inf)
     cond = np.ones(nb)
-    for row in np.nonzero(upper - 1.0 >= -margin)[0].tolist():
-        lower[row] = _component_lower_modulus(lam[row], float(rad[row]))
-    todo = np.nonzero(classify(lower - 1.0, upper - 1.0, margin) == UNDECIDED)[0]
-    _count("radius_henrici", nb - todo.size)
+    decided = np.zeros(nb, dtype=bool)
+    level = 1.0 - margin
+    if d <= HENRICI_MAX_DIM:
+        lam[:] = np.linalg.eigvals(stack)
+        mod[:] = np.abs(lam).max(axis=-1)
+        rad[:] = _henrici(lam, norm, sc, err, d)
+        upper[:] = mod + rad
+        rows = np.nonzero(upper - 1.0 >= -margin)[0]
+        lower[rows] = _component_lower_moduli(lam[rows], rad[rows])
+        decided = classify(_minus_one(lower, -np.inf), _minus_one(upper, np.inf),
+                           margin) != UNDECIDED
+        _count("radius_henrici", int(decided.sum()))
+        rest = np.nonzero(~decided)[0]
+        if rest.size:
+            upper[rest] = np.minimum(upper[rest], _spectral_norm_screen(stack[rest], err[rest],
+                                                                       level))
+            decided[rest] = _minus_one(upper[rest], np.inf) < -margin
+            _count("radius_norm", int(decided[rest].sum()))
+    else:
+        # the spectral norm screen (batched, no eigenvector) where it may decide; the
+        # eigenvalues of what it decides, the Schur forms of the rest
+        upper[:] = _spectral_norm_screen(stack, err, level)
+        decided = _minus_one(upper, np.inf) < -margin
+        _count("radius_norm", int(decided.sum()))
+        done = np.nonzero(decided)[0]
+        if done.size:
+            lam[done] = np.linalg.eigvals(stack[done])
+            mod[done] = np.abs(lam[done]).max(axis=-1)
+    # the real Schur form without Schur vectors (the cost of the eigenvalues) and the
+    # comparison matrix of its triangular factor on circles: no eigenvector
+    rest = np.nonzero(~decided)[0]
+    if rest.size and level > 0:
+        T, lam_s, formed = _schur_forms(stack[rest])
+        if d > HENRICI_MAX_DIM:
+            lam[rest] = lam_s
+            mod[rest] = np.where(formed, np.abs(lam_s).max(axis=-1), np.nan)
+        code, bound = _schur_tier(T, formed, mod[rest], err[rest], margin, circles=True)
+        stable, unstable = rest[code == STABLE], rest[code == UNSTABLE]
+        upper[stable] = np.minimum(upper[stable], bound[code == STABLE])
+        lower[unstable] = np.maximum(lower[unstable], bound[code == UNSTABLE])
+        # computed radius beyond 1 - margin but undecided (the circles run through a
+        # crowd of eigenvalues near the unit circle): a small circle around the top one
+        left = np.nonzero((code == UNDECIDED) & formed & (mod[rest] >= level))[0]
+        if left.size:
+            won, lo_iso = _schur_isolated(T[left], formed[left], lam_s[left],
+                                          err[rest[left]], margin)
+            iso = rest[left[won]]
+            lower[iso] = np.maximum(lower[iso], lo_iso[won])
+            unstable = np.concatenate([unstable, iso[_minus_one(lower[iso], -np.inf)
+                                                     >= -margin]])
+        if unstable.size:
+            # an upper bound without eigenvectors: Henrici's radius, the Frobenius norm
+            rad[unstable] = np.minimum(rad[unstable], _henrici(
+                lam[unstable], norm[unstable], sc[unstable], err[unstable], d))
+            upper[unstable] = np.minimum(np.minimum(
+                upper[unstable], mod[unstable] + rad[unstable]),
+                norm[unstable] * (1.0 + (d * d + 4) * EPS) + 2 * err[unstable])
+        decided[stable] = True
+        decided[unstable] = True
+        _count("radius_schur", int(stable.size + unstable.size))
+    todo = np.nonzero(~decided)[0]
+    # last tier: Bauer-Fike with the computed eigenvectors, where still undecided
     if todo.size:
         lam3, rbest, c3 = _bauer_fike(stack[todo], norm[todo], sc[todo], err[todo], d)
         lam[todo] = lam3
@@ -670,9 +754,38 @@ def radius_bounds(stack: FloatArray, scale: FloatArray | None = None, *,
         upper[todo] = np.minimum(upper[todo], mod[todo] + rbest)
         rad[todo] = np.minimum(rad[todo], rbest)
         cond[todo] = c3
-        for k, row in enumerate(todo.tolist()):
-            lower[row] = max(lower[row], _component_lower_modulus(lam3[k], float(rbest[k])))
-    return AbscissaBounds(mod - 1.0, lower - 1.0, upper - 1.0, cond)
+        lower[todo] = np.maximum(lower[todo], _component_lower_moduli(lam3, rbest))
+        if _TIER_COUNTS is not None:
+            code3 = classify(_minus_one(lower[todo], -np.inf),
+                             _minus_one(upper[todo], np.inf), margin)
+            _count("radius_bauer_fike", int(np.sum(code3 != UNDECIDED)))
+            _count("radius_undecided", int(np.sum(code3 == UNDECIDED)))
+    return AbscissaBounds(mod - 1.0, _minus_one(lower, -np.inf), _minus_one(upper, np.inf),
+                          cond)
+
+
+def _spectral_norm_screen(stack: FloatArray, err: FloatArray, level: float) -> FloatArray:
+    """Rigorous upper bound ``||A||_2 + 2 err`` on the spectral radius where it may be
+    below ``level``; ``inf`` where it cannot be (the largest column or row norm, a lower
+    bound of ``||A||_2``, is not below ``level``: no singular values computed) or where
+    the norm overflows."""
+    out = np.full(stack.shape[0], np.inf)
+    with np.errstate(over="ignore", invalid="ignore"):
+        sq = stack * stack
+        floor = np.sqrt(np.maximum(sq.sum(axis=-2).max(axis=-1), sq.sum(axis=-1).max(axis=-1)))
+        may = np.nonzero(~(floor * (1.0 - 4 * stack.shape[-1] * EPS) >= level))[0]
+        if may.size:
+            out[may] = np.linalg.norm(stack[may], 2, axis=(-2, -1)) + 2 * err[may]
+    return np.where(np.isfinite(out), out, np.inf)
+
+
+def _minus_one(x: FloatArray, toward: float) -> FloatArray:
+    """``x - 1`` rounded toward ``toward`` (``-inf`` for a lower bound, ``inf`` for an
+    upper one): exact for ``1/2 <= x <= 2`` (Sterbenz), one ulp outward elsewhere (the
+    subtraction is correctly rounded)."""
+    y = x - 1.0
+    exact = (x >= 0.5) & (x <= 2.0)
+    return np.where(exact | ~np.isfinite(y), y, np.nextafter(y, toward))
 
 
 def _component(lam: NDArray[np.complex128], rho: float, start: int) -> NDArray[np.bool_]:
@@ -698,6 +811,33 @@ def _component_lower_modulus(lam: NDArray[np.complex128], rho: float) -> float:
     start = int(np.argmax(np.abs(lam)))
     member = _component(lam, rho, start)
     return float(np.abs(lam[member]).min() - rho)
+
+
+def _component_lower_moduli(lam: NDArray[np.complex128], rho: FloatArray) -> FloatArray:
+    """:func:`_component_lower_modulus` of each row of ``lam`` (radii ``rho``), the
+    components found for all rows at once up to :data:`_SOLVE_MAX_DIM` eigenvalues (the
+    same discs, the same floats: the same bounds)."""
+    nb, d = lam.shape
+    out = np.full(nb, -np.inf)
+    idx = np.nonzero(np.isfinite(rho))[0]
+    if d > _SOLVE_MAX_DIM:
+        for k in idx.tolist():
+            out[k] = _component_lower_modulus(lam[k], float(rho[k]))
+        return out
+    if not idx.size:
+        return out
+    L, r = lam[idx], rho[idx]
+    near = np.abs(L[:, :, None] - L[:, None, :]) <= 2 * r[:, None, None]
+    mod = np.abs(L)
+    member = np.zeros(L.shape, dtype=bool)
+    member[np.arange(idx.size), np.argmax(mod, axis=-1)] = True
+    for _ in range(d):
+        grown = member | np.any(near & member[:, None, :], axis=-1)
+        if np.array_equal(grown, member):
+            break
+        member = grown
+    out[idx] = np.where(member, mod, np.inf).min(axis=-1) - r
+    return out
 
 
 def _no_select(re: float, im: float) -> int:  # pragma: no cover - LAPACK never calls it
@@ -734,20 +874,27 @@ _BIG = 1e300
 
 
 def _schur_tier(T: FloatArray, formed: NDArray[np.bool_], value: FloatArray,
-                err: FloatArray, margin: float) -> tuple[NDArray[np.int8], FloatArray]:
+                err: FloatArray, margin: float, *, circles: bool = False
+                ) -> tuple[NDArray[np.int8], FloatArray]:
     """Decide blocks from their real Schur forms (:func:`_schur_count`): a block whose
     computed abscissa is left of ``-margin`` is tested against lines ``Re z = u``
     between it and ``-margin`` (proved: ``alpha < u``, the smallest such ``u`` is the
     upper bound); one right of it against lines between ``-margin`` and it (proved:
     ``alpha > u``, the largest such ``u`` is the lower bound). Returns the verdict codes
-    and those bounds."""
+    and those bounds.
+
+    With ``circles``, ``value`` is the computed spectral radius and the test curves are
+    circles ``|z| = r`` placed the same way between it and ``1 - margin`` (proved
+    stable: ``rho < r``, the smallest such ``r`` is the upper bound of ``rho``; proved
+    unstable: ``rho > r``, the largest such ``r`` the lower bound); nothing is decided
+    when ``1 - margin <= 0`` (the radii must be positive)."""
     nb = T.shape[0]
     code = np.zeros(nb, dtype=np.int8)
     bound = np.full(nb, np.nan)
     ok = formed & np.isfinite(value) & np.isfinite(err)
-    if not np.any(ok):
+    m = (1.0 if circles else 0.0) - float(margin)
+    if not np.any(ok) or (circles and not m > 0):
         return code, bound
-    m = -float(margin)
     frac = np.asarray(_SCHUR_FRACTIONS)
     with np.errstate(over="ignore", invalid="ignore"):
         left = value < m
@@ -759,7 +906,7 @@ def _schur_tier(T: FloatArray, formed: NDArray[np.bool_], value: FloatArray,
                      np.maximum(u, m))
         u = np.where(np.isfinite(u), u, m)
     idx = np.nonzero(ok)[0]
-    res = _schur_count(T[idx], err[idx], u[idx])
+    res = _schur_count(T[idx], err[idx], u[idx], circles=circles)
     # the first line that passes is the tightest
     want = np.where(left[idx, None], STABLE, UNSTABLE).astype(np.int8)
     hit = res == want
@@ -771,11 +918,63 @@ def _schur_tier(T: FloatArray, formed: NDArray[np.bool_], value: FloatArray,
     return code, bound
 
 
-def _schur_count(T: FloatArray, err: FloatArray, u: FloatArray) -> NDArray[np.int8]:
+#: Fractions of ``min(|c| - (1 - margin), distance to the nearest other eigenvalue)`` at
+#: which :func:`_schur_isolated` places its test circles around the computed eigenvalue
+#: ``c`` of largest modulus (the tightest first, the most decisive last).
+_ISOLATE_FRACTIONS = (2.0**-10, 2.0**-4, 2.0**-1)
+
+
+def _schur_isolated(T: FloatArray, formed: NDArray[np.bool_], lam: NDArray[np.complex128],
+                    err: FloatArray, margin: float) -> tuple[NDArray[np.bool_], FloatArray]:
+    """Prove ``rho(A) > 1 - margin`` from the real Schur form when the circles ``|z| = r``
+    of :func:`_schur_tier` pass too close to other eigenvalues: a small circle
+    ``|z - c| = r`` around the computed eigenvalue ``c`` of largest modulus
+    (:func:`_schur_proved` with a centre), with ``|c| - r > 1 - margin``. When it is
+    proved and ``T`` has an eigenvalue inside, so has ``A``: ``rho(A) > |c| - r``.
+    Returns where it is proved and that lower bound of ``rho`` (rounded down)."""
+    nb, d = lam.shape
+    won = np.zeros(nb, dtype=bool)
+    bound = np.full(nb, np.nan)
+    level = 1.0 - float(margin)
+    if nb == 0 or not level > 0:
+        return won, bound
+    ar = np.arange(nb)
+    with np.errstate(over="ignore", invalid="ignore"):
+        top = np.argmax(np.abs(lam), axis=-1)
+        c = lam[ar, top]
+        dist = np.abs(lam - c[:, None])
+        dist[ar, top] = np.inf
+        # the upper one of a pair (the same distances: the spectrum is closed under
+        # conjugation)
+        c = c.real + 1j * np.abs(c.imag)
+        gap = np.abs(c) - level
+        base = np.minimum(gap, dist.min(axis=-1))
+        ok = formed & np.isfinite(base) & (base > 0) & np.isfinite(err)
+    idx = np.nonzero(ok)[0]
+    if not idx.size:
+        return won, bound
+    r = base[idx, None] * np.asarray(_ISOLATE_FRACTIONS)[None, :]
+    proved, outside = _schur_proved(T[idx], err[idx], r, circles=True, center=c[idx])
+    hit = proved & (outside < d)
+    got = hit.any(axis=1)
+    first = hit.argmax(axis=1)
+    k = idx[got]
+    won[k] = True
+    # |c| - r rounded down: |c| (hypot) within EPS of its computed value
+    bound[k] = (np.abs(c[k]) * (1.0 - 4 * EPS) - r[got, first[got]]) * (1.0 - EPS)
+    return won, bound
+
+
+def _schur_count(T: FloatArray, err: FloatArray, u: FloatArray, *, circles: bool = False
+                 ) -> NDArray[np.int8]:
     """Whether ``A = Q (T + F) Q^T`` (``Q`` orthogonal, ``||F||_2 <= err``) has no
     eigenvalue with ``Re z >= u`` (:data:`STABLE`) or one with ``Re z > u``
     (:data:`UNSTABLE`), for each line ``u[:, j]``; :data:`UNDECIDED` where the bound
-    cannot tell.
+    cannot tell. With ``circles``: no eigenvalue with ``|z| >= u`` or one with
+    ``|z| > u``, for each circle ``|z| = u[:, j]`` (``u > 0``); the diagonal bounds
+    ``s_k`` and the counts are then those of :func:`_circle_diagonal`, the rest of the
+    proof below is unchanged (``N`` does not depend on ``z``, and the ``s_k`` hold on
+    the whole circle).
 
     Proof. Let ``T`` have the diagonal blocks ``T_kk`` (1 x 1, or 2 x 2 with a complex
     pair) and ``z`` be on the line. ``||(zI - T)^-1||_2 <= ||K^-1||_2`` for the block
@@ -808,11 +1007,25 @@ def _schur_count(T: FloatArray, err: FloatArray, u: FloatArray) -> NDArray[np.in
     ``T`` must be quasi-triangular with separated 2 x 2 blocks with ``bc < 0``;
     otherwise the block is undecided.
     """
+    proved, count = _schur_proved(T, err, u, circles=circles)
+    out = np.zeros(proved.shape, dtype=np.int8)
+    out[proved & (count == 0)] = STABLE
+    out[proved & (count > 0)] = UNSTABLE
+    return out
+
+
+def _schur_proved(T: FloatArray, err: FloatArray, u: FloatArray, *, circles: bool = False,
+                  center: NDArray[np.complex128] | None = None
+                  ) -> tuple[NDArray[np.bool_], NDArray[np.int_]]:
+    """The comparison step of :func:`_schur_count` (the proof is there): whether no
+    eigenvalue of ``Q (T + tF) Q^T`` (``0 <= t <= 1``) lies on the curve ``j`` of each
+    matrix, and the number of eigenvalues of ``T`` right of it (lines ``Re z = u``) or
+    outside it (``circles``: ``|z - center| = u``, ``center`` default 0, see
+    :func:`_circle_diagonal`); when proved, ``A`` has as many there as ``T``."""
     nb, d = T.shape[0], T.shape[-1]
     nu = u.shape[1]
-    out = np.zeros((nb, nu), dtype=np.int8)
     if nb == 0:
-        return out
+        return np.zeros((0, nu), dtype=bool), np.zeros((0, nu), dtype=int)
     ar = np.arange(d)
     sub = T[:, ar[1:], ar[:-1]] if d > 1 else np.zeros((nb, 0))
     pair = np.zeros((nb, d), dtype=bool)
@@ -822,32 +1035,22 @@ def _schur_count(T: FloatArray, err: FloatArray, u: FloatArray) -> NDArray[np.in
     second = np.zeros((nb, d), dtype=bool)
     second[:, 1:] = pair[:, :-1]
     single = ~pair & ~second
-    diag = T[:, ar, ar]
+    # the diagonal blocks [[a, b], [c, e]] at their first index (1 x 1: a)
+    a = T[:, ar, ar]
+    e = np.zeros_like(a)
+    b = np.zeros_like(a)
+    c = np.zeros_like(a)
+    if d > 1:
+        e[:, :-1] = a[:, 1:]
+        b[:, :-1] = T[:, ar[:-1], ar[1:]]
+        c[:, :-1] = sub
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-        # diagonal of K, per line: 1 x 1 blocks
-        uu = u[:, :, None]
-        s = np.abs(uu - diag[:, None, :]) * (1.0 - EPS)
-        count = np.sum(single[:, None, :] & (diag[:, None, :] > uu), axis=-1)
-        # 2 x 2 blocks (at their first index)
-        if np.any(pair):
-            a, e = diag, np.zeros_like(diag)
-            e[:, :-1] = diag[:, 1:]
-            b = np.zeros_like(diag)
-            c = np.zeros_like(diag)
-            b[:, :-1] = T[:, ar[:-1], ar[1:]]
-            c[:, :-1] = sub
-            bad |= np.any(pair & ~(b * c < 0), axis=1)
-            mid = (a + e) / 2
-            delta = np.abs(a - e) / 2 * (1.0 + EPS)
-            ab, ac = np.abs(b), np.abs(c)
-            om = np.sqrt(ab * ac)
-            beta = np.maximum(ab, ac)
-            g = np.abs(uu - mid[:, None, :]) * (1.0 - EPS) - EPS * np.abs(mid[:, None, :])
-            rho = np.hypot(g, om[:, None, :])
-            h = g * np.maximum((om / beta)[:, None, :], rho / (rho + beta[:, None, :]))
-            h = h * (1.0 - 16 * EPS) - delta[:, None, :]
-            s = np.where(pair[:, None, :], h, s)
-            count = count + 2 * np.sum(pair[:, None, :] & (mid[:, None, :] > uu), axis=-1)
+        bad |= np.any(pair & ~(b * c < 0), axis=1)
+        # diagonal of K and eigenvalue counts, per curve
+        if circles:
+            s, count = _circle_diagonal(u, a, e, b, c, single, pair, center)
+        else:
+            s, count = _line_diagonal(u, a, e, b, c, single, pair)
         s = np.where(second[:, None, :], _BIG, s)
         valid = np.all(s > 0, axis=-1) & ~bad[:, None]
         s = np.where(valid[:, :, None], s, 1.0)
@@ -866,9 +1069,130 @@ def _schur_count(T: FloatArray, err: FloatArray, u: FloatArray) -> NDArray[np.in
             proved = valid & _substituted(sT, N, NT, err)
         else:
             proved = valid & _solved(sT, N, NT, err, valid)
-    out[proved & (count == 0)] = STABLE
-    out[proved & (count > 0)] = UNSTABLE
-    return out
+    return np.asarray(proved, dtype=bool), count
+
+
+def _line_diagonal(u: FloatArray, a: FloatArray, e: FloatArray, b: FloatArray,
+                   c: FloatArray, single: NDArray[np.bool_], pair: NDArray[np.bool_]
+                   ) -> tuple[FloatArray, NDArray[np.int_]]:
+    """Lower bounds ``s_k`` of ``sigma_min(zI - T_kk)`` on the lines ``Re z = u[:, j]``
+    (shape ``(b, lines, d)``, at the first index of each diagonal block ``[[a, b], [c,
+    e]]``; 1 x 1 blocks ``a``) and the number of eigenvalues of ``T`` right of each line
+    (shape ``(b, lines)``); the proof is in :func:`_schur_count`."""
+    uu = u[:, :, None]
+    s = np.abs(uu - a[:, None, :]) * (1.0 - EPS)
+    count = np.sum(single[:, None, :] & (a[:, None, :] > uu), axis=-1)
+    # 2 x 2 blocks (at their first index)
+    if np.any(pair):
+        mid = (a + e) / 2
+        delta = np.abs(a - e) / 2 * (1.0 + EPS)
+        ab, ac = np.abs(b), np.abs(c)
+        om = np.sqrt(ab * ac)
+        beta = np.maximum(ab, ac)
+        g = np.abs(uu - mid[:, None, :]) * (1.0 - EPS) - EPS * np.abs(mid[:, None, :])
+        rho = np.hypot(g, om[:, None, :])
+        h = g * np.maximum((om / beta)[:, None, :], rho / (rho + beta[:, None, :]))
+        h = h * (1.0 - 16 * EPS) - delta[:, None, :]
+        s = np.where(pair[:, None, :], h, s)
+        count = count + 2 * np.sum(pair[:, None, :] & (mid[:, None, :] > uu), axis=-1)
+    return s, count
+
+
+#: Smallest positive normal float64: below it products lose their relative accuracy.
+_TINY = float(np.finfo(float).tiny)
+
+
+def _circle_diagonal(r: FloatArray, a: FloatArray, e: FloatArray, b: FloatArray,
+                     c: FloatArray, single: NDArray[np.bool_], pair: NDArray[np.bool_],
+                     center: NDArray[np.complex128] | None = None
+                     ) -> tuple[FloatArray, NDArray[np.int_]]:
+    """Lower bounds ``s_k`` of ``sigma_min(zI - T_kk)`` valid on the whole circle
+    ``|z - center| = r[:, j]`` (``r > 0``; ``center``: one per matrix, default 0, taken
+    with ``Im >= 0``, which changes nothing as ``T`` is real; shape ``(b, circles,
+    d)``, at the first index of each diagonal block) and the number of eigenvalues of
+    ``T`` outside each circle (shape ``(b, circles)``): the circle counterpart of
+    :func:`_line_diagonal` for :func:`_schur_count`.
+
+    Proof. Let ``|z - c| = r`` and write ``dist(lambda) = |lambda - c|``. A 1 x 1
+    block ``t``: ``|z - t| >= |r - dist(t)|``; it is outside when ``dist(t) > r``. A
+    2 x 2 block ``[[a, b], [c, e]]`` with ``bc < 0``: with ``m = (a + e)/2`` and
+    ``delta = |a - e|/2`` it is ``S + D``, ``S = [[m, b], [c, m]]``, ``||D||_2 =
+    delta``, so ``sigma_min(zI - T_kk) >= sigma_min(zI - S) - delta`` (Weyl). ``S`` has
+    the eigenvalues ``lambda_+- = m +- i omega``, ``omega = sqrt(-bc)`` (for ``c = 0``
+    both of modulus ``mu = sqrt(m^2 + omega^2)``), and ``|z - lambda_+-| >= g = min_+-
+    |r - dist(lambda_+-)|`` (``|r - mu|`` for ``c = 0``). Let ``beta = max(|b|,
+    |c|)``. (i) ``S = m I + [[0, b], [c, 0]]`` is similar, by a diagonal matrix of
+    condition ``beta / omega``, to the normal matrix ``m I + omega J`` (``J``
+    skew-symmetric), so ``sigma_min(zI - S) >= g omega / beta``. (ii) For a 2 x 2
+    matrix ``sigma_min(X) = |det X| / sigma_max(X)``; ``|det(zI - S)| = |z - lambda_+|
+    |z - lambda_-|`` where both factors are ``>= g`` and their sum is ``>= |lambda_+ -
+    lambda_-| = 2 omega``, so the product is ``>= g max(g, 2 omega - g)``;
+    ``sigma_max(zI - S) <= |z - m| + beta <= r + |c - m| + beta <= r + |m| + |Re c| +
+    |Im c| + beta``. Hence ``s_k = g max(omega / beta, max(g, 2 omega - g) / (r + |m| +
+    |Re c| + |Im c| + beta)) - delta`` (increasing in ``g``, so any lower bound of ``g``
+    may stand in for it), uniformly on the circle. When ``s_k > 0``,
+    ``sigma_min(zI - S - tD) > 0`` on the circle for ``0 <= t <= 1``: ``T_kk`` has as
+    many eigenvalues outside it as ``S`` (those with ``dist(lambda_+-) > r``).
+
+    Rounding (``u = EPS / 2`` per operation; ``hypot`` within one ulp). ``c = 0``:
+    ``dist(t) = |t|`` is exact and ``|r - |t||`` is rounded once, hence the factor
+    ``1 - EPS``; ``m_hat = fl((a + e)/2)`` is within ``u |m|`` of ``m``, ``omega_hat =
+    fl(sqrt(fl(|b| |c|)))`` within ``1.5 u omega`` of ``omega`` (``|b| |c| >=`` the
+    smallest normal float, else the block is refused), ``mu_hat = fl(hypot(m_hat,
+    omega_hat))`` within ``(EPS + 1.5 u) mu <= 4 EPS mu_hat`` of ``mu``. Any ``c``:
+    ``fl(hypot(fl(t - Re c), Im c))`` is within ``u |t - Re c| + EPS dist <= 3 EPS
+    dist_hat`` of ``dist(t)``, and ``fl(hypot(fl(m_hat - Re c), fl(omega_hat -+ Im
+    c)))`` within ``u |m| + 1.5 u omega + sqrt(2) u dist + EPS dist_hat <= 4 EPS (|m_hat|
+    + omega_hat + dist_hat)`` of ``dist(lambda_+-)``. With ``E`` such a bound, ``g >= |r
+    - dist_hat| - E`` and ``fl(fl(|r - dist_hat|) (1 - 2 EPS)) - E`` (``E`` a product by
+    a power of two and a few terms of order ``EPS``, computed with ample slack) is below
+    it, its final rounding included; then also ``dist_hat > r`` exactly when ``dist >
+    r`` (``g > 0``). The rest is a handful of operations on nonnegative quantities
+    (``omega_hat``, ``2 omega_hat - g``, the sum in the denominator rounded down,
+    quotients and products: at most about ``10 u`` above the exact expression in all):
+    the factor ``1 - 16 EPS`` covers them, and also the subtraction of ``delta``
+    (rounded up by ``(1 + EPS)``) and its rounding, both relative to a result below
+    ``h`` (when ``s_k > 0``).
+    """
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        rr = r[:, :, None]
+        if center is None:
+            cr = ci = np.zeros((a.shape[0], 1))
+            t = np.abs(a)[:, None, :]
+            s = np.abs(rr - t) * (1.0 - EPS)
+        else:
+            cr, ci = center.real[:, None], np.abs(center.imag)[:, None]
+            t = np.hypot(a - cr, ci)[:, None, :]
+            s = np.abs(rr - t) * (1.0 - 2 * EPS) - 3 * EPS * t
+        count = np.sum(single[:, None, :] & (t > rr), axis=-1)
+        # 2 x 2 blocks (at their first index)
+        if np.any(pair):
+            mid = (a + e) / 2
+            delta = (np.abs(a - e) / 2 * (1.0 + EPS))[:, None, :]
+            ab, ac = np.abs(b), np.abs(c)
+            prod = ab * ac
+            om = np.sqrt(prod)
+            beta = np.maximum(ab, ac)
+            if center is None:
+                dp = dm = np.hypot(mid, om)[:, None, :]
+                gp = gm = np.abs(rr - dp) * (1.0 - 2 * EPS) - 4 * EPS * dp
+            else:
+                dr = mid - cr
+                dp = np.hypot(dr, om - ci)[:, None, :]
+                dm = np.hypot(dr, om + ci)[:, None, :]
+                slack = (4 * EPS * (np.abs(mid) + om))[:, None, :]
+                gp = np.abs(rr - dp) * (1.0 - 2 * EPS) - (4 * EPS * dp + slack)
+                gm = np.abs(rr - dm) * (1.0 - 2 * EPS) - (4 * EPS * dm + slack)
+            g = np.minimum(gp, gm)
+            om2 = 2 * om[:, None, :]
+            den = (rr + (np.abs(mid) + (np.abs(cr) + ci))[:, None, :]) + beta[:, None, :]
+            h = g * np.maximum((om / beta)[:, None, :], np.maximum(g, om2 - g) / den)
+            h = h * (1.0 - 16 * EPS) - delta
+            h = np.where((prod >= _TINY)[:, None, :], h, -1.0)
+            s = np.where(pair[:, None, :], h, s)
+            count = count + np.sum(pair[:, None, :] & (dp > rr), axis=-1) \
+                + np.sum(pair[:, None, :] & (dm > rr), axis=-1)
+    return s, count
 
 
 #: Up to this size the comparison systems are solved by batched LU (numpy), above it by
