@@ -234,3 +234,20 @@ def test_cli_check_certificate_and_audit_on_a_discrete_network(tmp_path):
     assert doc["time_base"] == "discrete" and doc["verdict"] == "holds"
     rc, out, _ = invoke("audit", tmp_path / "s.json", tmp_path / "c.json")
     assert rc == 0, out
+
+
+def test_stein_certificate_direct_and_through_cvxpy_and_its_memory_guard():
+    """The direct CLARABEL Stein SDP and the cvxpy form (SCS) both prove the radius bound
+    the enumeration confirms; a memory limit below the estimate skips the solve."""
+    from retro_lmi.resilience.certificates import stein_certificate, stein_sdp_bytes
+
+    net = rl.discretize(random_tree_network(9, seed=2), 0.05)
+    worst = max(_rho(net, S) for r in range(1, 10) for S in itertools.combinations(range(9), r))
+    for solver in (None, "SCS"):
+        c = stein_certificate(net, solver=solver)
+        assert c.holds, (solver, c.reason)
+        assert worst - 1.0 <= c.decay_bound < 0
+    need = stein_sdp_bytes(net)
+    skipped = stein_certificate(net, max_memory=0.5 * need)
+    assert not skipped.holds and skipped.status == "skipped_memory"
+    assert "max_memory" in skipped.reason

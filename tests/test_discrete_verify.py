@@ -346,12 +346,9 @@ def test_stein_evidence_and_a_changed_p_block(name: str, monkeypatch: pytest.Mon
     assert auditor.audit(sysd, t).status == "invalid"
 
 
-@pytest.mark.xfail(strict=False, reason="evidence.build_verification_certificate "
-                   "classifies the local blocks A_i + H_i C_i by float enclosures only "
-                   "(no exact step): a loop with an eigenvalue exactly on the unit circle "
-                   "gives a certificate 'undecided' while verify decides 'fails' exactly "
-                   "(the same holds for an imaginary-axis pair in continuous time)")
 def test_a_local_loop_exactly_on_the_unit_circle() -> None:
+    """The enclosure cannot decide a loop with eigenvalue exactly -1; the exact step of
+    the certificate decides it as the audit does (on the circle is unstable)."""
     s = [Subsystem(k, [[0.5]], [[0.1]], [[1.0]], [[1.0]]) for k in "ab"]
     net = Network(s, {("a", "b"): [[0.1]], ("b", "a"): [[0.1]]}, dt=0.1)
     H = {"a": np.array([[-1.5]]), "b": np.array([[-0.3]])}   # A_a + H_a C_a = -1 exactly
@@ -359,3 +356,32 @@ def test_a_local_loop_exactly_on_the_unit_circle() -> None:
     cert = evidence.build_verification_certificate(net, H)
     assert cert["verdict"] == "fails"
     assert auditor.audit(system_to_dict(net), cert).status == "valid"
+
+
+def test_a_continuous_local_loop_on_the_imaginary_axis() -> None:
+    """The continuous counterpart: A_a stable, A_a + H_a C_a = [[0, 1], [-1, 0]]
+    (eigenvalues +-i exactly), Assumption 1 holds."""
+    s = [Subsystem("a", [[0.0, 1.0], [-1.0, -1.0]], [[0.1], [0.0]], [[1.0, 0.0]],
+                   [[0.0, 1.0]]),
+         Subsystem("b", [[-1.0]], [[0.1]], [[1.0]], [[1.0]])]
+    net = Network(s, {("a", "b"): [[0.1]], ("b", "a"): [[0.1]]})
+    H = {"a": np.array([[0.0], [1.0]]), "b": np.array([[-0.5]])}
+    assert rl.check(net, "exact").holds
+    assert rl.verify(net, H).verdict == "fails"
+    cert = evidence.build_verification_certificate(net, H)
+    assert cert["verdict"] == "fails" and cert["witness"]["kind"] == "local_unstable"
+    assert cert["witness"]["subsystems"] == ["a"]
+    assert auditor.audit(system_to_dict(net), cert).status == "valid"
+
+
+def test_verify_json_names_the_time_base(tmp_path) -> None:
+    s = [Subsystem(k, [[0.5]], [[0.1]], [[1.0]], [[1.0]]) for k in "ab"]
+    net = Network(s, {("a", "b"): [[0.1]], ("b", "a"): [[0.1]]}, dt=0.1)
+    H = {"a": np.array([[-0.2]]), "b": np.array([[-0.3]])}
+    d = rl.verify(net, H).to_dict()
+    assert d["time_base"] == "discrete" and d["dt"] == 0.1
+    assert d["verdict"] == "verified"
+    # worst_abscissa is rho - 1: the pair's A_cl has eigenvalues 0.5 +- 0.01
+    assert abs(d["retrofit"]["worst_abscissa"] - (0.51 - 1.0)) < 1e-12
+    cont = rl.verify(Network(s, {("a", "b"): [[0.1]], ("b", "a"): [[0.1]]}), H).to_dict()
+    assert cont["time_base"] == "continuous" and cont["dt"] is None

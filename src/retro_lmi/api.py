@@ -91,8 +91,11 @@ def design(network: NetworkLike, method: DesignMethod = "retrofit", *,
     method : {"retrofit", "conventional", "naive", "zero"}
     noise_cov : mapping, optional
         ``retrofit``: per subsystem id ``{"process": W_i, "sensor": V_i}`` (and/or a
-        shared ``"default"``); the local gains are then the Kalman-Bucy gains of these
-        covariances (:func:`retro_lmi.observers.kalman.kalman_gain`).
+        shared ``"default"``); the local gains are then the Kalman gains of this noise:
+        Kalman-Bucy gains of intensities on a continuous-time network
+        (:func:`retro_lmi.observers.kalman.kalman_gain`), the steady-state discrete
+        Kalman filter of per-sample covariances on a discrete-time one
+        (:func:`retro_lmi.observers.kalman.discrete_kalman_gain`).
     **options
         The design's options (``decay``, ``region``, ``lqr_q``, ``lqr_r``, ...; see
         :mod:`retro_lmi.observers.designs`). Unknown options raise.

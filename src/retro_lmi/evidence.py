@@ -584,6 +584,7 @@ def build_verification_certificate(network: Network, gains: Mapping[str, Any], *
     -------
     dict
     """
+    from .exact import exact_stability, fmpq_matrix, within_budget
     from .kernels import bounds_where
     from .resilience import check_assumption1
 
@@ -603,6 +604,11 @@ def build_verification_certificate(network: Network, gains: Mapping[str, Any], *
         bd = bounds_where(m[None], np.ones(1, dtype=bool), None, margin,
                           discrete=network.is_discrete)
         code = int(bd.classify(margin)[0])
+        if code == 0 and within_budget(s.n):
+            # the exact step on the block the audit forms: A_i + H_i C_i in rationals
+            # from the stored floats (an eigenvalue on the boundary is unstable)
+            exact = fmpq_matrix(s.A) + fmpq_matrix(H[s.id]) * fmpq_matrix(s.C)
+            code = exact_stability(exact, margin, discrete=network.is_discrete)
         local.append({"subsystems": [s.id], "enclosure": [_num(float(bd.lower[0])),
                                                           _num(float(bd.upper[0]))]})
         if code == -1 and bad is None:

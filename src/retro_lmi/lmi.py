@@ -421,9 +421,10 @@ def svec_index(i: NDArray[np.int64], j: NDArray[np.int64]) -> NDArray[np.int64]:
 
 
 def block_lyapunov_clarabel(acl: Any, sizes: Sequence[int], eps: float, *,
-                            time_limit: float | None = None
+                            time_limit: float | None = None, discrete: bool = False
                             ) -> tuple[list[NDArray[np.float64]], str]:
-    """Solve ``P_i >= I``, ``A^T P + P A <= -eps I``, min trace P, straight in CLARABEL.
+    """Solve ``P_i >= I``, ``A^T P + P A <= -eps I``, min trace P, straight in CLARABEL
+    (``discrete``: the Stein inequality ``A^T P A - P <= -eps I``).
 
     Bypasses cvxpy (whose compilation dominates for thousands of blocks): the PSD
     constraints are written in CLARABEL's scaled upper-triangle format from sparse
@@ -442,6 +443,11 @@ def block_lyapunov_clarabel(acl: Any, sizes: Sequence[int], eps: float, *,
     time_limit : float, optional
         Seconds for building and solving (CLARABEL's ``time_limit``); ``None``: no
         limit.
+    discrete : bool
+        The Stein cone ``P - A^T P A - eps I >= 0``, written as
+        ``sum_k (E_k^T P_k E_k - A_k^T P_k A_k)`` over the block rows ``A_k`` of ``A``
+        (``E_k`` the selector of block ``k``): the cone has the pattern of
+        ``A^T A`` (two hops of the coupling graph) and no ``2n x 2n`` Schur complement.
 
     Returns
     -------
@@ -463,6 +469,9 @@ def block_lyapunov_clarabel(acl: Any, sizes: Sequence[int], eps: float, *,
     >>> P, status = block_lyapunov_clarabel(-np.eye(2), [1, 1], 1.0)
     >>> status, [round(float(p[0, 0]), 4) for p in P]
     ('optimal', [1.0, 1.0])
+    >>> P, status = block_lyapunov_clarabel(0.5 * np.eye(2), [1, 1], 0.75, discrete=True)
+    >>> [round(float(p[0, 0]), 4) for p in P]
+    [1.0, 1.0]
     """
     import scipy.sparse as sp
 
@@ -476,11 +485,21 @@ def block_lyapunov_clarabel(acl: Any, sizes: Sequence[int], eps: float, *,
                                  f"{acl.shape[0]} x {acl.shape[1]}")
     sdp = SparseSDP()
     blocks = [sdp.add_block(int(nk), trace_weight=1.0) for nk in sizes]
-    # -(A^T P + P A) - eps I >= 0
-    sdp.add_block_row_cone(blocks, offs[:-1], -acl, -eps * sp.identity(n, format="csr"))
+    if discrete:
+        # P - A^T P A - eps I >= 0, block row by block row
+        eye = sp.identity(n, format="csr")
+        terms = []
+        for k, t in enumerate(blocks):
+            rows = slice(int(offs[k]), int(offs[k + 1]))
+            terms += [(t, eye[rows], 0.5 * eye[rows]), (t, acl[rows], -0.5 * acl[rows])]
+        sdp.add_cone(terms, -eps * eye)
+    else:
+        # -(A^T P + P A) - eps I >= 0
+        sdp.add_block_row_cone(blocks, offs[:-1], -acl, -eps * sp.identity(n, format="csr"))
     for t in blocks:
         sdp.add_lower_bound(t, 1.0)
-    context = f"block-diagonal Lyapunov LMI ({n} states, {len(sizes)} blocks)"
+    context = (f"block-diagonal {'Stein' if discrete else 'Lyapunov'} LMI ({n} states, "
+               f"{len(sizes)} blocks)")
     left = None if time_limit is None else time_limit - (time.perf_counter() - t0)
     try:
         if left is not None and left <= 0:

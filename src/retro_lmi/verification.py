@@ -223,6 +223,9 @@ class VerificationReport(ResultMixin):
         Ill-posed sub-networks (the strongly connected ones for ``exact``).
     complete : bool
         Every sub-network of the method was checked (False when the budget ran out).
+    time_base : {"continuous", "discrete"}
+    dt : float or None
+        The sampling period of a discrete-time network (None: continuous).
     """
 
     results: dict[str, DesignVerification]
@@ -233,6 +236,8 @@ class VerificationReport(ResultMixin):
     notes: list[str] = field(default_factory=list)
     ill_posed_subsets: list[list[str]] = field(default_factory=list)
     complete: bool = True
+    time_base: str = "continuous"
+    dt: float | None = None
 
     def __getitem__(self, key: str) -> DesignVerification:
         return self.results[key]
@@ -265,9 +270,10 @@ class VerificationReport(ResultMixin):
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict: one object per design, plus ``verdict``, ``method``,
         ``subsets_total``, ``n_ill_posed``, ``ill_posed_subsets``, ``seconds``,
-        ``notes``."""
+        ``notes``, ``time_base`` and ``dt`` (null: continuous)."""
         d: dict[str, Any] = {k: v.to_dict() for k, v in self.results.items()}
         d.update(verdict=self.verdict, complete=self.complete, method=self.method,
+                 time_base=self.time_base, dt=self.dt,
                  subsets_total=_subsets.count_for_json(self.subsets_total),
                  n_ill_posed=self.n_ill_posed, ill_posed_subsets=self.ill_posed_subsets,
                  seconds=self.seconds, notes=self.notes)
@@ -443,9 +449,13 @@ def verify_gains(
     if first.n_ill_posed:
         notes.append(f"{first.n_ill_posed:,} ill-posed sub-networks: no observer can run "
                      "on them, so the verification fails")
+    if network.is_discrete:
+        notes.append(f"discrete time (dt = {network.dt:g} s): stable means spectral radius "
+                     "< 1 - margin; worst_abscissa is rho - 1")
     return VerificationReport(results, method, _subsets.total_subsets(network.N),
                               first.n_ill_posed, time.perf_counter() - t0, notes,
-                              [[ids[k] for k in sub] for sub in first.ill_posed], complete)
+                              [[ids[k] for k in sub] for sub in first.ill_posed], complete,
+                              network.time_base, network.dt)
 
 
 def _gain_blocks(network: Network, Hmats: Mapping[str, FloatArray]) -> list[FloatArray]:

@@ -80,6 +80,30 @@ def lyapunov_sdp_bytes(network: Network, *, limit: float = math.inf) -> float:
                              limit=limit)
 
 
+def stein_sdp_bytes(network: Network, *, limit: float = math.inf) -> float:
+    """Estimated peak memory (bytes) of the Stein SDP of :func:`stein_certificate`: the
+    constraint ``[[P - eps I, (P Ad)^T], [P Ad, P]] >= 0`` has ``2 N`` block nodes (the
+    states and their images), node ``N + k`` coupled to node ``j`` when
+    ``(A_cl)_kj != 0`` (:func:`retro_lmi.memory.chordal_sdp_bytes`); ``inf`` once past
+    ``limit``.
+
+    Examples
+    --------
+    >>> from retro_lmi.generators import radial_feeder
+    >>> net = radial_feeder(10)
+    >>> lyapunov_sdp_bytes(net) < stein_sdp_bytes(net) < 1e9
+    True
+    """
+    from ..memory import chordal_sdp_bytes
+
+    N = network.N
+    sizes = [s.n for s in network.subsystems]
+    edges = {(k, N + k) for k in range(N)}
+    edges.update((j, N + i) for i, j in _block_edges(network))
+    edges.update((i, N + j) for i, j in _block_edges(network))
+    return chordal_sdp_bytes(sizes + sizes, edges, limit=limit)
+
+
 def dissipativity_sdp_bytes(network: Network, *, limit: float = math.inf) -> float:
     """Estimated peak memory (bytes) of :func:`dissipativity_certificate`: its dense
     stacked matrices (:attr:`Network.stacked`) and cvxpy's copies, the local cones, and
@@ -238,7 +262,7 @@ def lyapunov_certificate(
                                    "submatrix of A_cl; use the exact check")
     if network.is_discrete:
         return stein_certificate(network, solver=solver, eps=eps, decay=decay,
-                                 time_limit=time_limit)
+                                 time_limit=time_limit, max_memory=max_memory)
     import scipy.sparse.linalg as spla
 
     from ..exceptions import SolverTimeLimit
@@ -348,7 +372,8 @@ def lyapunov_certificate(
 
 def stein_certificate(network: NetworkLike, *, solver: str | None = None,
                       eps: float = 1.0, decay: float = 0.0,
-                      time_limit: float | None = None) -> LyapunovCertificate:
+                      time_limit: float | None = None,
+                      max_memory: float | None = None) -> LyapunovCertificate:
     """The discrete-time block-diagonal certificate: ``P = blkdiag(P_i) >= I`` with
     ``Ad^T P Ad - P <= -eps I``, ``Ad = A_cl / (1 - decay)`` (the Stein inequality).
 
@@ -375,6 +400,9 @@ def stein_certificate(network: NetworkLike, *, solver: str | None = None,
         The contraction margin to prove (``0 <= decay < 1``: ``rho < 1 - decay``).
     time_limit : float, optional
         Seconds for the solve.
+    max_memory : float, optional
+        Bytes: when :func:`stein_sdp_bytes` predicts more, nothing is built and the
+        certificate does not hold, with status ``"skipped_memory"``.
 
     Returns
     -------
@@ -392,9 +420,10 @@ def stein_certificate(network: NetworkLike, *, solver: str | None = None,
     (True, True)
     """
     import cvxpy as cp
+    import scipy.sparse as sp
     import scipy.sparse.linalg as spla
 
-    from ..exceptions import SolverError, SolverTimeLimit
+    from ..exceptions import InfeasibleError, SolverError, SolverTimeLimit
 
     network = as_network(network)
     t0 = time.perf_counter()
@@ -412,42 +441,69 @@ def stein_certificate(network: NetworkLike, *, solver: str | None = None,
                                    "not_applicable", "", time.perf_counter() - t0,
                                    "algebraic loops (Z != 0): A_cl(I) is not a principal "
                                    "submatrix of A_cl; use the exact check", [], decay)
+    if max_memory is not None:
+        need = stein_sdp_bytes(network, limit=max_memory)
+        if need > max_memory:
+            return LyapunovCertificate(False, True, [], math.nan, math.nan, math.nan,
+                                       math.nan, "skipped_memory", "",
+                                       time.perf_counter() - t0,
+                                       _too_big("the block-diagonal Stein SDP", need,
+                                                max_memory), [], decay)
     st = network.sparse
     Acl = (st["A"] + st["L"] @ (st["M"] @ st["W"])).tocsr() / (1.0 - decay)
     sizes = [s.n for s in network.subsystems]
     off_n = network.offsets["n"]
     ntot = Acl.shape[0]
-    blocks = [cp.Variable((n, n), symmetric=True) for n in sizes]
-    zero = [[np.zeros((sizes[i], sizes[j])) for j in range(network.N)]
-            for i in range(network.N)]
-    P = cp.bmat([[blocks[i] if i == j else zero[i][j] for j in range(network.N)]
-                 for i in range(network.N)]) if network.N > 1 else blocks[0]
-    rows = [blocks[k] @ Acl[off_n[k]:off_n[k + 1], :] for k in range(network.N)]
-    PA = cp.vstack(rows) if network.N > 1 else rows[0]
-    lmi_ = cp.bmat([[P - eps * np.eye(ntot), PA.T], [PA, P]])
-    cons = [b >> np.eye(b.shape[0]) for b in blocks] + [0.5 * (lmi_ + lmi_.T) >> 0]
-    prob = cp.Problem(cp.Minimize(sum(cp.trace(b) for b in blocks)), cons)
     notes: list[str] = []
-    try:
-        info = solve(prob, context="Stein certificate of Assumption 1 (discrete time)",
-                     solver=solver, time_limit=time_limit)
-    except SolverTimeLimit as exc:
-        return LyapunovCertificate(False, True, [], math.nan, math.nan, math.nan,
-                                   math.nan, "time_limit", "", time.perf_counter() - t0,
-                                   f"the block-diagonal Stein SDP ran out of time: {exc}",
-                                   notes, decay)
-    except SolverError as exc:
-        return LyapunovCertificate(False, True, [], math.nan, math.nan, math.nan,
-                                   math.nan, "infeasible_or_failed", "",
-                                   time.perf_counter() - t0,
-                                   f"no block-diagonal Stein certificate: {exc}", notes,
-                                   decay)
-    if len(info.attempts) > 1:
-        notes.append("Stein certificate: solver attempts: " + "; ".join(info.attempts))
-    Pv = [np.asarray(sym(np.asarray(b.value, dtype=float))) for b in blocks]
-    Pd = block_diag(Pv)
-    Ad = Acl.toarray()
-    lmax = verified_max_eig(Ad.T @ Pd @ Ad - Pd)
+    status, used = "", ""
+    Pv: list[NDArray[np.float64]] | None = None
+
+    def failed(kind: str, exc: BaseException) -> LyapunovCertificate:
+        why = (f"the block-diagonal Stein SDP ran out of time: {exc}" if kind == "time_limit"
+               else f"no block-diagonal Stein certificate: {exc}")
+        return LyapunovCertificate(False, True, [], math.nan, math.nan, math.nan, math.nan,
+                                   kind, "", time.perf_counter() - t0, why, notes, decay)
+
+    if solver is None or solver.upper() == "CLARABEL":
+        # straight in CLARABEL with the sparsity of A_cl^T A_cl (cvxpy's compilation of
+        # N blocks is slow and, written as a 2n x 2n Schur complement, dense)
+        try:
+            Pv, status = block_lyapunov_clarabel(Acl, sizes, eps, time_limit=time_limit,
+                                                 discrete=True)
+            used = "CLARABEL (direct)"
+        except (KeyboardInterrupt, SystemExit):
+            raise
+        except SolverTimeLimit as exc:
+            return failed("time_limit", exc)
+        except InfeasibleError as exc:
+            return failed("infeasible", exc)
+        except BaseException as exc:  # noqa: BLE001 - includes clarabel panics
+            notes.append(f"Stein certificate: the direct CLARABEL solve failed "
+                         f"({type(exc).__name__}); re-solved through cvxpy")
+    if Pv is None:
+        blocks = [cp.Variable((n, n), symmetric=True) for n in sizes]
+        eye = sp.identity(ntot, format="csr")
+        form: Any = 0
+        for k, b in enumerate(blocks):
+            rows = slice(int(off_n[k]), int(off_n[k + 1]))
+            E, Ak = eye[rows], Acl[rows]
+            form = form + E.T @ b @ E - Ak.T @ b @ Ak
+        stein = form - eps * np.eye(ntot)
+        cons = [b >> np.eye(b.shape[0]) for b in blocks] + [0.5 * (stein + stein.T) >> 0]
+        prob = cp.Problem(cp.Minimize(sum(cp.trace(b) for b in blocks)), cons)
+        try:
+            info = solve(prob, context="Stein certificate of Assumption 1 (discrete time)",
+                         solver=solver, time_limit=time_limit)
+        except SolverTimeLimit as exc:
+            return failed("time_limit", exc)
+        except SolverError as exc:
+            return failed("infeasible_or_failed", exc)
+        if len(info.attempts) > 1:
+            notes.append("Stein certificate: solver attempts: " + "; ".join(info.attempts))
+        Pv = [np.asarray(sym(np.asarray(b.value, dtype=float))) for b in blocks]
+        status, used = info.status, info.solver
+    Pd = sp.block_diag(Pv, format="csr")
+    lmax = verified_max_eig((Acl.T @ Pd @ Acl - Pd).tocsr())
     pmin = min(min_eig_sym(b) for b in Pv)
     pmax = max(float(np.linalg.eigvalsh(b)[-1]) for b in Pv)
     # rounding in forming A_cl (relative to its data) moves Ad^T P Ad by at most
@@ -455,7 +511,7 @@ def stein_certificate(network: NetworkLike, *, solver: str | None = None,
     delta = EIG_BACKWARD_FACTOR * ntot * EPS * (
         float(spla.norm(st["A"])) + float(spla.norm(st["L"])) * float(spla.norm(st["M"]))
         * float(spla.norm(st["W"]))) / (1.0 - decay)
-    form = pmax * (2 * float(np.linalg.norm(Ad, 2)) * delta + delta**2)
+    form = pmax * (2 * float(spla.norm(Acl)) * delta + delta**2)   # ||Ad||_2 <= ||Ad||_F
     ok = bool(pmin > 0.5 and lmax + form < -0.5 * eps)
     reason = "" if ok else (
         f"solver answer failed the numpy re-check (min eig P = {pmin:.3g}, "
@@ -463,7 +519,7 @@ def stein_certificate(network: NetworkLike, *, solver: str | None = None,
     contraction = math.sqrt(max(0.0, 1.0 + (lmax + form) / pmax)) if ok else math.nan
     notes.append("discrete time: block-diagonal Stein certificate (Ad^T P Ad - P < 0)")
     return LyapunovCertificate(ok, True, Pv if ok else [], lmax, pmin, pmax,
-                               (1.0 - decay) * contraction - 1.0, info.status, info.solver,
+                               (1.0 - decay) * contraction - 1.0, status, used,
                                time.perf_counter() - t0, reason, notes, decay)
 
 
