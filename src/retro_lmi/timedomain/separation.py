@@ -24,6 +24,11 @@ and reports, per design and mode:
     statistic after the cut and the ones above the threshold (false alarms), and, when
     cutting at alarms, the healthy subsystems cut.
 
+**Discrete time** (a network with a sampling period): the same analysis on the
+difference equations. Every "abscissa" is then ``rho - 1`` (stable: ``< 0``), the DC
+gains are taken at ``z = 1`` (``C (I - F)^{-1} G + D``: the steady state of a held step
+attack), and the cut happens at a sample.
+
 The runs and the normalisation ``gamma_i`` are those of
 :func:`retro_lmi.timedomain.compare.compare_designs` (with ``auto_disconnect`` when cutting at
 alarms), so the numbers agree with ``retro-lmi simulate --after-cut ...``.
@@ -212,7 +217,8 @@ def island_modes(network: Network, gains: Mapping[str, Any], subsystem: str,
     -------
     (ndarray, float)
         The error matrix, and ``max Re spec(A_j + H_j C_j)`` (eq. 2) or
-        ``max(Re spec A_j, Re spec(A_j + H_j C_j))`` (retrofit).
+        ``max(Re spec A_j, Re spec(A_j + H_j C_j))`` (retrofit); on a discrete-time
+        network the same with the spectral radius minus 1.
 
     Examples
     --------
@@ -226,13 +232,21 @@ def island_modes(network: Network, gains: Mapping[str, Any], subsystem: str,
     H = (np.zeros((s.n, s.l)) if design == "zero"
          else np.asarray(gains[subsystem], dtype=float))
     kind = OBSERVER_KIND[design]
-    island = Network([s], {}, name=f"island {subsystem}")
+    island = Network([s], {}, name=f"island {subsystem}", dt=network.dt)
     E = error_matrix(island, {subsystem: H}, kind=kind)
     A = np.asarray(s.A, dtype=float)
-    closed = spectral_abscissa(A + H @ np.asarray(s.C, dtype=float))
+    closed = _growth(A + H @ np.asarray(s.C, dtype=float), network.is_discrete)
     if kind == "retrofit":
-        closed = max(closed, spectral_abscissa(A))
+        closed = max(closed, _growth(A, network.is_discrete))
     return E, float(closed)
+
+
+def _growth(M: FloatArray, discrete: bool) -> float:
+    """The spectral abscissa of ``M`` (discrete time: ``rho(M) - 1``), numerically."""
+    if not discrete:
+        return spectral_abscissa(M)
+    return float(np.max(np.abs(np.linalg.eigvals(M)), initial=0.0)) - 1.0 if M.size \
+        else -math.inf
 
 
 def separation_report(
@@ -291,10 +305,6 @@ def separation_report(
     (True, True, [])
     """
     network = as_network(network)
-    if network.is_discrete:
-        raise InvalidOptionError(f"network {network.name!r} is discrete (dt = "
-                                 f"{network.dt:g}): the separation analysis (its island DC "
-                                 "gains and predictions) is for continuous time")
     run = RunSettings.build(settings, **options).validate(network, task="separation")
     if not isinstance(attack, str | Attack):
         raise TypeError(f"attack: give one Attack or its string; got {type(attack).__name__}")
@@ -318,7 +328,8 @@ def separation_report(
         for name, row in zip(names, cmp.rows, strict=True):
             cases.append(_case(network, gains, row, name, a, mode, run.test_threshold,
                                run.step))
-    record = {"t_end": run.t_end, "dt": run.step, "threshold": run.test_threshold,
+    record = {"t_end": run.t_end, "dt": run.step, "time_base": network.time_base,
+              "sample_period": network.dt, "threshold": run.test_threshold,
               "cut_at": "alarm" if cut_at is None else float(cut_at),
               "attack": a.label, "modes": list(cut_modes), "designs": list(names)}
     return SeparationReport(network.name, a.subsystem, cases, record)
@@ -334,7 +345,8 @@ def _case(network: Network, gains: Any, row: ComparisonRow, d: DesignName, a: At
          if g is None or d == "zero" else g)
     E, closed = island_modes(network, H, j, d)
     kind = OBSERVER_KIND[d]
-    island = Network([network[j]], {}, name=f"island {j}")
+    discrete = network.is_discrete
+    island = Network([network[j]], {}, name=f"island {j}", dt=network.dt)
     sim_j = Simulator(island, {j: H[j]}, design=d, dt=dt)
     dc_island = residual_dc_gain(sim_j, a)[j]
     gamma_j = float(np.linalg.norm(row.gamma[j]))
@@ -353,14 +365,14 @@ def _case(network: Network, gains: Any, row: ComparisonRow, d: DesignName, a: At
     if cut_time is None:
         return base
     if mode == "separate":
-        base.subunit_abscissa = _abscissa(E)[0]
+        base.subunit_abscissa = _abscissa(E, discrete)[0]
         if remaining:
             base.remaining_abscissa, base.remaining_stable = _abscissa(
-                error_matrix(network, H, remaining, kind=kind))
+                error_matrix(network, H, remaining, kind=kind), discrete)
         base.attacked_predicted = float(np.linalg.norm(dc_island)) / gamma_j
     else:
         base.remaining_abscissa, base.remaining_stable = _abscissa(
-            error_matrix(network, H, kind=kind))
+            error_matrix(network, H, kind=kind), discrete)
         sim = Simulator(network, g, design=d, dt=dt, after_cut="unchanged")
         try:
             dc = residual_dc_gain(sim, a, connected=remaining)[j]
