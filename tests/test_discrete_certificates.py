@@ -251,3 +251,45 @@ def test_stein_certificate_direct_and_through_cvxpy_and_its_memory_guard():
     skipped = stein_certificate(net, max_memory=0.5 * need)
     assert not skipped.holds and skipped.status == "skipped_memory"
     assert "max_memory" in skipped.reason
+
+
+# ----------------------------------------------------------------- audit: ties
+def test_audit_decides_radius_ties_on_the_circle_exactly():
+    """rho(A) <= 1 - c with eigenvalues exactly on the circle: permutation matrices
+    (roots of unity), a Pythagorean rotation (3/5 +- 4/5 i), Jordan-free +-r; a Jordan
+    block on the circle has rho = 1 too (<= holds, < does not); against numpy where
+    the gap is clear."""
+    from flint import fmpq, fmpq_mat
+
+    from retro_lmi.auditor import _radius_at_most, _schur
+
+    def q(rows):
+        return fmpq_mat([[fmpq(*x) if isinstance(x, tuple) else fmpq(x) for x in r]
+                         for r in rows])
+
+    cyc = [[0, 0, 1], [1, 0, 0], [0, 1, 0]]
+    rot = [[(3, 5), (-4, 5)], [(4, 5), (3, 5)]]
+    half = [[(1, 2), 0], [0, (-1, 2)]]
+    jordan = [[1, 1], [0, 1]]
+    for rows, c in ((cyc, 0), (rot, 0), (half, (1, 2)), (jordan, 0)):
+        cc = fmpq(*c) if isinstance(c, tuple) else fmpq(c)
+        assert _radius_at_most(q(rows), cc) is True
+        assert not _schur(q(rows), cc)
+    # just outside: rho = 1 + 1/10^6 (a scaled rotation), and a real root 2 with 1/2
+    big = [[(3, 5), (-4, 5)], [(4, 5), (3, 5)]]
+    assert _radius_at_most(q(big) * fmpq(1000001, 1000000), fmpq(0)) is False
+    assert _radius_at_most(q([[2, 0], [0, (1, 2)]]), fmpq(0)) is False
+    # a palindromic factor with roots off the circle (2 and 1/2: z^2 - 5/2 z + 1)
+    assert _radius_at_most(q([[(5, 2), -1], [1, 0]]), fmpq(0)) is False
+    rng = np.random.default_rng(0)
+    for _ in range(60):
+        n = int(rng.integers(1, 6))
+        A = rng.integers(-3, 4, (n, n)) / 4.0
+        rho = max(abs(np.linalg.eigvals(A)))
+        for c in (0.0, 0.25, -0.5):
+            r = 1 - c
+            if r <= 0 or abs(rho - r) < 1e-6:
+                continue
+            got = _radius_at_most(q([[(int(x * 4), 4) for x in row] for row in A]),
+                                  fmpq(int(c * 4), 4))
+            assert got is bool(rho < r), (A, c, rho)

@@ -371,12 +371,71 @@ def _stable(A: fmpq_mat, c: fmpq, discrete: bool = False) -> bool:
 
 
 def _at_most(A: fmpq_mat, c: fmpq, discrete: bool) -> bool | None:
-    """Growth of A <= -c (abscissa, or in discrete time rho - 1): exactly in continuous
-    time (:func:`_abscissa_at_most`); in discrete time proved by the strict test only
-    (None when it fails: a tie on the circle is left open)."""
+    """Growth of A <= -c (abscissa, or in discrete time rho - 1), exactly, ties allowed
+    (:func:`_abscissa_at_most`, :func:`_radius_at_most`)."""
     if not discrete:
         return _abscissa_at_most(A, c)
-    return True if _schur(A, c) else None
+    return _radius_at_most(A, c)
+
+
+def _radius_at_most(A: fmpq_mat, c: fmpq) -> bool | None:
+    """Spectral radius of A <= 1 - c, exactly (ties on the circle allowed); None when the
+    root isolation cannot tell.
+
+    With ``B = A / (1 - c)``, per irreducible factor f of the characteristic polynomial
+    of B: isolated root balls inside the unit disc prove it, one outside disproves it. A
+    root on the unit circle, ``lambda``, has ``conj(lambda) = 1 / lambda`` as a root too,
+    so f is self-reciprocal: ``f = z -+ 1`` (roots +-1, on the circle) or palindromic of
+    even degree ``2m``, ``f(z) = z^m g(z + 1/z)``, whose roots all lie on the circle iff
+    those of g are real in ``[-2, 2]`` (``z + 1/z = 2 cos(theta)``); otherwise its roots
+    off the circle come in pairs ``lambda, 1/lambda`` and one is outside."""
+    if _schur(A, c):
+        return True
+    r = fmpq(1) - c
+    if r <= 0:
+        return None
+    num = (A * (fmpq(1) / r)).charpoly().numer()
+    for f, _ in num.factor()[1]:
+        cs = [int(x) for x in f.coeffs()]    # ascending
+        if len(cs) == 2 and abs(cs[0]) == abs(cs[1]):
+            continue                           # z -+ 1: a root on the circle
+        g = _palindromic_part(cs)
+        for bits in (53, 212, 848):
+            with _prec(bits):
+                roots: list[Any] = [z[0] for z in f.complex_roots()]  # type: ignore[index]
+                if all(abs(z).upper() < 1 for z in roots):
+                    break
+                if any(abs(z).lower() > 1 for z in roots):
+                    return False
+                if g is not None:
+                    xs: list[Any] = [x[0] for x in g.complex_roots()]  # type: ignore[index]
+                    if any(not (x.imag == 0 and x.imag.is_exact()) or abs(x.real).lower() > 2
+                           for x in xs):
+                        return False
+                    if all(abs(x.real).upper() < 2 for x in xs):
+                        break                  # every root of f on the circle
+        else:
+            return None
+    return True
+
+
+def _palindromic_part(cs: list[int]) -> fmpz_poly | None:
+    """For a palindromic ``f`` of even degree ``2m`` (ascending coefficients ``cs``), the
+    ``g`` of degree ``m`` with ``f(z) = z^m g(z + 1/z)``; None for any other ``f``.
+    ``z^j + z^-j = D_j(z + 1/z)`` with ``D_0 = 2``, ``D_1 = x``,
+    ``D_(j+1) = x D_j - D_(j-1)``."""
+    d = len(cs) - 1
+    if d % 2 or d == 0 or cs != cs[::-1]:
+        return None
+    m = d // 2
+    x = fmpz_poly([0, 1])
+    D = [fmpz_poly([2]), x]
+    while len(D) <= m:
+        D.append(x * D[-1] - D[-2])
+    g = fmpz_poly([cs[m]])
+    for j in range(1, m + 1):
+        g += cs[m + j] * D[j]
+    return g
 
 
 def _abscissa_at_most(A: fmpq_mat, c: fmpq) -> bool | None:
