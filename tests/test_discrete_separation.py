@@ -99,3 +99,26 @@ def test_unchanged_observer_on_a_discrete_network() -> None:
     c = rep.case("conventional", "unchanged")
     assert c.remaining_abscissa == pytest.approx(full, abs=1e-12)
     assert c.subunit_abscissa is None
+
+
+def test_every_time_domain_output_names_the_sample_period(tmp_path) -> None:
+    """simulate --json, compare_designs, isolate and the separation report all say the
+    time base and the period."""
+    from cli_helpers import invoke
+
+    from retro_lmi.io import write_system
+    from retro_lmi.timedomain.compare import compare_designs
+    from retro_lmi.timedomain.isolation import isolate
+
+    cmp = compare_designs(NET, GAINS, ["retrofit"], attacks=[["s1:r[0]:step:1@0.5"]],
+                          t_end=2.0).to_dict()
+    assert cmp["time_base"] == "discrete" and cmp["sample_period"] == T == cmp["dt"]
+    iso = isolate(NET, GAINS, ["retrofit"], t_end=2.0).to_dict()
+    assert iso["settings"]["time_base"] == "discrete"
+    assert iso["settings"]["sample_period"] == T
+    write_system(tmp_path / "s.json", NET)
+    rc, out, err = invoke("simulate", tmp_path / "s.json", "--design", "zero",
+                          "--attack", "s1:r[0]:step:1@0.5", "--t-end", "2", "--json")
+    assert rc == 0, err
+    doc = json.loads(out)
+    assert doc["time_base"] == "discrete" and doc["sample_period"] == T == doc["dt"]

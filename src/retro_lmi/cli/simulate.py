@@ -175,6 +175,7 @@ def simulate(
                                                      else 1) + bool(attacks))
 
     report: dict[str, Any] = {"system": net.name, "t_end": run.t_end, "dt": run.step,
+                              "time_base": net.time_base, "sample_period": net.dt,
                               "attacks": [a.label for a in attacks],
                               "after_cut": run.cut_mode, **run.start(net), "designs": {}}
     if noise_cov is not None:   # the per-sample covariances the intensities gave

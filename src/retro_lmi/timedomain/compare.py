@@ -343,7 +343,8 @@ def compare_designs(
                       rows, noise_d, run.far, run.n_runs, run.noise_seed,
                       run.calibration_length, [] if note is None else [note],
                       run.start(network), after_cut=run.cut_mode, roc=run.roc,
-                      roc_horizon=None if run.roc_horizon is None else float(run.roc_horizon))
+                      roc_horizon=None if run.roc_horizon is None else float(run.roc_horizon),
+                      time_base=network.time_base, sample_period=network.dt)
 
 
 class _SharedReference:

@@ -202,6 +202,10 @@ class Comparison:
         The rows hold ROC curves (:attr:`ComparisonRow.roc`).
     roc_horizon : float or None
         Their detection window as given (None: up to ``t_end``).
+    time_base : {"continuous", "discrete"}
+    sample_period : float or None
+        The network's sampling period (discrete time: ``dt`` is then that period and
+        every time a sample's).
     """
 
     system: str
@@ -220,6 +224,8 @@ class Comparison:
     after_cut: str = "separate"
     roc: bool = False
     roc_horizon: float | None = None
+    time_base: str = "continuous"
+    sample_period: float | None = None
 
     def row(self, design: str, attacked: str | None = None) -> ComparisonRow:
         """The row of ``design`` under the attack on ``attacked`` (default: the first
@@ -240,6 +246,7 @@ class Comparison:
         (with ROC curves also ``roc`` and ``roc_horizon``)."""
         extra = {"roc": True, "roc_horizon": self.roc_horizon} if self.roc else {}
         return {"system": self.system, "t_end": self.t_end, "dt": self.dt,
+                "time_base": self.time_base, "sample_period": self.sample_period,
                 "threshold": self.threshold, "designs": list(self.designs),
                 "noise": dict(self.noise), "far": self.far, "runs": self.runs,
                 "seed": self.seed, "calibration_seconds": self.calibration_seconds,

@@ -331,7 +331,8 @@ def isolate(
                 if progress is not None:
                     progress(done, len(designs) * len(scenarios))
     cal_s = run.calibration_length if run.far is not None else None
-    record = {"t_end": run.t_end, "dt": run.step, "threshold": run.test_threshold,
+    record = {"t_end": run.t_end, "dt": run.step, "time_base": network.time_base,
+              "sample_period": network.dt, "threshold": run.test_threshold,
               "noise": run.noise_map, "far": run.far, "runs": run.n_runs,
               "seed": run.noise_seed,
               "test": run.far_test if run.far is not None else "normalized",
