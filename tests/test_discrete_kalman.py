@@ -26,6 +26,7 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 from cli_helpers import assert_bad_input, invoke
+from model_helpers import acl_by_hand
 from test_discrete import _enumerated, _random_discrete
 
 import retro_lmi as rl
@@ -231,25 +232,6 @@ def noise_for(net: Network, seed: int) -> dict[str, dict[str, Any]]:
         out[s.id] = {"process": (F @ F.T * 0.1 + 0.01 * np.eye(s.n)).tolist(),
                      "sensor": float(rng.uniform(0.01, 1.0))}
     return out
-
-
-def acl_by_hand(net: Network, members: tuple[int, ...]) -> np.ndarray:
-    """``A_cl(I) = A_I + L_I M_II (I - Z_I M_II)^{-1} W_I`` from the raw matrices."""
-    subs = [net.subsystems[k] for k in members]
-    A = sla.block_diag(*[s.A for s in subs])
-    L = sla.block_diag(*[s.L for s in subs])
-    W = sla.block_diag(*[s.W for s in subs])
-    Z = sla.block_diag(*[s.Z for s in subs])
-    rows = []
-    for i in members:
-        row = []
-        for j in members:
-            M = net.couplings.get((net.ids[i], net.ids[j]))
-            p, q = net.subsystems[i].L.shape[1], net.subsystems[j].W.shape[0]
-            row.append(np.zeros((p, q)) if M is None else np.asarray(M, dtype=float))
-        rows.append(row)
-    Mb = np.block(rows)
-    return A + L @ Mb @ np.linalg.solve(np.eye(Z.shape[0]) - Z @ Mb, W)
 
 
 def test_network_gains_and_design_record_the_discrete_filter() -> None:

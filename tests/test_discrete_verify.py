@@ -25,8 +25,8 @@ from typing import Any
 
 import numpy as np
 import pytest
-import scipy.linalg as sla
 from cli_helpers import invoke
+from model_helpers import acl_by_hand
 from test_discrete import _random_discrete
 
 import retro_lmi as rl
@@ -38,29 +38,6 @@ from retro_lmi.system import Network, Subsystem, discretize
 
 
 # ------------------------------------------------------------------ the independent side
-def _acl(net: Network, members: tuple[int, ...]) -> np.ndarray | None:
-    """``A_cl(I) = A_I + L_I M_II (I - Z_I M_II)^{-1} W_I`` from the raw matrices (None
-    when ``I - Z_I M_II`` is singular: the sub-network is ill-posed)."""
-    subs = [net.subsystems[k] for k in members]
-    A = sla.block_diag(*[s.A for s in subs])
-    L = sla.block_diag(*[s.L for s in subs])
-    W = sla.block_diag(*[s.W for s in subs])
-    Z = sla.block_diag(*[s.Z for s in subs])
-    rows = []
-    for i in members:
-        row = []
-        for j in members:
-            M = net.couplings.get((net.ids[i], net.ids[j]))
-            p, q = net.subsystems[i].L.shape[1], net.subsystems[j].W.shape[0]
-            row.append(np.zeros((p, q)) if M is None else np.asarray(M, dtype=float))
-        rows.append(row)
-    Mb = np.block(rows)
-    phi = np.eye(Z.shape[0]) - Z @ Mb
-    if np.linalg.matrix_rank(phi) < phi.shape[0]:
-        return None
-    return A + L @ Mb @ np.linalg.solve(phi, W)
-
-
 def enumerate_retrofit(net: Network, H: dict[str, Any]) -> dict[str, Any]:
     """Every sub-network by numpy: the largest ``rho - 1`` of the eq. 6 error matrix, the
     number of unstable and of ill-posed sub-networks, and whether every local loop
@@ -73,7 +50,7 @@ def enumerate_retrofit(net: Network, H: dict[str, Any]) -> dict[str, Any]:
     for r in range(1, net.N + 1):
         for S in itertools.combinations(range(net.N), r):
             ids = [net.ids[k] for k in S]
-            acl = _acl(net, S)
+            acl = acl_by_hand(net, S)
             if acl is None:
                 ill.append(ids)
                 continue
@@ -184,7 +161,7 @@ def test_library_verdict_and_certificate_against_the_enumeration(name: str) -> N
             k = J[0]
             assert np.abs(np.linalg.eigvals(net[k].A + np.asarray(H[k]) @ net[k].C)).max() >= 1
         else:
-            acl = _acl(net, pos)
+            acl = acl_by_hand(net, pos)
             assert acl is not None and np.abs(np.linalg.eigvals(acl)).max() >= 1
     if name in EXPECTED:
         assert cert["witness"]["kind"] == EXPECTED[name]

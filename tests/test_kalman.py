@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 from cli_helpers import assert_bad_input, invoke
+from model_helpers import acl_by_hand
 from scipy.optimize import linear_sum_assignment
 
 import retro_lmi as rl
@@ -143,22 +144,6 @@ def small_network(seed: int) -> Network:
     coup = {(f"s{i + 1}", f"s{j + 1}"): 0.5 * rng.standard_normal((1, 1))
             for i, j in [(0, 1), (1, 2), (2, 0), (1, 0)]}
     return Network(subs, coup)
-
-
-def acl_by_hand(net: Network, members: tuple[int, ...]) -> np.ndarray:
-    subs = [net.subsystems[k] for k in members]
-    A = sla.block_diag(*[s.A for s in subs])
-    L = sla.block_diag(*[s.L for s in subs])
-    W = sla.block_diag(*[s.W for s in subs])
-    rows = []
-    for i in members:
-        row = []
-        for j in members:
-            M = net.couplings.get((net.ids[i], net.ids[j]))
-            p, q = net.subsystems[i].L.shape[1], net.subsystems[j].W.shape[0]
-            row.append(np.zeros((p, q)) if M is None else np.asarray(M, dtype=float))
-        rows.append(row)
-    return A + L @ np.block(rows) @ W
 
 
 @pytest.mark.parametrize("seed", [1, 2, 3])
