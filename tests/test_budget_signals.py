@@ -423,3 +423,26 @@ def test_a_certificate_time_limit_is_undecided_not_infeasible(slow_network):
     net = rio.read_system(slow_network)
     lc = lyapunov_certificate(net, time_limit=0.05)
     assert (lc.holds, lc.status) == (False, "time_limit"), lc.reason
+
+
+def test_watchdog_reads_the_childs_printed_note_before_printing(capsys):
+    """The race of a loaded machine: the child has said "printed" (and printed its line)
+    but the watchdog has not read the pipe yet when the grace ends. The watchdog ends the
+    child and must not print the line a second time; without the note it prints it."""
+    from retro_lmi.cli import _Watchdog
+
+    for said in (True, False):
+        child = subprocess.Popen(["sleep", "30"])
+        read_end, write_end = os.pipe()
+        os.set_blocking(read_end, False)
+        if said:
+            os.write(write_end, b'{"printed": true}\n')
+        dog = _Watchdog(child.pid, read_end, time.monotonic())
+        dog.signum, dog.signal_at = signal.SIGTERM, time.monotonic() - 10.0
+        code = dog._decide(time.monotonic())
+        os.close(write_end)
+        os.close(read_end)
+        assert code == 128 + signal.SIGTERM
+        assert child.poll() is not None or child.wait(timeout=5) is not None
+        err = capsys.readouterr().err
+        assert ("interrupted" in err) is (not said), err

@@ -369,6 +369,9 @@ class _Watchdog:
             status = self._end()
             if status is not None:  # it ended by itself meanwhile
                 return status
+            # the child may have said "printed" after the last select (a loaded
+            # machine): read what is in the pipe before deciding to print the line
+            self._read_notes()
             if not self.info.get("printed"):
                 _say(_common._interrupted_message(self.info))
             return 128 + self.signum
