@@ -169,13 +169,16 @@ def check(
         if report.n_undecided:
             typer.echo(f"  undecided:         {report.n_undecided:,} sub-networks")
         if report.certified_margin is not None:
+            rule = ("spectral radius <= 1 - margin" if net.is_discrete else
+                    "abscissa <= -margin")
             typer.echo(f"  certified margin:  {_fmt_num(report.certified_margin)} (every "
-                       "sub-network has abscissa <= -margin)")
+                       f"sub-network has {rule})")
         if report.components is not None:
             typer.echo(f"  components:        {report.components:,} strongly connected")
         if report.witness is not None:
             w = report.witness
-            typer.echo(f"  witness:           {_fmt_subset(w['subsystems'])} (abscissa "
+            growth = "rho - 1" if net.is_discrete else "abscissa"
+            typer.echo(f"  witness:           {_fmt_subset(w['subsystems'])} ({growth} "
                        f"{_fmt_num(w['abscissa'] if w['abscissa'] is not None else math.nan)}"
                        f"; {'minimal' if w['minimal'] else 'not proved minimal'}"
                        f"{', smallest proved' if w['smallest_proved'] else ''})")

@@ -44,6 +44,13 @@ def _network_section(network: Network) -> dict[str, Any]:
                       f"discrete, sampling period {network.dt:g} s (stable: spectral "
                       "radius < 1 - margin)"),
         "dt": network.dt,
+        # the words of the growth measure in the tables (spectral radius in discrete time)
+        "growth": "rho - 1" if network.is_discrete else "abscissa",
+        "growth_long": "rho - 1" if network.is_discrete else "spectral abscissa",
+        "stable_rule": ("spectral radius < 1 - margin" if network.is_discrete else
+                        "abscissa < -margin"),
+        "bound_rule": ("spectral radius <= 1 - it" if network.is_discrete else
+                       "abscissa <= -it"),
         "ids": list(network.ids[:30]),
         "ids_more": max(0, network.N - 30),
         "has_references": any(s.m > 0 for s in network.subsystems),

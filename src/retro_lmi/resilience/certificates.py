@@ -517,7 +517,6 @@ def stein_certificate(network: NetworkLike, *, solver: str | None = None,
         f"solver answer failed the numpy re-check (min eig P = {pmin:.3g}, "
         f"max eig of Ad^T P Ad - P = {lmax:.3g})")
     contraction = math.sqrt(max(0.0, 1.0 + (lmax + form) / pmax)) if ok else math.nan
-    notes.append("discrete time: block-diagonal Stein certificate (Ad^T P Ad - P < 0)")
     return LyapunovCertificate(ok, True, Pv if ok else [], lmax, pmin, pmax,
                                (1.0 - decay) * contraction - 1.0, status, used,
                                time.perf_counter() - t0, reason, notes, decay)
