@@ -224,6 +224,19 @@ def _noise_matrices(a: FloatArray, c: FloatArray, W: Any, V: Any, G: Any, who: s
     return weff, v
 
 
+def _checked_problem(A: ArrayLike, C: ArrayLike, W: Any, V: Any, G: Any, subsystem: str,
+                     *, discrete: bool) -> tuple[FloatArray, FloatArray, FloatArray,
+                                                 FloatArray, str, list[str]]:
+    """The checked data of one local filter: ``(A, C)``, the effective process noise
+    ``G W G^T`` and ``V``, the name used in errors, and the stabilisability notes
+    (detectability and stabilisability tested in the time base)."""
+    a, c = _as_pair(A, C, subsystem)
+    who = f"subsystem {subsystem!r}" if subsystem else "local design"
+    weff, v = _noise_matrices(a, c, W, V, G, who)
+    check_detectable(a, c, subsystem=subsystem, discrete=discrete)
+    return a, c, weff, v, who, _check_stabilisable(a, weff, who, discrete=discrete)
+
+
 def kalman_gain(
     A: ArrayLike,
     C: ArrayLike,
@@ -283,12 +296,8 @@ def kalman_gain(
     (True, 'kalman')
     """
     t0 = time.perf_counter()
-    a, c = _as_pair(A, C, subsystem)
+    a, c, weff, v, who, notes = _checked_problem(A, C, W, V, G, subsystem, discrete=False)
     n, l_ = a.shape[0], c.shape[0]
-    who = f"subsystem {subsystem!r}" if subsystem else "local design"
-    weff, v = _noise_matrices(a, c, W, V, G, who)
-    check_detectable(a, c, subsystem=subsystem)
-    notes = _check_stabilisable(a, weff, who)
     if l_ == 0:  # nothing measured: A is stable (detectable); S from the Lyapunov equation
         S = sla.solve_continuous_lyapunov(a, -weff)
         out = _finish(a, c, np.zeros((n, 0)), "kalman", subsystem, t0, P=(S + S.T) / 2,
@@ -391,12 +400,8 @@ def discrete_kalman_gain(
     (True, 'kalman')
     """
     t0 = time.perf_counter()
-    a, c = _as_pair(A, C, subsystem)
+    a, c, weff, v, who, notes = _checked_problem(A, C, W, V, G, subsystem, discrete=True)
     n, l_ = a.shape[0], c.shape[0]
-    who = f"subsystem {subsystem!r}" if subsystem else "local design"
-    weff, v = _noise_matrices(a, c, W, V, G, who)
-    check_detectable(a, c, subsystem=subsystem, discrete=True)
-    notes = _check_stabilisable(a, weff, who, discrete=True)
     if l_ == 0:  # nothing measured: A is Schur (detectable); P from the Stein equation
         P = sla.solve_discrete_lyapunov(a, weff)
         out = _finish(a, c, np.zeros((n, 0)), "kalman", subsystem, t0, discrete=True,

@@ -188,6 +188,20 @@ class LyapunovCertificate:
     decay: float = 0.0
 
 
+#: Why the block-diagonal certificates do not apply to a network with algebraic loops.
+_LOOPS = ("algebraic loops (Z != 0): A_cl(I) is not a principal submatrix of A_cl; use "
+          "the exact check")
+
+
+def _not_held(status: str, reason: str, t0: float, *, applicable: bool = True,
+              solver: str = "", notes: list[str] | None = None, decay: float = 0.0
+              ) -> LyapunovCertificate:
+    """A Lyapunov or Stein certificate that does not hold (nothing verified)."""
+    return LyapunovCertificate(False, applicable, [], math.nan, math.nan, math.nan, math.nan,
+                               status, solver, time.perf_counter() - t0, reason,
+                               [] if notes is None else notes, decay)
+
+
 def _check_eps_decay(eps: float, decay: float) -> None:
     """``eps > 0`` and ``decay`` finite and ``>= 0`` (else InvalidOptionError)."""
     if not eps > 0:
@@ -256,10 +270,7 @@ def lyapunov_certificate(
     t0 = time.perf_counter()
     _check_eps_decay(eps, decay)
     if network.has_algebraic_loops:
-        return LyapunovCertificate(False, False, [], math.nan, math.nan, math.nan, math.nan,
-                                   "not_applicable", "", time.perf_counter() - t0,
-                                   "algebraic loops (Z != 0): A_cl(I) is not a principal "
-                                   "submatrix of A_cl; use the exact check")
+        return _not_held("not_applicable", _LOOPS, t0, applicable=False)
     if network.is_discrete:
         return stein_certificate(network, solver=solver, eps=eps, decay=decay,
                                  time_limit=time_limit, max_memory=max_memory)
@@ -270,21 +281,17 @@ def lyapunov_certificate(
     if max_memory is not None:
         need = lyapunov_sdp_bytes(network, limit=max_memory)
         if need > max_memory:
-            return LyapunovCertificate(False, True, [], math.nan, math.nan, math.nan,
-                                       math.nan, "skipped_memory", "",
-                                       time.perf_counter() - t0,
-                                       _too_big("the block-diagonal Lyapunov SDP", need,
-                                                max_memory))
+            return _not_held("skipped_memory", _too_big("the block-diagonal Lyapunov SDP",
+                                                        need, max_memory), t0)
     deadline = math.inf if time_limit is None else t0 + time_limit
 
     def left() -> float | None:
         return None if time_limit is None else max(deadline - time.perf_counter(), 1e-3)
 
     def timed_out(exc: BaseException) -> LyapunovCertificate:
-        return LyapunovCertificate(False, True, [], math.nan, math.nan, math.nan,
-                                   math.nan, "time_limit", "", time.perf_counter() - t0,
-                                   f"the block-diagonal Lyapunov SDP ran out of time: {exc}",
-                                   notes)
+        return _not_held("time_limit",
+                         f"the block-diagonal Lyapunov SDP ran out of time: {exc}", t0,
+                         notes=notes)
 
     st = network.sparse
     Acl = (st["A"] + st["L"] @ (st["M"] @ st["W"])).tocsr()
@@ -311,11 +318,8 @@ def lyapunov_certificate(
         except InfeasibleError as exc:
             # CLARABEL's certificate of infeasibility: no block-diagonal P exists (a
             # re-solve through cvxpy would only repeat it)
-            return LyapunovCertificate(False, True, [], math.nan, math.nan, math.nan,
-                                       math.nan, "infeasible", "CLARABEL (direct)",
-                                       time.perf_counter() - t0,
-                                       f"no block-diagonal Lyapunov certificate: {exc}",
-                                       notes)
+            return _not_held("infeasible", f"no block-diagonal Lyapunov certificate: {exc}",
+                             t0, solver="CLARABEL (direct)", notes=notes)
         except BaseException as exc:  # noqa: BLE001 - includes clarabel panics
             logger.info("direct CLARABEL Lyapunov LMI failed (%s); trying cvxpy", exc)
             notes.append(f"Lyapunov certificate: the direct CLARABEL solve failed "
@@ -340,11 +344,9 @@ def lyapunov_certificate(
         except SolverTimeLimit as exc:
             return timed_out(exc)
         except SolverError as exc:
-            return LyapunovCertificate(False, True, [], math.nan, math.nan, math.nan,
-                                       math.nan, "infeasible_or_failed", "",
-                                       time.perf_counter() - t0,
-                                       f"no block-diagonal Lyapunov certificate: {exc}",
-                                       notes)
+            return _not_held("infeasible_or_failed",
+                             f"no block-diagonal Lyapunov certificate: {exc}", t0,
+                             notes=notes)
         if len(info.attempts) > 1:
             notes.append("Lyapunov certificate: solver attempts: " + "; ".join(info.attempts))
         Pv = [np.asarray(sym(np.asarray(b.value, dtype=float))) for b in blocks]
@@ -429,26 +431,19 @@ def stein_certificate(network: NetworkLike, *, solver: str | None = None,
     t0 = time.perf_counter()
     _check_eps_decay(eps, decay)
     if decay >= 1:
-        return LyapunovCertificate(False, True, [], math.nan, math.nan, math.nan, math.nan,
-                                   "infeasible", "", time.perf_counter() - t0,
-                                   f"decay == {decay:g}: no matrix has rho < 1 - decay <= 0",
-                                   [], decay)
+        return _not_held("infeasible",
+                         f"decay == {decay:g}: no matrix has rho < 1 - decay <= 0", t0,
+                         decay=decay)
     if not network.is_discrete:
         raise InvalidOptionError("the Stein certificate is for a discrete-time network; "
                                  "use lyapunov_certificate")
     if network.has_algebraic_loops:
-        return LyapunovCertificate(False, False, [], math.nan, math.nan, math.nan, math.nan,
-                                   "not_applicable", "", time.perf_counter() - t0,
-                                   "algebraic loops (Z != 0): A_cl(I) is not a principal "
-                                   "submatrix of A_cl; use the exact check", [], decay)
+        return _not_held("not_applicable", _LOOPS, t0, applicable=False, decay=decay)
     if max_memory is not None:
         need = stein_sdp_bytes(network, limit=max_memory)
         if need > max_memory:
-            return LyapunovCertificate(False, True, [], math.nan, math.nan, math.nan,
-                                       math.nan, "skipped_memory", "",
-                                       time.perf_counter() - t0,
-                                       _too_big("the block-diagonal Stein SDP", need,
-                                                max_memory), [], decay)
+            return _not_held("skipped_memory", _too_big("the block-diagonal Stein SDP",
+                                                        need, max_memory), t0, decay=decay)
     st = network.sparse
     Acl = (st["A"] + st["L"] @ (st["M"] @ st["W"])).tocsr() / (1.0 - decay)
     sizes = [s.n for s in network.subsystems]
@@ -461,8 +456,7 @@ def stein_certificate(network: NetworkLike, *, solver: str | None = None,
     def failed(kind: str, exc: BaseException) -> LyapunovCertificate:
         why = (f"the block-diagonal Stein SDP ran out of time: {exc}" if kind == "time_limit"
                else f"no block-diagonal Stein certificate: {exc}")
-        return LyapunovCertificate(False, True, [], math.nan, math.nan, math.nan, math.nan,
-                                   kind, "", time.perf_counter() - t0, why, notes, decay)
+        return _not_held(kind, why, t0, notes=notes, decay=decay)
 
     if solver is None or solver.upper() == "CLARABEL":
         # straight in CLARABEL with the sparsity of A_cl^T A_cl (cvxpy's compilation of
